@@ -1,0 +1,156 @@
+//! Run parameters, their validation and time-varying schedules.
+
+use serde::{Deserialize, Serialize};
+
+/// Largest ring the engine accepts: positions are `u32` and `x + v` must not
+/// overflow before it is wrapped.
+pub const MAX_CELLS: u64 = 1 << 31;
+/// Largest supported maximum speed (speeds are stored in one byte).
+pub const MAX_VMAX: u32 = 255;
+
+/// A parameter that was out of range, with a one-line reason.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ParamError {
+    /// A probability outside `[0, 1]` (or not a number).
+    #[error("--{name} must be within [0, 1], got {value}")]
+    Probability {
+        /// The parameter's name (`p`, `p0`, ...).
+        name: &'static str,
+        /// The rejected value.
+        value: f64,
+    },
+    /// A ring with no cells or too many.
+    #[error("--cells must be within [1, {MAX_CELLS}], got {0}")]
+    Cells(u64),
+    /// More vehicles than cells.
+    #[error("--vehicles must be within [0, {cells}] (one vehicle per cell at most), got {vehicles}")]
+    Vehicles {
+        /// Requested vehicle count N.
+        vehicles: u64,
+        /// Ring size K.
+        cells: u64,
+    },
+    /// A density outside `[0, 1]`.
+    #[error("--density must be within [0, 1], got {0}")]
+    Density(f64),
+    /// A maximum speed of 0 or beyond [`MAX_VMAX`].
+    #[error("--vmax must be within [1, {MAX_VMAX}], got {0}")]
+    Vmax(u64),
+    /// A schedule whose steps are inverted.
+    #[error("--{name} ramp must end after it starts, got steps {start}..{end}")]
+    Ramp {
+        /// The scheduled parameter.
+        name: &'static str,
+        /// First step of the ramp.
+        start: u64,
+        /// Last step of the ramp.
+        end: u64,
+    },
+}
+
+/// The vehicle count N for a density k on K cells: `round(k K)`.
+pub fn vehicles_for_density(k: f64, cells: u64) -> Result<u64, ParamError> {
+    if !(0.0..=1.0).contains(&k) {
+        return Err(ParamError::Density(k));
+    }
+    Ok((k * cells as f64).round() as u64)
+}
+
+/// How a parameter evolves over the run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Schedule {
+    /// The same value at every step.
+    Constant {
+        /// The value.
+        value: f64,
+    },
+    /// `from` up to step `start`, then linear up to `to` at step `end`, then `to`.
+    Ramp {
+        /// Value before and at `start`.
+        from: f64,
+        /// Value at and after `end`.
+        to: f64,
+        /// Step where the ramp begins.
+        start: u64,
+        /// Step where the ramp ends.
+        end: u64,
+    },
+}
+
+impl Schedule {
+    /// A constant schedule.
+    pub fn constant(value: f64) -> Self {
+        Self::Constant { value }
+    }
+
+    /// The value used by the update that produces step `t` (t >= 1).
+    pub fn at(&self, t: u64) -> f64 {
+        match *self {
+            Self::Constant { value } => value,
+            Self::Ramp { from, to, start, end } => {
+                if t <= start {
+                    from
+                } else if t >= end {
+                    to
+                } else {
+                    from + (to - from) * ((t - start) as f64 / (end - start) as f64)
+                }
+            }
+        }
+    }
+
+    /// The value at the first step, as reported in summaries.
+    pub fn initial(&self) -> f64 {
+        match *self {
+            Self::Constant { value } => value,
+            Self::Ramp { from, .. } => from,
+        }
+    }
+
+    /// Checks that every value lies in `[0, 1]` and a ramp is not inverted.
+    pub fn validate(&self, name: &'static str) -> Result<(), ParamError> {
+        let check = |value: f64| {
+            if (0.0..=1.0).contains(&value) {
+                Ok(())
+            } else {
+                Err(ParamError::Probability { name, value })
+            }
+        };
+        match *self {
+            Self::Constant { value } => check(value),
+            Self::Ramp { from, to, start, end } => {
+                check(from)?;
+                check(to)?;
+                if end <= start {
+                    return Err(ParamError::Ramp { name, start, end });
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Where the vehicles start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Init {
+    /// Spread as evenly as the ring allows: vehicle i at `floor(i K / N)`.
+    Homogeneous,
+    /// A compact jam (megajam): vehicles in cells `0..N`.
+    Jam,
+    /// N distinct cells drawn uniformly at random.
+    Random,
+}
+
+/// The speed every vehicle starts with (its `v(t - 1)` for the first update).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InitSpeed {
+    /// All stopped.
+    Zero,
+    /// All at vmax.
+    Max,
+    /// Uniform in `0..=vmax`, independently per vehicle.
+    Random,
+}

@@ -1,0 +1,451 @@
+//! The engine: a periodic ring of K cells with N one-cell vehicles, updated
+//! in parallel (synchronously) under a [`RuleSet`].
+//!
+//! State is a structure of arrays, vehicles in ring order: `x[i]` (position,
+//! `u32`) and `v[i]` (speed, `u8`), five bytes per vehicle. Gaps are derived
+//! from consecutive positions and never stored. The ring is cut into fixed
+//! segments of [`SEGMENT`] vehicles; each has its own random stream, so a
+//! step gives the same result whether segments run on one thread or many.
+
+use rayon::prelude::*;
+
+use crate::rng::{DRAWS_PER_ROUND, LaneRng};
+use crate::rule::RuleSet;
+
+/// Vehicles per segment. Fixed, because it decides which random draw each
+/// vehicle receives; changing it changes every trajectory.
+pub const SEGMENT: usize = 1 << 14;
+/// Vehicles per block of the inner loop: one round of the lane generators.
+const BLOCK: usize = DRAWS_PER_ROUND;
+
+/// A configuration the engine cannot start from.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum StateError {
+    /// Positions and speeds of different lengths.
+    #[error("{positions} positions but {speeds} speeds")]
+    Length {
+        /// Number of positions.
+        positions: usize,
+        /// Number of speeds.
+        speeds: usize,
+    },
+    /// A position not in `0..K`.
+    #[error("vehicle {index} at cell {x}, outside the ring of {cells} cells")]
+    OutOfRing {
+        /// Vehicle index.
+        index: usize,
+        /// Its position.
+        x: u32,
+        /// Ring size K.
+        cells: u32,
+    },
+    /// Positions not strictly increasing (shared cell or wrong order).
+    #[error("vehicle {index} at cell {x} does not lie ahead of vehicle {prev} at cell {prev_x}")]
+    Order {
+        /// Vehicle index.
+        index: usize,
+        /// Its position.
+        x: u32,
+        /// The vehicle before it.
+        prev: usize,
+        /// That vehicle's position.
+        prev_x: u32,
+    },
+    /// A speed above vmax.
+    #[error("vehicle {index} has speed {v} above vmax = {vmax}")]
+    Speed {
+        /// Vehicle index.
+        index: usize,
+        /// Its speed.
+        v: u8,
+        /// The rule's maximum speed.
+        vmax: u32,
+    },
+    /// A ring of zero cells or beyond the engine's limit.
+    #[error("a ring must have between 1 and {max} cells, got {0}", max = crate::params::MAX_CELLS)]
+    Cells(u64),
+}
+
+/// Which instruction set the inner loop is compiled for. The portable path
+/// always exists; the others are chosen at run time when the CPU has them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Isa {
+    /// Baseline code for the build target.
+    Portable,
+    /// x86-64 with AVX2.
+    Avx2,
+    /// x86-64 with AVX-512 (F, BW, VL).
+    Avx512,
+}
+
+impl Isa {
+    /// The best instruction set this CPU supports.
+    pub fn detect() -> Self {
+        Self::available().into_iter().last().unwrap_or(Self::Portable)
+    }
+
+    /// Every instruction set this CPU supports, from plainest to best.
+    pub fn available() -> Vec<Self> {
+        #[allow(unused_mut)]
+        let mut isas = vec![Self::Portable];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                isas.push(Self::Avx2);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512bw")
+                && std::arch::is_x86_feature_detected!("avx512vl")
+            {
+                isas.push(Self::Avx512);
+            }
+        }
+        isas
+    }
+
+    /// Lower-case name for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Portable => "portable",
+            Self::Avx2 => "avx2",
+            Self::Avx512 => "avx512",
+        }
+    }
+}
+
+/// The global measurements of one step (the whole ring at one instant).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Measurement {
+    /// Step number t (0 is the initial configuration).
+    pub step: u64,
+    /// Vehicle count N.
+    pub vehicles: u64,
+    /// Ring size K.
+    pub cells: u64,
+    /// Sum of all speeds.
+    pub sum_speed: u64,
+    /// Vehicles with v = 0.
+    pub stopped: u64,
+}
+
+impl Measurement {
+    /// Global density k = N / K.
+    pub fn density(&self) -> f64 {
+        self.vehicles as f64 / self.cells as f64
+    }
+
+    /// Space-mean speed v_s = sum(v) / N in cells/step (0 on an empty ring).
+    pub fn mean_speed(&self) -> f64 {
+        if self.vehicles == 0 {
+            0.0
+        } else {
+            self.sum_speed as f64 / self.vehicles as f64
+        }
+    }
+
+    /// Flow q = k v_s = sum(v) / K in vehicles/step.
+    pub fn flow(&self) -> f64 {
+        self.sum_speed as f64 / self.cells as f64
+    }
+}
+
+/// A borrowed view of the configuration at one step.
+#[derive(Debug, Clone, Copy)]
+pub struct View<'a> {
+    /// Ring size K.
+    pub cells: u32,
+    /// Step number t of this configuration.
+    pub step: u64,
+    /// Positions in ring order (strictly increasing).
+    pub positions: &'a [u32],
+    /// Speeds v(t), the distance each vehicle moved to get here.
+    pub speeds: &'a [u8],
+}
+
+impl View<'_> {
+    /// Space gap g_s of vehicle `i`: empty cells up to its leader (K - 1 when
+    /// it is alone).
+    pub fn gap(&self, i: usize) -> u32 {
+        let next = self.positions[(i + 1) % self.positions.len()];
+        gap(self.positions[i], next, self.cells)
+    }
+
+    /// Space gaps of every vehicle, in ring order.
+    pub fn gaps(&self) -> impl Iterator<Item = u32> + '_ {
+        (0..self.positions.len()).map(|i| self.gap(i))
+    }
+}
+
+/// Empty cells between a vehicle at `x` and its leader at `next`; `next == x`
+/// means the vehicle is alone. Branch-free so it vectorises.
+#[inline(always)]
+fn gap(x: u32, next: u32, cells: u32) -> u32 {
+    let d = next.wrapping_sub(x).wrapping_sub(1);
+    if next > x { d } else { d.wrapping_add(cells) }
+}
+
+/// The simulation: state, rule set and random streams.
+#[derive(Clone, Debug)]
+pub struct Ring<R: RuleSet> {
+    cells: u32,
+    x: Vec<u32>,
+    v: Vec<u8>,
+    rule: R,
+    t: u64,
+    rngs: Vec<LaneRng>,
+    heads: Vec<u32>,
+    parallel: bool,
+    isa: Isa,
+}
+
+impl<R: RuleSet> Ring<R> {
+    /// A ring of `cells` cells with vehicles at `positions` (strictly
+    /// increasing, ring order) and speeds `speeds` (their `v(t - 1)`), at
+    /// step 0. Random streams derive from `seed`.
+    pub fn new(
+        cells: u64,
+        positions: Vec<u32>,
+        speeds: Vec<u8>,
+        rule: R,
+        seed: u64,
+    ) -> Result<Self, StateError> {
+        if cells == 0 || cells > crate::params::MAX_CELLS {
+            return Err(StateError::Cells(cells));
+        }
+        let cells = cells as u32;
+        if positions.len() != speeds.len() {
+            return Err(StateError::Length { positions: positions.len(), speeds: speeds.len() });
+        }
+        for (i, &x) in positions.iter().enumerate() {
+            if x >= cells {
+                return Err(StateError::OutOfRing { index: i, x, cells });
+            }
+            if i > 0 && x <= positions[i - 1] {
+                return Err(StateError::Order { index: i, x, prev: i - 1, prev_x: positions[i - 1] });
+            }
+        }
+        for (i, &v) in speeds.iter().enumerate() {
+            if u32::from(v) > rule.vmax() {
+                return Err(StateError::Speed { index: i, v, vmax: rule.vmax() });
+            }
+        }
+        let segments = positions.len().div_ceil(SEGMENT);
+        Ok(Self {
+            cells,
+            x: positions,
+            v: speeds,
+            rule,
+            t: 0,
+            rngs: (0..segments as u64).map(|s| LaneRng::new(seed, s)).collect(),
+            heads: vec![0; segments],
+            parallel: false,
+            isa: Isa::detect(),
+        })
+    }
+
+    /// Updates segments on the current rayon pool when `on` (same results,
+    /// other speed).
+    pub fn set_parallel(&mut self, on: bool) {
+        self.parallel = on;
+    }
+
+    /// Forces an instruction set; `None` if this CPU lacks it.
+    pub fn set_isa(&mut self, isa: Isa) -> Option<()> {
+        Isa::available().contains(&isa).then(|| self.isa = isa)
+    }
+
+    /// The instruction set in use.
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+
+    /// The rule set (with the parameters of the latest step).
+    pub fn rule(&self) -> &R {
+        &self.rule
+    }
+
+    /// Steps done so far.
+    pub fn step_count(&self) -> u64 {
+        self.t
+    }
+
+    /// Vehicle count N.
+    pub fn vehicles(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Ring size K.
+    pub fn cells(&self) -> u32 {
+        self.cells
+    }
+
+    /// The current configuration.
+    pub fn view(&self) -> View<'_> {
+        View { cells: self.cells, step: self.t, positions: &self.x, speeds: &self.v }
+    }
+
+    /// Measurements of the current configuration (O(N); [`Ring::step`]
+    /// returns them for free).
+    pub fn measure(&self) -> Measurement {
+        Measurement {
+            step: self.t,
+            vehicles: self.x.len() as u64,
+            cells: u64::from(self.cells),
+            sum_speed: self.v.iter().map(|&v| u64::from(v)).sum(),
+            stopped: self.v.iter().filter(|&&v| v == 0).count() as u64,
+        }
+    }
+
+    /// One synchronous update of every vehicle (rules R1-R4); returns the
+    /// measurements of the new configuration.
+    pub fn step(&mut self) -> Measurement {
+        self.t += 1;
+        self.rule.prepare(self.t);
+        let n = self.x.len();
+        let (mut sum_speed, mut stopped) = (0, 0);
+        if n > 0 {
+            // Each segment's last vehicle needs its leader's old position,
+            // which another segment may already have moved.
+            for (h, chunk) in self.heads.iter_mut().zip(self.x.chunks(SEGMENT)) {
+                *h = chunk[0];
+            }
+            let heads = &self.heads;
+            let segments = heads.len();
+            let (rule, cells, isa) = (&self.rule, self.cells, self.isa);
+            let work = |(s, ((x, v), rng)): (usize, ((&mut [u32], &mut [u8]), &mut LaneRng))| {
+                segment(isa, rule, cells, x, v, heads[(s + 1) % segments], rng)
+            };
+            (sum_speed, stopped) = if self.parallel && segments > 1 {
+                self.x
+                    .par_chunks_mut(SEGMENT)
+                    .zip(self.v.par_chunks_mut(SEGMENT))
+                    .zip(self.rngs.par_iter_mut())
+                    .enumerate()
+                    .map(work)
+                    .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+            } else {
+                self.x
+                    .chunks_mut(SEGMENT)
+                    .zip(self.v.chunks_mut(SEGMENT))
+                    .zip(self.rngs.iter_mut())
+                    .enumerate()
+                    .map(work)
+                    .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+            };
+        }
+        Measurement {
+            step: self.t,
+            vehicles: n as u64,
+            cells: u64::from(self.cells),
+            sum_speed,
+            stopped,
+        }
+    }
+}
+
+/// Updates one segment with the chosen instruction set.
+fn segment<R: RuleSet>(
+    isa: Isa,
+    rule: &R,
+    cells: u32,
+    x: &mut [u32],
+    v: &mut [u8],
+    x_after: u32,
+    rng: &mut LaneRng,
+) -> (u64, u64) {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Ring::set_isa` and `Isa::detect` only select instruction
+        // sets the running CPU reports.
+        Isa::Avx512 => unsafe { simd::avx512(rule, cells, x, v, x_after, rng) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        Isa::Avx2 => unsafe { simd::avx2(rule, cells, x, v, x_after, rng) },
+        _ => kernel(rule, cells, x, v, x_after, rng),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use super::*;
+
+    #[target_feature(enable = "avx2")]
+    pub(super) fn avx2<R: RuleSet>(
+        rule: &R,
+        cells: u32,
+        x: &mut [u32],
+        v: &mut [u8],
+        x_after: u32,
+        rng: &mut LaneRng,
+    ) -> (u64, u64) {
+        kernel(rule, cells, x, v, x_after, rng)
+    }
+
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
+    pub(super) fn avx512<R: RuleSet>(
+        rule: &R,
+        cells: u32,
+        x: &mut [u32],
+        v: &mut [u8],
+        x_after: u32,
+        rng: &mut LaneRng,
+    ) -> (u64, u64) {
+        kernel(rule, cells, x, v, x_after, rng)
+    }
+}
+
+/// The inner loop over one segment: gaps from the old positions, new speeds
+/// (R1-R3 via the rule set), then movement (R4), block by block.
+/// `x_after` is the old position of the vehicle ahead of the segment's last.
+/// Returns the sum of new speeds and the number of stopped vehicles.
+#[inline(always)]
+fn kernel<R: RuleSet>(
+    rule: &R,
+    cells: u32,
+    x: &mut [u32],
+    v: &mut [u8],
+    x_after: u32,
+    rng: &mut LaneRng,
+) -> (u64, u64) {
+    let n = x.len();
+    let vmax = rule.vmax();
+    let (mut sum, mut stopped) = (0u64, 0u64);
+    let blocks = n / BLOCK;
+    for b in 0..blocks {
+        let base = b * BLOCK;
+        let xi = rng.round();
+        let next = if base + BLOCK < n { x[base + BLOCK] } else { x_after };
+        let xs: &mut [u32; BLOCK] = (&mut x[base..base + BLOCK]).try_into().unwrap();
+        let vs: &mut [u8; BLOCK] = (&mut v[base..base + BLOCK]).try_into().unwrap();
+        let mut lead = [0u32; BLOCK];
+        lead[..BLOCK - 1].copy_from_slice(&xs[1..]);
+        lead[BLOCK - 1] = next;
+        let (mut bsum, mut bstop) = (0u32, 0u32);
+        for j in 0..BLOCK {
+            let g = gap(xs[j], lead[j], cells).min(vmax);
+            let vn = rule.next_speed(u32::from(vs[j]), g, xi[j]);
+            let moved = xs[j] + vn;
+            xs[j] = if moved >= cells { moved - cells } else { moved };
+            vs[j] = vn as u8;
+            bsum += vn;
+            bstop += u32::from(vn == 0);
+        }
+        sum += u64::from(bsum);
+        stopped += u64::from(bstop);
+    }
+    let base = blocks * BLOCK;
+    if base < n {
+        let xi = rng.round();
+        for j in base..n {
+            let next = if j + 1 < n { x[j + 1] } else { x_after };
+            let g = gap(x[j], next, cells).min(vmax);
+            let vn = rule.next_speed(u32::from(v[j]), g, xi[j - base]);
+            let moved = x[j] + vn;
+            x[j] = if moved >= cells { moved - cells } else { moved };
+            v[j] = vn as u8;
+            sum += u64::from(vn);
+            stopped += u64::from(vn == 0);
+        }
+    }
+    (sum, stopped)
+}

@@ -1,0 +1,209 @@
+//! Random streams.
+//!
+//! The dynamics draw from **xoshiro256++** (Blackman & Vigna), run as
+//! [`LANES`] independent generators side by side so that a whole block of
+//! vehicles gets its draws from one vectorisable round. Each 64-bit output is
+//! split into two 32-bit draws, so the probability comparison of rule R3 has a
+//! resolution of 2^-32: a draw `xi` in `0..2^32` stands for the uniform number
+//! `xi / 2^32` in `[0, 1)`, and "with probability p" means `xi < round(p 2^32)`.
+//!
+//! Every generator is seeded from **SplitMix64**, the seeding procedure the
+//! xoshiro authors recommend: stream `s`, lane `l` of a run with seed `seed`
+//! starts from the SplitMix64 state
+//! `seed ^ (s + 1) * 0x9E3779B97F4A7C15 ^ (l + 1) * 0xD1B54A32D192ED03`
+//! and takes its four state words from four successive SplitMix64 outputs.
+//! Streams are tied to fixed segments of the ring, never to threads, which is
+//! why results do not depend on the thread count.
+
+use rand_core::{RngCore, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
+/// Number of xoshiro256++ generators advanced together.
+pub const LANES: usize = 8;
+/// Number of 32-bit draws one round of [`LaneRng`] yields.
+pub const DRAWS_PER_ROUND: usize = 2 * LANES;
+
+/// The stream id reserved for drawing initial conditions.
+pub const INIT_STREAM: u64 = u64::MAX;
+
+/// One step of SplitMix64: advances `state` and returns the next output.
+#[inline]
+pub fn splitmix64(state: &mut u64) -> u64 {
+    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut z = *state;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The four xoshiro256++ state words of stream `stream`, lane `lane`.
+pub fn lane_seed(seed: u64, stream: u64, lane: u64) -> [u64; 4] {
+    let mut sm = seed
+        ^ stream.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ lane.wrapping_add(1).wrapping_mul(0xD1B5_4A32_D192_ED03);
+    let mut s = [0u64; 4];
+    for w in &mut s {
+        *w = splitmix64(&mut sm);
+    }
+    // xoshiro must not start from the all-zero state; SplitMix64 makes that
+    // astronomically unlikely, but the guard costs nothing.
+    if s == [0; 4] {
+        s[0] = 1;
+    }
+    s
+}
+
+/// A scalar xoshiro256++ generator for one stream and lane (used for initial
+/// conditions, where speed does not matter).
+pub fn scalar_stream(seed: u64, stream: u64) -> Xoshiro256PlusPlus {
+    let s = lane_seed(seed, stream, 0);
+    let mut bytes = [0u8; 32];
+    for (chunk, w) in bytes.chunks_exact_mut(8).zip(s) {
+        chunk.copy_from_slice(&w.to_le_bytes());
+    }
+    Xoshiro256PlusPlus::from_seed(bytes)
+}
+
+/// A uniform integer in `0..n` (n > 0) by Lemire's multiply-and-reject
+/// method, so the result is exact and does not depend on any library's
+/// sampling algorithm.
+pub fn below(rng: &mut impl RngCore, n: u64) -> u64 {
+    debug_assert!(n > 0);
+    let mut m = u128::from(rng.next_u64()) * u128::from(n);
+    if (m as u64) < n {
+        let threshold = n.wrapping_neg() % n;
+        while (m as u64) < threshold {
+            m = u128::from(rng.next_u64()) * u128::from(n);
+        }
+    }
+    (m >> 64) as u64
+}
+
+/// [`LANES`] xoshiro256++ generators stored as structure of arrays, so one
+/// round compiles to a handful of vector instructions.
+#[derive(Clone, Debug)]
+pub struct LaneRng {
+    s: [[u64; LANES]; 4],
+}
+
+impl LaneRng {
+    /// The generators of stream `stream` of a run seeded with `seed`.
+    pub fn new(seed: u64, stream: u64) -> Self {
+        let mut s = [[0u64; LANES]; 4];
+        for lane in 0..LANES {
+            let w = lane_seed(seed, stream, lane as u64);
+            for (word, value) in w.into_iter().enumerate() {
+                s[word][lane] = value;
+            }
+        }
+        Self { s }
+    }
+
+    /// One round: each lane yields one 64-bit output, split into two 32-bit
+    /// draws. Draw `j` comes from lane `j % LANES`, low half for
+    /// `j < LANES`, high half otherwise.
+    #[inline(always)]
+    pub fn round(&mut self) -> [u32; DRAWS_PER_ROUND] {
+        let [s0, s1, s2, s3] = &mut self.s;
+        let mut out = [0u32; DRAWS_PER_ROUND];
+        for l in 0..LANES {
+            let r = s0[l].wrapping_add(s3[l]).rotate_left(23).wrapping_add(s0[l]);
+            let t = s1[l] << 17;
+            s2[l] ^= s0[l];
+            s3[l] ^= s1[l];
+            s1[l] ^= s2[l];
+            s0[l] ^= s3[l];
+            s2[l] ^= t;
+            s3[l] = s3[l].rotate_left(45);
+            out[l] = r as u32;
+            out[l + LANES] = (r >> 32) as u32;
+        }
+        out
+    }
+}
+
+/// The R3 comparison threshold of a probability: `xi < threshold` happens
+/// with probability `threshold / 2^32`. `always` covers p = 1, whose
+/// threshold 2^32 does not fit in 32 bits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Threshold {
+    /// Draws below this value trigger the event.
+    pub below: u32,
+    /// Set when the event is certain (p = 1).
+    pub always: bool,
+}
+
+impl Threshold {
+    /// Quantises `p` in `[0, 1]` to the nearest multiple of 2^-32.
+    pub fn new(p: f64) -> Self {
+        let scaled = (p.clamp(0.0, 1.0) * 4_294_967_296.0).round();
+        if scaled >= 4_294_967_296.0 {
+            Self { below: 0, always: true }
+        } else {
+            Self { below: scaled as u32, always: false }
+        }
+    }
+
+    /// Whether draw `xi` triggers the event, as 0 or 1 without a branch.
+    #[inline(always)]
+    pub fn hit(self, xi: u32) -> u32 {
+        u32::from(xi < self.below) | u32::from(self.always)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lanes_match_the_reference_xoshiro256plusplus() {
+        // rand_xoshiro is an independent implementation of the same generator.
+        let mut lanes = LaneRng::new(42, 7);
+        let mut refs: Vec<Xoshiro256PlusPlus> = (0..LANES as u64)
+            .map(|l| {
+                let s = lane_seed(42, 7, l);
+                let mut bytes = [0u8; 32];
+                for (c, w) in bytes.chunks_exact_mut(8).zip(s) {
+                    c.copy_from_slice(&w.to_le_bytes());
+                }
+                Xoshiro256PlusPlus::from_seed(bytes)
+            })
+            .collect();
+        for _ in 0..100 {
+            let out = lanes.round();
+            for (l, r) in refs.iter_mut().enumerate() {
+                let x = r.next_u64();
+                assert_eq!(out[l], x as u32);
+                assert_eq!(out[l + LANES], (x >> 32) as u32);
+            }
+        }
+    }
+
+    #[test]
+    fn splitmix64_reference_values() {
+        // First outputs for state 0, as published with the algorithm.
+        let mut s = 0u64;
+        assert_eq!(splitmix64(&mut s), 0xE220_A839_7B1D_CDAF);
+        assert_eq!(splitmix64(&mut s), 0x6E78_9E6A_A1B9_65F4);
+    }
+
+    #[test]
+    fn thresholds_cover_the_extremes() {
+        assert_eq!(Threshold::new(0.0).hit(0), 0);
+        assert_eq!(Threshold::new(1.0).hit(u32::MAX), 1);
+        assert_eq!(Threshold::new(0.5).below, 1 << 31);
+        assert_eq!(Threshold::new(0.5).hit((1 << 31) - 1), 1);
+        assert_eq!(Threshold::new(0.5).hit(1 << 31), 0);
+    }
+
+    #[test]
+    fn below_stays_in_range_and_hits_every_value() {
+        let mut rng = scalar_stream(1, INIT_STREAM);
+        let mut seen = [false; 7];
+        for _ in 0..1000 {
+            let x = below(&mut rng, 7);
+            seen[x as usize] = true;
+        }
+        assert!(seen.iter().all(|&s| s));
+    }
+}

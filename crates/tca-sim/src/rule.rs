@@ -1,0 +1,131 @@
+//! Rule sets: the boundary between the engine loop and a model.
+//!
+//! The engine ([`crate::Ring`]) owns the state, the random streams and the
+//! loop; a [`RuleSet`] says only how one vehicle's speed changes. The engine
+//! is generic over the rule set, so the rule is inlined into the vectorised
+//! loop (no dynamic dispatch per vehicle).
+
+use crate::params::Schedule;
+use crate::rng::Threshold;
+
+/// A parallel-update speed rule.
+pub trait RuleSet: Clone + Send + Sync {
+    /// Largest speed the rule produces.
+    fn vmax(&self) -> u32;
+
+    /// Fixes the parameters for the update that produces step `t` (t >= 1).
+    /// Called once per step, outside the per-vehicle loop.
+    fn prepare(&mut self, t: u64);
+
+    /// The new speed `v(t)` of a vehicle from its previous speed `v(t - 1)`,
+    /// its space gap `g_s(t - 1)` (already capped at [`RuleSet::vmax`]) and one
+    /// uniform 32-bit draw `xi`. Must never exceed `g` (no collisions).
+    fn next_speed(&self, v: u32, g: u32, xi: u32) -> u32;
+}
+
+/// The VDR-TCA rules R1-R3 (the engine performs R4), with the cruise-control
+/// option. STCA is `p0 = p`, deterministic NaSch `p = p0 = 0`, Rule 184
+/// `vmax = 1, p = 0`.
+#[derive(Clone, Debug)]
+pub struct Vdr {
+    vmax: u32,
+    cruise_control: bool,
+    p0: Schedule,
+    p: Schedule,
+    t0: Threshold,
+    t: Threshold,
+}
+
+impl Vdr {
+    /// The VDR rule set; `cruise_control` gives VDR-CC (STCA-CC when `p0 = p`).
+    pub fn new(vmax: u32, p0: Schedule, p: Schedule, cruise_control: bool) -> Self {
+        Self {
+            vmax,
+            cruise_control,
+            p0,
+            p,
+            t0: Threshold::new(p0.at(1)),
+            t: Threshold::new(p.at(1)),
+        }
+    }
+
+    /// The slow-to-start probability in force for the current step.
+    pub fn current_p0(&self) -> f64 {
+        self.t0.below as f64 / 4_294_967_296.0 + f64::from(u8::from(self.t0.always))
+    }
+
+    /// The slowdown probability in force for the current step.
+    pub fn current_p(&self) -> f64 {
+        self.t.below as f64 / 4_294_967_296.0 + f64::from(u8::from(self.t.always))
+    }
+}
+
+impl RuleSet for Vdr {
+    #[inline(always)]
+    fn vmax(&self) -> u32 {
+        self.vmax
+    }
+
+    fn prepare(&mut self, t: u64) {
+        self.t0 = Threshold::new(self.p0.at(t));
+        self.t = Threshold::new(self.p.at(t));
+    }
+
+    #[inline(always)]
+    fn next_speed(&self, v: u32, g: u32, xi: u32) -> u32 {
+        // R1: the noise depends on whether the vehicle was standing.
+        let stopped = v == 0;
+        let below = if stopped { self.t0.below } else { self.t.below };
+        let always = if stopped { self.t0.always } else { self.t.always };
+        // R2: accelerate, but never beyond the gap or vmax.
+        let a = (v + 1).min(g).min(self.vmax);
+        // R3: random slowdown, skipped under cruise control at full speed
+        // with a free road ahead.
+        let mut slow = u32::from(xi < below) | u32::from(always);
+        let cruising = self.cruise_control & (v == self.vmax) & (g >= self.vmax);
+        slow &= u32::from(!cruising);
+        a - (slow & u32::from(a > 0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn vdr(p0: f64, p: f64) -> Vdr {
+        Vdr::new(5, Schedule::constant(p0), Schedule::constant(p), false)
+    }
+
+    #[test]
+    fn cruise_control_skips_noise_only_at_full_speed_with_room() {
+        let cc = Vdr::new(5, Schedule::constant(1.0), Schedule::constant(1.0), true);
+        assert_eq!(cc.next_speed(5, 5, 0), 5);
+        assert_eq!(cc.next_speed(5, 4, 0), 3);
+        assert_eq!(cc.next_speed(4, 5, 0), 4);
+    }
+
+    #[test]
+    fn noise_uses_p0_for_stopped_and_p_for_moving_vehicles() {
+        let r = vdr(1.0, 0.0);
+        assert_eq!(r.next_speed(0, 3, u32::MAX), 0);
+        assert_eq!(r.next_speed(1, 3, 0), 2);
+        let r = vdr(0.0, 1.0);
+        assert_eq!(r.next_speed(0, 3, 0), 1);
+        assert_eq!(r.next_speed(1, 3, u32::MAX), 1);
+    }
+
+    #[test]
+    fn current_probabilities_follow_a_ramp() {
+        let mut r = Vdr::new(
+            5,
+            Schedule::constant(0.0),
+            Schedule::Ramp { from: 0.0, to: 1.0, start: 0, end: 100 },
+            false,
+        );
+        r.prepare(50);
+        assert!((r.current_p() - 0.5).abs() < 1e-9);
+        r.prepare(100);
+        assert_eq!(r.current_p(), 1.0);
+        assert_eq!(r.current_p0(), 0.0);
+    }
+}
