@@ -1,0 +1,185 @@
+//! The JSON encoding of [`State`] and [`Metrics`], as `--encoding json`
+//! writes it: field names as in the `.proto` files, integers as JSON
+//! numbers, `bytes` as base64 strings (see the JSON Schemas in
+//! `schemas/json/`).
+//!
+//! Encoding appends to a caller's buffer and allocates nothing once the
+//! buffer is large enough, so a recorder can use it per step.
+
+use std::io::Write;
+
+use serde_json::Value;
+
+use crate::{Metrics, State, base64};
+
+/// A JSON message that does not match its schema.
+#[derive(Debug, thiserror::Error)]
+pub enum JsonError {
+    /// Not JSON at all.
+    #[error("invalid JSON: {0}")]
+    Syntax(#[from] serde_json::Error),
+    /// A required field missing or of the wrong type.
+    #[error("field `{0}` missing or not of the schema's type")]
+    Field(&'static str),
+    /// A `bytes` field that is not base64.
+    #[error("field `{field}`: {source}")]
+    Base64 {
+        /// The field.
+        field: &'static str,
+        /// What was wrong.
+        source: base64::Base64Error,
+    },
+}
+
+/// Appends the JSON encoding of `s` to `out`.
+pub fn encode_state(s: &State, out: &mut Vec<u8>) {
+    // Writing into a Vec cannot fail.
+    let _ = write!(
+        out,
+        r#"{{"step":{},"cells":{},"first_position":{},"gap":["#,
+        s.step, s.cells, s.first_position
+    );
+    for (i, g) in s.gap.iter().enumerate() {
+        if i > 0 {
+            out.push(b',');
+        }
+        let _ = write!(out, "{g}");
+    }
+    out.extend_from_slice(br#"],"speed":""#);
+    base64::encode_base64(&s.speed, out);
+    out.extend_from_slice(br#""}"#);
+}
+
+/// Appends the JSON encoding of `m` to `out`.
+pub fn encode_metrics(m: &Metrics, out: &mut Vec<u8>) {
+    let _ = write!(
+        out,
+        r#"{{"step":{},"density":{},"mean_speed":{},"flow":{},"stopped":{},"p":{},"p0":{},"vehicles":{},"warmup":{}}}"#,
+        m.step,
+        finite(m.density),
+        finite(m.mean_speed),
+        finite(m.flow),
+        m.stopped,
+        finite(m.p),
+        finite(m.p0),
+        m.vehicles,
+        m.warmup
+    );
+}
+
+/// JSON has no NaN or infinity; the metrics never produce them, and a bad
+/// value must not make the whole message unreadable.
+fn finite(x: f64) -> f64 {
+    if x.is_finite() { x } else { 0.0 }
+}
+
+fn uint(v: &Value, field: &'static str) -> Result<u64, JsonError> {
+    v.get(field)
+        .and_then(Value::as_u64)
+        .ok_or(JsonError::Field(field))
+}
+
+fn uint32(v: &Value, field: &'static str) -> Result<u32, JsonError> {
+    u32::try_from(uint(v, field)?).map_err(|_| JsonError::Field(field))
+}
+
+fn float(v: &Value, field: &'static str) -> Result<f64, JsonError> {
+    v.get(field)
+        .and_then(Value::as_f64)
+        .ok_or(JsonError::Field(field))
+}
+
+/// Parses a JSON-encoded [`State`].
+pub fn decode_state(bytes: &[u8]) -> Result<State, JsonError> {
+    let v: Value = serde_json::from_slice(bytes)?;
+    let gap = v
+        .get("gap")
+        .and_then(Value::as_array)
+        .ok_or(JsonError::Field("gap"))?
+        .iter()
+        .map(|g| {
+            g.as_u64()
+                .and_then(|g| u32::try_from(g).ok())
+                .ok_or(JsonError::Field("gap"))
+        })
+        .collect::<Result<Vec<u32>, _>>()?;
+    let text = v
+        .get("speed")
+        .and_then(Value::as_str)
+        .ok_or(JsonError::Field("speed"))?;
+    let mut speed = Vec::new();
+    base64::decode_base64(text.as_bytes(), &mut speed).map_err(|source| JsonError::Base64 {
+        field: "speed",
+        source,
+    })?;
+    Ok(State {
+        step: uint(&v, "step")?,
+        cells: uint32(&v, "cells")?,
+        first_position: uint32(&v, "first_position")?,
+        gap,
+        speed,
+    })
+}
+
+/// Parses a JSON-encoded [`Metrics`].
+pub fn decode_metrics(bytes: &[u8]) -> Result<Metrics, JsonError> {
+    let v: Value = serde_json::from_slice(bytes)?;
+    Ok(Metrics {
+        step: uint(&v, "step")?,
+        density: float(&v, "density")?,
+        mean_speed: float(&v, "mean_speed")?,
+        flow: float(&v, "flow")?,
+        stopped: uint32(&v, "stopped")?,
+        p: float(&v, "p")?,
+        p0: float(&v, "p0")?,
+        vehicles: uint32(&v, "vehicles")?,
+        warmup: v
+            .get("warmup")
+            .and_then(Value::as_bool)
+            .ok_or(JsonError::Field("warmup"))?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn state_round_trips() {
+        let mut s = State::default();
+        s.fill_from_positions(u64::from(u32::MAX) + 7, 1000, &[999, 3, 10], &[5, 0, 255]);
+        let mut out = Vec::new();
+        encode_state(&s, &mut out);
+        assert_eq!(decode_state(&out).unwrap(), s);
+        let v: Value = serde_json::from_slice(&out).unwrap();
+        assert_eq!(v["speed"], "BQD/");
+        assert_eq!(v["gap"], serde_json::json!([3, 6, 988]));
+    }
+
+    #[test]
+    fn metrics_round_trip_exactly() {
+        let m = Metrics {
+            step: 12,
+            density: 0.2,
+            mean_speed: 1.0 / 3.0,
+            flow: 2.0 / 30.0,
+            stopped: 17,
+            p: 0.1 + 0.2,
+            p0: 1e-9,
+            vehicles: 20_000,
+            warmup: true,
+        };
+        let mut out = Vec::new();
+        encode_metrics(&m, &mut out);
+        assert_eq!(decode_metrics(&out).unwrap(), m);
+    }
+
+    #[test]
+    fn wrong_fields_are_named() {
+        let e = decode_state(br#"{"step":1,"cells":10,"first_position":0,"gap":[-1],"speed":""}"#);
+        assert!(matches!(e, Err(JsonError::Field("gap"))));
+        let e = decode_state(br#"{"step":1,"cells":10,"first_position":0,"gap":[],"speed":"!"}"#);
+        assert!(matches!(e, Err(JsonError::Base64 { field: "speed", .. })));
+        assert!(matches!(decode_metrics(b"{"), Err(JsonError::Syntax(_))));
+    }
+}

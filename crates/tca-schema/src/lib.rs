@@ -1,0 +1,404 @@
+//! The message schemas of tca recordings, shared by the recorder and the
+//! analyser.
+//!
+//! A recording is an MCAP file with these channels:
+//!
+//! | topic                | schema                | encodings        |
+//! |----------------------|-----------------------|------------------|
+//! | [`topic::STATE`]     | [`State`]             | protobuf, json   |
+//! | [`topic::METRICS`]   | [`Metrics`]           | protobuf, json   |
+//! | [`topic::RING`]      | `foxglove.PointCloud` | protobuf, json   |
+//! | [`topic::SPACETIME`] | `foxglove.RawImage`   | protobuf, json   |
+//!
+//! and the metadata records [`metadata::RUN`] and [`metadata::SUMMARY`].
+//! The `.proto` sources live in `schemas/proto/tca/`, the JSON Schemas in
+//! `schemas/json/`. Everything here is schema version [`SCHEMA_VERSION`].
+//!
+//! The API only grows: names are never renamed or removed.
+
+mod base64;
+pub mod json;
+
+pub use base64::{Base64Error, decode_base64, encode_base64};
+
+/// The prost-generated types of the `tca` protobuf package.
+pub mod proto {
+    #![allow(missing_docs)]
+    include!(concat!(env!("OUT_DIR"), "/tca.rs"));
+}
+
+pub use proto::{Metrics, State};
+
+/// Version of the message layout and metadata keys. Bumped on any change a
+/// reader of older files must know about.
+pub const SCHEMA_VERSION: u32 = 1;
+
+/// Channel topics.
+pub mod topic {
+    /// Lossless configuration at every step ([`crate::State`]).
+    pub const STATE: &str = "/tca/state";
+    /// Global measurements at every step ([`crate::Metrics`]).
+    pub const METRICS: &str = "/tca/metrics";
+    /// The vehicles on a circle (`foxglove.PointCloud`).
+    pub const RING: &str = "/tca/ring";
+    /// Rolling space-time diagram (`foxglove.RawImage`).
+    pub const SPACETIME: &str = "/tca/spacetime";
+}
+
+/// Schema names, as written in MCAP schema records. Foxglove and rerun pick
+/// their decoders by these exact names.
+pub mod schema_name {
+    /// [`crate::State`].
+    pub const STATE: &str = "tca.State";
+    /// [`crate::Metrics`].
+    pub const METRICS: &str = "tca.Metrics";
+    /// Foxglove's point cloud, used on [`crate::topic::RING`].
+    pub const POINT_CLOUD: &str = "foxglove.PointCloud";
+    /// Foxglove's raw image, used on [`crate::topic::SPACETIME`].
+    pub const RAW_IMAGE: &str = "foxglove.RawImage";
+}
+
+/// Message and schema encodings, as written in MCAP channel and schema
+/// records.
+pub mod encoding {
+    /// Message encoding of protobuf channels.
+    pub const PROTOBUF: &str = "protobuf";
+    /// Message encoding of JSON channels.
+    pub const JSON: &str = "json";
+    /// Schema encoding of protobuf channels (data: a FileDescriptorSet).
+    pub const PROTOBUF_SCHEMA: &str = "protobuf";
+    /// Schema encoding of JSON channels (data: a JSON Schema).
+    pub const JSON_SCHEMA: &str = "jsonschema";
+}
+
+/// Metadata record names and the keys inside them. Every value is a
+/// string; structured values are JSON.
+pub mod metadata {
+    /// Written when the recording starts: everything needed to reproduce it.
+    pub const RUN: &str = "tca.run";
+    /// Written when the recording ends: averages and how the run ended.
+    pub const SUMMARY: &str = "tca.summary";
+
+    /// Keys of [`RUN`] and [`SUMMARY`].
+    pub mod key {
+        /// [`crate::SCHEMA_VERSION`] in decimal.
+        pub const SCHEMA_VERSION: &str = "schema_version";
+        /// Name of the writing tool (`tca`).
+        pub const TOOL: &str = "tool";
+        /// Version of the writing tool.
+        pub const TOOL_VERSION: &str = "tool_version";
+        /// The command line, as a JSON array of strings.
+        pub const COMMAND_LINE: &str = "command_line";
+        /// The complete run configuration (`tca_sim::Config`) as JSON.
+        pub const CONFIG: &str = "config";
+        /// The random-number algorithm (`tca_sim::RNG_ALGORITHM`).
+        pub const RNG_ALGORITHM: &str = "rng_algorithm";
+        /// Warm-up steps W in decimal.
+        pub const WARMUP: &str = "warmup";
+        /// Measured steps T in decimal (as requested).
+        pub const STEPS: &str = "steps";
+        /// Model name (`vdr`, `stca`, ...), repeated from the config for
+        /// readers that do not parse JSON.
+        pub const MODEL: &str = "model";
+        /// Ring size K in decimal.
+        pub const CELLS: &str = "cells";
+        /// Vehicle count N in decimal.
+        pub const VEHICLES: &str = "vehicles";
+        /// Maximum speed in decimal.
+        pub const VMAX: &str = "vmax";
+        /// Seed in decimal.
+        pub const SEED: &str = "seed";
+        /// Message encoding used for the tca channels (`protobuf` or `json`).
+        pub const ENCODING: &str = "encoding";
+        /// Log time of step 0 in nanoseconds, in decimal.
+        pub const TIME_OFFSET_NS: &str = "time_offset_ns";
+        /// Steps between two `/tca/ring` messages.
+        pub const RING_EVERY: &str = "ring_every";
+        /// Steps between two `/tca/spacetime` messages.
+        pub const SPACETIME_EVERY: &str = "spacetime_every";
+        /// Rows of the rolling space-time window.
+        pub const SPACETIME_ROWS: &str = "spacetime_rows";
+        /// Width of the space-time image in pixels.
+        pub const SPACETIME_WIDTH: &str = "spacetime_width";
+        /// Cells per space-time pixel.
+        pub const SPACETIME_BIN: &str = "spacetime_bin";
+
+        /// Summary: `true` if the run was interrupted, else `false`.
+        pub const INTERRUPTED: &str = "interrupted";
+        /// Summary: the last step written to `/tca/state`, in decimal.
+        pub const LAST_STEP: &str = "last_step";
+        /// Summary: measured steps actually done, in decimal.
+        pub const STEPS_DONE: &str = "steps_done";
+        /// Summary: the in-process global averages (`tca_sim::Averages`) as
+        /// JSON.
+        pub const AVERAGES: &str = "averages";
+    }
+}
+
+/// A FileDescriptorSet (protobuf-encoded) describing [`State`]: the schema
+/// data of [`topic::STATE`] in protobuf recordings.
+pub const STATE_DESCRIPTOR: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/tca_state.fds"));
+/// A FileDescriptorSet (protobuf-encoded) describing [`Metrics`].
+pub const METRICS_DESCRIPTOR: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/tca_metrics.fds"));
+/// The JSON Schema of [`State`] (`schemas/json/tca.State.json`).
+pub const STATE_JSON_SCHEMA: &str = include_str!("../../../schemas/json/tca.State.json");
+/// The JSON Schema of [`Metrics`] (`schemas/json/tca.Metrics.json`).
+pub const METRICS_JSON_SCHEMA: &str = include_str!("../../../schemas/json/tca.Metrics.json");
+
+/// A [`State`] message that does not describe a valid ring.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum StateError {
+    /// `gap` and `speed` of different lengths.
+    #[error("step {step}: {gaps} gaps but {speeds} speeds")]
+    Length {
+        /// Step of the message.
+        step: u64,
+        /// Number of gaps.
+        gaps: usize,
+        /// Number of speeds.
+        speeds: usize,
+    },
+    /// `first_position` outside the ring, or a ring of zero cells.
+    #[error("step {step}: first position {first} outside a ring of {cells} cells")]
+    FirstPosition {
+        /// Step of the message.
+        step: u64,
+        /// The first position.
+        first: u32,
+        /// Ring size.
+        cells: u32,
+    },
+    /// Gaps and vehicles do not add up to the ring size.
+    #[error(
+        "step {step}: {vehicles} vehicles and gaps summing to {gap_sum} do not fill {cells} cells"
+    )]
+    NotClosed {
+        /// Step of the message.
+        step: u64,
+        /// Vehicle count.
+        vehicles: usize,
+        /// Sum of the gaps.
+        gap_sum: u64,
+        /// Ring size.
+        cells: u32,
+    },
+}
+
+impl State {
+    /// Overwrites `self` with a configuration, reusing its buffers. `gaps`
+    /// yields the space gap of each vehicle in ring order.
+    pub fn fill(
+        &mut self,
+        step: u64,
+        cells: u32,
+        first_position: u32,
+        gaps: impl IntoIterator<Item = u32>,
+        speeds: &[u8],
+    ) {
+        self.step = step;
+        self.cells = cells;
+        self.first_position = first_position;
+        self.gap.clear();
+        self.gap.extend(gaps);
+        self.speed.clear();
+        self.speed.extend_from_slice(speeds);
+    }
+
+    /// Overwrites `self` from absolute positions (ring order, each in
+    /// `0..cells`) and speeds, reusing its buffers.
+    pub fn fill_from_positions(&mut self, step: u64, cells: u32, positions: &[u32], speeds: &[u8]) {
+        let n = positions.len();
+        let gap = |i: usize| {
+            let (x, next) = (positions[i], positions[(i + 1) % n]);
+            // A lone vehicle sees the whole ring but its own cell.
+            let d = next.wrapping_sub(x).wrapping_sub(1);
+            if next > x { d } else { d.wrapping_add(cells) }
+        };
+        self.fill(
+            step,
+            cells,
+            positions.first().copied().unwrap_or(0),
+            (0..n).map(gap),
+            speeds,
+        );
+    }
+
+    /// Vehicle count N.
+    pub fn vehicles(&self) -> usize {
+        self.speed.len()
+    }
+
+    /// Checks that the message describes a ring: as many gaps as speeds,
+    /// the first position inside the ring, gaps and vehicles filling it.
+    pub fn validate(&self) -> Result<(), StateError> {
+        let step = self.step;
+        if self.gap.len() != self.speed.len() {
+            return Err(StateError::Length {
+                step,
+                gaps: self.gap.len(),
+                speeds: self.speed.len(),
+            });
+        }
+        if self.cells == 0 || self.first_position >= self.cells {
+            return Err(StateError::FirstPosition {
+                step,
+                first: self.first_position,
+                cells: self.cells,
+            });
+        }
+        if !self.gap.is_empty() {
+            let gap_sum: u64 = self.gap.iter().map(|&g| u64::from(g)).sum();
+            if gap_sum + self.gap.len() as u64 != u64::from(self.cells) {
+                return Err(StateError::NotClosed {
+                    step,
+                    vehicles: self.gap.len(),
+                    gap_sum,
+                    cells: self.cells,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Rebuilds the absolute positions into `out` (cleared first), after
+    /// [`State::validate`].
+    pub fn positions_into(&self, out: &mut Vec<u32>) -> Result<(), StateError> {
+        self.validate()?;
+        out.clear();
+        out.reserve(self.gap.len());
+        let cells = u64::from(self.cells);
+        let mut x = u64::from(self.first_position);
+        for &g in &self.gap {
+            out.push(x as u32);
+            x += u64::from(g) + 1;
+            if x >= cells {
+                x -= cells;
+            }
+        }
+        Ok(())
+    }
+
+    /// The absolute positions, in ring order.
+    pub fn positions(&self) -> Result<Vec<u32>, StateError> {
+        let mut out = Vec::new();
+        self.positions_into(&mut out)?;
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prost::Message;
+
+    #[test]
+    fn positions_round_trip_through_gaps_including_wrap() {
+        let mut s = State::default();
+        // Ring order with a wrap after the third vehicle.
+        let x = [5u32, 7, 9, 0, 2];
+        s.fill_from_positions(3, 10, &x, &[1, 0, 2, 3, 0]);
+        assert_eq!(s.gap, vec![1, 1, 0, 1, 2]);
+        assert_eq!(s.positions().unwrap(), x);
+        let bytes = s.encode_to_vec();
+        assert_eq!(State::decode(&bytes[..]).unwrap(), s);
+    }
+
+    #[test]
+    fn lone_vehicle_and_empty_ring() {
+        let mut s = State::default();
+        s.fill_from_positions(0, 7, &[4], &[0]);
+        assert_eq!(s.gap, vec![6]);
+        assert_eq!(s.positions().unwrap(), vec![4]);
+        s.fill_from_positions(0, 7, &[], &[]);
+        assert_eq!(s.positions().unwrap(), Vec::<u32>::new());
+    }
+
+    #[test]
+    fn inconsistent_states_are_rejected() {
+        let s = State {
+            step: 1,
+            cells: 10,
+            first_position: 0,
+            gap: vec![1, 1],
+            speed: vec![0],
+        };
+        assert!(matches!(s.validate(), Err(StateError::Length { .. })));
+        let s = State {
+            step: 1,
+            cells: 10,
+            first_position: 10,
+            gap: vec![9],
+            speed: vec![0],
+        };
+        assert!(matches!(
+            s.validate(),
+            Err(StateError::FirstPosition { .. })
+        ));
+        let s = State {
+            step: 1,
+            cells: 10,
+            first_position: 0,
+            gap: vec![1, 1],
+            speed: vec![0, 0],
+        };
+        assert!(matches!(s.validate(), Err(StateError::NotClosed { .. })));
+    }
+
+    #[test]
+    fn descriptors_declare_the_messages() {
+        let fds = prost_types_lite::names(STATE_DESCRIPTOR);
+        assert_eq!(fds, vec![("tca".to_string(), "State".to_string())]);
+        let fds = prost_types_lite::names(METRICS_DESCRIPTOR);
+        assert_eq!(fds, vec![("tca".to_string(), "Metrics".to_string())]);
+    }
+
+    #[test]
+    fn json_schemas_are_json_with_the_right_titles() {
+        for (schema, title) in [
+            (STATE_JSON_SCHEMA, schema_name::STATE),
+            (METRICS_JSON_SCHEMA, schema_name::METRICS),
+        ] {
+            let v: serde_json::Value = serde_json::from_str(schema).unwrap();
+            assert_eq!(v["title"], title);
+        }
+    }
+
+    /// Just enough of descriptor.proto to read package and message names,
+    /// so the test checks the bytes without trusting the build script.
+    mod prost_types_lite {
+        use prost::Message;
+
+        #[derive(Clone, PartialEq, Message)]
+        struct Set {
+            #[prost(message, repeated, tag = "1")]
+            file: Vec<File>,
+        }
+        #[derive(Clone, PartialEq, Message)]
+        struct File {
+            #[prost(string, optional, tag = "2")]
+            package: Option<String>,
+            #[prost(message, repeated, tag = "4")]
+            message_type: Vec<Msg>,
+        }
+        #[derive(Clone, PartialEq, Message)]
+        struct Msg {
+            #[prost(string, optional, tag = "1")]
+            name: Option<String>,
+        }
+
+        pub fn names(bytes: &[u8]) -> Vec<(String, String)> {
+            let set = Set::decode(bytes).unwrap();
+            set.file
+                .iter()
+                .flat_map(|f| {
+                    f.message_type.iter().map(move |m| {
+                        (
+                            f.package.clone().unwrap_or_default(),
+                            m.name.clone().unwrap_or_default(),
+                        )
+                    })
+                })
+                .collect()
+        }
+    }
+}
