@@ -9,9 +9,9 @@ use crate::rng::below;
 /// increasing.
 pub fn positions(init: Init, cells: u32, n: u32, rng: &mut impl RngCore) -> Vec<u32> {
     match init {
-        Init::Homogeneous => {
-            (0..u64::from(n)).map(|i| (i * u64::from(cells) / u64::from(n)) as u32).collect()
-        }
+        Init::Homogeneous => (0..u64::from(n))
+            .map(|i| (i * u64::from(cells) / u64::from(n)) as u32)
+            .collect(),
         Init::Jam => (0..n).collect(),
         Init::Random => {
             // Selection sampling (Knuth's Algorithm S): each cell is taken
@@ -39,9 +39,9 @@ pub fn speeds(init: InitSpeed, vmax: u32, n: u32, rng: &mut impl RngCore) -> Vec
     match init {
         InitSpeed::Zero => vec![0; n as usize],
         InitSpeed::Max => vec![vmax as u8; n as usize],
-        InitSpeed::Random => {
-            (0..n).map(|_| below(rng, u64::from(vmax) + 1) as u8).collect()
-        }
+        InitSpeed::Random => (0..n)
+            .map(|_| below(rng, u64::from(vmax) + 1) as u8)
+            .collect(),
     }
 }
 
@@ -53,7 +53,10 @@ mod tests {
     #[test]
     fn homogeneous_spreads_evenly() {
         let mut rng = scalar_stream(0, INIT_STREAM);
-        assert_eq!(positions(Init::Homogeneous, 10, 4, &mut rng), vec![0, 2, 5, 7]);
+        assert_eq!(
+            positions(Init::Homogeneous, 10, 4, &mut rng),
+            vec![0, 2, 5, 7]
+        );
         assert_eq!(positions(Init::Jam, 10, 3, &mut rng), vec![0, 1, 2]);
     }
 

@@ -96,7 +96,10 @@ impl Config {
             return Err(ParamError::Cells(self.cells));
         }
         if self.vehicles > self.cells {
-            return Err(ParamError::Vehicles { vehicles: self.vehicles, cells: self.cells });
+            return Err(ParamError::Vehicles {
+                vehicles: self.vehicles,
+                cells: self.cells,
+            });
         }
         if self.vmax == 0 || self.vmax > MAX_VMAX {
             return Err(ParamError::Vmax(u64::from(self.vmax)));
@@ -108,7 +111,12 @@ impl Config {
 
     /// The rule set of this configuration.
     pub fn rule(&self) -> Vdr {
-        Vdr::new(self.vmax, self.effective_p0(), self.p, self.model.cruise_control())
+        Vdr::new(
+            self.vmax,
+            self.effective_p0(),
+            self.p,
+            self.model.cruise_control(),
+        )
     }
 
     /// A ring at step 0 in this configuration's initial condition.

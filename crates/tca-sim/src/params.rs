@@ -23,7 +23,9 @@ pub enum ParamError {
     #[error("--cells must be within [1, {MAX_CELLS}], got {0}")]
     Cells(u64),
     /// More vehicles than cells.
-    #[error("--vehicles must be within [0, {cells}] (one vehicle per cell at most), got {vehicles}")]
+    #[error(
+        "--vehicles must be within [0, {cells}] (one vehicle per cell at most), got {vehicles}"
+    )]
     Vehicles {
         /// Requested vehicle count N.
         vehicles: u64,
@@ -88,7 +90,12 @@ impl Schedule {
     pub fn at(&self, t: u64) -> f64 {
         match *self {
             Self::Constant { value } => value,
-            Self::Ramp { from, to, start, end } => {
+            Self::Ramp {
+                from,
+                to,
+                start,
+                end,
+            } => {
                 if t <= start {
                     from
                 } else if t >= end {
@@ -119,7 +126,12 @@ impl Schedule {
         };
         match *self {
             Self::Constant { value } => check(value),
-            Self::Ramp { from, to, start, end } => {
+            Self::Ramp {
+                from,
+                to,
+                start,
+                end,
+            } => {
                 check(from)?;
                 check(to)?;
                 if end <= start {

@@ -81,7 +81,10 @@ pub enum Isa {
 impl Isa {
     /// The best instruction set this CPU supports.
     pub fn detect() -> Self {
-        Self::available().into_iter().last().unwrap_or(Self::Portable)
+        Self::available()
+            .into_iter()
+            .last()
+            .unwrap_or(Self::Portable)
     }
 
     /// Every instruction set this CPU supports, from plainest to best.
@@ -214,19 +217,31 @@ impl<R: RuleSet> Ring<R> {
         }
         let cells = cells as u32;
         if positions.len() != speeds.len() {
-            return Err(StateError::Length { positions: positions.len(), speeds: speeds.len() });
+            return Err(StateError::Length {
+                positions: positions.len(),
+                speeds: speeds.len(),
+            });
         }
         for (i, &x) in positions.iter().enumerate() {
             if x >= cells {
                 return Err(StateError::OutOfRing { index: i, x, cells });
             }
             if i > 0 && x <= positions[i - 1] {
-                return Err(StateError::Order { index: i, x, prev: i - 1, prev_x: positions[i - 1] });
+                return Err(StateError::Order {
+                    index: i,
+                    x,
+                    prev: i - 1,
+                    prev_x: positions[i - 1],
+                });
             }
         }
         for (i, &v) in speeds.iter().enumerate() {
             if u32::from(v) > rule.vmax() {
-                return Err(StateError::Speed { index: i, v, vmax: rule.vmax() });
+                return Err(StateError::Speed {
+                    index: i,
+                    v,
+                    vmax: rule.vmax(),
+                });
             }
         }
         let segments = positions.len().div_ceil(SEGMENT);
@@ -236,7 +251,9 @@ impl<R: RuleSet> Ring<R> {
             v: speeds,
             rule,
             t: 0,
-            rngs: (0..segments as u64).map(|s| LaneRng::new(seed, s)).collect(),
+            rngs: (0..segments as u64)
+                .map(|s| LaneRng::new(seed, s))
+                .collect(),
             heads: vec![0; segments],
             parallel: false,
             isa: Isa::detect(),
@@ -281,7 +298,12 @@ impl<R: RuleSet> Ring<R> {
 
     /// The current configuration.
     pub fn view(&self) -> View<'_> {
-        View { cells: self.cells, step: self.t, positions: &self.x, speeds: &self.v }
+        View {
+            cells: self.cells,
+            step: self.t,
+            positions: &self.x,
+            speeds: &self.v,
+        }
     }
 
     /// Measurements of the current configuration (O(N); [`Ring::step`]
@@ -414,7 +436,11 @@ fn kernel<R: RuleSet>(
     for b in 0..blocks {
         let base = b * BLOCK;
         let xi = rng.round();
-        let next = if base + BLOCK < n { x[base + BLOCK] } else { x_after };
+        let next = if base + BLOCK < n {
+            x[base + BLOCK]
+        } else {
+            x_after
+        };
         let xs: &mut [u32; BLOCK] = (&mut x[base..base + BLOCK]).try_into().unwrap();
         let vs: &mut [u8; BLOCK] = (&mut v[base..base + BLOCK]).try_into().unwrap();
         let mut lead = [0u32; BLOCK];

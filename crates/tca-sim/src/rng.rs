@@ -107,7 +107,10 @@ impl LaneRng {
         let [s0, s1, s2, s3] = &mut self.s;
         let mut out = [0u32; DRAWS_PER_ROUND];
         for l in 0..LANES {
-            let r = s0[l].wrapping_add(s3[l]).rotate_left(23).wrapping_add(s0[l]);
+            let r = s0[l]
+                .wrapping_add(s3[l])
+                .rotate_left(23)
+                .wrapping_add(s0[l]);
             let t = s1[l] << 17;
             s2[l] ^= s0[l];
             s3[l] ^= s1[l];
@@ -138,9 +141,15 @@ impl Threshold {
     pub fn new(p: f64) -> Self {
         let scaled = (p.clamp(0.0, 1.0) * 4_294_967_296.0).round();
         if scaled >= 4_294_967_296.0 {
-            Self { below: 0, always: true }
+            Self {
+                below: 0,
+                always: true,
+            }
         } else {
-            Self { below: scaled as u32, always: false }
+            Self {
+                below: scaled as u32,
+                always: false,
+            }
         }
     }
 

@@ -76,7 +76,11 @@ impl RuleSet for Vdr {
         // R1: the noise depends on whether the vehicle was standing.
         let stopped = v == 0;
         let below = if stopped { self.t0.below } else { self.t.below };
-        let always = if stopped { self.t0.always } else { self.t.always };
+        let always = if stopped {
+            self.t0.always
+        } else {
+            self.t.always
+        };
         // R2: accelerate, but never beyond the gap or vmax.
         let a = (v + 1).min(g).min(self.vmax);
         // R3: random slowdown, skipped under cruise control at full speed
@@ -119,7 +123,12 @@ mod tests {
         let mut r = Vdr::new(
             5,
             Schedule::constant(0.0),
-            Schedule::Ramp { from: 0.0, to: 1.0, start: 0, end: 100 },
+            Schedule::Ramp {
+                from: 0.0,
+                to: 1.0,
+                start: 0,
+                end: 100,
+            },
             false,
         );
         r.prepare(50);

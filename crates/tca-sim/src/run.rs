@@ -9,12 +9,30 @@ use crate::rule::RuleSet;
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Accumulator {
     steps: u64,
-    sum_v: f64,
-    sum_v2: f64,
-    sum_q: f64,
-    sum_q2: f64,
+    v: Welford,
+    q: Welford,
     sum_stopped: f64,
     density: f64,
+}
+
+/// Welford's running mean and variance: exact enough that a stationary
+/// series reports a standard deviation of zero, unlike sums of squares.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Welford {
+    mean: f64,
+    m2: f64,
+}
+
+impl Welford {
+    fn push(&mut self, n: u64, x: f64) {
+        let d = x - self.mean;
+        self.mean += d / n as f64;
+        self.m2 += d * (x - self.mean);
+    }
+
+    fn std(&self, n: u64) -> f64 {
+        (self.m2 / n as f64).max(0.0).sqrt()
+    }
 }
 
 /// Time averages over the measured steps, with their standard deviations
@@ -42,30 +60,33 @@ impl Accumulator {
     pub fn push(&mut self, m: &Measurement) {
         let (v, q) = (m.mean_speed(), m.flow());
         self.steps += 1;
-        self.sum_v += v;
-        self.sum_v2 += v * v;
-        self.sum_q += q;
-        self.sum_q2 += q * q;
-        self.sum_stopped +=
-            if m.vehicles == 0 { 0.0 } else { m.stopped as f64 / m.vehicles as f64 };
+        self.v.push(self.steps, v);
+        self.q.push(self.steps, q);
+        self.sum_stopped += if m.vehicles == 0 {
+            0.0
+        } else {
+            m.stopped as f64 / m.vehicles as f64
+        };
         self.density = m.density();
     }
 
     /// The averages so far (zeros before any step).
     pub fn averages(&self) -> Averages {
         if self.steps == 0 {
-            return Averages { density: self.density, ..Averages::default() };
+            return Averages {
+                density: self.density,
+                ..Averages::default()
+            };
         }
-        let n = self.steps as f64;
-        let std = |s: f64, s2: f64| ((s2 / n) - (s / n).powi(2)).max(0.0).sqrt();
+        let n = self.steps;
         Averages {
-            steps: self.steps,
+            steps: n,
             density: self.density,
-            mean_speed: self.sum_v / n,
-            mean_speed_std: std(self.sum_v, self.sum_v2),
-            flow: self.sum_q / n,
-            flow_std: std(self.sum_q, self.sum_q2),
-            stopped_fraction: self.sum_stopped / n,
+            mean_speed: self.v.mean,
+            mean_speed_std: self.v.std(n),
+            flow: self.q.mean,
+            flow_std: self.q.std(n),
+            stopped_fraction: self.sum_stopped / n as f64,
         }
     }
 }

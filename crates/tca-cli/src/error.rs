@@ -1,0 +1,53 @@
+//! Errors of the command line, with their exit status: 2 for bad usage
+//! (the same status clap uses), 1 for failures while running.
+
+use std::fmt;
+
+/// A failure that ends the command.
+#[derive(Debug)]
+pub enum CliError {
+    /// The arguments make no sense (exit status 2).
+    Usage(String),
+    /// Something went wrong while working (exit status 1).
+    Runtime(anyhow::Error),
+}
+
+impl CliError {
+    /// The process exit status for this error.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Usage(_) => 2,
+            Self::Runtime(_) => 1,
+        }
+    }
+}
+
+impl fmt::Display for CliError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Usage(m) => f.write_str(m),
+            // One line: the chain of causes joined, outermost first.
+            Self::Runtime(e) => write!(f, "{e:#}"),
+        }
+    }
+}
+
+impl From<anyhow::Error> for CliError {
+    fn from(e: anyhow::Error) -> Self {
+        Self::Runtime(e)
+    }
+}
+
+impl From<std::io::Error> for CliError {
+    fn from(e: std::io::Error) -> Self {
+        Self::Runtime(e.into())
+    }
+}
+
+/// Shorthand for a usage error.
+pub fn usage(msg: impl Into<String>) -> CliError {
+    CliError::Usage(msg.into())
+}
+
+/// Result of a subcommand.
+pub type CliResult<T = ()> = Result<T, CliError>;

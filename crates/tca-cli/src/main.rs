@@ -1,0 +1,43 @@
+//! `tca`: the command line of the tca toolkit, a thin layer over its
+//! libraries (simulation in `tca-sim`).
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod bench;
+mod error;
+mod output;
+mod run;
+
+/// Traffic cellular automata: simulate the VDR-TCA family exactly, record runs
+/// to MCAP, and rebuild the science from recordings.
+#[derive(Debug, Parser)]
+#[command(name = "tca", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Simulate one run and print (or write) its averages as JSON.
+    Run(run::RunArgs),
+    /// Measure the simulation core's vehicle updates per second.
+    Bench(bench::BenchArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Run(args) => run::run(args),
+        Command::Bench(args) => bench::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}

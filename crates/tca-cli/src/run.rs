@@ -1,0 +1,361 @@
+//! `tca run`: one simulation, its averages as JSON.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::{Args, ValueEnum};
+use serde::Serialize;
+use tca_sim::{Averages, Config, Init, InitSpeed, Model, Schedule, vehicles_for_density};
+
+use crate::error::{CliResult, usage};
+use crate::output;
+
+/// Model names on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ModelArg {
+    /// Velocity dependent randomization (the paper's VDR-TCA): p0 when stopped, p otherwise.
+    Vdr,
+    /// Nagel-Schreckenberg stochastic TCA: one slowdown probability p.
+    Stca,
+    /// STCA with cruise control: at vmax with a gap of at least vmax, no noise.
+    StcaCc,
+    /// VDR with cruise control.
+    VdrCc,
+}
+
+impl From<ModelArg> for Model {
+    fn from(m: ModelArg) -> Self {
+        match m {
+            ModelArg::Vdr => Model::Vdr,
+            ModelArg::Stca => Model::Stca,
+            ModelArg::StcaCc => Model::StcaCc,
+            ModelArg::VdrCc => Model::VdrCc,
+        }
+    }
+}
+
+/// Initial positions on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum InitArg {
+    /// Spread as evenly as the ring allows.
+    Homogeneous,
+    /// One compact jam in cells 0..N.
+    Jam,
+    /// N distinct cells drawn uniformly.
+    Random,
+}
+
+/// Initial speeds on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum InitSpeedArg {
+    /// Every vehicle stopped.
+    Zero,
+    /// Every vehicle at vmax.
+    Max,
+    /// Uniform in 0..=vmax.
+    Random,
+}
+
+/// The parameters of one run; shared by every command that simulates.
+#[derive(Debug, Clone, Args)]
+pub struct SimArgs {
+    /// Traffic model.
+    #[arg(long, value_enum, default_value = "vdr")]
+    pub model: ModelArg,
+    /// Ring size K in cells (one cell is 7.5 m).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 300)]
+    pub cells: u64,
+    /// Global density k = N/K in [0, 1]; rounded to the nearest vehicle count.
+    #[arg(long, allow_negative_numbers = true, conflicts_with = "vehicles")]
+    pub density: Option<f64>,
+    /// Vehicle count N (instead of --density). Default: 40 (k = 0.1333 on 300 cells).
+    #[arg(long, allow_negative_numbers = true)]
+    pub vehicles: Option<u64>,
+    /// Maximum speed vmax in cells/s (1..=255).
+    #[arg(long, allow_negative_numbers = true, default_value_t = 5)]
+    pub vmax: u64,
+    /// Slow-to-start probability p0 of stopped vehicles (VDR models only). Default 0.5.
+    #[arg(long, allow_negative_numbers = true)]
+    pub p0: Option<f64>,
+    /// Slowdown probability p of moving vehicles.
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.01)]
+    pub p: f64,
+    /// Ramp p linearly: FROM:TO over the whole run, or FROM:TO:START:END over steps START..END
+    /// (p = FROM up to START, TO from END on). Replaces --p.
+    #[arg(long, value_name = "FROM:TO[:START:END]")]
+    pub p_ramp: Option<String>,
+    /// Ramp p0 linearly, as --p-ramp. Replaces --p0.
+    #[arg(long, value_name = "FROM:TO[:START:END]")]
+    pub p0_ramp: Option<String>,
+    /// Initial positions.
+    #[arg(long, value_enum, default_value = "random")]
+    pub init: InitArg,
+    /// Initial speeds (the p0 = 0, p = 1 case depends on them).
+    #[arg(long, value_enum, default_value = "zero")]
+    pub init_speed: InitSpeedArg,
+    /// Seed of every random stream; the same seed gives the same run, bit for bit.
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1)]
+    pub seed: u64,
+    /// Warm-up steps W, simulated but not measured.
+    #[arg(long, allow_negative_numbers = true, default_value_t = 500)]
+    pub warmup: u64,
+    /// Measured steps T.
+    #[arg(long, allow_negative_numbers = true, default_value_t = 10_000)]
+    pub steps: u64,
+    /// Worker threads for large rings (0 = all cores). Results do not depend on it.
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0)]
+    pub threads: usize,
+}
+
+/// A parsed ramp: `FROM:TO` or `FROM:TO:START:END`.
+fn parse_ramp(name: &str, text: &str, total_steps: u64) -> CliResult<Schedule> {
+    let parts: Vec<&str> = text.split(':').collect();
+    let num = |s: &str| {
+        s.trim().parse::<f64>().map_err(|_| {
+            usage(format!(
+                "--{name}-ramp: '{s}' is not a number (expected FROM:TO[:START:END])"
+            ))
+        })
+    };
+    let step = |s: &str| {
+        s.trim().parse::<u64>().map_err(|_| {
+            usage(format!(
+                "--{name}-ramp: '{s}' is not a step number (expected FROM:TO[:START:END])"
+            ))
+        })
+    };
+    match parts.as_slice() {
+        [from, to] => Ok(Schedule::Ramp {
+            from: num(from)?,
+            to: num(to)?,
+            start: 1,
+            end: total_steps.max(2),
+        }),
+        [from, to, start, end] => Ok(Schedule::Ramp {
+            from: num(from)?,
+            to: num(to)?,
+            start: step(start)?,
+            end: step(end)?,
+        }),
+        _ => Err(usage(format!(
+            "--{name}-ramp must be FROM:TO or FROM:TO:START:END, got '{text}'"
+        ))),
+    }
+}
+
+impl SimArgs {
+    /// The validated configuration, or a one-line reason.
+    pub fn config(&self) -> CliResult<Config> {
+        let model = Model::from(self.model);
+        let check_prob = |name: &str, v: f64| {
+            if (0.0..=1.0).contains(&v) {
+                Ok(v)
+            } else {
+                Err(usage(format!("--{name} must be within [0, 1], got {v}")))
+            }
+        };
+        if !model.has_p0() && (self.p0.is_some() || self.p0_ramp.is_some()) {
+            return Err(usage(format!(
+                "--p0 does not apply to --model {} (its p0 equals p); use --model vdr",
+                model.name()
+            )));
+        }
+        if self.cells == 0 || self.cells > tca_sim::params::MAX_CELLS {
+            return Err(usage(format!(
+                "--cells must be within [1, {}], got {}",
+                tca_sim::params::MAX_CELLS,
+                self.cells
+            )));
+        }
+        if self.vmax == 0 || self.vmax > u64::from(tca_sim::params::MAX_VMAX) {
+            return Err(usage(format!(
+                "--vmax must be within [1, 255], got {}",
+                self.vmax
+            )));
+        }
+        let vehicles = match (self.density, self.vehicles) {
+            (Some(k), _) => {
+                vehicles_for_density(k, self.cells).map_err(|e| usage(e.to_string()))?
+            }
+            (None, Some(n)) => n,
+            (None, None) => ((40.0 / 300.0) * self.cells as f64).round() as u64,
+        };
+        let total = self.warmup + self.steps;
+        let p = match &self.p_ramp {
+            Some(r) => parse_ramp("p", r, total)?,
+            None => Schedule::constant(check_prob("p", self.p)?),
+        };
+        let p0 = match (&self.p0_ramp, self.p0) {
+            (Some(r), _) => parse_ramp("p0", r, total)?,
+            (None, Some(v)) => Schedule::constant(check_prob("p0", v)?),
+            (None, None) if model.has_p0() => Schedule::constant(0.5),
+            (None, None) => p,
+        };
+        let config = Config {
+            model,
+            cells: self.cells,
+            vehicles,
+            vmax: self.vmax as u32,
+            p0,
+            p,
+            init: match self.init {
+                InitArg::Homogeneous => Init::Homogeneous,
+                InitArg::Jam => Init::Jam,
+                InitArg::Random => Init::Random,
+            },
+            init_speed: match self.init_speed {
+                InitSpeedArg::Zero => InitSpeed::Zero,
+                InitSpeedArg::Max => InitSpeed::Max,
+                InitSpeedArg::Random => InitSpeed::Random,
+            },
+            seed: self.seed,
+        };
+        config.validate().map_err(|e| usage(e.to_string()))?;
+        if let Some(k) = self.density {
+            let used = vehicles as f64 / self.cells as f64;
+            if (used - k).abs() > 1e-12 {
+                eprintln!(
+                    "note: density {k} on {} cells rounds to {vehicles} vehicles (k = {used:.6})",
+                    self.cells
+                );
+            }
+        }
+        Ok(config)
+    }
+
+    /// A rayon pool with the requested number of threads.
+    pub fn pool(&self) -> CliResult<rayon::ThreadPool> {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(self.threads)
+            .build()
+            .map_err(|e| {
+                crate::error::CliError::Runtime(anyhow::anyhow!("cannot start threads: {e}"))
+            })
+    }
+}
+
+/// `tca run` arguments.
+#[derive(Debug, Clone, Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub sim: SimArgs,
+    /// Write the summary JSON here instead of standard output.
+    #[arg(long, value_name = "FILE")]
+    pub summary: Option<PathBuf>,
+    /// Overwrite existing output files.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// The summary of a run, as written by `--summary`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Program that wrote it.
+    pub tool: &'static str,
+    /// Its version.
+    pub version: &'static str,
+    /// Model name.
+    pub model: &'static str,
+    /// Ring size K.
+    pub cells: u64,
+    /// Vehicle count N.
+    pub vehicles: u64,
+    /// Global density k = N/K actually simulated.
+    pub density: f64,
+    /// Maximum speed.
+    pub vmax: u32,
+    /// p0 at the first step.
+    pub p0: f64,
+    /// p at the first step.
+    pub p: f64,
+    /// Full p0 schedule.
+    pub p0_schedule: Schedule,
+    /// Full p schedule.
+    pub p_schedule: Schedule,
+    /// Seed.
+    pub seed: u64,
+    /// Random-number algorithm.
+    pub rng: &'static str,
+    /// Initial positions.
+    pub init: Init,
+    /// Initial speeds.
+    pub init_speed: InitSpeed,
+    /// Warm-up steps W.
+    pub warmup: u64,
+    /// Measured steps T.
+    pub steps: u64,
+    /// Time-averaged space-mean speed over the measured steps, cells/s.
+    pub mean_speed: f64,
+    /// Its standard deviation over steps.
+    pub mean_speed_std: f64,
+    /// Time-averaged flow, vehicles/s.
+    pub flow: f64,
+    /// Its standard deviation over steps.
+    pub flow_std: f64,
+    /// Flow in vehicles/h.
+    pub flow_per_hour: f64,
+    /// Time-averaged fraction of stopped vehicles.
+    pub stopped_fraction: f64,
+}
+
+impl Summary {
+    /// The summary of `config` run with `warmup` and `averages`.
+    pub fn new(config: &Config, warmup: u64, averages: &Averages) -> Self {
+        Self {
+            tool: "tca",
+            version: env!("CARGO_PKG_VERSION"),
+            model: config.model.name(),
+            cells: config.cells,
+            vehicles: config.vehicles,
+            density: config.vehicles as f64 / config.cells as f64,
+            vmax: config.vmax,
+            p0: config.effective_p0().initial(),
+            p: config.p.initial(),
+            p0_schedule: config.effective_p0(),
+            p_schedule: config.p,
+            seed: config.seed,
+            rng: tca_sim::RNG_ALGORITHM,
+            init: config.init,
+            init_speed: config.init_speed,
+            warmup,
+            steps: averages.steps,
+            mean_speed: averages.mean_speed,
+            mean_speed_std: averages.mean_speed_std,
+            flow: averages.flow,
+            flow_std: averages.flow_std,
+            flow_per_hour: averages.flow * 3600.0,
+            stopped_fraction: averages.stopped_fraction,
+        }
+    }
+}
+
+/// Runs `tca run`.
+pub fn run(args: &RunArgs) -> CliResult {
+    let config = args.sim.config()?;
+    if let Some(path) = &args.summary {
+        output::check_new(path, args.force)?;
+    }
+    let pool = args.sim.pool()?;
+    let mut ring = config.build().map_err(|e| usage(e.to_string()))?;
+    ring.set_parallel(pool.current_num_threads() > 1);
+    let started = Instant::now();
+    let averages =
+        pool.install(|| tca_sim::run(&mut ring, args.sim.warmup, args.sim.steps, |_, _| true));
+    let summary = Summary::new(&config, args.sim.warmup, &averages);
+    let mut json = serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)?;
+    json.push('\n');
+    match &args.summary {
+        Some(path) => {
+            output::write_atomic(path, json.as_bytes())?;
+            eprintln!(
+                "{} steps of {} vehicles in {:.2} s; summary in {}",
+                args.sim.warmup + args.sim.steps,
+                config.vehicles,
+                started.elapsed().as_secs_f64(),
+                path.display()
+            );
+        }
+        None => print!("{json}"),
+    }
+    Ok(())
+}

@@ -1,0 +1,222 @@
+//! The `tca run` contract: flags, summary keys, errors and exit statuses.
+
+use assert_cmd::Command;
+use serde_json::Value;
+
+fn tca() -> Command {
+    Command::cargo_bin("tca").unwrap()
+}
+
+fn summary(args: &[&str]) -> Value {
+    let out = tca().arg("run").args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn default_run_prints_a_summary_with_every_contract_key() {
+    let s = summary(&[]);
+    for key in [
+        "model",
+        "cells",
+        "vehicles",
+        "density",
+        "vmax",
+        "p0",
+        "p",
+        "seed",
+        "warmup",
+        "steps",
+        "mean_speed",
+        "flow",
+        "version",
+    ] {
+        assert!(s.get(key).is_some(), "missing {key}");
+    }
+    assert_eq!(s["model"], "vdr");
+    assert_eq!(s["cells"], 300);
+    assert_eq!(s["p0"], 0.5);
+    assert_eq!(s["p"], 0.01);
+}
+
+#[test]
+fn contract_command_line_reproduces_the_paper_plateau() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("out.json");
+    let p = path.to_str().unwrap();
+    tca()
+        .args([
+            "run",
+            "--model",
+            "vdr",
+            "--cells",
+            "1000",
+            "--density",
+            "0.5",
+            "--vmax",
+            "5",
+            "--p0",
+            "0",
+            "--p",
+            "1",
+            "--warmup",
+            "1000",
+            "--steps",
+            "10000",
+            "--seed",
+            "7",
+            "--init",
+            "random",
+            "--init-speed",
+            "zero",
+            "--summary",
+            p,
+        ])
+        .assert()
+        .success();
+    let s: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    assert_eq!(s["vehicles"], 500);
+    assert!((s["mean_speed"].as_f64().unwrap() - 0.5).abs() < 1e-6);
+    assert!((s["flow"].as_f64().unwrap() - 0.25).abs() < 1e-6);
+    // The summary is never overwritten silently.
+    tca()
+        .args(["run", "--steps", "10", "--summary", p])
+        .assert()
+        .code(2);
+    tca()
+        .args(["run", "--steps", "10", "--summary", p, "--force"])
+        .assert()
+        .success();
+}
+
+#[test]
+fn same_seed_same_summary_and_thread_count_does_not_matter() {
+    let base = [
+        "--cells",
+        "200000",
+        "--density",
+        "0.2",
+        "--warmup",
+        "5",
+        "--steps",
+        "20",
+    ];
+    let one = summary(&[&base[..], &["--threads", "1"]].concat());
+    let two = summary(&[&base[..], &["--threads", "2"]].concat());
+    assert_eq!(one, two);
+    let other = summary(&[&base[..], &["--seed", "2"]].concat());
+    assert_ne!(one["mean_speed"], other["mean_speed"]);
+}
+
+#[test]
+fn stca_takes_only_p() {
+    let s = summary(&["--model", "stca", "--p", "0.3", "--steps", "10"]);
+    assert_eq!(s["p0"], 0.3);
+    tca()
+        .args(["run", "--model", "stca", "--p0", "0.2"])
+        .assert()
+        .code(2);
+}
+
+#[test]
+fn density_is_rounded_to_a_vehicle_count_and_reported() {
+    let out = tca()
+        .args(["run", "--cells", "333", "--density", "0.1", "--steps", "5"])
+        .output()
+        .unwrap();
+    let s: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(s["vehicles"], 33);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("rounds to 33 vehicles"));
+}
+
+#[test]
+fn a_ramp_is_reported_in_the_summary() {
+    let s = summary(&[
+        "--p0", "0", "--p-ramp", "0:1", "--warmup", "0", "--steps", "580",
+    ]);
+    assert_eq!(s["p_schedule"]["kind"], "ramp");
+    assert_eq!(s["p_schedule"]["to"], 1.0);
+}
+
+#[test]
+fn bad_arguments_give_one_line_and_status_2() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["--p", "1.5"], "--p must be within [0, 1], got 1.5"),
+        (&["--p0", "-0.1"], "--p0 must be within [0, 1], got -0.1"),
+        (&["--vehicles", "301"], "--vehicles must be within [0, 300]"),
+        (
+            &["--density", "1.2"],
+            "--density must be within [0, 1], got 1.2",
+        ),
+        (&["--vmax", "0"], "--vmax must be within [1, 255], got 0"),
+        (
+            &["--vmax", "256"],
+            "--vmax must be within [1, 255], got 256",
+        ),
+        (&["--cells", "0"], "--cells must be within"),
+        (&["--p-ramp", "0:x"], "'x' is not a number"),
+        (&["--p-ramp", "0:1:50:10"], "ramp must end after it starts"),
+        (&["--p-ramp", "0:2"], "--p must be within [0, 1], got 2"),
+        (&["--model", "bogus"], "invalid value 'bogus'"),
+        (&["--cells", "-5"], "invalid value '-5'"),
+        (&["--steps", "ten"], "invalid value 'ten'"),
+    ];
+    for (args, reason) in cases {
+        let out = tca().arg("run").args(*args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(reason), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn an_unwritable_summary_path_fails_with_status_1() {
+    let out = tca()
+        .args([
+            "run",
+            "--steps",
+            "5",
+            "--summary",
+            "/nonexistent-dir/x/summary.json",
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot create"));
+}
+
+#[test]
+fn bench_prints_one_json_object_per_case() {
+    let out = tca()
+        .args([
+            "bench",
+            "--json",
+            "--cells",
+            "20000",
+            "--steps",
+            "5",
+            "--runs",
+            "1",
+            "--threads",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let lines: Vec<Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 2);
+    for (line, model) in lines.iter().zip(["vdr", "stca"]) {
+        assert_eq!(line["model"], model);
+        assert_eq!(line["threads"], 1);
+        assert_eq!(line["vehicles"], 4000);
+        assert!(line["vehicle_updates_per_s"].as_f64().unwrap() > 0.0);
+    }
+}

@@ -1,0 +1,183 @@
+//! Invariants of every parallel-update rule of the VDR family, checked by
+//! property testing over random parameters and seeds.
+
+use proptest::prelude::*;
+use tca_sim::{Config, Init, InitSpeed, Isa, Model, Ring, Schedule, Vdr};
+
+fn model() -> impl Strategy<Value = Model> {
+    prop_oneof![
+        Just(Model::Vdr),
+        Just(Model::Stca),
+        Just(Model::StcaCc),
+        Just(Model::VdrCc)
+    ]
+}
+
+fn init() -> impl Strategy<Value = Init> {
+    prop_oneof![Just(Init::Homogeneous), Just(Init::Jam), Just(Init::Random)]
+}
+
+fn init_speed() -> impl Strategy<Value = InitSpeed> {
+    prop_oneof![
+        Just(InitSpeed::Zero),
+        Just(InitSpeed::Max),
+        Just(InitSpeed::Random)
+    ]
+}
+
+prop_compose! {
+    fn config()(
+        model in model(),
+        cells in 1u64..400,
+        fill in 0.0f64..=1.0,
+        vmax in prop_oneof![1u32..=8, Just(255u32)],
+        p0 in prop_oneof![Just(0.0), Just(1.0), 0.0f64..=1.0],
+        p in prop_oneof![Just(0.0), Just(1.0), 0.0f64..=1.0],
+        init in init(),
+        init_speed in init_speed(),
+        seed in any::<u64>(),
+    ) -> Config {
+        Config {
+            model,
+            cells,
+            vehicles: (fill * cells as f64).round() as u64,
+            vmax,
+            p0: Schedule::constant(p0),
+            p: Schedule::constant(p),
+            init,
+            init_speed,
+            seed,
+        }
+    }
+}
+
+/// Checks one step from `before` to the ring's current state.
+fn check_step(ring: &Ring<Vdr>, before_x: &[u32], before_gaps: &[u32], vmax: u32) {
+    let view = ring.view();
+    let k = u64::from(view.cells);
+    // N is conserved.
+    assert_eq!(view.positions.len(), before_x.len());
+    if view.positions.is_empty() {
+        return;
+    }
+    // The gaps plus the vehicles fill the ring exactly once: no two vehicles
+    // share a cell and the cyclic order is unchanged.
+    let total: u64 = view.gaps().map(|g| u64::from(g) + 1).sum();
+    assert_eq!(total, k, "vehicles overlap or overtook");
+    for (i, &x) in view.positions.iter().enumerate() {
+        assert!(u64::from(x) < k);
+        let v = u32::from(view.speeds[i]);
+        assert!(v <= vmax, "speed {v} above vmax {vmax}");
+        // R4 moved each vehicle by exactly its new speed, never past its gap.
+        let moved = ((u64::from(x) + k - u64::from(before_x[i])) % k) as u32;
+        assert_eq!(moved, v);
+        assert!(
+            v <= before_gaps[i],
+            "vehicle {i} moved {v} with gap {}",
+            before_gaps[i]
+        );
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    #[test]
+    fn rules_keep_every_invariant(config in config(), steps in 1usize..60) {
+        let mut ring = config.build().unwrap();
+        for _ in 0..steps {
+            let before_x = ring.view().positions.to_vec();
+            let before_gaps: Vec<u32> = ring.view().gaps().collect();
+            let m = ring.step();
+            check_step(&ring, &before_x, &before_gaps, config.vmax);
+            prop_assert_eq!(m, ring.measure());
+        }
+    }
+
+    #[test]
+    fn same_seed_same_trajectory(config in config()) {
+        let mut a = config.build().unwrap();
+        let mut b = config.build().unwrap();
+        for _ in 0..30 {
+            a.step();
+            b.step();
+        }
+        prop_assert_eq!(a.view().positions, b.view().positions);
+        prop_assert_eq!(a.view().speeds, b.view().speeds);
+    }
+}
+
+/// A ring of several segments, with a ragged last block.
+fn big() -> Config {
+    Config {
+        model: Model::Vdr,
+        cells: 250_007,
+        vehicles: 3 * tca_sim::SEGMENT as u64 + 21,
+        vmax: 5,
+        p0: Schedule::constant(0.5),
+        p: Schedule::constant(0.2),
+        init: Init::Random,
+        init_speed: InitSpeed::Random,
+        seed: 11,
+    }
+}
+
+#[test]
+fn threads_and_instruction_sets_do_not_change_the_trajectory() {
+    let config = big();
+    let mut reference = config.build().unwrap();
+    reference.set_isa(Isa::Portable).unwrap();
+    for _ in 0..40 {
+        reference.step();
+    }
+    for isa in Isa::available() {
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut ring = config.build().unwrap();
+            ring.set_isa(isa).unwrap();
+            ring.set_parallel(threads > 1);
+            pool.install(|| {
+                for _ in 0..40 {
+                    ring.step();
+                }
+            });
+            assert_eq!(
+                ring.view().positions,
+                reference.view().positions,
+                "{isa:?} x{threads}"
+            );
+            assert_eq!(
+                ring.view().speeds,
+                reference.view().speeds,
+                "{isa:?} x{threads}"
+            );
+        }
+    }
+}
+
+#[test]
+fn invariants_hold_across_segment_boundaries() {
+    let config = big();
+    let mut ring = config.build().unwrap();
+    ring.set_parallel(true);
+    for _ in 0..20 {
+        let before_x = ring.view().positions.to_vec();
+        let before_gaps: Vec<u32> = ring.view().gaps().collect();
+        ring.step();
+        check_step(&ring, &before_x, &before_gaps, config.vmax);
+    }
+}
+
+#[test]
+fn a_different_seed_gives_a_different_trajectory() {
+    let mut a = big().build().unwrap();
+    let mut b = Config { seed: 12, ..big() }.build().unwrap();
+    for _ in 0..5 {
+        a.step();
+        b.step();
+    }
+    assert_ne!(a.view().positions, b.view().positions);
+}
