@@ -334,7 +334,7 @@ impl<R: RuleSet> Ring<R> {
             let heads = &self.heads;
             let segments = heads.len();
             let (rule, cells, isa) = (&self.rule, self.cells, self.isa);
-            let work = |(s, ((x, v), rng)): (usize, ((&mut [u32], &mut [u8]), &mut LaneRng))| {
+            let work = |(s, ((x, v), rng)): SegmentJob<'_>| {
                 segment(isa, rule, cells, x, v, heads[(s + 1) % segments], rng)
             };
             (sum_speed, stopped) = if self.parallel && segments > 1 {
@@ -364,6 +364,9 @@ impl<R: RuleSet> Ring<R> {
         }
     }
 }
+
+/// A segment's index, positions, speeds and random stream.
+type SegmentJob<'a> = (usize, ((&'a mut [u32], &'a mut [u8]), &'a mut LaneRng));
 
 /// Updates one segment with the chosen instruction set.
 fn segment<R: RuleSet>(
@@ -431,34 +434,37 @@ fn kernel<R: RuleSet>(
 ) -> (u64, u64) {
     let n = x.len();
     let vmax = rule.vmax();
-    let (mut sum, mut stopped) = (0u64, 0u64);
+    // Per-lane totals, reduced once per segment: a horizontal sum per block
+    // would cost as much as the update itself. A segment has at most
+    // SEGMENT / BLOCK blocks of speeds <= 255, far below u32::MAX.
+    let mut lane_sum = [0u32; BLOCK];
+    let mut lane_stopped = [0u32; BLOCK];
     let blocks = n / BLOCK;
     for b in 0..blocks {
         let base = b * BLOCK;
         let xi = rng.round();
-        let next = if base + BLOCK < n {
-            x[base + BLOCK]
+        // The leaders' old positions: one unaligned load, except in the
+        // segment's last block, whose last leader lies in the next segment.
+        let mut lead = [x_after; BLOCK];
+        if base + BLOCK < n {
+            lead.copy_from_slice(&x[base + 1..base + 1 + BLOCK]);
         } else {
-            x_after
-        };
+            lead[..BLOCK - 1].copy_from_slice(&x[base + 1..base + BLOCK]);
+        }
         let xs: &mut [u32; BLOCK] = (&mut x[base..base + BLOCK]).try_into().unwrap();
         let vs: &mut [u8; BLOCK] = (&mut v[base..base + BLOCK]).try_into().unwrap();
-        let mut lead = [0u32; BLOCK];
-        lead[..BLOCK - 1].copy_from_slice(&xs[1..]);
-        lead[BLOCK - 1] = next;
-        let (mut bsum, mut bstop) = (0u32, 0u32);
         for j in 0..BLOCK {
             let g = gap(xs[j], lead[j], cells).min(vmax);
             let vn = rule.next_speed(u32::from(vs[j]), g, xi[j]);
             let moved = xs[j] + vn;
             xs[j] = if moved >= cells { moved - cells } else { moved };
             vs[j] = vn as u8;
-            bsum += vn;
-            bstop += u32::from(vn == 0);
+            lane_sum[j] += vn;
+            lane_stopped[j] += u32::from(vn == 0);
         }
-        sum += u64::from(bsum);
-        stopped += u64::from(bstop);
     }
+    let mut sum: u64 = lane_sum.iter().map(|&s| u64::from(s)).sum();
+    let mut stopped: u64 = lane_stopped.iter().map(|&s| u64::from(s)).sum();
     let base = blocks * BLOCK;
     if base < n {
         let xi = rng.round();

@@ -92,8 +92,8 @@ impl LaneRng {
         let mut s = [[0u64; LANES]; 4];
         for lane in 0..LANES {
             let w = lane_seed(seed, stream, lane as u64);
-            for (word, value) in w.into_iter().enumerate() {
-                s[word][lane] = value;
+            for (words, value) in s.iter_mut().zip(w) {
+                words[lane] = value;
             }
         }
         Self { s }

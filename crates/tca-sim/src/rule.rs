@@ -73,19 +73,19 @@ impl RuleSet for Vdr {
 
     #[inline(always)]
     fn next_speed(&self, v: u32, g: u32, xi: u32) -> u32 {
-        // R1: the noise depends on whether the vehicle was standing.
-        let stopped = v == 0;
-        let below = if stopped { self.t0.below } else { self.t.below };
-        let always = if stopped {
-            self.t0.always
-        } else {
-            self.t.always
-        };
+        // R1: the noise depends on whether the vehicle was standing. Chosen
+        // with masks, not `if`: a select between two fields compiles to a
+        // select between their addresses and a gather, which stalls the
+        // vectorised loop.
+        let stopped = u32::from(v == 0).wrapping_neg();
+        let below = self.t.below ^ ((self.t.below ^ self.t0.below) & stopped);
+        let always_moving = u32::from(self.t.always);
+        let always = always_moving ^ ((always_moving ^ u32::from(self.t0.always)) & stopped);
         // R2: accelerate, but never beyond the gap or vmax.
         let a = (v + 1).min(g).min(self.vmax);
         // R3: random slowdown, skipped under cruise control at full speed
         // with a free road ahead.
-        let mut slow = u32::from(xi < below) | u32::from(always);
+        let mut slow = u32::from(xi < below) | always;
         let cruising = self.cruise_control & (v == self.vmax) & (g >= self.vmax);
         slow &= u32::from(!cruising);
         a - (slow & u32::from(a > 0))

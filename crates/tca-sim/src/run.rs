@@ -101,8 +101,10 @@ pub fn run<R: RuleSet>(
     steps: u64,
     mut observe: impl FnMut(&Ring<R>, &Measurement) -> bool,
 ) -> Averages {
-    let mut acc = Accumulator::default();
-    acc.density = ring.measure().density();
+    let mut acc = Accumulator {
+        density: ring.measure().density(),
+        ..Accumulator::default()
+    };
     for i in 0..warmup + steps {
         let m = ring.step();
         if i >= warmup {

@@ -2,17 +2,9 @@
 
 use tca_sim::{Averages, Config, Init, InitSpeed, Model, Schedule, run};
 
-fn average(
-    model: Model,
-    cells: u64,
-    vehicles: u64,
-    p0: f64,
-    p: f64,
-    warmup: u64,
-    steps: u64,
-    seed: u64,
-) -> Averages {
-    let config = Config {
+/// A VDR-family ring with vmax = 5 from a random start at rest.
+fn ring(model: Model, cells: u64, vehicles: u64, (p0, p): (f64, f64), seed: u64) -> Config {
+    Config {
         model,
         cells,
         vehicles,
@@ -22,7 +14,10 @@ fn average(
         init: Init::Random,
         init_speed: InitSpeed::Zero,
         seed,
-    };
+    }
+}
+
+fn average(config: Config, warmup: u64, steps: u64) -> Averages {
     let mut ring = config.build().unwrap();
     run(&mut ring, warmup, steps, |_, _| true)
 }
@@ -30,7 +25,7 @@ fn average(
 #[test]
 fn deterministic_nasch_flow_is_min_of_vmax_k_and_one_minus_k() {
     for n in [50, 100, 150, 166, 170, 200, 300, 500, 800] {
-        let a = average(Model::Stca, 1000, n, 0.0, 0.0, 2000, 1000, 3);
+        let a = average(ring(Model::Stca, 1000, n, (0.0, 0.0), 3), 2000, 1000);
         let k = n as f64 / 1000.0;
         let expected = (5.0 * k).min(1.0 - k);
         assert!(
@@ -48,7 +43,7 @@ fn stca_free_flow_speed_is_vmax_minus_p() {
     // probabilities 1 - p and p, so the statistical error of the mean over
     // 4 10^5 samples is sqrt(p (1 - p) / 4e5) = 7e-4.
     for (seed, p) in [(1, 0.25), (2, 0.5), (3, 0.1)] {
-        let a = average(Model::Stca, 10_000, 20, p, p, 100, 20_000, seed);
+        let a = average(ring(Model::Stca, 10_000, 20, (p, p), seed), 100, 20_000);
         assert!(
             (a.mean_speed - (5.0 - p)).abs() < 5e-3,
             "p = {p}: v_s = {}",
@@ -60,7 +55,7 @@ fn stca_free_flow_speed_is_vmax_minus_p() {
 /// The paper's case p0 = 0, p = 1, vmax = 5, random start with zero speeds,
 /// K = 1000, 1000 warm-up and 10^4 measured steps.
 fn limiting_case(n: u64) -> Averages {
-    average(Model::Vdr, 1000, n, 0.0, 1.0, 1000, 10_000, 7)
+    average(ring(Model::Vdr, 1000, n, (0.0, 1.0), 7), 1000, 10_000)
 }
 
 #[test]
@@ -135,8 +130,8 @@ fn homogeneous_start_runs_at_vmax_minus_one_in_the_limiting_case() {
 fn measured_averages_skip_the_warm_up() {
     // A jam at rest has v_s = 0 at first; with no warm-up the early steps
     // pull the average down, with a long one they do not.
-    let cold = average(Model::Stca, 200, 20, 0.0, 0.0, 0, 100, 1);
-    let warm = average(Model::Stca, 200, 20, 0.0, 0.0, 1000, 100, 1);
+    let cold = average(ring(Model::Stca, 200, 20, (0.0, 0.0), 1), 0, 100);
+    let warm = average(ring(Model::Stca, 200, 20, (0.0, 0.0), 1), 1000, 100);
     assert_eq!(warm.mean_speed, 5.0);
     assert!(cold.mean_speed < 5.0);
     assert_eq!(warm.steps, 100);
