@@ -1,0 +1,648 @@
+//! The measurements of one recording, fed one frame at a time: format- and
+//! I/O-free, so the same code serves protobuf and JSON recordings and the
+//! unit tests' hand-built frames.
+
+use crate::detector::{DetectorRow, DetectorSpec, Detectors};
+use crate::frame::{Frame, Positions};
+use crate::hist::JointHistogram;
+use crate::order::{OrderOptions, OrderRow, OrderState};
+use crate::spacetime::{Image, SpaceTime, SpaceTimeOptions};
+
+/// What to measure over which window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnalysisOptions {
+    /// First step analysed (inclusive).
+    pub from: u64,
+    /// Last step analysed (inclusive); `None` for the end of the recording.
+    pub to: Option<u64>,
+    /// Cells `start .. start + len` (mod K) for the space-time diagram and
+    /// the per-vehicle histograms; `None` for the whole ring. Global
+    /// measurements always cover the whole ring.
+    pub cells: Option<(u32, u32)>,
+    /// Virtual loop detectors.
+    pub detectors: Vec<DetectorSpec>,
+    /// Detector aggregation period in steps (s).
+    pub period: u64,
+    /// The space-time diagram, if wanted.
+    pub spacetime: Option<SpaceTimeOptions>,
+    /// The order parameters, if wanted.
+    pub order: Option<OrderOptions>,
+    /// Maximum speed, for colour scales when the recording does not say.
+    pub vmax: u8,
+}
+
+impl Default for AnalysisOptions {
+    fn default() -> Self {
+        Self {
+            from: 0,
+            to: None,
+            cells: None,
+            detectors: Vec::new(),
+            period: 60,
+            spacetime: Some(SpaceTimeOptions::default()),
+            order: Some(OrderOptions::default()),
+            vmax: 5,
+        }
+    }
+}
+
+/// The global measurements of one step (whole ring).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepRow {
+    /// Step number t.
+    pub step: u64,
+    /// Vehicle count N.
+    pub vehicles: u64,
+    /// Ring size K.
+    pub cells: u64,
+    /// Sum of the speeds.
+    pub sum_speed: u64,
+    /// Vehicles with v = 0.
+    pub stopped: u64,
+}
+
+impl StepRow {
+    /// Global density k = N / K.
+    pub fn density(&self) -> f64 {
+        self.vehicles as f64 / self.cells as f64
+    }
+
+    /// Space-mean speed v_s = sum(v) / N in cells/s (0 on an empty ring).
+    pub fn mean_speed(&self) -> f64 {
+        if self.vehicles == 0 {
+            0.0
+        } else {
+            self.sum_speed as f64 / self.vehicles as f64
+        }
+    }
+
+    /// Flow q = k v_s = sum(v) / K in vehicles/s.
+    pub fn flow(&self) -> f64 {
+        self.sum_speed as f64 / self.cells as f64
+    }
+}
+
+/// Receives the per-step and per-period rows as they are produced, so
+/// time series go straight to their files and memory does not grow with
+/// the number of steps.
+pub trait Observer {
+    /// The global measurements of a step.
+    fn step(&mut self, row: &StepRow);
+    /// The order parameters of a step.
+    fn order(&mut self, row: &OrderRow);
+    /// A detector period.
+    fn detector(&mut self, row: &DetectorRow);
+}
+
+/// An observer that discards everything (batch mode, benchmarks).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Discard;
+
+impl Observer for Discard {
+    fn step(&mut self, _: &StepRow) {}
+    fn order(&mut self, _: &OrderRow) {}
+    fn detector(&mut self, _: &DetectorRow) {}
+}
+
+/// A frame that is not a valid ring configuration, or does not belong to
+/// the same ring as the frames before it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FrameError {
+    /// Gaps and speeds of different lengths.
+    #[error("step {step}: {gaps} gaps but {speeds} speeds")]
+    Length {
+        /// Step.
+        step: u64,
+        /// Gap count.
+        gaps: usize,
+        /// Speed count.
+        speeds: usize,
+    },
+    /// No cells, or the first position outside the ring.
+    #[error("step {step}: first position {first} outside a ring of {cells} cells")]
+    FirstPosition {
+        /// Step.
+        step: u64,
+        /// First position.
+        first: u32,
+        /// K.
+        cells: u32,
+    },
+    /// Gaps and vehicles that do not fill the ring.
+    #[error("step {step}: {vehicles} vehicles and their gaps do not fill {cells} cells")]
+    NotClosed {
+        /// Step.
+        step: u64,
+        /// N.
+        vehicles: usize,
+        /// K.
+        cells: u32,
+    },
+    /// K or N changed during the recording.
+    #[error(
+        "step {step}: ring of {cells} cells and {vehicles} vehicles, but earlier steps had {was_cells} and {was_vehicles}"
+    )]
+    Changed {
+        /// Step.
+        step: u64,
+        /// K now.
+        cells: u32,
+        /// N now.
+        vehicles: usize,
+        /// K before.
+        was_cells: u32,
+        /// N before.
+        was_vehicles: usize,
+    },
+    /// Steps out of order.
+    #[error("step {step} after step {previous}: steps must increase")]
+    Order {
+        /// Step.
+        step: u64,
+        /// The previous step.
+        previous: u64,
+    },
+    /// A cell range or detector that does not fit the ring.
+    #[error("{0}")]
+    Options(String),
+}
+
+/// Time averages of the global measurements over the window, computed the
+/// same way as the simulator's in-process averages so the two agree.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct GlobalAverages {
+    /// Steps T averaged.
+    pub steps: u64,
+    /// Global density k (of the last step; constant on a closed ring).
+    pub density: f64,
+    /// Time average of the space-mean speed, cells/s.
+    pub mean_speed: f64,
+    /// Standard deviation over steps of the space-mean speed.
+    pub mean_speed_std: f64,
+    /// Time average of the flow, vehicles/s.
+    pub flow: f64,
+    /// Standard deviation over steps of the flow.
+    pub flow_std: f64,
+    /// Time average of the fraction of stopped vehicles.
+    pub stopped_fraction: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Sums {
+    steps: u64,
+    v: f64,
+    v2: f64,
+    q: f64,
+    q2: f64,
+    stopped: f64,
+    density: f64,
+}
+
+impl Sums {
+    fn push(&mut self, r: &StepRow) {
+        let (v, q) = (r.mean_speed(), r.flow());
+        self.steps += 1;
+        self.v += v;
+        self.v2 += v * v;
+        self.q += q;
+        self.q2 += q * q;
+        self.stopped += if r.vehicles == 0 {
+            0.0
+        } else {
+            r.stopped as f64 / r.vehicles as f64
+        };
+        self.density = r.density();
+    }
+
+    fn averages(&self) -> GlobalAverages {
+        if self.steps == 0 {
+            return GlobalAverages {
+                density: self.density,
+                ..Default::default()
+            };
+        }
+        let n = self.steps as f64;
+        let std = |s: f64, s2: f64| ((s2 / n) - (s / n).powi(2)).max(0.0).sqrt();
+        GlobalAverages {
+            steps: self.steps,
+            density: self.density,
+            mean_speed: self.v / n,
+            mean_speed_std: std(self.v, self.v2),
+            flow: self.q / n,
+            flow_std: std(self.q, self.q2),
+            stopped_fraction: self.stopped / n,
+        }
+    }
+}
+
+/// Averages of the order parameters over the steps they were computed at.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct OrderAverages {
+    /// Steps averaged.
+    pub steps: u64,
+    /// Mean nearest-neighbour fraction.
+    pub nearest_neighbour: f64,
+    /// Mean inhomogeneity.
+    pub inhomogeneity: f64,
+    /// Mean density correlation G(d), d = 1..
+    pub correlation: Vec<f64>,
+}
+
+/// Everything measured over the window of one recording.
+#[derive(Debug, Clone)]
+pub struct AnalysisResult {
+    /// Ring size K.
+    pub cells: u32,
+    /// Vehicle count N.
+    pub vehicles: u64,
+    /// First and last step analysed (`None` if no frame fell in the window).
+    pub steps_seen: Option<(u64, u64)>,
+    /// Global averages.
+    pub global: GlobalAverages,
+    /// The joint (v, g_s) histogram over the window.
+    pub hist: JointHistogram,
+    /// Averages of the order parameters.
+    pub order: Option<OrderAverages>,
+    /// The space-time diagram.
+    pub spacetime: Option<Image>,
+    /// Cells per pixel column and steps per pixel row of the diagram.
+    pub spacetime_bins: (u32, u64),
+}
+
+/// The running analysis of one recording.
+#[derive(Debug)]
+pub struct Analysis {
+    opts: AnalysisOptions,
+    ring: Option<(u32, usize)>,
+    last_step: Option<u64>,
+    first_step: Option<u64>,
+    pos: Positions,
+    hist: JointHistogram,
+    sums: Sums,
+    order: Option<OrderState>,
+    order_sums: OrderAverages,
+    detectors: Detectors,
+    spacetime: Option<SpaceTime>,
+    spacetime_bins: (u32, u64),
+}
+
+impl Analysis {
+    /// A new analysis.
+    pub fn new(opts: AnalysisOptions) -> Self {
+        let detectors = Detectors::new(opts.detectors.clone(), opts.period, opts.from);
+        let order = opts.order.map(OrderState::new);
+        Self {
+            opts,
+            ring: None,
+            last_step: None,
+            first_step: None,
+            pos: Positions::default(),
+            hist: JointHistogram::new(1),
+            sums: Sums::default(),
+            order,
+            order_sums: OrderAverages::default(),
+            detectors,
+            spacetime: None,
+            spacetime_bins: (1, 1),
+        }
+    }
+
+    /// Whether a step lies in the window.
+    pub fn in_window(&self, step: u64) -> bool {
+        step >= self.opts.from && self.opts.to.is_none_or(|to| step <= to)
+    }
+
+    /// Whether every later step lies past the window (the reader may stop).
+    pub fn past_window(&self, step: u64) -> bool {
+        self.opts.to.is_some_and(|to| step > to)
+    }
+
+    fn first_frame(&mut self, f: &Frame) -> Result<(), FrameError> {
+        let k = f.cells;
+        self.hist = JointHistogram::new(k);
+        self.detectors.check(k).map_err(FrameError::Options)?;
+        let (c0, len) = self.opts.cells.unwrap_or((0, k));
+        if c0 >= k || len == 0 || len > k {
+            return Err(FrameError::Options(format!(
+                "cell range {c0}+{len} does not fit the ring of {k} cells"
+            )));
+        }
+        if let Some(st) = self.opts.spacetime {
+            let steps = self
+                .opts
+                .to
+                .map(|to| to + 1 - self.opts.from.max(f.step).min(to + 1));
+            let s = SpaceTime::new(st, c0, len, f.step, steps, self.opts.vmax);
+            self.spacetime_bins = s.bins();
+            self.spacetime = Some(s);
+        }
+        Ok(())
+    }
+
+    /// Adds one frame; frames outside the window are ignored. Frames must
+    /// come in increasing step order, all of the same ring.
+    pub fn push(&mut self, f: &Frame, obs: &mut impl Observer) -> Result<(), FrameError> {
+        if !self.in_window(f.step) {
+            return Ok(());
+        }
+        let (step, k, n) = (f.step, f.cells, f.vehicles());
+        if f.gaps.len() != n {
+            return Err(FrameError::Length {
+                step,
+                gaps: f.gaps.len(),
+                speeds: n,
+            });
+        }
+        if k == 0 || f.first_position >= k {
+            return Err(FrameError::FirstPosition {
+                step,
+                first: f.first_position,
+                cells: k,
+            });
+        }
+        if let Some(previous) = self.last_step
+            && step <= previous
+        {
+            return Err(FrameError::Order { step, previous });
+        }
+        match self.ring {
+            None => {
+                self.first_frame(f)?;
+                self.ring = Some((k, n));
+                self.first_step = Some(step);
+            }
+            Some((was_cells, was_vehicles)) if (was_cells, was_vehicles) != (k, n) => {
+                return Err(FrameError::Changed {
+                    step,
+                    cells: k,
+                    vehicles: n,
+                    was_cells,
+                    was_vehicles,
+                });
+            }
+            Some(_) => {}
+        }
+        self.last_step = Some(step);
+
+        // A separate pass for the largest speed is one vectorised byte scan;
+        // it lets the main loop index the histogram without a check.
+        let max_speed = f.speeds.iter().copied().max().unwrap_or(0);
+        self.hist.reserve_speed(max_speed);
+        self.pos.cells = k;
+        self.pos.first = f.first_position;
+        self.pos.unwrapped.resize(n, 0);
+
+        let (mut sum_v, mut stopped, mut adjacent) = (0u64, 0u64, 0u64);
+        let mut x = u64::from(f.first_position);
+        let hist = &mut self.hist;
+        let out = &mut self.pos.unwrapped[..];
+        match self.opts.cells {
+            None => {
+                for ((o, &g), &v) in out.iter_mut().zip(f.gaps).zip(f.speeds) {
+                    *o = x as u32;
+                    x += u64::from(g) + 1;
+                    sum_v += u64::from(v);
+                    stopped += u64::from(v == 0);
+                    adjacent += u64::from(g == 0);
+                    hist.add(v, g);
+                }
+            }
+            Some((c0, len)) => {
+                let kk = u64::from(k);
+                for ((o, &g), &v) in out.iter_mut().zip(f.gaps).zip(f.speeds) {
+                    *o = x as u32;
+                    let c = if x >= kk { x - kk } else { x };
+                    if (c + kk - u64::from(c0)) % kk < u64::from(len) {
+                        hist.add(v, g);
+                    }
+                    x += u64::from(g) + 1;
+                    sum_v += u64::from(v);
+                    stopped += u64::from(v == 0);
+                    adjacent += u64::from(g == 0);
+                }
+            }
+        }
+        if n > 0 && x != u64::from(f.first_position) + u64::from(k) {
+            return Err(FrameError::NotClosed {
+                step,
+                vehicles: n,
+                cells: k,
+            });
+        }
+
+        let row = StepRow {
+            step,
+            vehicles: n as u64,
+            cells: u64::from(k),
+            sum_speed: sum_v,
+            stopped,
+        };
+        self.sums.push(&row);
+        obs.step(&row);
+
+        if let Some(order) = &mut self.order {
+            let every = order.options().every.max(1);
+            if (step - self.first_step.unwrap_or(step)) % every == 0 {
+                order.compute(step, &self.pos, adjacent);
+                let r = &order.row;
+                let s = &mut self.order_sums;
+                s.steps += 1;
+                s.nearest_neighbour += r.nearest_neighbour;
+                s.inhomogeneity += r.inhomogeneity;
+                s.correlation.resize(r.correlation.len(), 0.0);
+                for (a, b) in s.correlation.iter_mut().zip(&r.correlation) {
+                    *a += b;
+                }
+                obs.order(r);
+            }
+        }
+        if !self.detectors.is_empty() {
+            self.detectors
+                .observe(step, &self.pos, f.speeds, max_speed, |r| obs.detector(r));
+        }
+        if let Some(st) = &mut self.spacetime {
+            st.observe(step, &self.pos, f.speeds);
+        }
+        Ok(())
+    }
+
+    /// Ends the analysis: flushes the last detector period and returns the results.
+    pub fn finish(mut self, obs: &mut impl Observer) -> AnalysisResult {
+        self.detectors.finish(|r| obs.detector(r));
+        let (cells, vehicles) = self.ring.map_or((0, 0), |(k, n)| (k, n as u64));
+        let order = self.order.as_ref().map(|_| {
+            let mut o = self.order_sums.clone();
+            if o.steps > 0 {
+                let n = o.steps as f64;
+                o.nearest_neighbour /= n;
+                o.inhomogeneity /= n;
+                o.correlation.iter_mut().for_each(|c| *c /= n);
+            }
+            o
+        });
+        AnalysisResult {
+            cells,
+            vehicles,
+            steps_seen: self.first_step.zip(self.last_step),
+            global: self.sums.averages(),
+            hist: self.hist,
+            order,
+            spacetime: self.spacetime.map(SpaceTime::finish),
+            spacetime_bins: self.spacetime_bins,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Default)]
+    struct Collect {
+        steps: Vec<StepRow>,
+        order: Vec<OrderRow>,
+        detectors: Vec<DetectorRow>,
+    }
+
+    impl Observer for Collect {
+        fn step(&mut self, r: &StepRow) {
+            self.steps.push(*r);
+        }
+        fn order(&mut self, r: &OrderRow) {
+            self.order.push(r.clone());
+        }
+        fn detector(&mut self, r: &DetectorRow) {
+            self.detectors.push(r.clone());
+        }
+    }
+
+    fn frame<'a>(
+        step: u64,
+        cells: u32,
+        first: u32,
+        gaps: &'a [u32],
+        speeds: &'a [u8],
+    ) -> Frame<'a> {
+        Frame {
+            step,
+            cells,
+            first_position: first,
+            gaps,
+            speeds,
+        }
+    }
+
+    #[test]
+    fn global_measurements_and_window() {
+        let mut a = Analysis::new(AnalysisOptions {
+            from: 1,
+            to: Some(2),
+            ..Default::default()
+        });
+        let mut obs = Collect::default();
+        // K = 10, N = 3. Step 0 is outside the window.
+        a.push(&frame(0, 10, 0, &[2, 2, 3], &[5, 5, 5]), &mut obs)
+            .unwrap();
+        a.push(&frame(1, 10, 1, &[0, 4, 3], &[0, 2, 4]), &mut obs)
+            .unwrap();
+        a.push(&frame(2, 10, 9, &[1, 2, 4], &[1, 1, 1]), &mut obs)
+            .unwrap();
+        assert!(a.past_window(3));
+        let r = a.finish(&mut obs);
+        assert_eq!(obs.steps.len(), 2);
+        assert_eq!(obs.steps[0].sum_speed, 6);
+        assert_eq!(obs.steps[0].stopped, 1);
+        assert_eq!(r.steps_seen, Some((1, 2)));
+        let g = r.global;
+        assert_eq!(g.steps, 2);
+        assert_eq!(g.density, 0.3);
+        // v_s: 2 then 1; q: 0.6 then 0.3.
+        assert_eq!(g.mean_speed, 1.5);
+        assert_eq!(g.mean_speed_std, 0.5);
+        assert!((g.flow - 0.45).abs() < 1e-15);
+        assert!((g.flow_std - 0.15).abs() < 1e-12);
+        assert!((g.stopped_fraction - 1.0 / 6.0).abs() < 1e-15);
+        // Histograms over the window only: speeds 0 2 4 1 1 1.
+        assert_eq!(r.hist.speed_counts(), vec![1, 3, 1, 0, 1]);
+        assert_eq!(r.hist.gap_counts(), vec![1, 1, 1, 1, 2]);
+        // Order parameters: step 1 has one vehicle with g_s = 0.
+        assert_eq!(obs.order[0].nearest_neighbour, 0.1);
+        assert_eq!(r.order.unwrap().steps, 2);
+        // Space-time diagram: two rows, one pixel per cell.
+        let img = r.spacetime.unwrap();
+        assert_eq!((img.width, img.height), (10, 2));
+        // Step 2: vehicles at 9, 1, 4 (first at 9, gaps 1 and 2).
+        let row2 = &img.rgb[30..];
+        let dark: Vec<usize> = (0..10).filter(|&c| row2[3 * c] != 255).collect();
+        assert_eq!(dark, vec![1, 4, 9]);
+    }
+
+    #[test]
+    fn cell_range_limits_histograms_not_globals() {
+        let opts = AnalysisOptions {
+            cells: Some((8, 4)),
+            spacetime: None,
+            ..Default::default()
+        };
+        let mut a = Analysis::new(opts);
+        let mut obs = Collect::default();
+        // Vehicles at 9 (v 1, g 0), 0 (v 2, g 4), 5 (v 3, g 3).
+        a.push(&frame(0, 10, 9, &[0, 4, 3], &[1, 2, 3]), &mut obs)
+            .unwrap();
+        let r = a.finish(&mut obs);
+        assert_eq!(r.hist.speed_counts(), vec![0, 1, 1]);
+        assert_eq!(r.global.mean_speed, 2.0);
+    }
+
+    #[test]
+    fn invalid_frames_are_errors() {
+        let mut a = Analysis::new(AnalysisOptions::default());
+        let mut obs = Discard;
+        assert!(matches!(
+            a.push(&frame(0, 10, 0, &[1], &[1, 2]), &mut obs),
+            Err(FrameError::Length { .. })
+        ));
+        assert!(matches!(
+            a.push(&frame(0, 10, 10, &[9], &[1]), &mut obs),
+            Err(FrameError::FirstPosition { .. })
+        ));
+        assert!(matches!(
+            a.push(&frame(0, 10, 0, &[1, 1], &[1, 2]), &mut obs),
+            Err(FrameError::NotClosed { .. })
+        ));
+        a.push(&frame(3, 10, 0, &[4, 4], &[1, 2]), &mut obs)
+            .unwrap();
+        assert!(matches!(
+            a.push(&frame(3, 10, 0, &[4, 4], &[1, 2]), &mut obs),
+            Err(FrameError::Order { .. })
+        ));
+        assert!(matches!(
+            a.push(&frame(4, 12, 0, &[5, 5], &[1, 2]), &mut obs),
+            Err(FrameError::Changed { .. })
+        ));
+    }
+
+    #[test]
+    fn detectors_are_fed_and_flushed() {
+        let opts = AnalysisOptions {
+            detectors: vec!["0".parse().unwrap(), "0:5".parse().unwrap()],
+            period: 2,
+            spacetime: None,
+            order: None,
+            ..Default::default()
+        };
+        let mut a = Analysis::new(opts);
+        let mut obs = Collect::default();
+        for t in 0..3 {
+            // One vehicle at cell 1 with v 2 (crossed the boundary before 0... no: from 9).
+            a.push(&frame(t, 10, 1, &[9], &[2]), &mut obs).unwrap();
+        }
+        a.finish(&mut obs);
+        // Two periods per detector: steps 0-1 and 2.
+        assert_eq!(obs.detectors.len(), 4);
+        assert_eq!(obs.detectors[0].count, 2);
+        assert_eq!(obs.detectors[0].flow, 1.0);
+        assert_eq!(obs.detectors[1].density, 0.2);
+        assert_eq!(obs.detectors[3].steps, 1);
+    }
+}

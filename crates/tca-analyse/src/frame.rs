@@ -1,0 +1,98 @@
+//! One configuration of the ring, as carried by a `tca.State` message.
+
+/// A ring configuration borrowed from a decoded `tca.State`: vehicles in
+/// ring order, positions carried as space gaps.
+#[derive(Debug, Clone, Copy)]
+pub struct Frame<'a> {
+    /// Step number t (one step is 1 s).
+    pub step: u64,
+    /// Ring size K.
+    pub cells: u32,
+    /// Cell of vehicle 0.
+    pub first_position: u32,
+    /// Space gap g_s of each vehicle.
+    pub gaps: &'a [u32],
+    /// Speed v of each vehicle in cells/s.
+    pub speeds: &'a [u8],
+}
+
+impl<'a> Frame<'a> {
+    /// Borrows a decoded `tca.State`.
+    pub fn from_state(s: &'a tca_schema::State) -> Self {
+        Self {
+            step: s.step,
+            cells: s.cells,
+            first_position: s.first_position,
+            gaps: &s.gap,
+            speeds: &s.speed,
+        }
+    }
+
+    /// Vehicle count N.
+    pub fn vehicles(&self) -> usize {
+        self.speeds.len()
+    }
+}
+
+/// Cells of the vehicles in ring order, unwrapped: `u[0] = first_position`,
+/// `u[i + 1] = u[i] + g_s[i] + 1`, so they increase strictly and lie in
+/// `first_position .. first_position + K` (below 2^32 since K <= 2^31).
+/// The cell of vehicle i is `u[i] mod K`. Keeping them unwrapped makes every
+/// range lookup a binary search on a sorted slice.
+#[derive(Debug, Clone, Default)]
+pub struct Positions {
+    /// Unwrapped cells, one per vehicle.
+    pub unwrapped: Vec<u32>,
+    /// Ring size K.
+    pub cells: u32,
+    /// `unwrapped[0]`, or 0 on an empty ring.
+    pub first: u32,
+}
+
+impl Positions {
+    /// Index of the first vehicle whose unwrapped cell is `>= u`.
+    #[inline]
+    fn lower_bound(&self, u: u64) -> usize {
+        self.unwrapped.partition_point(|&x| u64::from(x) < u)
+    }
+
+    /// Calls `f(index, offset)` for every vehicle whose cell lies in
+    /// `start .. start + len` (mod K, `len <= K`), with `offset` its distance
+    /// from `start`. Costs two binary searches plus the vehicles visited.
+    #[inline]
+    pub fn for_range(&self, start: u32, len: u32, mut f: impl FnMut(usize, u32)) {
+        if self.unwrapped.is_empty() || len == 0 {
+            return;
+        }
+        let (k, x0) = (u64::from(self.cells), u64::from(self.first));
+        let s = if u64::from(start) >= x0 {
+            u64::from(start)
+        } else {
+            u64::from(start) + k
+        };
+        let end = s + u64::from(len.min(self.cells));
+        let hi = end.min(x0 + k);
+        let (a, b) = (self.lower_bound(s), self.lower_bound(hi));
+        for i in a..b {
+            f(i, (u64::from(self.unwrapped[i]) - s) as u32);
+        }
+        if end > x0 + k {
+            // The rest of the range wrapped past the last vehicle's cell
+            // back to the first ones.
+            let b2 = self.lower_bound(end - k);
+            for i in 0..b2 {
+                f(i, (u64::from(self.unwrapped[i]) + k - s) as u32);
+            }
+        }
+    }
+
+    /// The vehicles in increasing cell order `0..K`: those that wrapped
+    /// past cell K - 1 (cells `u - K`) come first.
+    #[inline]
+    pub fn split_at_wrap(&self) -> (&[u32], &[u32]) {
+        let k = self.cells;
+        let w = self.unwrapped.partition_point(|&x| x < k);
+        let (before, after) = self.unwrapped.split_at(w);
+        (after, before)
+    }
+}

@@ -1,0 +1,39 @@
+//! Analysis of tca recordings, straight from their MCAP files.
+//!
+//! The analyser never re-simulates: everything comes from the `/tca/state`
+//! channel (one `tca.State` per step, protobuf or JSON) and the `tca.run` /
+//! `tca.summary` metadata. Frames are streamed, so memory does not depend on
+//! the number of steps (the space-time image aside, which is bounded by its
+//! requested size).
+//!
+//! * [`Analysis`] is the format-free core: feed it [`Frame`]s, get the
+//!   global averages, the joint (v, g_s) histogram from which the
+//!   distributions of v, g_s, g_t, h_s and h_t follow, the order
+//!   parameters, virtual loop detectors and the space-time diagram.
+//! * [`source`] reads recordings: metadata from the summary section, frames
+//!   by a bounded streaming pass in which decoding runs on its own thread.
+//! * [`report`] writes one recording's outputs (CSV, PNG, `summary.json`),
+//!   [`batch`] the many-recording ones (`fundamental.csv`, fundamental
+//!   diagrams, density-resolved heat maps).
+//!
+//! Definitions follow the paper's symbols: K cells, N vehicles, density
+//! k = N / K, space-mean speed v_s, flow q = k v_s, space gap g_s, time gap
+//! g_t = g_s / v, headways h_s = 1 + g_s and h_t = (g_s + 1) / v.
+
+pub mod analysis;
+pub mod detector;
+pub mod frame;
+pub mod hist;
+pub mod order;
+pub mod source;
+pub mod spacetime;
+
+pub use analysis::{
+    Analysis, AnalysisOptions, AnalysisResult, Discard, FrameError, GlobalAverages, Observer,
+    StepRow,
+};
+pub use detector::{DetectorRow, DetectorSpec};
+pub use frame::{Frame, Positions};
+pub use hist::{JointHistogram, Stats};
+pub use order::{OrderOptions, OrderRow};
+pub use spacetime::{Colouring, Image, SpaceTimeOptions};

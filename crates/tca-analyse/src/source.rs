@@ -1,0 +1,576 @@
+//! Reading recordings: metadata from the summary section, `tca.State`
+//! frames by one bounded streaming pass.
+//!
+//! The MCAP parsing is mcap's sans-io [`LinearReader`]: this module owns the
+//! file and hands it bytes, so memory is one chunk at a time whatever the
+//! file's length. Decoding runs on its own thread and passes a small ring
+//! of reused [`State`] buffers to the analysis, so after the first frames
+//! nothing is allocated per step (protobuf) and decompression overlaps the
+//! measurements.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{self, Read, Seek, SeekFrom};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+
+use mcap::records::{Record, op};
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
+use prost::Message;
+use tca_schema::{State, encoding, metadata, topic};
+
+/// Frames in flight between the decoding thread and the analysis.
+const DEPTH: usize = 4;
+
+/// What went wrong while reading a recording.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    /// The file could not be opened or read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: io::Error,
+    },
+    /// Not a readable MCAP file.
+    #[error("{path}: not a readable MCAP recording: {source}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: mcap::McapError,
+    },
+    /// A `tca.State` message that does not decode.
+    #[error("{path}: message {index} on {topic}: {reason}", topic = topic::STATE)]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// Zero-based index of the message on the channel.
+        index: u64,
+        /// Why.
+        reason: String,
+    },
+    /// A channel whose encoding the analyser does not read.
+    #[error("{path}: channel {topic} has message encoding `{encoding}` (expected protobuf or json)", topic = topic::STATE)]
+    Encoding {
+        /// The file.
+        path: PathBuf,
+        /// The encoding found.
+        encoding: String,
+    },
+    /// Metadata that does not parse.
+    #[error("{path}: metadata `{name}` key `{key}`: {reason}")]
+    Metadata {
+        /// The file.
+        path: PathBuf,
+        /// Metadata record name.
+        name: String,
+        /// The key.
+        key: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The metadata records of a recording, by name.
+pub type MetadataRecords = BTreeMap<String, BTreeMap<String, String>>;
+
+/// Reads every metadata record. Uses the summary section's metadata index
+/// when there is one (a few seeks), otherwise scans the file without
+/// decompressing its chunks (a recording cut short has no summary).
+pub fn read_metadata(path: &Path) -> Result<MetadataRecords, SourceError> {
+    let io_err = |source| SourceError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mcap_err = |source| SourceError::Mcap {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut file = File::open(path).map_err(io_err)?;
+    if let Ok(Some(summary)) = read_summary(&mut file)
+        && !summary.metadata_indexes.is_empty()
+    {
+        let mut out = MetadataRecords::new();
+        let mut buf = Vec::new();
+        for index in &summary.metadata_indexes {
+            file.seek(SeekFrom::Start(index.offset)).map_err(io_err)?;
+            buf.resize(index.length as usize, 0);
+            file.read_exact(&mut buf).map_err(io_err)?;
+            // The index points at the whole record: opcode, u64 length, body.
+            if buf.len() < 9 || buf[0] != op::METADATA {
+                return Err(mcap_err(mcap::McapError::BadIndex));
+            }
+            if let Record::Metadata(m) =
+                mcap::parse_record(op::METADATA, &buf[9..]).map_err(mcap_err)?
+            {
+                out.insert(m.name, m.metadata);
+            }
+        }
+        return Ok(out);
+    }
+    file.seek(SeekFrom::Start(0)).map_err(io_err)?;
+    scan_metadata(file, path)
+}
+
+fn read_summary(file: &mut File) -> Result<Option<mcap::Summary>, SourceError> {
+    let mut reader = SummaryReader::new();
+    while let Some(event) = reader.next_event() {
+        let event = event.map_err(|source| SourceError::Mcap {
+            path: PathBuf::new(),
+            source,
+        })?;
+        let io = |source| SourceError::Io {
+            path: PathBuf::new(),
+            source,
+        };
+        match event {
+            SummaryReadEvent::ReadRequest(need) => {
+                let n = file.read(reader.insert(need)).map_err(io)?;
+                reader.notify_read(n);
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                let pos = file.seek(to).map_err(io)?;
+                reader.notify_seeked(pos);
+            }
+        }
+    }
+    Ok(reader.finish())
+}
+
+/// A linear pass over the top-level records only: chunks are skipped
+/// unopened, and a truncated tail ends the scan without error.
+fn scan_metadata(mut file: File, path: &Path) -> Result<MetadataRecords, SourceError> {
+    let opts = LinearReaderOptions::default()
+        .with_emit_chunks(true)
+        .with_skip_end_magic(true);
+    let mut reader = LinearReader::new_with_options(opts);
+    let mut out = MetadataRecords::new();
+    while let Some(event) = reader.next_event() {
+        let Ok(event) = event else { break };
+        match event {
+            LinearReadEvent::ReadRequest(need) => {
+                let n = file
+                    .read(reader.insert(need))
+                    .map_err(|source| SourceError::Io {
+                        path: path.to_path_buf(),
+                        source,
+                    })?;
+                reader.notify_read(n);
+            }
+            LinearReadEvent::Record {
+                opcode: op::METADATA,
+                data,
+            } => {
+                if let Ok(Record::Metadata(m)) = mcap::parse_record(op::METADATA, data) {
+                    out.insert(m.name, m.metadata);
+                }
+            }
+            LinearReadEvent::Record { .. } => {}
+        }
+    }
+    Ok(out)
+}
+
+/// The run parameters a recording carries in its `tca.run` metadata.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunInfo {
+    /// Warm-up steps W.
+    pub warmup: Option<u64>,
+    /// Measured steps T requested.
+    pub steps: Option<u64>,
+    /// The full run configuration, as recorded (JSON).
+    pub config: Option<serde_json::Value>,
+    /// Maximum speed.
+    pub vmax: Option<u8>,
+    /// Every key of `tca.run`, verbatim.
+    pub raw: BTreeMap<String, String>,
+}
+
+impl RunInfo {
+    /// Parses the `tca.run` record (absent: everything unknown).
+    pub fn from_metadata(records: &MetadataRecords, path: &Path) -> Result<Self, SourceError> {
+        let Some(run) = records.get(metadata::RUN) else {
+            return Ok(Self::default());
+        };
+        let bad = |key: &str, reason: String| SourceError::Metadata {
+            path: path.to_path_buf(),
+            name: metadata::RUN.into(),
+            key: key.into(),
+            reason,
+        };
+        let number = |key: &str| -> Result<Option<u64>, SourceError> {
+            run.get(key)
+                .map(|v| v.trim().parse::<u64>().map_err(|e| bad(key, e.to_string())))
+                .transpose()
+        };
+        let config = run
+            .get(metadata::key::CONFIG)
+            .map(|c| serde_json::from_str(c).map_err(|e| bad(metadata::key::CONFIG, e.to_string())))
+            .transpose()?;
+        let vmax = number(metadata::key::VMAX)?
+            .or_else(|| {
+                config
+                    .as_ref()
+                    .and_then(|c: &serde_json::Value| c.get("vmax")?.as_u64())
+            })
+            .map(|v| v.min(255) as u8);
+        Ok(Self {
+            warmup: number(metadata::key::WARMUP)?,
+            steps: number(metadata::key::STEPS)?,
+            config,
+            vmax,
+            raw: run.clone(),
+        })
+    }
+
+    /// The measured window: steps W + 1 ..= W + T (the state at step W is
+    /// the last warm-up configuration), or `None` if the recording does not
+    /// say.
+    pub fn measured_window(&self) -> Option<(u64, Option<u64>)> {
+        let w = self.warmup?;
+        Some((w + 1, self.steps.map(|t| w + t)))
+    }
+}
+
+/// Counts of one streaming pass.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StreamStats {
+    /// `tca.State` messages decoded.
+    pub decoded: u64,
+    /// Messages skipped unopened because their step was before the window.
+    pub skipped: u64,
+    /// Vehicle-steps decoded.
+    pub vehicle_steps: u64,
+    /// Bytes of the file read.
+    pub bytes_read: u64,
+    /// Whether the file ended before its end magic (a cut-short recording).
+    pub truncated: bool,
+}
+
+/// Whether the consumer wants more frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    /// Go on.
+    Continue,
+    /// Stop reading.
+    Stop,
+}
+
+enum Item {
+    State(State),
+    Error(SourceError),
+}
+
+/// Streams the `tca.State` messages of `path` with steps in
+/// `from ..= to` to `consume`, in file order. Decoding runs on a second
+/// thread; `consume` runs on the caller's. Messages before `from` are
+/// skipped without decoding, and reading stops after the first message
+/// past `to`.
+pub fn stream_states<E>(
+    path: &Path,
+    from: u64,
+    to: Option<u64>,
+    mut consume: impl FnMut(&State) -> Result<Flow, E>,
+) -> Result<Result<StreamStats, E>, SourceError> {
+    let file = File::open(path).map_err(|source| SourceError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    std::thread::scope(|s| {
+        let (full_tx, full_rx) = mpsc::sync_channel::<Item>(DEPTH);
+        let (empty_tx, empty_rx) = mpsc::channel::<State>();
+        for _ in 0..DEPTH {
+            let _ = empty_tx.send(State::default());
+        }
+        let decoder = s.spawn(move || {
+            let mut next = move || empty_rx.recv().ok();
+            decode_file(file, path, from, to, &mut next, &mut |item| {
+                full_tx.send(item).is_ok()
+            })
+        });
+        let outcome = (|| {
+            for item in full_rx {
+                match item {
+                    Item::Error(e) => return Ok(Err(e)),
+                    Item::State(state) => match consume(&state) {
+                        Ok(Flow::Continue) => {
+                            let _ = empty_tx.send(state);
+                        }
+                        Ok(Flow::Stop) => break,
+                        Err(e) => return Err(e),
+                    },
+                }
+            }
+            Ok(Ok(()))
+        })();
+        // Dropping both channel ends (done when `outcome` returns) lets a
+        // decoder that is still reading notice and stop.
+        drop(empty_tx);
+        let stats = decoder.join().expect("the decoding thread does not panic");
+        match outcome {
+            Err(e) => Ok(Err(e)),
+            Ok(Err(source_err)) => Err(source_err),
+            Ok(Ok(())) => Ok(Ok(stats)),
+        }
+    })
+}
+
+/// Decodes every `tca.State` of `path` on the calling thread and does
+/// nothing else: the baseline cost of decompressing and decoding, for the
+/// benchmark.
+pub fn decode_only(path: &Path) -> Result<StreamStats, SourceError> {
+    let file = File::open(path).map_err(|source| SourceError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    // One buffer, handed out and given back after each message.
+    let spare = std::cell::RefCell::new(Some(State::default()));
+    let mut error = None;
+    let stats = decode_file(
+        file,
+        path,
+        0,
+        None,
+        &mut || spare.borrow_mut().take(),
+        &mut |item| match item {
+            Item::State(s) => {
+                std::hint::black_box(&s);
+                *spare.borrow_mut() = Some(s);
+                true
+            }
+            Item::Error(e) => {
+                error = Some(e);
+                false
+            }
+        },
+    );
+    match error {
+        Some(e) => Err(e),
+        None => Ok(stats),
+    }
+}
+
+/// Per channel id: whether it is `/tca/state` and its encoding is JSON.
+#[derive(Debug, Clone, Copy, Default)]
+struct ChannelKind {
+    state: bool,
+    json: bool,
+}
+
+/// The decoding loop: reads `file`, sends each wanted state (in a buffer
+/// from `next_buffer`) to `send`, which returns false to stop.
+fn decode_file(
+    mut file: File,
+    path: &Path,
+    from: u64,
+    to: Option<u64>,
+    next_buffer: &mut dyn FnMut() -> Option<State>,
+    send: &mut dyn FnMut(Item) -> bool,
+) -> StreamStats {
+    let mut stats = StreamStats::default();
+    let mut reader = LinearReader::new_with_options(LinearReaderOptions::default());
+    let mut channels: Vec<ChannelKind> = Vec::new();
+    let mut index = 0u64;
+    let fail = |send: &mut dyn FnMut(Item) -> bool, e: SourceError| {
+        send(Item::Error(e));
+    };
+    while let Some(event) = reader.next_event() {
+        let event = match event {
+            Ok(e) => e,
+            Err(mcap::McapError::UnexpectedEof) if stats.decoded > 0 => {
+                // A recording cut short (killed recorder): keep what was read.
+                stats.truncated = true;
+                break;
+            }
+            Err(source) => {
+                fail(
+                    send,
+                    SourceError::Mcap {
+                        path: path.to_path_buf(),
+                        source,
+                    },
+                );
+                break;
+            }
+        };
+        match event {
+            LinearReadEvent::ReadRequest(need) => match file.read(reader.insert(need)) {
+                Ok(n) => {
+                    stats.bytes_read += n as u64;
+                    reader.notify_read(n);
+                }
+                Err(source) => {
+                    fail(
+                        send,
+                        SourceError::Io {
+                            path: path.to_path_buf(),
+                            source,
+                        },
+                    );
+                    break;
+                }
+            },
+            LinearReadEvent::Record {
+                opcode: op::CHANNEL,
+                data,
+            } => {
+                let Ok(Record::Channel(c)) = mcap::parse_record(op::CHANNEL, data) else {
+                    continue;
+                };
+                if c.topic != topic::STATE {
+                    continue;
+                }
+                let json = match c.message_encoding.as_str() {
+                    encoding::PROTOBUF => false,
+                    encoding::JSON => true,
+                    other => {
+                        let encoding = other.to_string();
+                        fail(
+                            send,
+                            SourceError::Encoding {
+                                path: path.to_path_buf(),
+                                encoding,
+                            },
+                        );
+                        break;
+                    }
+                };
+                let id = usize::from(c.id);
+                if channels.len() <= id {
+                    channels.resize(id + 1, ChannelKind::default());
+                }
+                channels[id] = ChannelKind { state: true, json };
+            }
+            LinearReadEvent::Record {
+                opcode: op::MESSAGE,
+                data,
+            } => {
+                // Message body: channel id (u16), sequence (u32), log and
+                // publish time (u64 each), then the payload.
+                if data.len() < 22 {
+                    continue;
+                }
+                let id = usize::from(u16::from_le_bytes([data[0], data[1]]));
+                let Some(kind) = channels.get(id).copied().filter(|k| k.state) else {
+                    continue;
+                };
+                let payload = &data[22..];
+                let this = index;
+                index += 1;
+                if !kind.json
+                    && let Some(step) = peek_step(payload)
+                {
+                    if step < from {
+                        stats.skipped += 1;
+                        continue;
+                    }
+                    if to.is_some_and(|to| step > to) {
+                        break;
+                    }
+                }
+                let Some(mut state) = next_buffer() else {
+                    break;
+                };
+                let decoded = if kind.json {
+                    tca_schema::json::decode_state(payload)
+                        .map(|s| state = s)
+                        .map_err(|e| e.to_string())
+                } else {
+                    state.clear();
+                    state.merge(payload).map_err(|e| e.to_string())
+                };
+                if let Err(reason) = decoded {
+                    let path = path.to_path_buf();
+                    fail(
+                        send,
+                        SourceError::Decode {
+                            path,
+                            index: this,
+                            reason,
+                        },
+                    );
+                    break;
+                }
+                if state.step < from {
+                    stats.skipped += 1;
+                    continue;
+                }
+                if to.is_some_and(|to| state.step > to) {
+                    break;
+                }
+                stats.decoded += 1;
+                stats.vehicle_steps += state.speed.len() as u64;
+                if !send(Item::State(state)) {
+                    break;
+                }
+            }
+            LinearReadEvent::Record { .. } => {}
+        }
+    }
+    stats
+}
+
+/// The step of a protobuf `tca.State` without decoding the rest: field 1
+/// (varint) comes first in canonical encoding, and a missing field 1 means
+/// step 0. `None` if the bytes do not start that way (decode fully then).
+fn peek_step(bytes: &[u8]) -> Option<u64> {
+    match bytes.first() {
+        Some(0x08) => {
+            let mut step = 0u64;
+            for (i, &b) in bytes[1..].iter().take(10).enumerate() {
+                step |= u64::from(b & 0x7f) << (7 * i);
+                if b & 0x80 == 0 {
+                    return Some(step);
+                }
+            }
+            None
+        }
+        // Field 2 (cells) first: step is the default, 0.
+        Some(0x10) => Some(0),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn peeks_the_step_of_canonical_protobuf() {
+        let s = State {
+            step: 300,
+            cells: 10,
+            first_position: 1,
+            gap: vec![9],
+            speed: vec![2],
+        };
+        assert_eq!(peek_step(&s.encode_to_vec()), Some(300));
+        let s0 = State {
+            step: 0,
+            ..s.clone()
+        };
+        assert_eq!(peek_step(&s0.encode_to_vec()), Some(0));
+        assert_eq!(peek_step(&[0x22, 0x01]), None);
+    }
+
+    #[test]
+    fn measured_window_follows_warmup_and_steps() {
+        let mut raw = BTreeMap::new();
+        raw.insert(metadata::key::WARMUP.to_string(), "100".to_string());
+        raw.insert(metadata::key::STEPS.to_string(), "50".to_string());
+        raw.insert(
+            metadata::key::CONFIG.to_string(),
+            r#"{"vmax": 7}"#.to_string(),
+        );
+        let mut records = MetadataRecords::new();
+        records.insert(metadata::RUN.to_string(), raw);
+        let info = RunInfo::from_metadata(&records, Path::new("x")).unwrap();
+        assert_eq!(info.measured_window(), Some((101, Some(150))));
+        assert_eq!(info.vmax, Some(7));
+        let none = RunInfo::from_metadata(&MetadataRecords::new(), Path::new("x")).unwrap();
+        assert_eq!(none.measured_window(), None);
+    }
+}
