@@ -145,6 +145,15 @@ pub const STATE_JSON_SCHEMA: &str = include_str!("../../../schemas/json/tca.Stat
 /// The JSON Schema of [`Metrics`] (`schemas/json/tca.Metrics.json`).
 pub const METRICS_JSON_SCHEMA: &str = include_str!("../../../schemas/json/tca.Metrics.json");
 
+/// The JSON Schema tca writes for `foxglove.PointCloud` channels in JSON
+/// recordings (`schemas/json/foxglove.PointCloud.json`, the fields tca uses).
+pub const POINT_CLOUD_JSON_SCHEMA: &str =
+    include_str!("../../../schemas/json/foxglove.PointCloud.json");
+/// The JSON Schema tca writes for `foxglove.RawImage` channels in JSON
+/// recordings (`schemas/json/foxglove.RawImage.json`).
+pub const RAW_IMAGE_JSON_SCHEMA: &str =
+    include_str!("../../../schemas/json/foxglove.RawImage.json");
+
 /// A [`State`] message that does not describe a valid ring.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum StateError {
@@ -207,20 +216,15 @@ impl State {
     /// Overwrites `self` from absolute positions (ring order, each in
     /// `0..cells`) and speeds, reusing its buffers.
     pub fn fill_from_positions(&mut self, step: u64, cells: u32, positions: &[u32], speeds: &[u8]) {
-        let n = positions.len();
-        let gap = |i: usize| {
-            let (x, next) = (positions[i], positions[(i + 1) % n]);
-            // A lone vehicle sees the whole ring but its own cell.
+        // A lone vehicle (next == x) sees the whole ring but its own cell.
+        let gap = |x: u32, next: u32| {
             let d = next.wrapping_sub(x).wrapping_sub(1);
             if next > x { d } else { d.wrapping_add(cells) }
         };
-        self.fill(
-            step,
-            cells,
-            positions.first().copied().unwrap_or(0),
-            (0..n).map(gap),
-            speeds,
-        );
+        let first = positions.first().copied().unwrap_or(0);
+        let closing = positions.last().map(|&x| gap(x, first));
+        let inner = positions.windows(2).map(|w| gap(w[0], w[1]));
+        self.fill(step, cells, first, inner.chain(closing), speeds);
     }
 
     /// Vehicle count N.
@@ -357,6 +361,8 @@ mod tests {
         for (schema, title) in [
             (STATE_JSON_SCHEMA, schema_name::STATE),
             (METRICS_JSON_SCHEMA, schema_name::METRICS),
+            (POINT_CLOUD_JSON_SCHEMA, schema_name::POINT_CLOUD),
+            (RAW_IMAGE_JSON_SCHEMA, schema_name::RAW_IMAGE),
         ] {
             let v: serde_json::Value = serde_json::from_str(schema).unwrap();
             assert_eq!(v["title"], title);

@@ -1,0 +1,670 @@
+//! Streams a tca simulation into an MCAP recording.
+//!
+//! A [`Recorder`] observes a ring step by step and writes, for every step
+//! from step 0, one lossless `tca.State` and one `tca.Metrics` message, and
+//! at configurable rates a `foxglove.PointCloud` of the vehicles on a circle
+//! and a `foxglove.RawImage` of the rolling space-time diagram (see
+//! [`tca_schema`] for the channels). Metadata `tca.run` (written first)
+//! holds everything needed to reproduce the run; `tca.summary` (written by
+//! [`Recorder::finish`]) the averages and whether the run was interrupted.
+//!
+//! Messages are encoded into buffers owned by the recorder, so the hot path
+//! allocates nothing once they have grown to size, and memory stays flat
+//! whatever the run length. Chunks are bounded ([`Options::chunk_size`]):
+//! a process killed outright leaves every chunk finished before the kill
+//! readable.
+
+mod views;
+
+use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions};
+use std::io::{BufWriter, Seek, Write};
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use foxglove::Encode as _;
+use foxglove::schemas::{
+    PackedElementField, PointCloud, Pose, Quaternion, RawImage, Timestamp, Vector3,
+    packed_element_field::NumericType,
+};
+use mcap::records::{MessageHeader, Metadata};
+use prost::Message as _;
+use tca_schema::{Metrics, State, encoding, metadata, schema_name, topic};
+use tca_sim::{Averages, Config, Measurement, Ring, Vdr, View};
+
+use views::{POINT_STRIDE, RingPoints, Spacetime};
+
+/// Nanoseconds per simulated step: one step is one second.
+pub const STEP_NS: u64 = 1_000_000_000;
+
+/// Message encoding of every channel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Encoding {
+    /// Protobuf with FileDescriptorSet schemas (Foxglove, rerun, analyser).
+    #[default]
+    Protobuf,
+    /// JSON with JSON Schemas (Foxglove and the analyser; rerun cannot
+    /// decode it).
+    Json,
+}
+
+impl Encoding {
+    /// The name used on the command line and in metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Protobuf => encoding::PROTOBUF,
+            Self::Json => encoding::JSON,
+        }
+    }
+}
+
+/// Chunk compression.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Compression {
+    /// Zstandard (the default: smallest files).
+    #[default]
+    Zstd,
+    /// LZ4 (faster, larger).
+    Lz4,
+    /// Uncompressed chunks.
+    None,
+}
+
+impl Compression {
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Zstd => "zstd",
+            Self::Lz4 => "lz4",
+            Self::None => "none",
+        }
+    }
+}
+
+/// How and what to record.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Options {
+    /// Message encoding.
+    pub encoding: Encoding,
+    /// Chunk compression.
+    pub compression: Compression,
+    /// Compression level (0: the compressor's default).
+    pub compression_level: u32,
+    /// Worker threads for zstd (0: compress on the calling thread).
+    pub compression_threads: u32,
+    /// Target uncompressed chunk size in bytes; a chunk is closed as soon as
+    /// it exceeds this. It bounds what a hard kill can lose.
+    pub chunk_size: u64,
+    /// Log time of step 0 in nanoseconds.
+    pub time_offset_ns: u64,
+    /// Steps between two `/tca/ring` messages (0: no such channel).
+    pub ring_every: u64,
+    /// Steps between two `/tca/spacetime` messages (0: no such channel).
+    pub spacetime_every: u64,
+    /// Rows (steps) in the space-time window.
+    pub spacetime_rows: u32,
+    /// Largest width of the space-time image; larger rings are binned.
+    pub spacetime_width: u32,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            encoding: Encoding::Protobuf,
+            compression: Compression::Zstd,
+            compression_level: 0,
+            compression_threads: 0,
+            chunk_size: 1 << 20,
+            time_offset_ns: 0,
+            ring_every: 10,
+            spacetime_every: 10,
+            spacetime_rows: 300,
+            spacetime_width: 1000,
+        }
+    }
+}
+
+/// What the run is, for the `tca.run` metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunInfo {
+    /// The complete configuration.
+    pub config: Config,
+    /// Warm-up steps W.
+    pub warmup: u64,
+    /// Measured steps T.
+    pub steps: u64,
+    /// The command line that started the run.
+    pub command_line: Vec<String>,
+    /// Name of the tool (`tca`).
+    pub tool: String,
+    /// Version of the tool.
+    pub tool_version: String,
+}
+
+/// How the run ended, for the `tca.summary` metadata.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Summary {
+    /// Averages over the measured steps done.
+    pub averages: Averages,
+    /// Whether the run stopped before its last step.
+    pub interrupted: bool,
+}
+
+/// Why a recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// Writing the MCAP stream failed.
+    #[error("writing the recording failed: {0}")]
+    Mcap(#[from] mcap::McapError),
+    /// The output file could not be created or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        source: std::io::Error,
+    },
+    /// The output exists and overwriting was not allowed.
+    #[error("{0} already exists (pass --force to overwrite it)")]
+    Exists(String),
+    /// An option out of range.
+    #[error("{0}")]
+    Option(String),
+    /// Timestamps would not fit: Foxglove timestamps hold seconds in 32 bits.
+    #[error("step {step} with time offset {offset_ns} ns is beyond the largest timestamp (2^32 s)")]
+    Time {
+        /// The step.
+        step: u64,
+        /// The time offset.
+        offset_ns: u64,
+    },
+}
+
+/// Channel ids of a recording.
+struct Channels {
+    state: u16,
+    metrics: u16,
+    ring: Option<u16>,
+    spacetime: Option<u16>,
+}
+
+/// Writes a simulation into an MCAP stream, one step at a time.
+pub struct Recorder<W: Write + Seek> {
+    mcap: mcap::Writer<W>,
+    opts: Options,
+    warmup: u64,
+    channels: Channels,
+    sequence: [u32; 4],
+    state: State,
+    metrics: Metrics,
+    buf: Vec<u8>,
+    ring: Option<(RingPoints, PointCloud)>,
+    spacetime: Option<(Spacetime, RawImage)>,
+    last_step: Option<u64>,
+}
+
+/// Opens `path` for a new recording, refusing to replace an existing file
+/// unless `force`.
+pub fn create_output(path: &Path, force: bool) -> Result<BufWriter<File>, RecordError> {
+    let shown = path.display().to_string();
+    let mut open = OpenOptions::new();
+    open.write(true);
+    if force {
+        open.create(true).truncate(true);
+    } else {
+        open.create_new(true);
+    }
+    match open.open(path) {
+        Ok(f) => Ok(BufWriter::with_capacity(1 << 16, f)),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(RecordError::Exists(shown)),
+        Err(source) => Err(RecordError::Io {
+            path: shown,
+            source,
+        }),
+    }
+}
+
+/// The point cloud header: everything but the data, which is appended as a
+/// raw field so it never has to be moved into a `Bytes`.
+fn point_cloud_header() -> PointCloud {
+    let field = |name: &str, offset: u32| PackedElementField {
+        name: name.to_string(),
+        offset,
+        r#type: NumericType::Float32 as i32,
+    };
+    PointCloud {
+        timestamp: None,
+        frame_id: "ring".to_string(),
+        pose: Some(Pose {
+            position: Some(Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+            }),
+            orientation: Some(Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                w: 1.0,
+            }),
+        }),
+        point_stride: POINT_STRIDE,
+        fields: vec![
+            field("x", 0),
+            field("y", 4),
+            field("z", 8),
+            field("speed", 12),
+        ],
+        data: Default::default(),
+    }
+}
+
+/// Protobuf field number of `data` in both `foxglove.PointCloud` and
+/// `foxglove.RawImage`.
+const DATA_FIELD: u32 = 6;
+
+/// Appends a length-delimited protobuf field. Protobuf readers accept
+/// fields in any order, so this may follow the encoded rest of a message.
+fn append_bytes_field(buf: &mut Vec<u8>, tag: u32, data: &[u8]) {
+    prost::encoding::encode_key(tag, prost::encoding::WireType::LengthDelimited, buf);
+    prost::encoding::encode_varint(data.len() as u64, buf);
+    buf.extend_from_slice(data);
+}
+
+fn json_timestamp(buf: &mut Vec<u8>, ts: &Timestamp) {
+    let _ = write!(
+        buf,
+        r#""timestamp":{{"sec":{},"nsec":{}}}"#,
+        ts.sec(),
+        ts.nsec()
+    );
+}
+
+fn json_point_cloud(buf: &mut Vec<u8>, ts: &Timestamp, data: &[u8]) {
+    buf.push(b'{');
+    json_timestamp(buf, ts);
+    let _ = write!(
+        buf,
+        concat!(
+            r#","frame_id":"ring","pose":{{"position":{{"x":0,"y":0,"z":0}},"#,
+            r#""orientation":{{"x":0,"y":0,"z":0,"w":1}}}},"point_stride":{},"fields":["#,
+            r#"{{"name":"x","offset":0,"type":7}},{{"name":"y","offset":4,"type":7}},"#,
+            r#"{{"name":"z","offset":8,"type":7}},{{"name":"speed","offset":12,"type":7}}],"data":""#
+        ),
+        POINT_STRIDE
+    );
+    tca_schema::encode_base64(data, buf);
+    buf.extend_from_slice(br#""}"#);
+}
+
+fn json_raw_image(buf: &mut Vec<u8>, img: &RawImage, data: &[u8]) {
+    buf.push(b'{');
+    if let Some(ts) = &img.timestamp {
+        json_timestamp(buf, ts);
+    }
+    let _ = write!(
+        buf,
+        r#","frame_id":"{}","width":{},"height":{},"encoding":"{}","step":{},"data":""#,
+        img.frame_id, img.width, img.height, img.encoding, img.step
+    );
+    tca_schema::encode_base64(data, buf);
+    buf.extend_from_slice(br#""}"#);
+}
+
+impl<W: Write + Seek> Recorder<W> {
+    /// Starts a recording on `w`: schemas, channels and the `tca.run`
+    /// metadata.
+    pub fn new(w: W, opts: &Options, info: &RunInfo) -> Result<Self, RecordError> {
+        if opts.chunk_size == 0 {
+            return Err(RecordError::Option(
+                "--chunk-size must be at least 1 byte".into(),
+            ));
+        }
+        if opts.spacetime_every > 0 && (opts.spacetime_rows == 0 || opts.spacetime_width == 0) {
+            return Err(RecordError::Option(
+                "--spacetime-rows and --spacetime-width must be at least 1".into(),
+            ));
+        }
+        let cells = u32::try_from(info.config.cells)
+            .map_err(|_| RecordError::Option(format!("{} cells do not fit", info.config.cells)))?;
+        let last = info.warmup.saturating_add(info.steps);
+        Self::log_time_of(opts.time_offset_ns, last)?;
+
+        let compression = match opts.compression {
+            Compression::Zstd => Some(mcap::Compression::Zstd),
+            Compression::Lz4 => Some(mcap::Compression::Lz4),
+            Compression::None => None,
+        };
+        let mut mcap = mcap::WriteOptions::new()
+            .compression(compression)
+            .compression_level(opts.compression_level)
+            .compression_threads(opts.compression_threads)
+            .chunk_size(Some(opts.chunk_size))
+            .profile("")
+            .library(format!("{} {}", info.tool, info.tool_version))
+            .create(w)?;
+
+        let json = opts.encoding == Encoding::Json;
+        let (msg_enc, schema_enc) = if json {
+            (encoding::JSON, encoding::JSON_SCHEMA)
+        } else {
+            (encoding::PROTOBUF, encoding::PROTOBUF_SCHEMA)
+        };
+        let mut channel = |name: &str, proto: &[u8], json_schema: &str, topic: &str| {
+            let data = if json { json_schema.as_bytes() } else { proto };
+            let schema = mcap.add_schema(name, schema_enc, data)?;
+            mcap.add_channel(schema, topic, msg_enc, &BTreeMap::new())
+        };
+        let point_cloud = PointCloud::get_schema().expect("foxglove types carry schemas");
+        let raw_image = RawImage::get_schema().expect("foxglove types carry schemas");
+        let channels = Channels {
+            state: channel(
+                schema_name::STATE,
+                tca_schema::STATE_DESCRIPTOR,
+                tca_schema::STATE_JSON_SCHEMA,
+                topic::STATE,
+            )?,
+            metrics: channel(
+                schema_name::METRICS,
+                tca_schema::METRICS_DESCRIPTOR,
+                tca_schema::METRICS_JSON_SCHEMA,
+                topic::METRICS,
+            )?,
+            ring: (opts.ring_every > 0)
+                .then(|| {
+                    channel(
+                        schema_name::POINT_CLOUD,
+                        &point_cloud.data,
+                        tca_schema::POINT_CLOUD_JSON_SCHEMA,
+                        topic::RING,
+                    )
+                })
+                .transpose()?,
+            spacetime: (opts.spacetime_every > 0)
+                .then(|| {
+                    channel(
+                        schema_name::RAW_IMAGE,
+                        &raw_image.data,
+                        tca_schema::RAW_IMAGE_JSON_SCHEMA,
+                        topic::SPACETIME,
+                    )
+                })
+                .transpose()?,
+        };
+
+        let ring = (opts.ring_every > 0).then(|| (RingPoints::new(cells), point_cloud_header()));
+        let spacetime = (opts.spacetime_every > 0).then(|| {
+            let st = Spacetime::new(
+                cells,
+                opts.spacetime_width,
+                opts.spacetime_rows,
+                opts.spacetime_every,
+            );
+            let img = RawImage {
+                timestamp: None,
+                frame_id: "spacetime".to_string(),
+                width: st.width(),
+                height: 0,
+                encoding: "mono8".to_string(),
+                step: st.width(),
+                data: Default::default(),
+            };
+            (st, img)
+        });
+
+        let mut rec = Self {
+            mcap,
+            opts: opts.clone(),
+            warmup: info.warmup,
+            channels,
+            sequence: [0; 4],
+            state: State::default(),
+            metrics: Metrics::default(),
+            buf: Vec::new(),
+            ring,
+            spacetime,
+            last_step: None,
+        };
+        rec.write_run_metadata(info)?;
+        Ok(rec)
+    }
+
+    fn write_run_metadata(&mut self, info: &RunInfo) -> Result<(), RecordError> {
+        use metadata::key;
+        let c = &info.config;
+        let mut m = BTreeMap::new();
+        let mut put = |k: &str, v: String| {
+            m.insert(k.to_string(), v);
+        };
+        put(key::SCHEMA_VERSION, tca_schema::SCHEMA_VERSION.to_string());
+        put(key::TOOL, info.tool.clone());
+        put(key::TOOL_VERSION, info.tool_version.clone());
+        put(
+            key::COMMAND_LINE,
+            serde_json::to_string(&info.command_line).unwrap_or_default(),
+        );
+        put(key::CONFIG, serde_json::to_string(c).unwrap_or_default());
+        put(key::RNG_ALGORITHM, tca_sim::RNG_ALGORITHM.to_string());
+        put(key::WARMUP, info.warmup.to_string());
+        put(key::STEPS, info.steps.to_string());
+        put(key::MODEL, c.model.name().to_string());
+        put(key::CELLS, c.cells.to_string());
+        put(key::VEHICLES, c.vehicles.to_string());
+        put(key::VMAX, c.vmax.to_string());
+        put(key::SEED, c.seed.to_string());
+        put(key::ENCODING, self.opts.encoding.name().to_string());
+        put(key::TIME_OFFSET_NS, self.opts.time_offset_ns.to_string());
+        put(key::RING_EVERY, self.opts.ring_every.to_string());
+        put(key::SPACETIME_EVERY, self.opts.spacetime_every.to_string());
+        if let Some((st, _)) = &self.spacetime {
+            put(key::SPACETIME_ROWS, self.opts.spacetime_rows.to_string());
+            put(key::SPACETIME_WIDTH, st.width().to_string());
+            put(key::SPACETIME_BIN, st.bin().to_string());
+        }
+        self.mcap.write_metadata(&Metadata {
+            name: metadata::RUN.to_string(),
+            metadata: m,
+        })?;
+        Ok(())
+    }
+
+    fn log_time_of(offset_ns: u64, step: u64) -> Result<u64, RecordError> {
+        step.checked_mul(STEP_NS)
+            .and_then(|t| t.checked_add(offset_ns))
+            .filter(|t| t / STEP_NS <= u64::from(u32::MAX))
+            .ok_or(RecordError::Time { step, offset_ns })
+    }
+
+    fn write(&mut self, slot: usize, channel_id: u16, time: u64) -> Result<(), RecordError> {
+        let header = MessageHeader {
+            channel_id,
+            sequence: self.sequence[slot],
+            log_time: time,
+            publish_time: time,
+        };
+        self.sequence[slot] = self.sequence[slot].wrapping_add(1);
+        self.mcap.write_to_known_channel(&header, &self.buf)?;
+        Ok(())
+    }
+
+    /// Records one step: the configuration `view`, its measurements `m` and
+    /// the probabilities `p`, `p0` that produced it. Steps must come in
+    /// increasing order; step 0 is the initial configuration.
+    pub fn record(
+        &mut self,
+        view: View<'_>,
+        m: &Measurement,
+        p: f64,
+        p0: f64,
+    ) -> Result<(), RecordError> {
+        let step = view.step;
+        let time = Self::log_time_of(self.opts.time_offset_ns, step)?;
+        let json = self.opts.encoding == Encoding::Json;
+
+        self.state
+            .fill_from_positions(step, view.cells, view.positions, view.speeds);
+        self.buf.clear();
+        if json {
+            tca_schema::json::encode_state(&self.state, &mut self.buf);
+        } else {
+            self.state
+                .encode(&mut self.buf)
+                .expect("a Vec grows as needed");
+        }
+        self.write(0, self.channels.state, time)?;
+
+        self.metrics = Metrics {
+            step,
+            density: m.density(),
+            mean_speed: m.mean_speed(),
+            flow: m.flow(),
+            stopped: m.stopped as u32,
+            p,
+            p0,
+            vehicles: m.vehicles as u32,
+            warmup: step <= self.warmup,
+        };
+        self.buf.clear();
+        if json {
+            tca_schema::json::encode_metrics(&self.metrics, &mut self.buf);
+        } else {
+            self.metrics
+                .encode(&mut self.buf)
+                .expect("a Vec grows as needed");
+        }
+        self.write(1, self.channels.metrics, time)?;
+
+        let ts = Timestamp::new((time / STEP_NS) as u32, (time % STEP_NS) as u32);
+        if let (Some(id), Some((points, header))) = (self.channels.ring, &mut self.ring)
+            && step.is_multiple_of(self.opts.ring_every)
+        {
+            points.fill(view.positions, view.speeds);
+            self.buf.clear();
+            if json {
+                json_point_cloud(&mut self.buf, &ts, &points.data);
+            } else {
+                header.timestamp = Some(ts);
+                prost::Message::encode(header, &mut self.buf).expect("a Vec grows as needed");
+                append_bytes_field(&mut self.buf, DATA_FIELD, &points.data);
+            }
+            self.write(2, id, time)?;
+        }
+
+        if let (Some(id), Some((st, img))) = (self.channels.spacetime, &mut self.spacetime) {
+            st.push(step, view.positions);
+            if st.emits(step) {
+                img.height = st.render();
+                img.timestamp = Some(ts);
+                self.buf.clear();
+                if json {
+                    json_raw_image(&mut self.buf, img, &st.image);
+                } else {
+                    prost::Message::encode(img, &mut self.buf).expect("a Vec grows as needed");
+                    append_bytes_field(&mut self.buf, DATA_FIELD, &st.image);
+                }
+                self.write(3, id, time)?;
+            }
+        }
+        self.last_step = Some(step);
+        Ok(())
+    }
+
+    /// Records the current configuration of a VDR-family ring with its
+    /// measurements (as returned by [`Ring::step`] or [`Ring::measure`]).
+    pub fn record_ring(&mut self, ring: &Ring<Vdr>, m: &Measurement) -> Result<(), RecordError> {
+        let rule = ring.rule();
+        self.record(ring.view(), m, rule.current_p(), rule.current_p0())
+    }
+
+    /// The last step recorded.
+    pub fn last_step(&self) -> Option<u64> {
+        self.last_step
+    }
+
+    /// Writes `tca.summary`, the summary section and the footer, and hands
+    /// back the underlying writer (flush it yourself).
+    pub fn finish(mut self, summary: &Summary) -> Result<W, RecordError> {
+        use metadata::key;
+        let mut m = BTreeMap::new();
+        m.insert(
+            key::SCHEMA_VERSION.to_string(),
+            tca_schema::SCHEMA_VERSION.to_string(),
+        );
+        m.insert(
+            key::INTERRUPTED.to_string(),
+            summary.interrupted.to_string(),
+        );
+        m.insert(
+            key::LAST_STEP.to_string(),
+            self.last_step.map(|s| s.to_string()).unwrap_or_default(),
+        );
+        m.insert(
+            key::STEPS_DONE.to_string(),
+            summary.averages.steps.to_string(),
+        );
+        m.insert(
+            key::AVERAGES.to_string(),
+            serde_json::to_string(&summary.averages).unwrap_or_default(),
+        );
+        self.mcap.write_metadata(&Metadata {
+            name: metadata::SUMMARY.to_string(),
+            metadata: m,
+        })?;
+        self.mcap.finish()?;
+        Ok(self.mcap.into_inner())
+    }
+}
+
+/// How [`record_run`] ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// Averages over the measured steps done.
+    pub averages: Averages,
+    /// Whether `stop` ended the run early.
+    pub interrupted: bool,
+}
+
+impl Outcome {
+    /// The summary to write for this outcome.
+    pub fn summary(&self) -> Summary {
+        Summary {
+            averages: self.averages,
+            interrupted: self.interrupted,
+        }
+    }
+}
+
+/// Records step 0 of `ring`, then runs `warmup` + `steps` steps recording
+/// each. Stops early, as interrupted, once `stop` is set; `progress` gets
+/// the step number after each step.
+pub fn record_run<W: Write + Seek>(
+    rec: &mut Recorder<W>,
+    ring: &mut Ring<Vdr>,
+    warmup: u64,
+    steps: u64,
+    stop: &AtomicBool,
+    mut progress: impl FnMut(u64),
+) -> Result<Outcome, RecordError> {
+    rec.record_ring(ring, &ring.measure())?;
+    let mut failure = None;
+    let mut interrupted = false;
+    let averages = tca_sim::run(ring, warmup, steps, |ring, m| {
+        if let Err(e) = rec.record_ring(ring, m) {
+            failure = Some(e);
+            return false;
+        }
+        progress(m.step);
+        if stop.load(Ordering::Relaxed) && m.step < warmup + steps {
+            interrupted = true;
+            return false;
+        }
+        true
+    });
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(Outcome {
+            averages,
+            interrupted,
+        }),
+    }
+}

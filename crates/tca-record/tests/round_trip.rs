@@ -1,0 +1,303 @@
+//! Records runs into memory, reads them back with the mcap crate's own
+//! reader and compares every step with an independent simulation.
+
+use std::collections::BTreeMap;
+use std::io::Cursor;
+use std::sync::atomic::AtomicBool;
+
+use foxglove::schemas::{PointCloud, RawImage};
+use prost::Message;
+use tca_record::{Compression, Encoding, Options, Recorder, RunInfo, record_run};
+use tca_schema::{Metrics, State, metadata, topic};
+use tca_sim::{Config, Init, InitSpeed, Model, Schedule};
+
+fn config() -> Config {
+    Config {
+        model: Model::Vdr,
+        cells: 500,
+        vehicles: 120,
+        vmax: 5,
+        p0: Schedule::constant(0.5),
+        p: Schedule::Ramp {
+            from: 0.0,
+            to: 0.3,
+            start: 5,
+            end: 40,
+        },
+        init: Init::Random,
+        init_speed: InitSpeed::Random,
+        seed: 42,
+    }
+}
+
+fn info(config: &Config, warmup: u64, steps: u64) -> RunInfo {
+    RunInfo {
+        config: config.clone(),
+        warmup,
+        steps,
+        command_line: vec!["tca".into(), "run".into()],
+        tool: "tca".into(),
+        tool_version: "test".into(),
+    }
+}
+
+fn record(opts: &Options, warmup: u64, steps: u64, stop: &AtomicBool) -> Vec<u8> {
+    let config = config();
+    let mut ring = config.build().unwrap();
+    let mut rec =
+        Recorder::new(Cursor::new(Vec::new()), opts, &info(&config, warmup, steps)).unwrap();
+    let outcome = record_run(&mut rec, &mut ring, warmup, steps, stop, |_| {}).unwrap();
+    rec.finish(&outcome.summary()).unwrap().into_inner()
+}
+
+/// Every step of the reference simulation: (positions, speeds).
+fn reference(warmup: u64, steps: u64) -> Vec<(Vec<u32>, Vec<u8>)> {
+    let mut ring = config().build().unwrap();
+    let mut out = vec![(ring.view().positions.to_vec(), ring.view().speeds.to_vec())];
+    for _ in 0..warmup + steps {
+        ring.step();
+        out.push((ring.view().positions.to_vec(), ring.view().speeds.to_vec()));
+    }
+    out
+}
+
+struct Read {
+    states: Vec<(u64, State)>,
+    metrics: Vec<Metrics>,
+    ring: Vec<(u64, Vec<u8>)>,
+    spacetime: Vec<(u64, Vec<u8>)>,
+    encodings: BTreeMap<String, (String, String)>,
+}
+
+fn read(bytes: &[u8]) -> Read {
+    let mut r = Read {
+        states: vec![],
+        metrics: vec![],
+        ring: vec![],
+        spacetime: vec![],
+        encodings: BTreeMap::new(),
+    };
+    for msg in mcap::MessageStream::new(bytes).unwrap() {
+        let msg = msg.unwrap();
+        assert_eq!(msg.log_time, msg.publish_time);
+        let schema = msg.channel.schema.as_ref().unwrap();
+        r.encodings.insert(
+            msg.channel.topic.clone(),
+            (msg.channel.message_encoding.clone(), schema.name.clone()),
+        );
+        let json = msg.channel.message_encoding == "json";
+        let data = msg.data.to_vec();
+        match msg.channel.topic.as_str() {
+            topic::STATE => {
+                let s = if json {
+                    tca_schema::json::decode_state(&data).unwrap()
+                } else {
+                    State::decode(&data[..]).unwrap()
+                };
+                r.states.push((msg.log_time, s));
+            }
+            topic::METRICS => r.metrics.push(if json {
+                tca_schema::json::decode_metrics(&data).unwrap()
+            } else {
+                Metrics::decode(&data[..]).unwrap()
+            }),
+            topic::RING => r.ring.push((msg.log_time, data)),
+            topic::SPACETIME => r.spacetime.push((msg.log_time, data)),
+            t => panic!("unexpected topic {t}"),
+        }
+    }
+    r
+}
+
+fn check_states(r: &Read, reference: &[(Vec<u32>, Vec<u8>)], offset: u64) {
+    assert_eq!(r.states.len(), reference.len());
+    for (t, ((time, s), (x, v))) in r.states.iter().zip(reference).enumerate() {
+        assert_eq!(s.step, t as u64);
+        assert_eq!(*time, offset + t as u64 * 1_000_000_000);
+        assert_eq!(&s.positions().unwrap(), x, "positions at step {t}");
+        assert_eq!(&s.speed, v, "speeds at step {t}");
+    }
+}
+
+#[test]
+fn protobuf_recording_is_lossless_and_complete() {
+    let opts = Options {
+        ring_every: 7,
+        spacetime_every: 5,
+        spacetime_rows: 8,
+        ..Options::default()
+    };
+    let bytes = record(&opts, 10, 50, &AtomicBool::new(false));
+    let r = read(&bytes);
+    check_states(&r, &reference(10, 50), 0);
+    assert_eq!(
+        r.encodings[topic::STATE],
+        ("protobuf".into(), "tca.State".into())
+    );
+    assert_eq!(
+        r.encodings[topic::RING],
+        ("protobuf".into(), "foxglove.PointCloud".into())
+    );
+    assert_eq!(
+        r.encodings[topic::SPACETIME],
+        ("protobuf".into(), "foxglove.RawImage".into())
+    );
+
+    // Metrics agree with the states and follow the p schedule.
+    assert_eq!(r.metrics.len(), 61);
+    for (m, (_, s)) in r.metrics.iter().zip(&r.states) {
+        assert_eq!(m.step, s.step);
+        assert_eq!(
+            m.stopped as usize,
+            s.speed.iter().filter(|&&v| v == 0).count()
+        );
+        let sum: u32 = s.speed.iter().map(|&v| u32::from(v)).sum();
+        assert_eq!(m.flow, f64::from(sum) / 500.0);
+        assert_eq!(m.warmup, m.step <= 10);
+        assert_eq!(m.density, 120.0 / 500.0);
+        assert!((m.p0 - 0.5).abs() < 1e-9);
+    }
+    assert!(r.metrics[3].p.abs() < 1e-9);
+    assert!((r.metrics[60].p - 0.3).abs() < 1e-9);
+
+    // The well-known messages parse with the foxglove crate's types and
+    // carry the log time as their timestamp.
+    assert_eq!(
+        r.ring
+            .iter()
+            .map(|(t, _)| t / 1_000_000_000)
+            .collect::<Vec<_>>(),
+        [0, 7, 14, 21, 28, 35, 42, 49, 56]
+    );
+    for (time, data) in &r.ring {
+        let pc = PointCloud::decode(&data[..]).unwrap();
+        let ts = pc.timestamp.unwrap();
+        assert_eq!(
+            u64::from(ts.sec()) * 1_000_000_000 + u64::from(ts.nsec()),
+            *time
+        );
+        assert_eq!(pc.point_stride, 16);
+        assert_eq!(pc.data.len(), 120 * 16);
+        let step = (*time / 1_000_000_000) as usize;
+        let speed0 = f32::from_le_bytes(pc.data[12..16].try_into().unwrap());
+        assert_eq!(speed0, f32::from(r.states[step].1.speed[0]));
+    }
+    assert_eq!(r.spacetime.len(), 13);
+    for (i, (time, data)) in r.spacetime.iter().enumerate() {
+        let img = RawImage::decode(&data[..]).unwrap();
+        assert_eq!(img.timestamp.unwrap().sec() as u64 * 1_000_000_000, *time);
+        assert_eq!(
+            (img.width, img.step, img.encoding.as_str()),
+            (500, 500, "mono8")
+        );
+        assert_eq!(u64::from(img.height), (i as u64 * 5 + 1).min(8));
+        assert_eq!(img.data.len(), 500 * img.height as usize);
+        // The newest row shows exactly the vehicles of that step.
+        let newest = &img.data[(img.height as usize - 1) * 500..];
+        let step = (*time / 1_000_000_000) as usize;
+        let dark: Vec<u32> = (0..500).filter(|&c| newest[c as usize] == 0).collect();
+        let mut x = r.states[step].1.positions().unwrap();
+        x.sort_unstable();
+        assert_eq!(dark, x);
+    }
+
+    // Metadata and summary.
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    assert_eq!(
+        summary.stats.as_ref().unwrap().message_count,
+        61 + 61 + 9 + 13
+    );
+    let mut meta = BTreeMap::new();
+    for idx in &summary.metadata_indexes {
+        let m = mcap::read::metadata(&bytes, idx).unwrap();
+        meta.insert(m.name.clone(), m.metadata);
+    }
+    let run = &meta[metadata::RUN];
+    let back: Config = serde_json::from_str(&run[metadata::key::CONFIG]).unwrap();
+    assert_eq!(back, config());
+    assert_eq!(run[metadata::key::RNG_ALGORITHM], tca_sim::RNG_ALGORITHM);
+    assert_eq!(run[metadata::key::SCHEMA_VERSION], "1");
+    let end = &meta[metadata::SUMMARY];
+    assert_eq!(end[metadata::key::INTERRUPTED], "false");
+    assert_eq!(end[metadata::key::LAST_STEP], "60");
+    assert_eq!(end[metadata::key::STEPS_DONE], "50");
+}
+
+#[test]
+fn json_recording_is_lossless_too() {
+    let opts = Options {
+        encoding: Encoding::Json,
+        compression: Compression::Lz4,
+        time_offset_ns: 5_000_000_123,
+        ring_every: 3,
+        spacetime_every: 4,
+        ..Options::default()
+    };
+    let bytes = record(&opts, 0, 30, &AtomicBool::new(false));
+    let r = read(&bytes);
+    check_states(&r, &reference(0, 30), 5_000_000_123);
+    assert_eq!(
+        r.encodings[topic::METRICS],
+        ("json".into(), "tca.Metrics".into())
+    );
+    let (time, data) = &r.ring[1];
+    let v: serde_json::Value = serde_json::from_slice(data).unwrap();
+    assert_eq!(
+        v["timestamp"]["sec"].as_u64().unwrap() * 1_000_000_000
+            + v["timestamp"]["nsec"].as_u64().unwrap(),
+        *time
+    );
+    let mut raw = Vec::new();
+    tca_schema::decode_base64(v["data"].as_str().unwrap().as_bytes(), &mut raw).unwrap();
+    assert_eq!(raw.len(), 120 * 16);
+    let v: serde_json::Value = serde_json::from_slice(&r.spacetime[0].1).unwrap();
+    assert_eq!(v["encoding"], "mono8");
+}
+
+#[test]
+fn a_stop_request_ends_the_run_marked_interrupted() {
+    let stop = AtomicBool::new(true);
+    let opts = Options {
+        compression: Compression::None,
+        ..Options::default()
+    };
+    let bytes = record(&opts, 5, 100, &stop);
+    let r = read(&bytes);
+    // Step 0 and the first step are written; then the run stops.
+    assert_eq!(r.states.len(), 2);
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let idx = summary
+        .metadata_indexes
+        .iter()
+        .find(|i| i.name == metadata::SUMMARY)
+        .unwrap();
+    let m = mcap::read::metadata(&bytes, idx).unwrap().metadata;
+    assert_eq!(m[metadata::key::INTERRUPTED], "true");
+    assert_eq!(m[metadata::key::LAST_STEP], "1");
+}
+
+#[test]
+fn a_truncated_file_keeps_its_complete_chunks() {
+    // Small chunks, then cut the file as a hard kill would: no summary, no
+    // footer, half a chunk at the end.
+    let opts = Options {
+        chunk_size: 4096,
+        ring_every: 0,
+        spacetime_every: 0,
+        ..Options::default()
+    };
+    let bytes = record(&opts, 0, 400, &AtomicBool::new(false));
+    let cut = &bytes[..bytes.len() * 2 / 3];
+    let mut states = 0u64;
+    let mut reader = mcap::MessageStream::new(cut).unwrap();
+    for msg in &mut reader {
+        let Ok(msg) = msg else { break };
+        if msg.channel.topic == topic::STATE {
+            let s = State::decode(&msg.data[..]).unwrap();
+            assert_eq!(s.step, states);
+            states += 1;
+        }
+    }
+    assert!(states > 150, "only {states} states survived");
+    assert!(states < 401);
+}
