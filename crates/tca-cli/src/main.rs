@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 mod bench;
 mod error;
 mod output;
+mod record;
 mod run;
 
 /// Traffic cellular automata: simulate the VDR-TCA family exactly, record runs

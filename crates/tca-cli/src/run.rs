@@ -245,6 +245,8 @@ pub struct RunArgs {
     /// Overwrite existing output files.
     #[arg(long)]
     pub force: bool,
+    #[command(flatten)]
+    pub record: crate::record::RecordArgs,
 }
 
 /// The summary of a run, as written by `--summary`.
@@ -334,6 +336,9 @@ pub fn run(args: &RunArgs) -> CliResult {
     let config = args.sim.config()?;
     if let Some(path) = &args.summary {
         output::check_new(path, args.force)?;
+    }
+    if args.record.active() {
+        return crate::record::run(args, config);
     }
     let pool = args.sim.pool()?;
     let mut ring = config.build().map_err(|e| usage(e.to_string()))?;

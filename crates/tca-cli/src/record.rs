@@ -1,0 +1,323 @@
+//! `tca run --out FILE.mcap`: the run streamed into an MCAP recording
+//! (library: `tca-record`), with a progress bar and a clean finish on
+//! SIGINT/SIGTERM.
+
+use std::fs::File;
+use std::io::{BufWriter, IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, anyhow};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use tca_record::{Compression, Encoding, Options, Recorder, RunInfo, create_output, record_run};
+use tca_sim::Config;
+
+use crate::error::{CliError, CliResult, usage};
+use crate::output;
+use crate::run::{RunArgs, Summary};
+
+/// Message encodings on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum EncodingArg {
+    /// Protobuf with embedded descriptors (Foxglove, rerun and `tca analyse`).
+    Protobuf,
+    /// JSON with JSON Schemas (Foxglove and `tca analyse`; rerun cannot read it).
+    Json,
+}
+
+/// Chunk compressions on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum CompressionArg {
+    /// Zstandard: smallest files.
+    Zstd,
+    /// LZ4: faster, larger.
+    Lz4,
+    /// No compression.
+    None,
+}
+
+/// Recording options of `tca run`.
+#[derive(Debug, Clone, Args)]
+pub struct RecordArgs {
+    /// Record every step into this MCAP file (refused if it exists, unless --force).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub out: Option<PathBuf>,
+    /// Message encoding of the recording.
+    #[arg(long, value_enum, default_value = "protobuf", requires = "out")]
+    pub encoding: EncodingArg,
+    /// Chunk compression of the recording.
+    #[arg(long, value_enum, default_value = "zstd", requires = "out")]
+    pub compression: CompressionArg,
+    /// Compression level (0 = the compressor's default; zstd 1..=22).
+    #[arg(long, default_value_t = 0, requires = "out")]
+    pub compression_level: u32,
+    /// Target uncompressed chunk size, e.g. 1M, 256K or 65536. A hard kill
+    /// loses at most the chunk being written.
+    #[arg(long, value_name = "BYTES", default_value = "1M", value_parser = parse_size, requires = "out")]
+    pub chunk_size: u64,
+    /// Steps between two /tca/ring point clouds (0 = no /tca/ring channel).
+    #[arg(long, value_name = "N", default_value_t = 10, requires = "out")]
+    pub ring_every: u64,
+    /// Steps between two /tca/spacetime images (0 = no /tca/spacetime channel).
+    #[arg(long, value_name = "M", default_value_t = 10, requires = "out")]
+    pub spacetime_every: u64,
+    /// Rows (most recent steps) in each /tca/spacetime image.
+    #[arg(long, value_name = "ROWS", default_value_t = 300, requires = "out")]
+    pub spacetime_rows: u32,
+    /// Largest /tca/spacetime width in pixels; larger rings are binned.
+    #[arg(long, value_name = "PIXELS", default_value_t = 1000, requires = "out")]
+    pub spacetime_width: u32,
+    /// Log time of step 0 in nanoseconds (step t is logged at OFFSET + t s).
+    #[arg(long, value_name = "NS", default_value_t = 0, requires = "out")]
+    pub time_offset_ns: u64,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Write every step's positions and speeds, straight from the simulator,
+    /// as JSON lines to this file (for checking recordings; small rings only).
+    #[arg(long, value_name = "FILE", hide = true)]
+    pub dump_states: Option<PathBuf>,
+}
+
+impl RecordArgs {
+    /// Whether `tca run` has to go through this module.
+    pub fn active(&self) -> bool {
+        self.out.is_some() || self.dump_states.is_some()
+    }
+
+    fn options(&self) -> Options {
+        Options {
+            encoding: match self.encoding {
+                EncodingArg::Protobuf => Encoding::Protobuf,
+                EncodingArg::Json => Encoding::Json,
+            },
+            compression: match self.compression {
+                CompressionArg::Zstd => Compression::Zstd,
+                CompressionArg::Lz4 => Compression::Lz4,
+                CompressionArg::None => Compression::None,
+            },
+            compression_level: self.compression_level,
+            compression_threads: 0,
+            chunk_size: self.chunk_size,
+            time_offset_ns: self.time_offset_ns,
+            ring_every: self.ring_every,
+            spacetime_every: self.spacetime_every,
+            spacetime_rows: self.spacetime_rows,
+            spacetime_width: self.spacetime_width,
+        }
+    }
+}
+
+/// A byte count with an optional K, M or G suffix (powers of 1024).
+fn parse_size(text: &str) -> Result<u64, String> {
+    let t = text.trim();
+    let (digits, unit) = match t.char_indices().last() {
+        Some((i, c)) if c.is_ascii_alphabetic() => (&t[..i], c.to_ascii_uppercase()),
+        _ => (t, 'B'),
+    };
+    let shift = match unit {
+        'B' => 0,
+        'K' => 10,
+        'M' => 20,
+        'G' => 30,
+        _ => return Err(format!("'{text}' is not a size (use e.g. 65536, 256K, 1M)")),
+    };
+    let n: u64 = digits
+        .parse()
+        .map_err(|_| format!("'{text}' is not a size (use e.g. 65536, 256K, 1M)"))?;
+    n.checked_mul(1 << shift)
+        .filter(|&n| n > 0)
+        .ok_or_else(|| format!("size '{text}' must be between 1 byte and 16 EiB"))
+}
+
+/// Set by SIGINT or SIGTERM; the run stops after the current step.
+static STOP: AtomicBool = AtomicBool::new(false);
+
+fn install_signal_handlers() -> CliResult {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    for sig in [SIGINT, SIGTERM] {
+        // A second signal while the file is being finished ends the process
+        // at once, as users expect from a second Ctrl-C.
+        signal_hook::flag::register_conditional_shutdown(sig, 130, &STOP)
+            .and_then(|_| signal_hook::flag::register(sig, &STOP))
+            .map_err(|e| anyhow!("cannot install signal handlers: {e}"))?;
+    }
+    Ok(())
+}
+
+/// Shows a progress bar on stderr once a run has taken a second, unless
+/// quiet or stderr is not a terminal.
+struct Progress {
+    enabled: bool,
+    total: u64,
+    started: Instant,
+    bar: Option<ProgressBar>,
+}
+
+impl Progress {
+    fn new(quiet: bool, total: u64) -> Self {
+        let enabled = !quiet && std::io::stderr().is_terminal();
+        Self { enabled, total, started: Instant::now(), bar: None }
+    }
+
+    fn step(&mut self, step: u64) {
+        if !self.enabled || !step.is_multiple_of(16) {
+            return;
+        }
+        if self.bar.is_none() && self.started.elapsed() >= Duration::from_secs(1) {
+            let bar = ProgressBar::with_draw_target(Some(self.total), ProgressDrawTarget::stderr());
+            if let Ok(style) = ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] step {pos}/{len} ({per_sec}, eta {eta})",
+            ) {
+                bar.set_style(style.progress_chars("=> "));
+            }
+            self.bar = Some(bar);
+        }
+        if let Some(bar) = &self.bar {
+            bar.set_position(step);
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+/// Writes the JSON-lines reference dump: one line per step, straight from
+/// the simulator, with no recorder involved.
+fn dump_states(path: &Path, force: bool, config: &Config, warmup: u64, steps: u64) -> CliResult {
+    output::check_new(path, force)?;
+    let tmp = output::temp_path(path);
+    let result = (|| -> anyhow::Result<()> {
+        let mut ring = config.build().map_err(|e| anyhow!("{e}"))?;
+        let mut w = BufWriter::new(
+            File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?,
+        );
+        let line = |w: &mut BufWriter<File>, v: tca_sim::View<'_>| -> std::io::Result<()> {
+            write!(w, "{{\"step\":{},\"x\":", v.step)?;
+            serde_json::to_writer(&mut *w, v.positions)?;
+            write!(w, ",\"v\":")?;
+            serde_json::to_writer(&mut *w, v.speeds)?;
+            writeln!(w, "}}")
+        };
+        line(&mut w, ring.view())?;
+        for _ in 0..warmup + steps {
+            ring.step();
+            line(&mut w, ring.view())?;
+        }
+        w.into_inner()
+            .map_err(|e| e.into_error())?
+            .sync_all()
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        std::fs::rename(&tmp, path)
+            .with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))?;
+        Ok(())
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    Ok(result?)
+}
+
+/// Runs `tca run` with `--out` and/or `--dump-states`.
+pub fn run(args: &RunArgs, config: Config) -> CliResult {
+    let rec = &args.record;
+    let (warmup, steps) = (args.sim.warmup, args.sim.steps);
+    if let Some(path) = &rec.dump_states {
+        dump_states(path, args.force, &config, warmup, steps)?;
+    }
+    let Some(out) = &rec.out else {
+        return Ok(());
+    };
+    if rec.dump_states.as_deref() == Some(out.as_path()) {
+        return Err(usage("--dump-states and --out must name different files"));
+    }
+    if let Some(summary) = &args.summary
+        && summary == out
+    {
+        return Err(usage("--summary and --out must name different files"));
+    }
+    let info = RunInfo {
+        config: config.clone(),
+        warmup,
+        steps,
+        command_line: std::env::args().collect(),
+        tool: "tca".into(),
+        tool_version: env!("CARGO_PKG_VERSION").into(),
+    };
+    let opts = rec.options();
+    let pool = args.sim.pool()?;
+    let mut ring = config.build().map_err(|e| usage(e.to_string()))?;
+    ring.set_parallel(pool.current_num_threads() > 1);
+
+    let file = create_output(out, args.force).map_err(|e| match e {
+        tca_record::RecordError::Exists(_) => usage(e.to_string()),
+        e => CliError::Runtime(e.into()),
+    })?;
+    let mut recorder = Recorder::new(file, &opts, &info).map_err(|e| match e {
+        tca_record::RecordError::Option(m) => usage(m),
+        tca_record::RecordError::Time { .. } => usage(e.to_string()),
+        e => CliError::Runtime(e.into()),
+    })?;
+    install_signal_handlers()?;
+
+    let started = Instant::now();
+    let mut progress = Progress::new(rec.quiet, warmup + steps);
+    let outcome = pool.install(|| {
+        record_run(&mut recorder, &mut ring, warmup, steps, &STOP, |s| progress.step(s))
+    });
+    progress.finish();
+    let outcome = outcome.with_context(|| format!("recording into {}", out.display()))?;
+    let last_step = recorder.last_step().unwrap_or(0);
+    let file = recorder
+        .finish(&outcome.summary())
+        .with_context(|| format!("finishing {}", out.display()))?;
+    file.into_inner()
+        .map_err(|e| e.into_error())
+        .and_then(|f| f.sync_all())
+        .with_context(|| format!("cannot write {}", out.display()))?;
+    let bytes = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
+
+    let summary = Summary::new(&config, warmup, &outcome.averages);
+    let mut json = serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)?;
+    json.push('\n');
+    match &args.summary {
+        Some(path) => output::write_atomic(path, json.as_bytes())?,
+        None => print!("{json}"),
+    }
+    eprintln!(
+        "recorded steps 0..={last_step} of {} vehicles into {} ({:.1} MB, {:.2} s)",
+        config.vehicles,
+        out.display(),
+        bytes as f64 / 1e6,
+        started.elapsed().as_secs_f64()
+    );
+    if outcome.interrupted {
+        return Err(CliError::Runtime(anyhow!(
+            "interrupted at step {last_step}; {} is complete up to there and marked interrupted",
+            out.display()
+        )));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_size;
+
+    #[test]
+    fn sizes_take_binary_suffixes() {
+        assert_eq!(parse_size("65536"), Ok(65536));
+        assert_eq!(parse_size("256K"), Ok(256 << 10));
+        assert_eq!(parse_size("1m"), Ok(1 << 20));
+        assert_eq!(parse_size("2G"), Ok(2 << 30));
+        assert!(parse_size("0").is_err());
+        assert!(parse_size("1X").is_err());
+        assert!(parse_size("-1").is_err());
+        assert!(parse_size("").is_err());
+    }
+}
