@@ -159,7 +159,12 @@ struct Progress {
 impl Progress {
     fn new(quiet: bool, total: u64) -> Self {
         let enabled = !quiet && std::io::stderr().is_terminal();
-        Self { enabled, total, started: Instant::now(), bar: None }
+        Self {
+            enabled,
+            total,
+            started: Instant::now(),
+            bar: None,
+        }
     }
 
     fn step(&mut self, step: u64) {
@@ -268,7 +273,9 @@ pub fn run(args: &RunArgs, config: Config) -> CliResult {
     let started = Instant::now();
     let mut progress = Progress::new(rec.quiet, warmup + steps);
     let outcome = pool.install(|| {
-        record_run(&mut recorder, &mut ring, warmup, steps, &STOP, |s| progress.step(s))
+        record_run(&mut recorder, &mut ring, warmup, steps, &STOP, |s| {
+            progress.step(s)
+        })
     });
     progress.finish();
     let outcome = outcome.with_context(|| format!("recording into {}", out.display()))?;
