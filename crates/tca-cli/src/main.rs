@@ -10,6 +10,7 @@ mod error;
 mod output;
 mod record;
 mod run;
+mod sweep;
 
 /// Traffic cellular automata: simulate the VDR-TCA family exactly, record runs
 /// to MCAP, and rebuild the science from recordings.
@@ -26,6 +27,8 @@ enum Command {
     Run(run::RunArgs),
     /// Measure the simulation core's vehicle updates per second.
     Bench(bench::BenchArgs),
+    /// Run a grid of simulations over densities and parameters into fundamental.csv.
+    Sweep(sweep::SweepArgs),
 }
 
 fn main() -> ExitCode {
@@ -33,6 +36,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Run(args) => run::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Sweep(args) => sweep::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -9,7 +9,7 @@ use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, anyhow};
-use clap::{Args, ValueEnum};
+use clap::{ArgGroup, Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use tca_record::{Compression, Encoding, Options, Recorder, RunInfo, create_output, record_run};
 use tca_sim::Config;
@@ -40,37 +40,38 @@ pub enum CompressionArg {
 
 /// Recording options of `tca run`.
 #[derive(Debug, Clone, Args)]
+#[command(group(ArgGroup::new("recording").args(["out", "dump_states"]).multiple(true)))]
 pub struct RecordArgs {
     /// Record every step into this MCAP file (refused if it exists, unless --force).
     #[arg(long, value_name = "FILE.mcap")]
     pub out: Option<PathBuf>,
     /// Message encoding of the recording.
-    #[arg(long, value_enum, default_value = "protobuf", requires = "out")]
+    #[arg(long, value_enum, default_value = "protobuf", requires = "recording")]
     pub encoding: EncodingArg,
     /// Chunk compression of the recording.
-    #[arg(long, value_enum, default_value = "zstd", requires = "out")]
+    #[arg(long, value_enum, default_value = "zstd", requires = "recording")]
     pub compression: CompressionArg,
     /// Compression level (0 = the compressor's default; zstd 1..=22).
-    #[arg(long, default_value_t = 0, requires = "out")]
+    #[arg(long, default_value_t = 0, requires = "recording")]
     pub compression_level: u32,
     /// Target uncompressed chunk size, e.g. 1M, 256K or 65536. A hard kill
     /// loses at most the chunk being written.
-    #[arg(long, value_name = "BYTES", default_value = "1M", value_parser = parse_size, requires = "out")]
+    #[arg(long, value_name = "BYTES", default_value = "1M", value_parser = parse_size, requires = "recording")]
     pub chunk_size: u64,
     /// Steps between two /tca/ring point clouds (0 = no /tca/ring channel).
-    #[arg(long, value_name = "N", default_value_t = 10, requires = "out")]
+    #[arg(long, value_name = "N", default_value_t = 10, requires = "recording")]
     pub ring_every: u64,
     /// Steps between two /tca/spacetime images (0 = no /tca/spacetime channel).
-    #[arg(long, value_name = "M", default_value_t = 10, requires = "out")]
+    #[arg(long, value_name = "M", default_value_t = 10, requires = "recording")]
     pub spacetime_every: u64,
     /// Rows (most recent steps) in each /tca/spacetime image.
-    #[arg(long, value_name = "ROWS", default_value_t = 300, requires = "out")]
+    #[arg(long, value_name = "ROWS", default_value_t = 300, requires = "recording")]
     pub spacetime_rows: u32,
     /// Largest /tca/spacetime width in pixels; larger rings are binned.
-    #[arg(long, value_name = "PIXELS", default_value_t = 1000, requires = "out")]
+    #[arg(long, value_name = "PIXELS", default_value_t = 1000, requires = "recording")]
     pub spacetime_width: u32,
     /// Log time of step 0 in nanoseconds (step t is logged at OFFSET + t s).
-    #[arg(long, value_name = "NS", default_value_t = 0, requires = "out")]
+    #[arg(long, value_name = "NS", default_value_t = 0, requires = "recording")]
     pub time_offset_ns: u64,
     /// No progress bar.
     #[arg(long)]

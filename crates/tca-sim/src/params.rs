@@ -155,6 +155,17 @@ pub enum Init {
     Random,
 }
 
+impl Init {
+    /// The lower-case name used on the command line and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Homogeneous => "homogeneous",
+            Self::Jam => "jam",
+            Self::Random => "random",
+        }
+    }
+}
+
 /// The speed every vehicle starts with (its `v(t - 1)` for the first update).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -165,4 +176,15 @@ pub enum InitSpeed {
     Max,
     /// Uniform in `0..=vmax`, independently per vehicle.
     Random,
+}
+
+impl InitSpeed {
+    /// The lower-case name used on the command line and in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Zero => "zero",
+            Self::Max => "max",
+            Self::Random => "random",
+        }
+    }
 }

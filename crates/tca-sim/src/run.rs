@@ -9,9 +9,14 @@ use crate::rule::RuleSet;
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Accumulator {
     steps: u64,
+    // Exact integer totals give the averages, so they do not depend on the
+    // order of summation and partial runs merge exactly.
+    total_speed: u128,
+    total_stopped: u128,
+    vehicles: u64,
+    cells: u64,
     v: Welford,
     q: Welford,
-    sum_stopped: f64,
     density: f64,
 }
 
@@ -62,11 +67,10 @@ impl Accumulator {
         self.steps += 1;
         self.v.push(self.steps, v);
         self.q.push(self.steps, q);
-        self.sum_stopped += if m.vehicles == 0 {
-            0.0
-        } else {
-            m.stopped as f64 / m.vehicles as f64
-        };
+        self.total_speed += u128::from(m.sum_speed);
+        self.total_stopped += u128::from(m.stopped);
+        self.vehicles = m.vehicles;
+        self.cells = m.cells;
         self.density = m.density();
     }
 
@@ -79,14 +83,21 @@ impl Accumulator {
             };
         }
         let n = self.steps;
+        let per_vehicle_step = |total: u128| {
+            if self.vehicles == 0 {
+                0.0
+            } else {
+                total as f64 / (self.vehicles as f64 * n as f64)
+            }
+        };
         Averages {
             steps: n,
             density: self.density,
-            mean_speed: self.v.mean,
+            mean_speed: per_vehicle_step(self.total_speed),
             mean_speed_std: self.v.std(n),
-            flow: self.q.mean,
+            flow: self.total_speed as f64 / (self.cells as f64 * n as f64),
             flow_std: self.q.std(n),
-            stopped_fraction: self.sum_stopped / n as f64,
+            stopped_fraction: per_vehicle_step(self.total_stopped),
         }
     }
 }

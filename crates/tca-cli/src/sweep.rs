@@ -1,0 +1,424 @@
+//! `tca sweep`: a grid of runs over densities and parameter lists, in
+//! parallel, straight into `fundamental.csv`.
+//!
+//! The grid is the Cartesian product of models, vmax, p0, p, initial
+//! conditions, seeds and densities. Points are numbered in that order
+//! (density fastest); results are written in point order, so the output is
+//! the same whatever the thread count.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use tca_sim::{Averages, Config, Init, InitSpeed, Model, Schedule};
+
+use crate::error::{CliResult, usage};
+use crate::output;
+
+/// A study: the grid of a sweep. Also the format of `--spec` files (TOML or
+/// JSON), where every field is optional and defaults as on the command line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Study {
+    /// Models to run (`vdr`, `stca`, `stca-cc`, `vdr-cc`).
+    pub models: Vec<Model>,
+    /// Ring size K.
+    pub cells: u64,
+    /// Densities: `"FROM:TO:STEP"` (inclusive), a comma list, or `"all"` for
+    /// every vehicle count 1..=K.
+    pub densities: String,
+    /// Maximum speeds.
+    pub vmax: Vec<u32>,
+    /// Slow-to-start probabilities (VDR models; ignored for STCA models).
+    pub p0: Vec<f64>,
+    /// Slowdown probabilities.
+    pub p: Vec<f64>,
+    /// Initial positions.
+    pub init: Vec<Init>,
+    /// Initial speeds.
+    pub init_speed: Vec<InitSpeed>,
+    /// Seeds; each point of the grid runs once per seed.
+    pub seeds: Vec<u64>,
+    /// Warm-up steps W.
+    pub warmup: u64,
+    /// Measured steps T.
+    pub steps: u64,
+}
+
+impl Default for Study {
+    fn default() -> Self {
+        Self {
+            models: vec![Model::Vdr],
+            cells: 300,
+            densities: "0.02:1.0:0.02".into(),
+            vmax: vec![5],
+            p0: vec![0.5],
+            p: vec![0.01],
+            init: vec![Init::Random],
+            init_speed: vec![InitSpeed::Zero],
+            seeds: vec![1],
+            warmup: 500,
+            steps: 10_000,
+        }
+    }
+}
+
+/// `tca sweep` arguments. Flags override the spec file's fields.
+#[derive(Debug, Clone, Args)]
+pub struct SweepArgs {
+    /// Study spec (TOML, or JSON if the name ends in .json); flags override its fields.
+    #[arg(long, value_name = "FILE")]
+    pub spec: Option<PathBuf>,
+    /// Models, comma separated.
+    #[arg(long, value_delimiter = ',', value_parser = parse_model)]
+    pub models: Option<Vec<Model>>,
+    /// Ring size K.
+    #[arg(long)]
+    pub cells: Option<u64>,
+    /// Densities: FROM:TO:STEP (inclusive), a comma list, or "all" (every N from 1 to K).
+    #[arg(long, allow_hyphen_values = true)]
+    pub densities: Option<String>,
+    /// Maximum speeds, comma separated.
+    #[arg(long, value_delimiter = ',')]
+    pub vmax: Option<Vec<u32>>,
+    /// Slow-to-start probabilities, comma separated.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    pub p0: Option<Vec<f64>>,
+    /// Slowdown probabilities, comma separated.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    pub p: Option<Vec<f64>>,
+    /// Initial positions, comma separated (homogeneous, jam, random).
+    #[arg(long, value_delimiter = ',', value_parser = parse_init)]
+    pub init: Option<Vec<Init>>,
+    /// Initial speeds, comma separated (zero, max, random).
+    #[arg(long, value_delimiter = ',', value_parser = parse_init_speed)]
+    pub init_speed: Option<Vec<InitSpeed>>,
+    /// Seeds, comma separated.
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Option<Vec<u64>>,
+    /// Warm-up steps W.
+    #[arg(long)]
+    pub warmup: Option<u64>,
+    /// Measured steps T.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Output folder for fundamental.csv and the study.
+    #[arg(long, value_name = "DIR", default_value = "sweep")]
+    pub out: PathBuf,
+    /// Worker threads (0 = all cores). Results do not depend on it.
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Overwrite existing output files.
+    #[arg(long)]
+    pub force: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn parse_model(s: &str) -> Result<Model, String> {
+    serde_json::from_value(serde_json::Value::String(s.to_string()))
+        .map_err(|_| format!("unknown model '{s}' (expected vdr, stca, stca-cc or vdr-cc)"))
+}
+
+fn parse_init(s: &str) -> Result<Init, String> {
+    serde_json::from_value(serde_json::Value::String(s.to_string()))
+        .map_err(|_| format!("unknown init '{s}' (expected homogeneous, jam or random)"))
+}
+
+fn parse_init_speed(s: &str) -> Result<InitSpeed, String> {
+    serde_json::from_value(serde_json::Value::String(s.to_string()))
+        .map_err(|_| format!("unknown init speed '{s}' (expected zero, max or random)"))
+}
+
+/// Vehicle counts for a density expression on `cells` cells, ascending and
+/// without repeats (two densities that round to the same N are one point).
+pub fn vehicle_counts(expr: &str, cells: u64) -> CliResult<Vec<u64>> {
+    let bad = |why: String| usage(format!("densities '{expr}': {why}"));
+    let expr = expr.trim();
+    let mut counts: Vec<u64> = if expr == "all" {
+        (1..=cells).collect()
+    } else if expr.contains(':') {
+        let parts: Vec<f64> = expr
+            .split(':')
+            .map(|s| {
+                s.trim()
+                    .parse::<f64>()
+                    .map_err(|_| bad(format!("'{s}' is not a number")))
+            })
+            .collect::<CliResult<_>>()?;
+        let [from, to, step] = parts[..] else {
+            return Err(bad("expected FROM:TO:STEP".into()));
+        };
+        if step.is_nan() || step <= 0.0 {
+            return Err(bad(format!("the step must be positive, got {step}")));
+        }
+        if to < from {
+            return Err(bad(format!("the range is inverted ({from} > {to})")));
+        }
+        let n = ((to - from) / step + 1e-9).floor() as u64;
+        (0..=n)
+            .map(|i| from + i as f64 * step)
+            .map(|k| tca_sim::vehicles_for_density(k, cells).map_err(|e| bad(e.to_string())))
+            .collect::<CliResult<_>>()?
+    } else {
+        expr.split(',')
+            .map(|s| {
+                let k = s
+                    .trim()
+                    .parse::<f64>()
+                    .map_err(|_| bad(format!("'{s}' is not a number")))?;
+                tca_sim::vehicles_for_density(k, cells).map_err(|e| bad(e.to_string()))
+            })
+            .collect::<CliResult<_>>()?
+    };
+    counts.sort_unstable();
+    counts.dedup();
+    if counts.is_empty() {
+        return Err(bad("no densities".into()));
+    }
+    Ok(counts)
+}
+
+impl SweepArgs {
+    /// The study: the spec file (if any) with the flags on top.
+    pub fn study(&self) -> CliResult<Study> {
+        let mut s = match &self.spec {
+            Some(path) => read_spec(path)?,
+            None => Study::default(),
+        };
+        macro_rules! take {
+            ($($f:ident),*) => { $( if let Some(v) = &self.$f { s.$f = v.clone(); } )* };
+        }
+        take!(
+            models, cells, densities, vmax, p0, p, init, init_speed, seeds, warmup, steps
+        );
+        Ok(s)
+    }
+}
+
+/// Reads a study spec; errors name the file and the offending field.
+pub fn read_spec(path: &Path) -> CliResult<Study> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| usage(format!("cannot read spec {}: {e}", path.display())))?;
+    let json = path.extension().is_some_and(|e| e == "json");
+    let parsed = if json {
+        serde_json::from_str(&text).map_err(|e| e.to_string())
+    } else {
+        toml::from_str(&text).map_err(|e| {
+            let msg = e.message().trim().replace('\n', " ");
+            // Name the field: the error's span points into its line.
+            match e.span() {
+                Some(span) => {
+                    let start = text[..span.start].rfind('\n').map_or(0, |i| i + 1);
+                    let line_no = text[..span.start].matches('\n').count() + 1;
+                    let line = text[start..].lines().next().unwrap_or_default();
+                    let key = line.split('=').next().unwrap_or_default().trim();
+                    format!("field `{key}` (line {line_no}): {msg}")
+                }
+                None => msg,
+            }
+        })
+    };
+    parsed.map_err(|e| usage(format!("spec {}: {e}", path.display())))
+}
+
+/// One point of the grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Point {
+    /// Position in the grid's order.
+    pub index: usize,
+    /// The run's configuration.
+    pub config: Config,
+}
+
+impl Study {
+    /// Every point of the grid, validated, in grid order.
+    pub fn points(&self) -> CliResult<Vec<Point>> {
+        let empty = |name: &str, len: usize| {
+            if len == 0 {
+                Err(usage(format!("sweep: '{name}' lists no values")))
+            } else {
+                Ok(())
+            }
+        };
+        empty("models", self.models.len())?;
+        empty("vmax", self.vmax.len())?;
+        empty("p0", self.p0.len())?;
+        empty("p", self.p.len())?;
+        empty("init", self.init.len())?;
+        empty("init_speed", self.init_speed.len())?;
+        empty("seeds", self.seeds.len())?;
+        if self.cells == 0 || self.cells > tca_sim::params::MAX_CELLS {
+            return Err(usage(format!(
+                "sweep: cells must be within [1, {}], got {}",
+                tca_sim::params::MAX_CELLS,
+                self.cells
+            )));
+        }
+        let counts = vehicle_counts(&self.densities, self.cells)?;
+        let mut points = Vec::new();
+        for &model in &self.models {
+            // p0 is meaningless for STCA models: one value, equal to p.
+            let p0s: &[f64] = if model.has_p0() {
+                &self.p0
+            } else {
+                &[f64::NAN]
+            };
+            for &vmax in &self.vmax {
+                for &p0 in p0s {
+                    for &p in &self.p {
+                        for &init in &self.init {
+                            for &init_speed in &self.init_speed {
+                                for &seed in &self.seeds {
+                                    for &vehicles in &counts {
+                                        let config = Config {
+                                            model,
+                                            cells: self.cells,
+                                            vehicles,
+                                            vmax,
+                                            p0: Schedule::constant(if p0.is_nan() {
+                                                p
+                                            } else {
+                                                p0
+                                            }),
+                                            p: Schedule::constant(p),
+                                            init,
+                                            init_speed,
+                                            seed,
+                                        };
+                                        config.validate().map_err(|e| {
+                                            usage(format!("sweep: {e}").replace("--", ""))
+                                        })?;
+                                        points.push(Point {
+                                            index: points.len(),
+                                            config,
+                                        });
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Ok(points)
+    }
+}
+
+/// The measured result of one point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointResult {
+    /// The point.
+    pub point: Point,
+    /// Its averages over the measured steps.
+    pub averages: Averages,
+}
+
+/// Runs one point on the current thread.
+pub fn run_point(point: &Point, warmup: u64, steps: u64) -> PointResult {
+    let mut ring = point.config.build().expect("points are validated");
+    let averages = tca_sim::run(&mut ring, warmup, steps, |_, _| true);
+    PointResult {
+        point: point.clone(),
+        averages,
+    }
+}
+
+/// The header of `fundamental.csv`.
+pub const CSV_HEADER: &str = "model,cells,vehicles,density,vmax,p0,p,init,init_speed,seed,warmup,steps,mean_speed,mean_speed_std,flow,flow_std,stopped_fraction";
+
+/// One row of `fundamental.csv`.
+pub fn csv_row(r: &PointResult, warmup: u64, out: &mut String) {
+    let c = &r.point.config;
+    let a = &r.averages;
+    let _ = writeln!(
+        out,
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        c.model.name(),
+        c.cells,
+        c.vehicles,
+        c.vehicles as f64 / c.cells as f64,
+        c.vmax,
+        c.effective_p0().initial(),
+        c.p.initial(),
+        c.init.name(),
+        c.init_speed.name(),
+        c.seed,
+        warmup,
+        a.steps,
+        a.mean_speed,
+        a.mean_speed_std,
+        a.flow,
+        a.flow_std,
+        a.stopped_fraction,
+    );
+}
+
+/// A progress bar on stderr with an ETA, hidden when `quiet` or when stderr
+/// is not a terminal.
+pub fn progress(len: u64, quiet: bool, what: &str) -> ProgressBar {
+    let bar = ProgressBar::with_draw_target(
+        Some(len),
+        if quiet {
+            ProgressDrawTarget::hidden()
+        } else {
+            ProgressDrawTarget::stderr()
+        },
+    );
+    bar.set_style(
+        ProgressStyle::with_template(&format!(
+            "{{elapsed_precise}} [{{bar:40}}] {{pos}}/{{len}} {what}, ETA {{eta}}"
+        ))
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    bar
+}
+
+/// Runs `tca sweep`.
+pub fn run(args: &SweepArgs) -> CliResult {
+    let study = args.study()?;
+    let points = study.points()?;
+    let csv_path = args.out.join("fundamental.csv");
+    output::check_new(&csv_path, args.force)?;
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", args.out.display()))?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads)
+        .build()
+        .map_err(|e| anyhow::anyhow!("cannot start threads: {e}"))?;
+    let bar = progress(points.len() as u64, args.quiet, "points");
+    let results: Vec<PointResult> = pool.install(|| {
+        points
+            .par_iter()
+            .map(|p| {
+                let r = run_point(p, study.warmup, study.steps);
+                bar.inc(1);
+                r
+            })
+            .collect()
+    });
+    bar.finish_and_clear();
+    let mut csv = String::with_capacity(128 * (results.len() + 1));
+    csv.push_str(CSV_HEADER);
+    csv.push('\n');
+    for r in &results {
+        csv_row(r, study.warmup, &mut csv);
+    }
+    output::write_atomic(&csv_path, csv.as_bytes())?;
+    let spec = format!(
+        "# the study this sweep ran; `tca sweep --spec` reruns it\n{}",
+        toml::to_string(&study).map_err(anyhow::Error::from)?
+    );
+    output::write_atomic(&args.out.join("study.toml"), spec.as_bytes())?;
+    eprintln!(
+        "{} points; results in {}",
+        results.len(),
+        csv_path.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,186 @@
+//! `tca sweep`: grids, spec files, determinism and errors.
+
+use assert_cmd::Command;
+
+fn tca() -> Command {
+    Command::cargo_bin("tca").unwrap()
+}
+
+fn sweep(dir: &std::path::Path, args: &[&str]) -> String {
+    let out = tca()
+        .arg("sweep")
+        .args(args)
+        .args(["--out", dir.to_str().unwrap(), "--quiet", "--force"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::fs::read_to_string(dir.join("fundamental.csv")).unwrap()
+}
+
+#[test]
+fn grid_rows_come_in_grid_order_and_match_single_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = sweep(
+        dir.path(),
+        &[
+            "--cells",
+            "1000",
+            "--p0",
+            "0",
+            "--p",
+            "0,1",
+            "--densities",
+            "0.2:0.5:0.3",
+            "--warmup",
+            "1000",
+            "--steps",
+            "2000",
+        ],
+    );
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 4);
+    // p fastest after density: (p=0,k=.2) (p=0,k=.5) (p=1,k=.2) (p=1,k=.5).
+    assert_eq!((rows[0][6], rows[0][2]), ("0", "200"));
+    assert_eq!((rows[1][6], rows[1][2]), ("0", "500"));
+    assert_eq!((rows[2][6], rows[2][2]), ("1", "200"));
+    // The paper's plateaus for p0 = 0, p = 1: 1 cell/s at k = 0.2, 0.5 at k = 0.5.
+    assert_eq!(rows[2][12], "1");
+    assert_eq!(rows[3][12], "0.5");
+    // A sweep point is the same run as `tca run` with the same parameters.
+    let out = tca()
+        .args([
+            "run",
+            "--cells",
+            "1000",
+            "--vehicles",
+            "500",
+            "--p0",
+            "0",
+            "--p",
+            "0",
+            "--warmup",
+            "1000",
+            "--steps",
+            "2000",
+        ])
+        .output()
+        .unwrap();
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        rows[1][14].parse::<f64>().unwrap(),
+        s["flow"].as_f64().unwrap()
+    );
+}
+
+#[test]
+fn thread_count_does_not_change_the_results() {
+    let a = tempfile::tempdir().unwrap();
+    let b = tempfile::tempdir().unwrap();
+    let args = [
+        "--densities",
+        "0.05:0.95:0.1",
+        "--seeds",
+        "1,2",
+        "--steps",
+        "300",
+    ];
+    let one = sweep(a.path(), &[&args[..], &["--threads", "1"]].concat());
+    let two = sweep(b.path(), &[&args[..], &["--threads", "2"]].concat());
+    assert_eq!(one, two);
+    assert_eq!(one.lines().count(), 1 + 10 * 2);
+}
+
+#[test]
+fn a_spec_file_runs_and_flags_override_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = dir.path().join("study.toml");
+    std::fs::write(
+        &spec,
+        "models = [\"stca\"]\ncells = 200\ndensities = \"0.1,0.2\"\np = [0.25]\nsteps = 100\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let csv = sweep(&out, &["--spec", spec.to_str().unwrap(), "--seeds", "3"]);
+    let rows: Vec<&str> = csv.lines().skip(1).collect();
+    assert_eq!(rows.len(), 2);
+    assert!(
+        rows[0].starts_with("stca,200,20,0.1,5,0.25,0.25,random,zero,3,500,100,"),
+        "{}",
+        rows[0]
+    );
+    // The study is written back and reruns to the same result.
+    let again = sweep(
+        &dir.path().join("again"),
+        &["--spec", out.join("study.toml").to_str().unwrap()],
+    );
+    assert_eq!(csv, again);
+}
+
+#[test]
+fn bad_sweeps_name_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = dir.path().join("bad.toml");
+    std::fs::write(&spec, "cells = 100\nstepz = 5\n").unwrap();
+    let typed = dir.path().join("typed.toml");
+    std::fs::write(&typed, "cells = \"many\"\n").unwrap();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["--densities".into(), "0.5:0.1:0.1".into()], "inverted"),
+        (
+            vec!["--densities".into(), "0.1:0.5:0".into()],
+            "step must be positive",
+        ),
+        (
+            vec!["--densities".into(), "0.1:x:0.1".into()],
+            "'x' is not a number",
+        ),
+        (
+            vec!["--densities".into(), "1.5".into()],
+            "--density must be within [0, 1]",
+        ),
+        (
+            vec!["--p".into(), "2".into()],
+            "p must be within [0, 1], got 2",
+        ),
+        (
+            vec!["--vmax".into(), "0".into()],
+            "vmax must be within [1, 255], got 0",
+        ),
+        (
+            vec!["--models".into(), "vdr,nope".into()],
+            "unknown model 'nope'",
+        ),
+        (
+            vec!["--spec".into(), spec.to_str().unwrap().into()],
+            "unknown field `stepz`",
+        ),
+        (
+            vec!["--spec".into(), typed.to_str().unwrap().into()],
+            "field `cells` (line 1)",
+        ),
+        (
+            vec!["--spec".into(), "/nonexistent.toml".into()],
+            "cannot read spec",
+        ),
+    ];
+    for (args, reason) in cases {
+        let out = tca()
+            .arg("sweep")
+            .args(&args)
+            .args(["--out", dir.path().join("o").to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        // The reason is on the first line (clap may add a hint below it).
+        let first = err.lines().next().unwrap_or_default();
+        assert!(first.contains(reason), "{args:?}: {err}");
+    }
+}
