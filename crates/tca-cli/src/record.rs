@@ -65,10 +65,20 @@ pub struct RecordArgs {
     #[arg(long, value_name = "M", default_value_t = 10, requires = "recording")]
     pub spacetime_every: u64,
     /// Rows (most recent steps) in each /tca/spacetime image.
-    #[arg(long, value_name = "ROWS", default_value_t = 300, requires = "recording")]
+    #[arg(
+        long,
+        value_name = "ROWS",
+        default_value_t = 300,
+        requires = "recording"
+    )]
     pub spacetime_rows: u32,
     /// Largest /tca/spacetime width in pixels; larger rings are binned.
-    #[arg(long, value_name = "PIXELS", default_value_t = 1000, requires = "recording")]
+    #[arg(
+        long,
+        value_name = "PIXELS",
+        default_value_t = 1000,
+        requires = "recording"
+    )]
     pub spacetime_width: u32,
     /// Log time of step 0 in nanoseconds (step t is logged at OFFSET + t s).
     #[arg(long, value_name = "NS", default_value_t = 0, requires = "recording")]

@@ -1,0 +1,175 @@
+"""Reads a tca recording with the Python `mcap` package and checks it
+against the simulator's reference dump.
+
+usage: check_mcap.py RECORDING [DUMP] [--interrupted]
+
+* every message of the file is read, and the per-channel counts equal the
+  summary's statistics;
+* /tca/state, decoded through the descriptors embedded in the file
+  (mcap-protobuf-support) or as plain JSON, gives exactly the positions and
+  speeds of the dump, step by step from step 0;
+* /tca/ring and /tca/spacetime parse with Foxglove's own protobuf classes
+  (foxglove-schemas-protobuf), their timestamps equal the log times, and
+  their contents agree with the states;
+* the metadata tca.run and tca.summary are there and consistent.
+"""
+
+import base64
+import json
+import math
+import struct
+import sys
+
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+
+from common import check, fail, positions, read_dump
+
+NS = 1_000_000_000
+
+
+def main():
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    interrupted = "--interrupted" in sys.argv
+    path = args[0]
+    dump = read_dump(args[1]) if len(args) > 1 else None
+
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        check(summary is not None, "no summary section")
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        counts = {}
+        topics = {}
+        for schema, channel, message in reader.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            topics[channel.topic] = (channel.message_encoding, schema.name, schema.encoding)
+            check(message.log_time == message.publish_time, "log_time != publish_time")
+        stats = summary.statistics
+        by_id = {c.id: c.topic for c in summary.channels.values()}
+        expected = {by_id[i]: n for i, n in stats.channel_message_counts.items()}
+        check(counts == expected, f"read {counts}, summary says {expected}")
+        check(sum(counts.values()) == stats.message_count, "message count differs from summary")
+
+        enc = topics["/tca/state"][0]
+        check(enc in ("protobuf", "json"), f"unexpected encoding {enc}")
+        names = {t: v[1] for t, v in topics.items()}
+        check(names["/tca/state"] == "tca.State", names)
+        check(names["/tca/metrics"] == "tca.Metrics", names)
+        check(names.get("/tca/ring", "foxglove.PointCloud") == "foxglove.PointCloud", names)
+        check(names.get("/tca/spacetime", "foxglove.RawImage") == "foxglove.RawImage", names)
+
+        run = meta.get("tca.run")
+        check(run is not None, "no tca.run metadata")
+        end = meta.get("tca.summary")
+        check(end is not None, "no tca.summary metadata")
+        config = json.loads(run["config"])
+        for key in ("model", "cells", "vehicles", "vmax", "p0", "p", "init", "init_speed", "seed"):
+            check(key in config, f"tca.run config lacks {key}")
+        check(run["schema_version"] == "1", "schema version")
+        check(run["rng_algorithm"], "no RNG algorithm")
+        check(json.loads(run["command_line"])[0].endswith("tca"), "command line")
+        check(end["interrupted"] == ("true" if interrupted else "false"), f"interrupted = {end['interrupted']}")
+        cells = config["cells"]
+
+        # States, decoded by an independent decoder.
+        states = {}
+        if enc == "protobuf":
+            for _, channel, message, st in reader.iter_decoded_messages(topics=["/tca/state"]):
+                x = positions(st.cells, st.first_position, list(st.gap))
+                states[st.step] = (x, list(st.speed), message.log_time)
+        else:
+            for _, channel, message in reader.iter_messages(topics=["/tca/state"]):
+                st = json.loads(message.data)
+                x = positions(st["cells"], st["first_position"], st["gap"])
+                states[st["step"]] = (x, list(base64.b64decode(st["speed"])), message.log_time)
+        last = int(end["last_step"])
+        check(sorted(states) == list(range(last + 1)), "state steps are not exactly 0..=last_step")
+        offset = int(run["time_offset_ns"])
+        for t, (_, _, time) in states.items():
+            check(time == offset + t * NS, f"log time of step {t} is {time}")
+        if dump is not None:
+            if not interrupted:
+                check(len(dump) == len(states), f"{len(states)} states but {len(dump)} dump lines")
+            for t, (x, v, _) in states.items():
+                check(x == dump[t][0], f"positions differ at step {t}")
+                check(v == dump[t][1], f"speeds differ at step {t}")
+
+        # Metrics agree with the states.
+        warmup = int(run["warmup"])
+        n_metrics = 0
+        for _, _, message, m in (
+            reader.iter_decoded_messages(topics=["/tca/metrics"]) if enc == "protobuf"
+            else ((None, None, msg, None) for _, _, msg in reader.iter_messages(topics=["/tca/metrics"]))
+        ):
+            if m is None:
+                d = json.loads(message.data)
+            else:
+                d = {k: getattr(m, k) for k in ("step", "density", "flow", "stopped", "vehicles", "warmup")}
+            x, v, _ = states[d["step"]]
+            check(d["stopped"] == sum(1 for s in v if s == 0), f"stopped at step {d['step']}")
+            check(d["vehicles"] == len(v), "vehicle count")
+            check(math.isclose(d["flow"], sum(v) / cells, rel_tol=1e-12, abs_tol=1e-15), "flow")
+            check(d["warmup"] == (d["step"] <= warmup), "warm-up flag")
+            n_metrics += 1
+        check(n_metrics == len(states), "one metrics message per state")
+
+        # Foxglove types, parsed with Foxglove's own classes.
+        ring_every = int(run["ring_every"])
+        rings = 0
+        for _, _, message in reader.iter_messages(topics=["/tca/ring"]):
+            if enc == "protobuf":
+                pc = PointCloud.FromString(message.data)
+                data, sec, nsec, stride = pc.data, pc.timestamp.seconds, pc.timestamp.nanos, pc.point_stride
+                fields = [(f.name, f.offset, f.type) for f in pc.fields]
+            else:
+                d = json.loads(message.data)
+                data = base64.b64decode(d["data"])
+                sec, nsec, stride = d["timestamp"]["sec"], d["timestamp"]["nsec"], d["point_stride"]
+                fields = [(f["name"], f["offset"], f["type"]) for f in d["fields"]]
+            check(sec * NS + nsec == message.log_time, "point cloud timestamp differs from log time")
+            step = (message.log_time - offset) // NS
+            check(step % ring_every == 0, f"ring message at step {step}")
+            check(("x", 0, 7) in fields and ("y", 4, 7) in fields, f"fields {fields}")
+            _, v, _ = states[step]
+            check(len(data) == stride * len(v), "point count")
+            speed_at = [f[1] for f in fields if f[0] == "speed"][0]
+            speeds = [struct.unpack_from("<f", data, i * stride + speed_at)[0] for i in range(len(v))]
+            check(speeds == [float(s) for s in v], f"point speeds differ at step {step}")
+            rings += 1
+        check(rings == counts.get("/tca/ring", 0) and (ring_every == 0 or rings > 0), "ring messages")
+
+        images = 0
+        for _, _, message in reader.iter_messages(topics=["/tca/spacetime"]):
+            if enc == "protobuf":
+                img = RawImage.FromString(message.data)
+                w, h, fmt, row, data = img.width, img.height, img.encoding, img.step, img.data
+                sec, nsec = img.timestamp.seconds, img.timestamp.nanos
+            else:
+                d = json.loads(message.data)
+                w, h, fmt, row = d["width"], d["height"], d["encoding"], d["step"]
+                data = base64.b64decode(d["data"])
+                sec, nsec = d["timestamp"]["sec"], d["timestamp"]["nsec"]
+            check(sec * NS + nsec == message.log_time, "image timestamp differs from log time")
+            check(fmt == "mono8" and row == w and len(data) == w * h and h > 0, "image layout")
+            step = (message.log_time - offset) // NS
+            # The newest row is the occupancy of this step's cells.
+            binw = int(run["spacetime_bin"])
+            occupied = [0] * w
+            for xi in states[step][0]:
+                occupied[xi // binw] += 1
+            newest = data[(h - 1) * w:]
+            for j in range(w):
+                size = binw if j + 1 < w else cells - (w - 1) * binw
+                check(newest[j] == 255 - occupied[j] * 255 // size, f"pixel {j} at step {step}")
+            images += 1
+        check(images == counts.get("/tca/spacetime", 0), "image messages")
+
+    print(f"ok: {path}: {sum(counts.values())} messages ({enc}), {len(states)} states match "
+          f"{'the dump' if dump else 'their own invariants'}, {rings} point clouds, {images} images")
+
+
+if __name__ == "__main__":
+    main()

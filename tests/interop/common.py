@@ -1,0 +1,38 @@
+"""Helpers shared by the interop checks: reading the simulator's reference
+dump and rebuilding positions from a tca.State message."""
+
+import json
+import sys
+
+
+def fail(msg):
+    print(f"FAIL: {msg}", file=sys.stderr)
+    sys.exit(1)
+
+
+def check(cond, msg):
+    if not cond:
+        fail(msg)
+
+
+def read_dump(path):
+    """One (positions, speeds) pair per step, as `tca run --dump-states` wrote them."""
+    steps = []
+    with open(path) as f:
+        for i, line in enumerate(f):
+            d = json.loads(line)
+            check(d["step"] == i, f"dump line {i} has step {d['step']}")
+            steps.append((d["x"], d["v"]))
+    return steps
+
+
+def positions(cells, first, gaps):
+    """x[0] = first, x[i + 1] = (x[i] + gap[i] + 1) mod cells (state.proto)."""
+    out = []
+    x = first
+    for g in gaps:
+        out.append(x)
+        x = (x + g + 1) % cells
+    if gaps:
+        check(x == first, "the gaps do not close the ring")
+    return out

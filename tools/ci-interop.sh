@@ -1,0 +1,91 @@
+#!/usr/bin/env bash
+# Interop tests of tca recordings against readers nobody here wrote:
+# Python mcap + mcap-protobuf-support, foxglove-schemas-protobuf, rerun
+# (`rerun mcap convert` and its chunk reader), and ajv with npm
+# @foxglove/schemas. Installs them first (tools/interop-setup.sh).
+# Usage: bash tools/ci-interop.sh
+set -euo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
+cd "$root"
+env_dir="$root/target/interop-env"
+bash tools/interop-setup.sh "$env_dir"
+py="$env_dir/venv/bin/python"
+rerun="$env_dir/venv/bin/rerun"
+# Keep rerun's settings (analytics off) inside the test environment.
+export XDG_CONFIG_HOME="$env_dir/config"
+"$rerun" analytics disable >/dev/null 2>&1 || true
+export NODE_PATH="$env_dir/node/node_modules"
+
+cargo build --release --quiet --bin tca
+tca="$root/target/release/tca"
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+checks="$root/tests/interop"
+say() { printf -- '-- %s\n' "$*"; }
+
+args=(--cells 2000 --density 0.25 --warmup 20 --steps 300 --seed 7
+      --p-ramp 0.0:0.4:50:250 --ring-every 7 --spacetime-every 13 --spacetime-width 500)
+
+say "reference dump straight from the simulator"
+"$tca" run "${args[@]}" --dump-states "$work/dump.jsonl" >/dev/null
+
+say "protobuf recording (zstd) read by Python mcap, decoded through its descriptors"
+"$tca" run "${args[@]}" --quiet --out "$work/rec.mcap" >/dev/null
+"$py" "$checks/check_mcap.py" "$work/rec.mcap" "$work/dump.jsonl"
+
+say "refuses to overwrite without --force"
+if "$tca" run "${args[@]}" --quiet --out "$work/rec.mcap" >/dev/null 2>&1; then
+    echo "FAIL: an existing recording was overwritten" >&2; exit 1
+fi
+"$py" "$checks/check_mcap.py" "$work/rec.mcap" "$work/dump.jsonl" >/dev/null
+
+say "rerun mcap convert: image, points and metrics fields"
+"$rerun" mcap convert "$work/rec.mcap" -o "$work/rec.rrd" 2>/dev/null
+"$py" "$checks/check_rerun.py" "$work/rec.rrd"
+
+say "JSON recording (lz4, time offset) read by Python mcap"
+"$tca" run "${args[@]}" --quiet --encoding json --compression lz4 \
+    --time-offset-ns 1700000000000000000 --out "$work/rec-json.mcap" >/dev/null
+"$py" "$checks/check_mcap.py" "$work/rec-json.mcap" "$work/dump.jsonl"
+
+say "JSON messages against @foxglove/schemas and schemas/json (ajv)"
+"$py" "$checks/extract_json.py" "$work/rec-json.mcap" "$work/json"
+node "$checks/validate_json.js" "$work/json" "$root/schemas/json"
+
+say "uncompressed recording"
+"$tca" run "${args[@]}" --quiet --compression none --out "$work/rec-none.mcap" >/dev/null
+"$py" "$checks/check_mcap.py" "$work/rec-none.mcap" "$work/dump.jsonl"
+
+long=(--cells 20000 --density 0.2 --warmup 0 --steps 100000000 --quiet)
+
+say "SIGINT: finished file, marked interrupted, non-zero exit"
+"$tca" run "${long[@]}" --out "$work/int.mcap" >/dev/null 2>"$work/int.err" &
+pid=$!
+sleep 2
+kill -INT "$pid"
+status=0
+wait "$pid" || status=$?
+if [ "$status" -eq 0 ]; then echo "FAIL: interrupted run exited 0" >&2; exit 1; fi
+"$py" "$checks/check_mcap.py" "$work/int.mcap" --interrupted
+
+say "SIGTERM: the same"
+"$tca" run "${long[@]}" --out "$work/term.mcap" >/dev/null 2>"$work/term.err" &
+pid=$!
+sleep 2
+kill -TERM "$pid"
+status=0
+wait "$pid" || status=$?
+if [ "$status" -eq 0 ]; then echo "FAIL: terminated run exited 0" >&2; exit 1; fi
+"$py" "$checks/check_mcap.py" "$work/term.mcap" --interrupted
+
+say "SIGKILL: complete chunks stay readable"
+"$tca" run "${long[@]}" --chunk-size 256K --out "$work/kill.mcap" >/dev/null 2>&1 &
+pid=$!
+sleep 2
+kill -KILL "$pid"
+wait "$pid" 2>/dev/null || true
+"$py" "$checks/check_truncated.py" "$work/kill.mcap" 10
+"$rerun" mcap info --recover "$work/kill.mcap" >/dev/null 2>&1 \
+    || { echo "FAIL: rerun mcap info --recover cannot read the killed file" >&2; exit 1; }
+
+say "interop: all checks passed"
