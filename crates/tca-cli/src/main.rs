@@ -10,6 +10,7 @@ mod error;
 mod output;
 mod record;
 mod run;
+mod slurm;
 mod sweep;
 
 /// Traffic cellular automata: simulate the VDR-TCA family exactly, record runs
@@ -24,11 +25,11 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Simulate one run and print (or write) its averages as JSON.
-    Run(run::RunArgs),
+    Run(Box<run::RunArgs>),
     /// Measure the simulation core's vehicle updates per second.
     Bench(bench::BenchArgs),
     /// Run a grid of simulations over densities and parameters into fundamental.csv.
-    Sweep(sweep::SweepArgs),
+    Sweep(Box<sweep::SweepArgs>),
 }
 
 fn main() -> ExitCode {

@@ -117,6 +117,17 @@ pub struct SweepArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Run only shard I of N (points I, I+N, I+2N, ...) into DIR/partials/.
+    #[arg(long, value_name = "I/N", value_parser = crate::slurm::parse_shard, conflicts_with = "merge")]
+    pub shard: Option<(usize, usize)>,
+    /// Merge the partial results of N shards into fundamental.csv; refuses if any is missing.
+    #[arg(long, value_name = "N")]
+    pub merge: Option<usize>,
+    /// Where to run: here, or as a Slurm job array with a dependent merge job.
+    #[arg(long, value_enum, default_value = "local")]
+    pub engine: crate::slurm::Engine,
+    #[command(flatten)]
+    pub slurm: crate::slurm::SlurmArgs,
 }
 
 fn parse_model(s: &str) -> Result<Model, String> {
@@ -379,20 +390,27 @@ pub fn progress(len: u64, quiet: bool, what: &str) -> ProgressBar {
     bar
 }
 
-/// Runs `tca sweep`.
-pub fn run(args: &SweepArgs) -> CliResult {
-    let study = args.study()?;
-    let points = study.points()?;
-    let csv_path = args.out.join("fundamental.csv");
-    output::check_new(&csv_path, args.force)?;
-    std::fs::create_dir_all(&args.out)
-        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", args.out.display()))?;
+/// The study as TOML, with a comment saying how to rerun it.
+pub fn study_toml(study: &Study) -> CliResult<String> {
+    Ok(format!(
+        "# the study this sweep ran; `tca sweep --spec` reruns it\n{}",
+        toml::to_string(study).map_err(anyhow::Error::from)?
+    ))
+}
+
+/// Runs `points` on the pool with a progress bar; results in point order.
+pub fn run_points(
+    points: &[Point],
+    study: &Study,
+    threads: usize,
+    quiet: bool,
+) -> CliResult<Vec<PointResult>> {
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.threads)
+        .num_threads(threads)
         .build()
         .map_err(|e| anyhow::anyhow!("cannot start threads: {e}"))?;
-    let bar = progress(points.len() as u64, args.quiet, "points");
-    let results: Vec<PointResult> = pool.install(|| {
+    let bar = progress(points.len() as u64, quiet, "points");
+    let results = pool.install(|| {
         points
             .par_iter()
             .map(|p| {
@@ -403,18 +421,50 @@ pub fn run(args: &SweepArgs) -> CliResult {
             .collect()
     });
     bar.finish_and_clear();
-    let mut csv = String::with_capacity(128 * (results.len() + 1));
+    Ok(results)
+}
+
+/// Writes the final outputs of a sweep: `fundamental.csv` from rows already
+/// in point order, and `study.toml`.
+pub fn write_outputs(out: &Path, study: &Study, rows: &[String]) -> CliResult {
+    let mut csv = String::with_capacity(128 * (rows.len() + 1));
     csv.push_str(CSV_HEADER);
     csv.push('\n');
-    for r in &results {
-        csv_row(r, study.warmup, &mut csv);
+    for r in rows {
+        csv.push_str(r);
     }
-    output::write_atomic(&csv_path, csv.as_bytes())?;
-    let spec = format!(
-        "# the study this sweep ran; `tca sweep --spec` reruns it\n{}",
-        toml::to_string(&study).map_err(anyhow::Error::from)?
-    );
-    output::write_atomic(&args.out.join("study.toml"), spec.as_bytes())?;
+    output::write_atomic(&out.join("fundamental.csv"), csv.as_bytes())?;
+    output::write_atomic(&out.join("study.toml"), study_toml(study)?.as_bytes())?;
+    Ok(())
+}
+
+/// Runs `tca sweep`.
+pub fn run(args: &SweepArgs) -> CliResult {
+    let study = args.study()?;
+    let points = study.points()?;
+    if args.engine == crate::slurm::Engine::Slurm {
+        return crate::slurm::submit(args, &study, points.len());
+    }
+    if let Some(shard) = args.shard {
+        return crate::slurm::run_shard(args, &study, &points, shard);
+    }
+    if let Some(shards) = args.merge {
+        return crate::slurm::merge(args, &study, points.len(), shards);
+    }
+    let csv_path = args.out.join("fundamental.csv");
+    output::check_new(&csv_path, args.force)?;
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", args.out.display()))?;
+    let results = run_points(&points, &study, args.threads, args.quiet)?;
+    let rows: Vec<String> = results
+        .iter()
+        .map(|r| {
+            let mut row = String::new();
+            csv_row(r, study.warmup, &mut row);
+            row
+        })
+        .collect();
+    write_outputs(&args.out, &study, &rows)?;
     eprintln!(
         "{} points; results in {}",
         results.len(),

@@ -184,3 +184,106 @@ fn bad_sweeps_name_the_problem() {
         assert!(first.contains(reason), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn shards_merge_into_exactly_the_local_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = [
+        "--cells",
+        "150",
+        "--densities",
+        "0.1:0.9:0.1",
+        "--p",
+        "0.1,0.6",
+        "--steps",
+        "200",
+    ];
+    let local = sweep(&dir.path().join("local"), &study);
+    let sharded = dir.path().join("sharded");
+    let out = sharded.to_str().unwrap();
+    let run = |extra: &[&str]| {
+        tca()
+            .arg("sweep")
+            .args(study)
+            .args(["--out", out, "--quiet"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    // Merging before every shard is done is refused, naming the missing ones.
+    assert!(run(&["--shard", "0/3"]).status.success());
+    let early = run(&["--merge", "3"]);
+    assert_eq!(early.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&early.stderr).contains("2 of 3 shards missing (shards 1, 2)"));
+    assert!(run(&["--shard", "2/3"]).status.success());
+    assert!(run(&["--shard", "1/3"]).status.success());
+    // A rerun shard is skipped.
+    let again = run(&["--shard", "1/3"]);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("already complete"));
+    assert!(run(&["--merge", "3"]).status.success());
+    assert_eq!(
+        std::fs::read_to_string(sharded.join("fundamental.csv")).unwrap(),
+        local
+    );
+    // Partials of another study never mix in: a different study sees none.
+    let other = tca()
+        .arg("sweep")
+        .args(study)
+        .args(["--seeds", "9", "--out", out, "--merge", "3", "--force"])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&other.stderr).contains("3 of 3 shards missing"));
+}
+
+#[test]
+fn slurm_dry_run_prints_the_array_and_the_dependent_merge() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = tca()
+        .args([
+            "sweep",
+            "--densities",
+            "0.1:0.5:0.1",
+            "--engine",
+            "slurm",
+            "--shards",
+            "3",
+            "--array-limit",
+            "2",
+        ])
+        .args([
+            "--partition",
+            "short",
+            "--time",
+            "00:10:00",
+            "--mem",
+            "1G",
+            "--account",
+            "traffic",
+        ])
+        .args(["--sbatch-arg=--qos=low", "--dry-run", "--tca-bin", "tca"])
+        .args(["--out", dir.path().to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    for needle in [
+        "#SBATCH --partition=short",
+        "#SBATCH --time=00:10:00",
+        "#SBATCH --mem=1G",
+        "#SBATCH --account=traffic",
+        "#SBATCH --qos=low",
+        "--shard \"$SLURM_ARRAY_TASK_ID/3\"",
+        "--merge 3",
+        "sbatch --parsable --array=0-2%2",
+        "--dependency=afterok:$ARRAY_JOB",
+        "5 points in 3 shards",
+    ] {
+        assert!(text.contains(needle), "missing {needle} in\n{text}");
+    }
+    // A dry run submits and writes nothing.
+    assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
+}

@@ -1,0 +1,348 @@
+//! Sharded sweeps and their Slurm job arrays.
+//!
+//! A sweep of P points splits into N shards: shard I runs points I, I + N,
+//! I + 2N, ... (round robin, so every shard gets a similar mix of cheap and
+//! expensive densities) and writes its rows, each tagged with its point
+//! index, to `DIR/partials/`. The merge puts the rows back in point order;
+//! since each row is produced by the same code as a local run, the merged
+//! `fundamental.csv` is byte-identical to a local one. Partial files carry
+//! a fingerprint of the study, so partials of another study never mix in.
+//!
+//! With `--engine slurm`, tca writes two batch scripts and submits them: an
+//! array job (one task per shard, `%` concurrency cap) and a merge job that
+//! depends on it (`afterok`). Shards already complete are skipped, so a
+//! rerun or a resubmitted task does only the missing work.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use clap::{Args, ValueEnum};
+
+use crate::error::{CliResult, usage};
+use crate::output;
+use crate::sweep::{self, Point, Study, SweepArgs};
+
+/// Where a sweep runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Engine {
+    /// On this machine, on all cores.
+    Local,
+    /// As a Slurm job array plus a dependent merge job.
+    Slurm,
+}
+
+/// Options of `--engine slurm`.
+#[derive(Debug, Clone, Args)]
+pub struct SlurmArgs {
+    /// Number of array tasks (shards). Default: one per 8 points, at most 64.
+    #[arg(long, value_name = "N")]
+    pub shards: Option<usize>,
+    /// At most this many array tasks run at once (sbatch --array=...%K).
+    #[arg(long, value_name = "K", default_value_t = 8)]
+    pub array_limit: usize,
+    /// Slurm partition.
+    #[arg(long)]
+    pub partition: Option<String>,
+    /// Time limit of each task (sbatch --time), e.g. 01:00:00.
+    #[arg(long)]
+    pub time: Option<String>,
+    /// Memory of each task (sbatch --mem), e.g. 2G.
+    #[arg(long)]
+    pub mem: Option<String>,
+    /// Account to charge (sbatch --account).
+    #[arg(long)]
+    pub account: Option<String>,
+    /// Extra sbatch argument, repeatable (e.g. --sbatch-arg=--qos=short).
+    #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true)]
+    pub sbatch_args: Vec<String>,
+    /// Print the generated scripts and the sbatch commands; submit nothing.
+    #[arg(long)]
+    pub dry_run: bool,
+    /// The tca binary the tasks run (must exist on the compute nodes).
+    /// Default: this binary's absolute path.
+    #[arg(long, value_name = "PATH")]
+    pub tca_bin: Option<PathBuf>,
+}
+
+/// Parses `I/N` with I < N.
+pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
+    let (i, n) = s
+        .split_once('/')
+        .ok_or_else(|| format!("expected I/N, got '{s}'"))?;
+    let i: usize = i
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{i}' is not a shard number"))?;
+    let n: usize = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("'{n}' is not a shard count"))?;
+    if n == 0 || i >= n {
+        return Err(format!("shard {i}/{n}: need 0 <= I < N"));
+    }
+    Ok((i, n))
+}
+
+/// A fingerprint of the study (FNV-1a 64 of its TOML form): partial files
+/// of different studies never merge.
+pub fn fingerprint(study: &Study) -> CliResult<String> {
+    let text = toml::to_string(study).map_err(anyhow::Error::from)?;
+    let mut h: u64 = 0xCBF2_9CE4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01B3);
+    }
+    Ok(format!("{h:016x}"))
+}
+
+fn partial_path(out: &Path, fp: &str, i: usize, n: usize) -> PathBuf {
+    out.join("partials")
+        .join(format!("{fp}-shard-{i}-of-{n}.csv"))
+}
+
+/// The header line that opens every partial file.
+fn partial_header(fp: &str, i: usize, n: usize, points: usize) -> String {
+    format!("# tca sweep partial study={fp} shard={i}/{n} points={points}\n")
+}
+
+/// Runs one shard; a shard whose partial file exists is already complete.
+pub fn run_shard(
+    args: &SweepArgs,
+    study: &Study,
+    points: &[Point],
+    (i, n): (usize, usize),
+) -> CliResult {
+    let fp = fingerprint(study)?;
+    let path = partial_path(&args.out, &fp, i, n);
+    if path.exists() && !args.force {
+        eprintln!(
+            "shard {i}/{n} already complete ({}); skipping",
+            path.display()
+        );
+        return Ok(());
+    }
+    std::fs::create_dir_all(path.parent().expect("partials folder"))
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", args.out.display()))?;
+    let mine: Vec<Point> = points
+        .iter()
+        .filter(|p| p.index % n == i)
+        .cloned()
+        .collect();
+    let results = sweep::run_points(&mine, study, args.threads, args.quiet)?;
+    let mut text = partial_header(&fp, i, n, points.len());
+    for r in &results {
+        let _ = write!(text, "{},", r.point.index);
+        sweep::csv_row(r, study.warmup, &mut text);
+    }
+    output::write_atomic(&path, text.as_bytes())?;
+    eprintln!(
+        "shard {i}/{n}: {} points into {}",
+        results.len(),
+        path.display()
+    );
+    Ok(())
+}
+
+/// Merges N shards into the outputs of a local run, or lists what is missing.
+pub fn merge(args: &SweepArgs, study: &Study, points: usize, n: usize) -> CliResult {
+    if n == 0 {
+        return Err(usage("--merge needs at least 1 shard"));
+    }
+    output::check_new(&args.out.join("fundamental.csv"), args.force)?;
+    let fp = fingerprint(study)?;
+    let missing: Vec<String> = (0..n)
+        .filter(|&i| !partial_path(&args.out, &fp, i, n).exists())
+        .map(|i| i.to_string())
+        .collect();
+    if !missing.is_empty() {
+        return Err(crate::error::CliError::Runtime(anyhow::anyhow!(
+            "cannot merge: {} of {n} shards missing (shards {}); rerun them with --shard I/{n}",
+            missing.len(),
+            missing.join(", ")
+        )));
+    }
+    let mut rows: Vec<Option<String>> = vec![None; points];
+    for i in 0..n {
+        let path = partial_path(&args.out, &fp, i, n);
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
+        let mut lines = text.lines();
+        if lines.next() != Some(partial_header(&fp, i, n, points).trim_end()) {
+            return Err(crate::error::CliError::Runtime(anyhow::anyhow!(
+                "{} is not a partial of this study (its header differs)",
+                path.display()
+            )));
+        }
+        for line in lines {
+            let bad = || anyhow::anyhow!("{}: malformed row '{line}'", path.display());
+            let (index, row) = line.split_once(',').ok_or_else(bad)?;
+            let index: usize = index.parse().map_err(|_| bad())?;
+            if index >= points || index % n != i || rows[index].is_some() {
+                return Err(bad().into());
+            }
+            rows[index] = Some(format!("{row}\n"));
+        }
+    }
+    let absent: Vec<usize> = rows
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r.is_none())
+        .map(|(i, _)| i)
+        .collect();
+    if !absent.is_empty() {
+        return Err(crate::error::CliError::Runtime(anyhow::anyhow!(
+            "cannot merge: {} points have no result (first: {:?})",
+            absent.len(),
+            &absent[..absent.len().min(10)]
+        )));
+    }
+    let rows: Vec<String> = rows.into_iter().map(Option::unwrap_or_default).collect();
+    sweep::write_outputs(&args.out, study, &rows)?;
+    eprintln!(
+        "merged {n} shards, {points} points into {}",
+        args.out.join("fundamental.csv").display()
+    );
+    Ok(())
+}
+
+/// Quotes a word for a POSIX shell.
+fn sh(word: &str) -> String {
+    if !word.is_empty()
+        && word
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"/._-:=%@+,".contains(&b))
+    {
+        word.to_string()
+    } else {
+        format!("'{}'", word.replace('\'', r"'\''"))
+    }
+}
+
+/// The `#SBATCH` lines every generated script shares.
+fn sbatch_header(a: &SlurmArgs, name: &str, log: &Path) -> String {
+    let mut s = format!(
+        "#!/bin/bash\n#SBATCH --job-name={name}\n#SBATCH --output={}\n",
+        sh(&log.to_string_lossy())
+    );
+    for (flag, value) in [
+        ("partition", &a.partition),
+        ("time", &a.time),
+        ("mem", &a.mem),
+        ("account", &a.account),
+    ] {
+        if let Some(v) = value {
+            let _ = writeln!(s, "#SBATCH --{flag}={}", sh(v));
+        }
+    }
+    for extra in &a.sbatch_args {
+        let _ = writeln!(s, "#SBATCH {}", sh(extra));
+    }
+    s.push_str("set -euo pipefail\n");
+    s
+}
+
+/// Writes the study and the two scripts, then submits them (or prints them
+/// with `--dry-run`).
+pub fn submit(args: &SweepArgs, study: &Study, points: usize) -> CliResult {
+    let a = &args.slurm;
+    let shards = a
+        .shards
+        .unwrap_or_else(|| points.div_ceil(8).clamp(1, 64))
+        .min(points);
+    if shards == 0 || a.array_limit == 0 {
+        return Err(usage("--shards and --array-limit must be at least 1"));
+    }
+    let out = std::path::absolute(&args.out)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
+    let bin = match &a.tca_bin {
+        Some(b) => b.clone(),
+        None => std::env::current_exe()
+            .map_err(|e| anyhow::anyhow!("cannot locate the tca binary: {e}"))?,
+    };
+    let spec = out.join("slurm").join("study.toml");
+    let common = format!(
+        "{} sweep --spec {} --out {} --threads 0 --quiet",
+        sh(&bin.to_string_lossy()),
+        sh(&spec.to_string_lossy()),
+        sh(&out.to_string_lossy())
+    );
+    let logs = out.join("slurm").join("logs");
+    let array = format!(
+        "{}{common} --shard \"$SLURM_ARRAY_TASK_ID/{shards}\"\n",
+        sbatch_header(a, "tca-sweep", &logs.join("shard-%a.out"))
+    );
+    let reduce = format!(
+        "{}{common} --merge {shards} --force\n",
+        sbatch_header(a, "tca-sweep-merge", &logs.join("merge.out"))
+    );
+    let array_path = out.join("slurm").join("sweep-array.sbatch");
+    let merge_path = out.join("slurm").join("sweep-merge.sbatch");
+    let array_cmd = format!(
+        "sbatch --parsable --array=0-{}%{} {}",
+        shards - 1,
+        a.array_limit,
+        sh(&array_path.to_string_lossy())
+    );
+    let merge_cmd = format!(
+        "sbatch --parsable --dependency=afterok:$ARRAY_JOB {}",
+        sh(&merge_path.to_string_lossy())
+    );
+    if a.dry_run {
+        println!(
+            "# {} -- {points} points in {shards} shards",
+            array_path.display()
+        );
+        print!("{array}");
+        println!("\n# {}", merge_path.display());
+        print!("{reduce}");
+        println!("\n# submit with:\nARRAY_JOB=$({array_cmd})\n{merge_cmd}");
+        return Ok(());
+    }
+    output::check_new(&out.join("fundamental.csv"), args.force)?;
+    std::fs::create_dir_all(&logs)
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", logs.display()))?;
+    output::write_atomic(&spec, sweep::study_toml(study)?.as_bytes())?;
+    output::write_atomic(&array_path, array.as_bytes())?;
+    output::write_atomic(&merge_path, reduce.as_bytes())?;
+    let array_job = sbatch(&[
+        "--parsable".into(),
+        format!("--array=0-{}%{}", shards - 1, a.array_limit),
+        array_path.to_string_lossy().into_owned(),
+    ])?;
+    let merge_job = sbatch(&[
+        "--parsable".into(),
+        format!("--dependency=afterok:{array_job}"),
+        merge_path.to_string_lossy().into_owned(),
+    ])?;
+    println!("{array_job} {merge_job}");
+    eprintln!(
+        "submitted array job {array_job} ({shards} tasks, at most {} at once) and merge job {merge_job}; results in {}",
+        a.array_limit,
+        out.join("fundamental.csv").display()
+    );
+    Ok(())
+}
+
+/// Runs sbatch and returns the job id it prints with `--parsable`.
+fn sbatch(args: &[String]) -> CliResult<String> {
+    let out = Command::new("sbatch")
+        .args(args)
+        .output()
+        .map_err(|e| anyhow::anyhow!("cannot run sbatch (is Slurm installed and on PATH?): {e}"))?;
+    if !out.status.success() {
+        return Err(crate::error::CliError::Runtime(anyhow::anyhow!(
+            "sbatch {} failed: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    // --parsable prints "jobid" or "jobid;cluster".
+    Ok(text
+        .trim()
+        .split(';')
+        .next()
+        .unwrap_or_default()
+        .to_string())
+}
