@@ -111,6 +111,7 @@ impl RecordArgs {
             },
             compression_level: self.compression_level,
             compression_threads: 0,
+            background: true,
             chunk_size: self.chunk_size,
             time_offset_ns: self.time_offset_ns,
             ring_every: self.ring_every,

@@ -14,6 +14,8 @@
 //! a process killed outright leaves every chunk finished before the kill
 //! readable.
 
+mod output;
+mod state_pb;
 mod views;
 
 use std::collections::BTreeMap;
@@ -32,6 +34,7 @@ use prost::Message as _;
 use tca_schema::{Metrics, State, encoding, metadata, schema_name, topic};
 use tca_sim::{Averages, Config, Measurement, Ring, Vdr, View};
 
+use output::{Batch, Output};
 use views::{POINT_STRIDE, RingPoints, Spacetime};
 
 /// Nanoseconds per simulated step: one step is one second.
@@ -90,8 +93,11 @@ pub struct Options {
     pub compression: Compression,
     /// Compression level (0: the compressor's default).
     pub compression_level: u32,
-    /// Worker threads for zstd (0: compress on the calling thread).
+    /// Worker threads for zstd inside the MCAP writer (0: none).
     pub compression_threads: u32,
+    /// Frame and compress on a writer thread, so the simulation and the
+    /// encoding run in parallel with the compression.
+    pub background: bool,
     /// Target uncompressed chunk size in bytes; a chunk is closed as soon as
     /// it exceeds this. It bounds what a hard kill can lose.
     pub chunk_size: u64,
@@ -114,6 +120,7 @@ impl Default for Options {
             compression: Compression::Zstd,
             compression_level: 0,
             compression_threads: 0,
+            background: true,
             chunk_size: 1 << 20,
             time_offset_ns: 0,
             ring_every: 10,
@@ -154,7 +161,7 @@ pub struct Summary {
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     /// Writing the MCAP stream failed.
-    #[error("writing the recording failed: {0}")]
+    #[error("writing the recording failed: {}", with_causes(.0))]
     Mcap(#[from] mcap::McapError),
     /// The output file could not be created or written.
     #[error("{path}: {source}")]
@@ -180,6 +187,19 @@ pub enum RecordError {
     },
 }
 
+/// An error and its causes on one line: the MCAP crate's I/O error says
+/// only that I/O failed, its source says why.
+fn with_causes(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        text.push_str(": ");
+        text.push_str(&c.to_string());
+        cause = c.source();
+    }
+    text
+}
+
 /// Channel ids of a recording.
 struct Channels {
     state: u16,
@@ -189,15 +209,16 @@ struct Channels {
 }
 
 /// Writes a simulation into an MCAP stream, one step at a time.
-pub struct Recorder<W: Write + Seek> {
-    mcap: mcap::Writer<W>,
+pub struct Recorder<W: Write + Seek + Send + 'static> {
+    out: Output<W>,
     opts: Options,
     warmup: u64,
     channels: Channels,
     sequence: [u32; 4],
     state: State,
     metrics: Metrics,
-    buf: Vec<u8>,
+    batch: Batch,
+    scratch: Vec<u8>,
     ring: Option<(RingPoints, PointCloud)>,
     spacetime: Option<(Spacetime, RawImage)>,
     last_step: Option<u64>,
@@ -311,7 +332,52 @@ fn json_raw_image(buf: &mut Vec<u8>, img: &RawImage, data: &[u8]) {
     buf.extend_from_slice(br#""}"#);
 }
 
-impl<W: Write + Seek> Recorder<W> {
+/// Writes `tca.run`: everything needed to reproduce the recording.
+fn write_run_metadata<W: Write + Seek>(
+    mcap: &mut mcap::Writer<W>,
+    opts: &Options,
+    spacetime: Option<&Spacetime>,
+    info: &RunInfo,
+) -> Result<(), RecordError> {
+    use metadata::key;
+    let c = &info.config;
+    let mut m = BTreeMap::new();
+    let mut put = |k: &str, v: String| {
+        m.insert(k.to_string(), v);
+    };
+    put(key::SCHEMA_VERSION, tca_schema::SCHEMA_VERSION.to_string());
+    put(key::TOOL, info.tool.clone());
+    put(key::TOOL_VERSION, info.tool_version.clone());
+    put(
+        key::COMMAND_LINE,
+        serde_json::to_string(&info.command_line).unwrap_or_default(),
+    );
+    put(key::CONFIG, serde_json::to_string(c).unwrap_or_default());
+    put(key::RNG_ALGORITHM, tca_sim::RNG_ALGORITHM.to_string());
+    put(key::WARMUP, info.warmup.to_string());
+    put(key::STEPS, info.steps.to_string());
+    put(key::MODEL, c.model.name().to_string());
+    put(key::CELLS, c.cells.to_string());
+    put(key::VEHICLES, c.vehicles.to_string());
+    put(key::VMAX, c.vmax.to_string());
+    put(key::SEED, c.seed.to_string());
+    put(key::ENCODING, opts.encoding.name().to_string());
+    put(key::TIME_OFFSET_NS, opts.time_offset_ns.to_string());
+    put(key::RING_EVERY, opts.ring_every.to_string());
+    put(key::SPACETIME_EVERY, opts.spacetime_every.to_string());
+    if let Some(st) = spacetime {
+        put(key::SPACETIME_ROWS, opts.spacetime_rows.to_string());
+        put(key::SPACETIME_WIDTH, st.width().to_string());
+        put(key::SPACETIME_BIN, st.bin().to_string());
+    }
+    mcap.write_metadata(&Metadata {
+        name: metadata::RUN.to_string(),
+        metadata: m,
+    })?;
+    Ok(())
+}
+
+impl<W: Write + Seek + Send + 'static> Recorder<W> {
     /// Starts a recording on `w`: schemas, channels and the `tca.run`
     /// metadata.
     pub fn new(w: W, opts: &Options, info: &RunInfo) -> Result<Self, RecordError> {
@@ -412,60 +478,25 @@ impl<W: Write + Seek> Recorder<W> {
             (st, img)
         });
 
-        let mut rec = Self {
-            mcap,
+        write_run_metadata(&mut mcap, opts, spacetime.as_ref().map(|(st, _)| st), info)?;
+        let out = Output::new(mcap, opts.background).map_err(|source| RecordError::Io {
+            path: "writer thread".into(),
+            source,
+        })?;
+        Ok(Self {
+            out,
             opts: opts.clone(),
             warmup: info.warmup,
             channels,
             sequence: [0; 4],
             state: State::default(),
             metrics: Metrics::default(),
-            buf: Vec::new(),
+            batch: Batch::default(),
+            scratch: Vec::new(),
             ring,
             spacetime,
             last_step: None,
-        };
-        rec.write_run_metadata(info)?;
-        Ok(rec)
-    }
-
-    fn write_run_metadata(&mut self, info: &RunInfo) -> Result<(), RecordError> {
-        use metadata::key;
-        let c = &info.config;
-        let mut m = BTreeMap::new();
-        let mut put = |k: &str, v: String| {
-            m.insert(k.to_string(), v);
-        };
-        put(key::SCHEMA_VERSION, tca_schema::SCHEMA_VERSION.to_string());
-        put(key::TOOL, info.tool.clone());
-        put(key::TOOL_VERSION, info.tool_version.clone());
-        put(
-            key::COMMAND_LINE,
-            serde_json::to_string(&info.command_line).unwrap_or_default(),
-        );
-        put(key::CONFIG, serde_json::to_string(c).unwrap_or_default());
-        put(key::RNG_ALGORITHM, tca_sim::RNG_ALGORITHM.to_string());
-        put(key::WARMUP, info.warmup.to_string());
-        put(key::STEPS, info.steps.to_string());
-        put(key::MODEL, c.model.name().to_string());
-        put(key::CELLS, c.cells.to_string());
-        put(key::VEHICLES, c.vehicles.to_string());
-        put(key::VMAX, c.vmax.to_string());
-        put(key::SEED, c.seed.to_string());
-        put(key::ENCODING, self.opts.encoding.name().to_string());
-        put(key::TIME_OFFSET_NS, self.opts.time_offset_ns.to_string());
-        put(key::RING_EVERY, self.opts.ring_every.to_string());
-        put(key::SPACETIME_EVERY, self.opts.spacetime_every.to_string());
-        if let Some((st, _)) = &self.spacetime {
-            put(key::SPACETIME_ROWS, self.opts.spacetime_rows.to_string());
-            put(key::SPACETIME_WIDTH, st.width().to_string());
-            put(key::SPACETIME_BIN, st.bin().to_string());
-        }
-        self.mcap.write_metadata(&Metadata {
-            name: metadata::RUN.to_string(),
-            metadata: m,
-        })?;
-        Ok(())
+        })
     }
 
     fn log_time_of(offset_ns: u64, step: u64) -> Result<u64, RecordError> {
@@ -475,7 +506,8 @@ impl<W: Write + Seek> Recorder<W> {
             .ok_or(RecordError::Time { step, offset_ns })
     }
 
-    fn write(&mut self, slot: usize, channel_id: u16, time: u64) -> Result<(), RecordError> {
+    /// Ends the message just encoded into the batch.
+    fn seal(&mut self, slot: usize, channel_id: u16, time: u64) {
         let header = MessageHeader {
             channel_id,
             sequence: self.sequence[slot],
@@ -483,8 +515,7 @@ impl<W: Write + Seek> Recorder<W> {
             publish_time: time,
         };
         self.sequence[slot] = self.sequence[slot].wrapping_add(1);
-        self.mcap.write_to_known_channel(&header, &self.buf)?;
-        Ok(())
+        self.batch.seal(header);
     }
 
     /// Records one step: the configuration `view`, its measurements `m` and
@@ -500,18 +531,16 @@ impl<W: Write + Seek> Recorder<W> {
         let step = view.step;
         let time = Self::log_time_of(self.opts.time_offset_ns, step)?;
         let json = self.opts.encoding == Encoding::Json;
+        self.batch.clear();
 
-        self.state
-            .fill_from_positions(step, view.cells, view.positions, view.speeds);
-        self.buf.clear();
         if json {
-            tca_schema::json::encode_state(&self.state, &mut self.buf);
-        } else {
             self.state
-                .encode(&mut self.buf)
-                .expect("a Vec grows as needed");
+                .fill_from_positions(step, view.cells, view.positions, view.speeds);
+            tca_schema::json::encode_state(&self.state, &mut self.batch.data);
+        } else {
+            state_pb::encode(&view, &mut self.scratch, &mut self.batch.data);
         }
-        self.write(0, self.channels.state, time)?;
+        self.seal(0, self.channels.state, time);
 
         self.metrics = Metrics {
             step,
@@ -524,30 +553,29 @@ impl<W: Write + Seek> Recorder<W> {
             vehicles: m.vehicles as u32,
             warmup: step <= self.warmup,
         };
-        self.buf.clear();
         if json {
-            tca_schema::json::encode_metrics(&self.metrics, &mut self.buf);
+            tca_schema::json::encode_metrics(&self.metrics, &mut self.batch.data);
         } else {
             self.metrics
-                .encode(&mut self.buf)
+                .encode(&mut self.batch.data)
                 .expect("a Vec grows as needed");
         }
-        self.write(1, self.channels.metrics, time)?;
+        self.seal(1, self.channels.metrics, time);
 
         let ts = Timestamp::new((time / STEP_NS) as u32, (time % STEP_NS) as u32);
         if let (Some(id), Some((points, header))) = (self.channels.ring, &mut self.ring)
             && step.is_multiple_of(self.opts.ring_every)
         {
             points.fill(view.positions, view.speeds);
-            self.buf.clear();
+            let buf = &mut self.batch.data;
             if json {
-                json_point_cloud(&mut self.buf, &ts, &points.data);
+                json_point_cloud(buf, &ts, &points.data);
             } else {
                 header.timestamp = Some(ts);
-                prost::Message::encode(header, &mut self.buf).expect("a Vec grows as needed");
-                append_bytes_field(&mut self.buf, DATA_FIELD, &points.data);
+                prost::Message::encode(header, buf).expect("a Vec grows as needed");
+                append_bytes_field(buf, DATA_FIELD, &points.data);
             }
-            self.write(2, id, time)?;
+            self.seal(2, id, time);
         }
 
         if let (Some(id), Some((st, img))) = (self.channels.spacetime, &mut self.spacetime) {
@@ -555,16 +583,17 @@ impl<W: Write + Seek> Recorder<W> {
             if st.emits(step) {
                 img.height = st.render();
                 img.timestamp = Some(ts);
-                self.buf.clear();
+                let buf = &mut self.batch.data;
                 if json {
-                    json_raw_image(&mut self.buf, img, &st.image);
+                    json_raw_image(buf, img, &st.image);
                 } else {
-                    prost::Message::encode(img, &mut self.buf).expect("a Vec grows as needed");
-                    append_bytes_field(&mut self.buf, DATA_FIELD, &st.image);
+                    prost::Message::encode(img, buf).expect("a Vec grows as needed");
+                    append_bytes_field(buf, DATA_FIELD, &st.image);
                 }
-                self.write(3, id, time)?;
+                self.seal(3, id, time);
             }
         }
+        self.out.submit(&mut self.batch)?;
         self.last_step = Some(step);
         Ok(())
     }
@@ -583,7 +612,8 @@ impl<W: Write + Seek> Recorder<W> {
 
     /// Writes `tca.summary`, the summary section and the footer, and hands
     /// back the underlying writer (flush it yourself).
-    pub fn finish(mut self, summary: &Summary) -> Result<W, RecordError> {
+    pub fn finish(self, summary: &Summary) -> Result<W, RecordError> {
+        let mut mcap = self.out.into_writer()?;
         use metadata::key;
         let mut m = BTreeMap::new();
         m.insert(
@@ -606,12 +636,12 @@ impl<W: Write + Seek> Recorder<W> {
             key::AVERAGES.to_string(),
             serde_json::to_string(&summary.averages).unwrap_or_default(),
         );
-        self.mcap.write_metadata(&Metadata {
+        mcap.write_metadata(&Metadata {
             name: metadata::SUMMARY.to_string(),
             metadata: m,
         })?;
-        self.mcap.finish()?;
-        Ok(self.mcap.into_inner())
+        mcap.finish()?;
+        Ok(mcap.into_inner())
     }
 }
 
@@ -637,7 +667,7 @@ impl Outcome {
 /// Records step 0 of `ring`, then runs `warmup` + `steps` steps recording
 /// each. Stops early, as interrupted, once `stop` is set; `progress` gets
 /// the step number after each step.
-pub fn record_run<W: Write + Seek>(
+pub fn record_run<W: Write + Seek + Send + 'static>(
     rec: &mut Recorder<W>,
     ring: &mut Ring<Vdr>,
     warmup: u64,

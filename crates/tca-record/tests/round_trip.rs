@@ -228,6 +228,7 @@ fn json_recording_is_lossless_too() {
     let opts = Options {
         encoding: Encoding::Json,
         compression: Compression::Lz4,
+        background: false,
         time_offset_ns: 5_000_000_123,
         ring_every: 3,
         spacetime_every: 4,
@@ -300,4 +301,55 @@ fn a_truncated_file_keeps_its_complete_chunks() {
     }
     assert!(states > 150, "only {states} states survived");
     assert!(states < 401);
+}
+
+/// Accepts `room` bytes, then fails like a full disk.
+struct Full {
+    room: usize,
+    inner: Cursor<Vec<u8>>,
+}
+
+impl std::io::Write for Full {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        if self.inner.get_ref().len() + buf.len() > self.room {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::StorageFull,
+                "disk full",
+            ));
+        }
+        self.inner.write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+impl std::io::Seek for Full {
+    fn seek(&mut self, to: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.inner.seek(to)
+    }
+}
+
+#[test]
+fn a_failing_writer_is_an_error_not_a_panic() {
+    for background in [false, true] {
+        let opts = Options {
+            chunk_size: 1024,
+            background,
+            ..Options::default()
+        };
+        let config = config();
+        let mut ring = config.build().unwrap();
+        let w = Full {
+            room: 20_000,
+            inner: Cursor::new(Vec::new()),
+        };
+        let mut rec = Recorder::new(w, &opts, &info(&config, 0, 1000)).unwrap();
+        let stop = AtomicBool::new(false);
+        let err = record_run(&mut rec, &mut ring, 0, 1000, &stop, |_| {}).unwrap_err();
+        assert!(
+            err.to_string().contains("disk full"),
+            "{err} (background {background})"
+        );
+    }
 }

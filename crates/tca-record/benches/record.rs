@@ -1,0 +1,161 @@
+//! Recording throughput at K = 10^5, k = 0.2: simulation alone, encoding
+//! alone, the full recorder (default channels, zstd), and zstd alone on the
+//! very bytes the recorder compresses.
+//!
+//! `cargo bench -p tca-record --bench record -- [STEPS] [THREADS]`
+//! (default 2000 steps; THREADS: zstd worker threads for the recorder runs).
+
+use std::io::{self, Cursor, Seek, SeekFrom, Write};
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+use tca_record::{Compression, Options, Recorder, RunInfo, record_run};
+use tca_sim::{Config, Init, InitSpeed, Model, Schedule};
+
+/// A Write + Seek that keeps nothing but the length, so disk speed does
+/// not enter the figures.
+#[derive(Default)]
+struct Discard {
+    pos: u64,
+    len: u64,
+}
+
+impl Write for Discard {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.pos += buf.len() as u64;
+        self.len = self.len.max(self.pos);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Seek for Discard {
+    fn seek(&mut self, to: SeekFrom) -> io::Result<u64> {
+        self.pos = match to {
+            SeekFrom::Start(p) => p,
+            SeekFrom::End(d) => self.len.saturating_add_signed(d),
+            SeekFrom::Current(d) => self.pos.saturating_add_signed(d),
+        };
+        Ok(self.pos)
+    }
+}
+
+fn config() -> Config {
+    Config {
+        model: Model::Vdr,
+        cells: 100_000,
+        vehicles: 20_000,
+        vmax: 5,
+        p0: Schedule::constant(0.5),
+        p: Schedule::constant(0.01),
+        init: Init::Random,
+        init_speed: InitSpeed::Zero,
+        seed: 1,
+    }
+}
+
+fn info(steps: u64) -> RunInfo {
+    RunInfo {
+        config: config(),
+        warmup: 0,
+        steps,
+        command_line: vec!["bench".into()],
+        tool: "tca".into(),
+        tool_version: env!("CARGO_PKG_VERSION").into(),
+    }
+}
+
+/// Records `steps` steps into `w`; returns (seconds, w).
+fn record<W: Write + Seek + Send + 'static>(w: W, opts: &Options, steps: u64) -> (f64, W) {
+    let mut ring = config().build().unwrap();
+    let t = Instant::now();
+    let mut rec = Recorder::new(w, opts, &info(steps)).unwrap();
+    let stop = AtomicBool::new(false);
+    let outcome = record_run(&mut rec, &mut ring, 0, steps, &stop, |_| {}).unwrap();
+    let w = rec.finish(&outcome.summary()).unwrap();
+    (t.elapsed().as_secs_f64(), w)
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
+    let steps: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(2000);
+    let threads: u32 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(0);
+    let vs = (steps + 1) as f64 * 20_000.0;
+    let rate = |secs: f64| vs / secs / 1e6;
+    println!("K = 100000, N = 20000, {steps} steps (+ step 0), zstd threads {threads}");
+
+    let mut ring = config().build().unwrap();
+    let t = Instant::now();
+    for _ in 0..steps {
+        ring.step();
+    }
+    let sim = t.elapsed().as_secs_f64();
+    println!(
+        "simulation alone            {:8.1} M vehicle-steps/s",
+        rate(sim)
+    );
+
+    let defaults = Options {
+        compression_threads: threads,
+        ..Options::default()
+    };
+    let state_only = Options {
+        ring_every: 0,
+        spacetime_every: 0,
+        ..defaults.clone()
+    };
+    for (name, opts) in [
+        ("default channels", &defaults),
+        ("state + metrics only", &state_only),
+    ] {
+        // The uncompressed recording holds exactly the bytes zstd compresses.
+        let plain = Options {
+            compression: Compression::None,
+            ..opts.clone()
+        };
+        let (t_plain, raw) = record(Cursor::new(Vec::new()), &plain, steps);
+        let raw = raw.into_inner();
+        let (t_zstd, sink) = record(Discard::default(), opts, steps);
+
+        // zstd alone: the same level and 1 MiB pieces, one reused context.
+        let mut z = zstd::bulk::Compressor::new(zstd::DEFAULT_COMPRESSION_LEVEL).unwrap();
+        let mut out = Vec::with_capacity(zstd::zstd_safe::compress_bound(1 << 20));
+        let t = Instant::now();
+        let mut packed = 0usize;
+        for piece in raw.chunks(1 << 20) {
+            out.clear();
+            z.compress_to_buffer(piece, &mut out).unwrap();
+            packed += out.len();
+        }
+        let t_alone = t.elapsed().as_secs_f64();
+
+        println!("{name}:");
+        println!(
+            "  recorded, zstd            {:8.1} M vehicle-steps/s",
+            rate(t_zstd)
+        );
+        println!(
+            "  recorded, uncompressed    {:8.1} M vehicle-steps/s",
+            rate(t_plain)
+        );
+        println!(
+            "  zstd alone on those bytes {:8.1} M vehicle-steps/s",
+            rate(t_alone)
+        );
+        println!(
+            "  recorder / zstd alone     {:8.2} x the time",
+            t_zstd / t_alone
+        );
+        println!(
+            "  bytes per vehicle-step    {:8.3} compressed ({:.3} zstd alone), {:.3} uncompressed",
+            sink.len as f64 / vs,
+            packed as f64 / vs,
+            raw.len() as f64 / vs
+        );
+    }
+}
