@@ -129,7 +129,13 @@ pub fn run_shard(
         .filter(|p| p.index % n == i)
         .cloned()
         .collect();
-    let results = sweep::run_points(&mine, study, args.threads, args.quiet)?;
+    let results = sweep::run_points(
+        &mine,
+        study,
+        args.threads,
+        args.quiet,
+        args.record_to().as_ref(),
+    )?;
     let mut text = partial_header(&fp, i, n, points.len());
     for r in &results {
         let _ = write!(text, "{},", r.point.index);

@@ -117,6 +117,16 @@ pub struct SweepArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Also record every point into DIR as one .mcap per point, named from its
+    /// parameters (for `tca analyse --batch`). Existing recordings are kept.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+    /// With --record: steps between /tca/ring point clouds (0 = none).
+    #[arg(long, default_value_t = 10, requires = "record")]
+    pub ring_every: u64,
+    /// With --record: steps between /tca/spacetime images (0 = none).
+    #[arg(long, default_value_t = 10, requires = "record")]
+    pub spacetime_every: u64,
     /// Run only shard I of N (points I, I+N, I+2N, ...) into DIR/partials/.
     #[arg(long, value_name = "I/N", value_parser = crate::slurm::parse_shard, conflicts_with = "merge")]
     pub shard: Option<(usize, usize)>,
@@ -208,6 +218,20 @@ impl SweepArgs {
             models, cells, densities, vmax, p0, p, init, init_speed, seeds, warmup, steps
         );
         Ok(s)
+    }
+}
+
+impl SweepArgs {
+    /// The recording target of `--record`, if any.
+    pub fn record_to(&self) -> Option<RecordTo> {
+        self.record.as_ref().map(|dir| RecordTo {
+            dir: dir.clone(),
+            options: tca_record::Options {
+                ring_every: self.ring_every,
+                spacetime_every: self.spacetime_every,
+                ..tca_record::Options::default()
+            },
+        })
     }
 }
 
@@ -329,13 +353,82 @@ pub struct PointResult {
     pub averages: Averages,
 }
 
-/// Runs one point on the current thread.
-pub fn run_point(point: &Point, warmup: u64, steps: u64) -> PointResult {
+/// Where and how a sweep records its points.
+#[derive(Debug, Clone)]
+pub struct RecordTo {
+    /// Folder of the recordings.
+    pub dir: PathBuf,
+    /// Recorder options.
+    pub options: tca_record::Options,
+}
+
+/// The file name of a point's recording: every parameter that varies in a
+/// sweep, so names are unique within a study and sort by density.
+pub fn recording_name(c: &Config) -> String {
+    format!(
+        "{}_K{}_vmax{}_p0-{}_p-{}_{}-{}_seed{}_N{:0width$}.mcap",
+        c.model.name(),
+        c.cells,
+        c.vmax,
+        c.effective_p0().initial(),
+        c.p.initial(),
+        c.init.name(),
+        c.init_speed.name(),
+        c.seed,
+        c.vehicles,
+        width = c.cells.to_string().len()
+    )
+}
+
+/// Runs one point on the current thread, recording it when asked. A
+/// recording is written under a temporary name and renamed once finished,
+/// so a file under its final name is always complete; such a file is kept
+/// and the point only re-simulated (it is deterministic) for its averages.
+pub fn run_point(
+    point: &Point,
+    warmup: u64,
+    steps: u64,
+    record: Option<&RecordTo>,
+) -> CliResult<PointResult> {
     let mut ring = point.config.build().expect("points are validated");
-    let averages = tca_sim::run(&mut ring, warmup, steps, |_, _| true);
-    PointResult {
-        point: point.clone(),
-        averages,
+    let path = record.map(|r| r.dir.join(recording_name(&point.config)));
+    let (Some(rec), Some(path)) = (record, path.filter(|p| !p.exists())) else {
+        let averages = tca_sim::run(&mut ring, warmup, steps, |_, _| true);
+        return Ok(PointResult {
+            point: point.clone(),
+            averages,
+        });
+    };
+    let tmp = output::temp_path(&path);
+    let result = (|| -> anyhow::Result<tca_sim::Averages> {
+        let file = tca_record::create_output(&tmp, true)?;
+        let info = tca_record::RunInfo {
+            config: point.config.clone(),
+            warmup,
+            steps,
+            command_line: std::env::args().collect(),
+            tool: "tca".into(),
+            tool_version: env!("CARGO_PKG_VERSION").into(),
+        };
+        let mut recorder = tca_record::Recorder::new(file, &rec.options, &info)?;
+        let never = std::sync::atomic::AtomicBool::new(false);
+        let outcome =
+            tca_record::record_run(&mut recorder, &mut ring, warmup, steps, &never, |_| {})?;
+        let mut file = recorder.finish(&outcome.summary())?;
+        std::io::Write::flush(&mut file)?;
+        file.get_ref().sync_all()?;
+        std::fs::rename(&tmp, &path)?;
+        Ok(outcome.averages)
+    })();
+    match result {
+        Ok(averages) => Ok(PointResult {
+            point: point.clone(),
+            averages,
+        }),
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(anyhow::anyhow!("recording {}: {e:#}", path.display()).into())
+        }
     }
 }
 
@@ -404,24 +497,29 @@ pub fn run_points(
     study: &Study,
     threads: usize,
     quiet: bool,
+    record: Option<&RecordTo>,
 ) -> CliResult<Vec<PointResult>> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .map_err(|e| anyhow::anyhow!("cannot start threads: {e}"))?;
     let bar = progress(points.len() as u64, quiet, "points");
+    if let Some(r) = record {
+        std::fs::create_dir_all(&r.dir)
+            .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", r.dir.display()))?;
+    }
     let results = pool.install(|| {
         points
             .par_iter()
             .map(|p| {
-                let r = run_point(p, study.warmup, study.steps);
+                let r = run_point(p, study.warmup, study.steps, record);
                 bar.inc(1);
                 r
             })
-            .collect()
+            .collect::<CliResult<Vec<_>>>()
     });
     bar.finish_and_clear();
-    Ok(results)
+    results
 }
 
 /// Writes the final outputs of a sweep: `fundamental.csv` from rows already
@@ -455,7 +553,13 @@ pub fn run(args: &SweepArgs) -> CliResult {
     output::check_new(&csv_path, args.force)?;
     std::fs::create_dir_all(&args.out)
         .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", args.out.display()))?;
-    let results = run_points(&points, &study, args.threads, args.quiet)?;
+    let results = run_points(
+        &points,
+        &study,
+        args.threads,
+        args.quiet,
+        args.record_to().as_ref(),
+    )?;
     let rows: Vec<String> = results
         .iter()
         .map(|r| {

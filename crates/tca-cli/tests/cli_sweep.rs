@@ -287,3 +287,53 @@ fn slurm_dry_run_prints_the_array_and_the_dependent_merge() {
     // A dry run submits and writes nothing.
     assert!(std::fs::read_dir(dir.path()).unwrap().next().is_none());
 }
+
+#[test]
+fn record_mode_writes_one_finished_recording_per_point_and_keeps_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("runs");
+    let args = [
+        "--cells",
+        "100",
+        "--densities",
+        "0.1,0.5",
+        "--steps",
+        "50",
+        "--warmup",
+        "10",
+    ];
+    let rec = ["--record", runs.to_str().unwrap()];
+    let first = sweep(&dir.path().join("a"), &[&args[..], &rec[..]].concat());
+    let mut names: Vec<String> = std::fs::read_dir(&runs)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "vdr_K100_vmax5_p0-0.5_p-0.01_random-zero_seed1_N010.mcap",
+            "vdr_K100_vmax5_p0-0.5_p-0.01_random-zero_seed1_N050.mcap"
+        ]
+    );
+    let bytes = std::fs::read(runs.join(&names[0])).unwrap();
+    // A finished MCAP file ends with the magic after its footer.
+    assert_eq!(&bytes[..8], b"\x89MCAP0\r\n");
+    assert_eq!(&bytes[bytes.len() - 8..], b"\x89MCAP0\r\n");
+    // A rerun keeps existing recordings and gives the same results.
+    let before = std::fs::metadata(runs.join(&names[0]))
+        .unwrap()
+        .modified()
+        .unwrap();
+    let second = sweep(&dir.path().join("b"), &[&args[..], &rec[..]].concat());
+    assert_eq!(first, second);
+    assert_eq!(
+        std::fs::metadata(runs.join(&names[0]))
+            .unwrap()
+            .modified()
+            .unwrap(),
+        before
+    );
+    // Results do not depend on whether points are recorded.
+    assert_eq!(first, sweep(&dir.path().join("c"), &args));
+}
