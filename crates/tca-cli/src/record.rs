@@ -56,7 +56,7 @@ pub struct RecordArgs {
     pub compression_level: u32,
     /// Target uncompressed chunk size, e.g. 1M, 256K or 65536. A hard kill
     /// loses at most the chunk being written.
-    #[arg(long, value_name = "BYTES", default_value = "1M", value_parser = parse_size, requires = "recording")]
+    #[arg(long, value_name = "BYTES", default_value = "4M", value_parser = parse_size, requires = "recording")]
     pub chunk_size: u64,
     /// Steps between two /tca/ring point clouds (0 = no /tca/ring channel).
     #[arg(long, value_name = "N", default_value_t = 10, requires = "recording")]

@@ -122,12 +122,12 @@ fn main() {
         let raw = raw.into_inner();
         let (t_zstd, sink) = record(Discard::default(), opts, steps);
 
-        // zstd alone: the same level and 1 MiB pieces, one reused context.
+        // zstd alone: the same level and chunk-sized pieces, one reused context.
         let mut z = zstd::bulk::Compressor::new(zstd::DEFAULT_COMPRESSION_LEVEL).unwrap();
-        let mut out = Vec::with_capacity(zstd::zstd_safe::compress_bound(1 << 20));
+        let mut out = Vec::with_capacity(zstd::zstd_safe::compress_bound(opts.chunk_size as usize));
         let t = Instant::now();
         let mut packed = 0usize;
-        for piece in raw.chunks(1 << 20) {
+        for piece in raw.chunks(opts.chunk_size as usize) {
             out.clear();
             z.compress_to_buffer(piece, &mut out).unwrap();
             packed += out.len();

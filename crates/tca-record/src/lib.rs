@@ -121,7 +121,7 @@ impl Default for Options {
             compression_level: 0,
             compression_threads: 0,
             background: true,
-            chunk_size: 1 << 20,
+            chunk_size: 4 << 20,
             time_offset_ns: 0,
             ring_every: 10,
             spacetime_every: 10,
