@@ -62,7 +62,7 @@ pub struct RecordArgs {
     #[arg(long, value_name = "N", default_value_t = 10, requires = "recording")]
     pub ring_every: u64,
     /// Steps between two /tca/spacetime images (0 = no /tca/spacetime channel).
-    #[arg(long, value_name = "M", default_value_t = 10, requires = "recording")]
+    #[arg(long, value_name = "M", default_value_t = 50, requires = "recording")]
     pub spacetime_every: u64,
     /// Rows (most recent steps) in each /tca/spacetime image.
     #[arg(

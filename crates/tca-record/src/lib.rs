@@ -37,6 +37,9 @@ use tca_sim::{Averages, Config, Measurement, Ring, Vdr, View};
 use output::{Batch, Output};
 use views::{POINT_STRIDE, RingPoints, Spacetime};
 
+/// Encoded bytes gathered before they go to the writer.
+const HANDOVER_BYTES: usize = 256 << 10;
+
 /// Nanoseconds per simulated step: one step is one second.
 pub const STEP_NS: u64 = 1_000_000_000;
 
@@ -124,7 +127,7 @@ impl Default for Options {
             chunk_size: 4 << 20,
             time_offset_ns: 0,
             ring_every: 10,
-            spacetime_every: 10,
+            spacetime_every: 50,
             spacetime_rows: 300,
             spacetime_width: 1000,
         }
@@ -531,7 +534,6 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         let step = view.step;
         let time = Self::log_time_of(self.opts.time_offset_ns, step)?;
         let json = self.opts.encoding == Encoding::Json;
-        self.batch.clear();
 
         if json {
             self.state
@@ -593,7 +595,11 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
                 self.seal(3, id, time);
             }
         }
-        self.out.submit(&mut self.batch)?;
+        // Small steps are handed over in groups: one hand-over costs about
+        // as much as encoding a few hundred vehicles.
+        if self.batch.data.len() >= HANDOVER_BYTES {
+            self.out.submit(&mut self.batch)?;
+        }
         self.last_step = Some(step);
         Ok(())
     }
@@ -612,8 +618,10 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
 
     /// Writes `tca.summary`, the summary section and the footer, and hands
     /// back the underlying writer (flush it yourself).
-    pub fn finish(self, summary: &Summary) -> Result<W, RecordError> {
-        let mut mcap = self.out.into_writer()?;
+    pub fn finish(mut self, summary: &Summary) -> Result<W, RecordError> {
+        let mut out = self.out;
+        out.submit(&mut self.batch)?;
+        let mut mcap = out.into_writer()?;
         use metadata::key;
         let mut m = BTreeMap::new();
         m.insert(
