@@ -53,6 +53,7 @@ fn config() -> Config {
         init: Init::Random,
         init_speed: InitSpeed::Zero,
         seed: 1,
+        extra: tca_sim::ExtraParams::default(),
     }
 }
 

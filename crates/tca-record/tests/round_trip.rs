@@ -27,6 +27,7 @@ fn config() -> Config {
         init: Init::Random,
         init_speed: InitSpeed::Random,
         seed: 42,
+        extra: tca_sim::ExtraParams::default(),
     }
 }
 
