@@ -97,6 +97,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
             init: Init::Random,
             init_speed: InitSpeed::Zero,
             seed: 1,
+            extra: tca_sim::ExtraParams::default(),
         };
         config.validate().map_err(|e| usage(e.to_string()))?;
         for &isa in &isas {

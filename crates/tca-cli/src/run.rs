@@ -209,6 +209,7 @@ impl SimArgs {
                 InitSpeedArg::Random => InitSpeed::Random,
             },
             seed: self.seed,
+            extra: tca_sim::ExtraParams::default(),
         };
         config.validate().map_err(|e| usage(e.to_string()))?;
         if let Some(k) = self.density {

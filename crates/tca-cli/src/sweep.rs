@@ -297,6 +297,12 @@ impl Study {
         let counts = vehicle_counts(&self.densities, self.cells)?;
         let mut points = Vec::new();
         for &model in &self.models {
+            if !model.is_vdr_family() {
+                return Err(usage(format!(
+                    "sweep: model {} is not supported by sweep yet (vdr, stca, stca-cc, vdr-cc)",
+                    model.name()
+                )));
+            }
             // p0 is meaningless for STCA models: one value, equal to p.
             let p0s: &[f64] = if model.has_p0() {
                 &self.p0
@@ -324,6 +330,7 @@ impl Study {
                                             init,
                                             init_speed,
                                             seed,
+                                            extra: tca_sim::ExtraParams::default(),
                                         };
                                         config.validate().map_err(|e| {
                                             usage(format!("sweep: {e}").replace("--", ""))

@@ -5,18 +5,24 @@
 //! (VDR-TCA) of Maerivoet & De Moor and the members of its family that come
 //! out of the same rules through parameters: STCA (Nagel-Schreckenberg,
 //! `p0 = p`), deterministic NaSch (`p = p0 = 0`), Rule 184 (`vmax = 1`) and
-//! the cruise-control variants.
+//! the cruise-control variants; and, each with its own rule set in
+//! [`family`], Fukui-Ishibashi, Takayasu-Takayasu (original and modified),
+//! TOCA, BJH slow-to-start, TASEP (random-sequential update) and
+//! Emmerich-Rank (sequential update).
 //!
 //! * [`Ring`] is the engine: state as a structure of arrays, a synchronous
 //!   update, a borrowed [`View`] and per-step [`Measurement`]s.
 //! * [`RuleSet`] is the boundary a model implements; [`Vdr`] is the VDR family.
 //! * [`Config`] gathers everything that fixes a trajectory (model, K, N, vmax,
-//!   p0, p and their [`Schedule`]s, initial condition, seed) and builds a ring.
+//!   p0, p and their [`Schedule`]s, the other models' [`ExtraParams`],
+//!   initial condition, seed) and builds a ring: [`Config::build`] for the
+//!   VDR family, [`Config::with_ring`] with a [`RingVisitor`] for any model.
 //! * [`run()`] does W warm-up and T measured steps and returns [`Averages`].
 //!
 //! Runs are reproducible bit for bit: see [`rng`] for the generators and the
 //! resolution of the probability comparison.
 
+pub mod family;
 pub mod init;
 pub mod model;
 pub mod params;
@@ -25,10 +31,11 @@ pub mod rng;
 pub mod rule;
 pub mod run;
 
-pub use model::{Config, Model};
+pub use family::{Bjh, EmmerichRank, Fi, T2, T2Modified, Tasep, Toca};
+pub use model::{Config, ExtraParams, Model, RingVisitor};
 pub use params::{Init, InitSpeed, ParamError, Schedule, vehicles_for_density};
 pub use ring::{Isa, Measurement, Ring, SEGMENT, StateError, View};
-pub use rule::{RuleSet, Vdr};
+pub use rule::{RuleSet, Scheme, Vdr};
 pub use run::{Accumulator, Averages, run};
 
 /// The random-number algorithm, as recorded in run metadata.

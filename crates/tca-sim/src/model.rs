@@ -1,15 +1,17 @@
-//! The models of the VDR family and a complete run configuration.
+//! The models of the traffic CA family and a complete run configuration.
 
 use serde::{Deserialize, Serialize};
 
+use crate::family::{Bjh, EmmerichRank, Fi, MAX_H, T2, T2Modified, Tasep, Toca};
 use crate::init;
 use crate::params::{Init, InitSpeed, MAX_CELLS, MAX_VMAX, ParamError, Schedule};
 use crate::ring::Ring;
 use crate::rng::{INIT_STREAM, scalar_stream};
-use crate::rule::Vdr;
+use crate::rule::{RuleSet, Scheme, Vdr};
 
-/// The parallel-update models of the VDR family. All of them run on the
-/// [`Vdr`] rule set; they differ only in parameters.
+/// The models. The VDR family (`Vdr`, `Stca`, `StcaCc`, `VdrCc`) runs on
+/// the [`Vdr`] rule set and differs only in parameters; every other model
+/// has its own rule set in [`crate::family`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Model {
@@ -21,6 +23,20 @@ pub enum Model {
     StcaCc,
     /// VDR with cruise control.
     VdrCc,
+    /// Fukui-Ishibashi ([`Fi`]); p = 0 is deterministic FI.
+    Fi,
+    /// Takayasu-Takayasu, original ([`T2`]).
+    T2,
+    /// Takayasu-Takayasu, modified ([`T2Modified`]).
+    T2Modified,
+    /// The time-oriented CA ([`Toca`]).
+    Toca,
+    /// Benjamin-Johnson-Hui slow-to-start ([`Bjh`]).
+    Bjh,
+    /// TASEP, random-sequential update ([`Tasep`]).
+    Tasep,
+    /// Emmerich-Rank, sequential update ([`EmmerichRank`]).
+    EmmerichRank,
 }
 
 impl Model {
@@ -31,6 +47,58 @@ impl Model {
             Self::Stca => "stca",
             Self::StcaCc => "stca-cc",
             Self::VdrCc => "vdr-cc",
+            Self::Fi => "fi",
+            Self::T2 => "t2",
+            Self::T2Modified => "t2-modified",
+            Self::Toca => "toca",
+            Self::Bjh => "bjh",
+            Self::Tasep => "tasep",
+            Self::EmmerichRank => "emmerich-rank",
+        }
+    }
+
+    /// Every model, VDR family first.
+    pub const ALL: [Model; 11] = [
+        Self::Vdr,
+        Self::Stca,
+        Self::StcaCc,
+        Self::VdrCc,
+        Self::Fi,
+        Self::T2,
+        Self::T2Modified,
+        Self::Toca,
+        Self::Bjh,
+        Self::Tasep,
+        Self::EmmerichRank,
+    ];
+
+    /// Whether the model runs on the [`Vdr`] rule set (and so through
+    /// [`Config::build`]).
+    pub fn is_vdr_family(self) -> bool {
+        matches!(self, Self::Vdr | Self::Stca | Self::StcaCc | Self::VdrCc)
+    }
+
+    /// Whether the model uses the slowdown probability p.
+    pub fn has_p(self) -> bool {
+        !matches!(self, Self::T2 | Self::Toca | Self::Tasep)
+    }
+
+    /// Whether the model uses the slow-to-start probability p_s.
+    pub fn has_ps(self) -> bool {
+        matches!(self, Self::T2Modified | Self::Bjh)
+    }
+
+    /// Whether the model uses TOCA's p_ac, p_dc and H.
+    pub fn has_headway(self) -> bool {
+        matches!(self, Self::Toca)
+    }
+
+    /// The update scheme the model runs under.
+    pub fn scheme(self) -> Scheme {
+        match self {
+            Self::Tasep => Scheme::RandomSequential,
+            Self::EmmerichRank => Scheme::Sequential,
+            _ => Scheme::Parallel,
         }
     }
 
@@ -66,6 +134,49 @@ pub struct Config {
     pub init_speed: InitSpeed,
     /// Seed of every random stream.
     pub seed: u64,
+    /// Parameters beyond the VDR family's (p_s, p_ac, p_dc, H). Absent in
+    /// configurations written before they existed, hence the default, which
+    /// leaves every VDR-family trajectory unchanged.
+    #[serde(default)]
+    pub extra: ExtraParams,
+}
+
+/// The parameters of the models beyond the VDR family. A model reads only
+/// its own ([`Model::has_ps`], [`Model::has_headway`]); new fields get
+/// defaults, so `..ExtraParams::default()` keeps struct literals valid.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct ExtraParams {
+    /// Slow-to-start probability p_s (T2 modified, BJH).
+    pub ps: f64,
+    /// TOCA's acceleration probability p_ac.
+    pub pac: f64,
+    /// TOCA's deceleration probability p_dc.
+    pub pdc: f64,
+    /// TOCA's time headway H, in steps.
+    pub h: f64,
+}
+
+impl Default for ExtraParams {
+    /// p_s = 0.5; TOCA's typical p_ac = p_dc = 0.9, H = 1.12.
+    fn default() -> Self {
+        Self {
+            ps: 0.5,
+            pac: 0.9,
+            pdc: 0.9,
+            h: 1.12,
+        }
+    }
+}
+
+/// Something done with a ring of whichever rule set a [`Config`] selects:
+/// the way to run every model through one generic function, since each
+/// model has its own `Ring<R>` type.
+pub trait RingVisitor {
+    /// What the visit returns.
+    type Output;
+    /// Called once with the freshly built ring at step 0.
+    fn visit<R: RuleSet>(self, ring: Ring<R>) -> Self::Output;
 }
 
 impl Config {
@@ -82,6 +193,7 @@ impl Config {
             init: Init::Random,
             init_speed: InitSpeed::Zero,
             seed: 1,
+            extra: ExtraParams::default(),
         }
     }
 
@@ -106,10 +218,17 @@ impl Config {
         }
         self.p.validate("p")?;
         self.p0.validate("p0")?;
+        let e = &self.extra;
+        Schedule::constant(e.ps).validate("ps")?;
+        Schedule::constant(e.pac).validate("pac")?;
+        Schedule::constant(e.pdc).validate("pdc")?;
+        if !(0.0..=MAX_H).contains(&e.h) {
+            return Err(ParamError::Headway(e.h));
+        }
         Ok(())
     }
 
-    /// The rule set of this configuration.
+    /// The rule set of a VDR-family configuration.
     pub fn rule(&self) -> Vdr {
         Vdr::new(
             self.vmax,
@@ -119,14 +238,41 @@ impl Config {
         )
     }
 
-    /// A ring at step 0 in this configuration's initial condition.
+    /// A ring of a VDR-family model at step 0 in this configuration's
+    /// initial condition; other models go through [`Config::with_ring`].
     pub fn build(&self) -> Result<Ring<Vdr>, ParamError> {
+        if !self.model.is_vdr_family() {
+            return Err(ParamError::NotVdr(self.model.name()));
+        }
         self.validate()?;
+        Ok(self.ring(self.rule()))
+    }
+
+    /// Builds the ring of any model and hands it to `visitor`.
+    pub fn with_ring<V: RingVisitor>(&self, visitor: V) -> Result<V::Output, ParamError> {
+        self.validate()?;
+        let (vmax, p, e) = (self.vmax, self.p, self.extra);
+        Ok(match self.model {
+            Model::Vdr | Model::Stca | Model::StcaCc | Model::VdrCc => {
+                visitor.visit(self.ring(self.rule()))
+            }
+            Model::Fi => visitor.visit(self.ring(Fi::new(vmax, p))),
+            Model::T2 => visitor.visit(self.ring(T2::new(vmax))),
+            Model::T2Modified => visitor.visit(self.ring(T2Modified::new(vmax, e.ps, p))),
+            Model::Toca => visitor.visit(self.ring(Toca::new(vmax, e.h, e.pac, e.pdc))),
+            Model::Bjh => visitor.visit(self.ring(Bjh::new(vmax, e.ps, p))),
+            Model::Tasep => visitor.visit(self.ring(Tasep::new(vmax))),
+            Model::EmmerichRank => visitor.visit(self.ring(EmmerichRank::new(vmax, p))),
+        })
+    }
+
+    /// The ring at step 0 with `rule`; the configuration is validated.
+    fn ring<R: RuleSet>(&self, rule: R) -> Ring<R> {
         let mut rng = scalar_stream(self.seed, INIT_STREAM);
         let (cells, n) = (self.cells as u32, self.vehicles as u32);
         let x = init::positions(self.init, cells, n, &mut rng);
         let v = init::speeds(self.init_speed, self.vmax, n, &mut rng);
-        Ok(Ring::new(self.cells, x, v, self.rule(), self.seed)
-            .expect("validated parameters give a valid initial state"))
+        Ring::new(self.cells, x, v, rule, self.seed)
+            .expect("validated parameters give a valid initial state")
     }
 }

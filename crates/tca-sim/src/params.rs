@@ -38,6 +38,14 @@ pub enum ParamError {
     /// A maximum speed of 0 or beyond [`MAX_VMAX`].
     #[error("--vmax must be within [1, {MAX_VMAX}], got {0}")]
     Vmax(u64),
+    /// A time headway H outside `[0, MAX_H]`.
+    #[error("--h must be within [0, {max}], got {0}", max = crate::family::MAX_H)]
+    Headway(f64),
+    /// A model that does not run on the VDR rule set, asked for as one.
+    #[error(
+        "--model {0} is not supported here yet (only the VDR family: vdr, stca, stca-cc, vdr-cc)"
+    )]
+    NotVdr(&'static str),
     /// A schedule whose steps are inverted.
     #[error("--{name} ramp must end after it starts, got steps {start}..{end}")]
     Ramp {

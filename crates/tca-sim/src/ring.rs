@@ -1,5 +1,7 @@
 //! The engine: a periodic ring of K cells with N one-cell vehicles, updated
-//! in parallel (synchronously) under a [`RuleSet`].
+//! under a [`RuleSet`] in the [`Scheme`] it names: in parallel
+//! (synchronously, vectorised and threaded), sequentially or
+//! random-sequentially.
 //!
 //! State is a structure of arrays, vehicles in ring order: `x[i]` (position,
 //! `u32`) and `v[i]` (speed, `u8`), five bytes per vehicle. Gaps are derived
@@ -7,10 +9,12 @@
 //! segments of [`SEGMENT`] vehicles; each has its own random stream, so a
 //! step gives the same result whether segments run on one thread or many.
 
+use rand_core::RngCore;
+use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 
-use crate::rng::{DRAWS_PER_ROUND, LaneRng};
-use crate::rule::RuleSet;
+use crate::rng::{DRAWS_PER_ROUND, LaneRng, SEQUENTIAL_STREAM, below, scalar_stream};
+use crate::rule::{RuleSet, Scheme};
 
 /// Vehicles per segment. Fixed, because it decides which random draw each
 /// vehicle receives; changing it changes every trajectory.
@@ -117,6 +121,12 @@ impl Isa {
 }
 
 /// The global measurements of one step (the whole ring at one instant).
+///
+/// Under the random-sequential scheme a vehicle may move several times in a
+/// step or not at all, so [`Ring::step`] reports there the cells moved during
+/// the step as `sum_speed` and the vehicles that did not move as `stopped`:
+/// the flow is then the true flux. [`Ring::measure`] always sums the stored
+/// speeds.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Measurement {
     /// Step number t (0 is the initial configuration).
@@ -199,6 +209,10 @@ pub struct Ring<R: RuleSet> {
     heads: Vec<u32>,
     parallel: bool,
     isa: Isa,
+    /// The one stream of the sequential schemes, which cannot be split.
+    seq_rng: Xoshiro256PlusPlus,
+    /// Positions at the start of a random-sequential step (empty otherwise).
+    before: Vec<u32>,
 }
 
 impl<R: RuleSet> Ring<R> {
@@ -245,7 +259,14 @@ impl<R: RuleSet> Ring<R> {
             }
         }
         let segments = positions.len().div_ceil(SEGMENT);
+        let before = if R::SCHEME == Scheme::RandomSequential {
+            vec![0; positions.len()]
+        } else {
+            Vec::new()
+        };
         Ok(Self {
+            seq_rng: scalar_stream(seed, SEQUENTIAL_STREAM),
+            before,
             cells,
             x: positions,
             v: speeds,
@@ -318,11 +339,28 @@ impl<R: RuleSet> Ring<R> {
         }
     }
 
-    /// One synchronous update of every vehicle (rules R1-R4); returns the
+    /// One update of every vehicle in the rule set's [`Scheme`]; returns the
     /// measurements of the new configuration.
     pub fn step(&mut self) -> Measurement {
         self.t += 1;
         self.rule.prepare(self.t);
+        let n = self.x.len();
+        let (sum_speed, stopped) = match R::SCHEME {
+            Scheme::Parallel => self.step_parallel(),
+            Scheme::Sequential => self.step_sequential(),
+            Scheme::RandomSequential => self.step_random_sequential(),
+        };
+        Measurement {
+            step: self.t,
+            vehicles: n as u64,
+            cells: u64::from(self.cells),
+            sum_speed,
+            stopped,
+        }
+    }
+
+    /// The synchronous update (rules R1-R4 for VDR), segment by segment.
+    fn step_parallel(&mut self) -> (u64, u64) {
         let n = self.x.len();
         let (mut sum_speed, mut stopped) = (0, 0);
         if n > 0 {
@@ -355,13 +393,100 @@ impl<R: RuleSet> Ring<R> {
                     .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
             };
         }
-        Measurement {
-            step: self.t,
-            vehicles: n as u64,
-            cells: u64::from(self.cells),
-            sum_speed,
-            stopped,
+        (sum_speed, stopped)
+    }
+
+    /// Gap of vehicle `i` in the current (possibly partly updated) state,
+    /// capped for the rule.
+    #[inline(always)]
+    fn capped_gap(&self, i: usize) -> u32 {
+        let next = if i + 1 < self.x.len() {
+            self.x[i + 1]
+        } else {
+            self.x[0]
+        };
+        gap(self.x[i], next, self.cells).min(self.rule.gap_cap())
+    }
+
+    /// New speed and move of vehicle `i` from the current state, with one
+    /// draw `xi`; returns the new speed.
+    #[inline(always)]
+    fn update_one(&mut self, i: usize, xi: u32) -> u32 {
+        let g = self.capped_gap(i);
+        let vn = self.rule.next_speed(u32::from(self.v[i]), g, xi);
+        let moved = self.x[i] + vn;
+        self.x[i] = if moved >= self.cells {
+            moved - self.cells
+        } else {
+            moved
+        };
+        self.v[i] = vn as u8;
+        vn
+    }
+
+    /// One draw for a sequential update, if the rule wants one: the low 32
+    /// bits of the next output of the sequential stream.
+    #[inline(always)]
+    fn sequential_draw(&mut self) -> u32 {
+        if R::DRAWS > 0 {
+            self.seq_rng.next_u64() as u32
+        } else {
+            0
         }
+    }
+
+    /// The sequential update: upstream from the vehicle with the largest gap.
+    /// That vehicle sees its leader's old position (the leader comes last);
+    /// every other one sees its leader's new position.
+    fn step_sequential(&mut self) -> (u64, u64) {
+        let n = self.x.len();
+        if n == 0 {
+            return (0, 0);
+        }
+        let (mut first, mut largest) = (0, 0);
+        for i in 0..n {
+            let next = if i + 1 < n { self.x[i + 1] } else { self.x[0] };
+            let g = gap(self.x[i], next, self.cells);
+            if i == 0 || g > largest {
+                (first, largest) = (i, g);
+            }
+        }
+        let (mut sum, mut stopped) = (0u64, 0u64);
+        let mut i = first;
+        for _ in 0..n {
+            let xi = self.sequential_draw();
+            let vn = self.update_one(i, xi);
+            sum += u64::from(vn);
+            stopped += u64::from(vn == 0);
+            i = if i == 0 { n - 1 } else { i - 1 };
+        }
+        (sum, stopped)
+    }
+
+    /// The random-sequential update: N sub-steps, each on a vehicle drawn
+    /// uniformly (Lemire's method on the sequential stream), then its draw.
+    /// Returns the cells moved and the vehicles that never moved.
+    fn step_random_sequential(&mut self) -> (u64, u64) {
+        let n = self.x.len();
+        if n == 0 {
+            return (0, 0);
+        }
+        self.before.copy_from_slice(&self.x);
+        let mut sum = 0u64;
+        for _ in 0..n {
+            let i = below(&mut self.seq_rng, n as u64) as usize;
+            let xi = self.sequential_draw();
+            sum += u64::from(self.update_one(i, xi));
+        }
+        // A vehicle cannot come back to its cell within a step: it would
+        // have to pass its leader.
+        let stopped = self
+            .x
+            .iter()
+            .zip(&self.before)
+            .filter(|(a, b)| a == b)
+            .count() as u64;
+        (sum, stopped)
     }
 }
 
@@ -433,7 +558,7 @@ fn kernel<R: RuleSet>(
     rng: &mut LaneRng,
 ) -> (u64, u64) {
     let n = x.len();
-    let vmax = rule.vmax();
+    let cap = rule.gap_cap();
     // Per-lane totals, reduced once per segment: a horizontal sum per block
     // would cost as much as the update itself. A segment has at most
     // SEGMENT / BLOCK blocks of speeds <= 255, far below u32::MAX.
@@ -442,7 +567,7 @@ fn kernel<R: RuleSet>(
     let blocks = n / BLOCK;
     for b in 0..blocks {
         let base = b * BLOCK;
-        let xi = rng.round();
+        let (xi, xi2) = draws::<R>(rng);
         // The leaders' old positions: one unaligned load, except in the
         // segment's last block, whose last leader lies in the next segment.
         let mut lead = [x_after; BLOCK];
@@ -454,8 +579,8 @@ fn kernel<R: RuleSet>(
         let xs: &mut [u32; BLOCK] = (&mut x[base..base + BLOCK]).try_into().unwrap();
         let vs: &mut [u8; BLOCK] = (&mut v[base..base + BLOCK]).try_into().unwrap();
         for j in 0..BLOCK {
-            let g = gap(xs[j], lead[j], cells).min(vmax);
-            let vn = rule.next_speed(u32::from(vs[j]), g, xi[j]);
+            let g = gap(xs[j], lead[j], cells).min(cap);
+            let vn = speed(rule, u32::from(vs[j]), g, xi[j], xi2[j]);
             let moved = xs[j] + vn;
             xs[j] = if moved >= cells { moved - cells } else { moved };
             vs[j] = vn as u8;
@@ -467,11 +592,11 @@ fn kernel<R: RuleSet>(
     let mut stopped: u64 = lane_stopped.iter().map(|&s| u64::from(s)).sum();
     let base = blocks * BLOCK;
     if base < n {
-        let xi = rng.round();
+        let (xi, xi2) = draws::<R>(rng);
         for j in base..n {
             let next = if j + 1 < n { x[j + 1] } else { x_after };
-            let g = gap(x[j], next, cells).min(vmax);
-            let vn = rule.next_speed(u32::from(v[j]), g, xi[j - base]);
+            let g = gap(x[j], next, cells).min(cap);
+            let vn = speed(rule, u32::from(v[j]), g, xi[j - base], xi2[j - base]);
             let moved = x[j] + vn;
             x[j] = if moved >= cells { moved - cells } else { moved };
             v[j] = vn as u8;
@@ -480,4 +605,33 @@ fn kernel<R: RuleSet>(
         }
     }
     (sum, stopped)
+}
+
+/// The draws of one block: as many rounds of the lane generators as the rule
+/// wants draws per vehicle, so vehicle `j` of a block gets draw `j` of the
+/// first round and, for two-draw rules, draw `j` of the second. `R::DRAWS`
+/// is a constant, so the unused rounds compile away.
+#[inline(always)]
+fn draws<R: RuleSet>(rng: &mut LaneRng) -> ([u32; BLOCK], [u32; BLOCK]) {
+    let xi = if R::DRAWS >= 1 {
+        rng.round()
+    } else {
+        [0; BLOCK]
+    };
+    let xi2 = if R::DRAWS >= 2 {
+        rng.round()
+    } else {
+        [0; BLOCK]
+    };
+    (xi, xi2)
+}
+
+/// The rule's new speed with as many draws as it declared.
+#[inline(always)]
+fn speed<R: RuleSet>(rule: &R, v: u32, g: u32, xi: u32, xi2: u32) -> u32 {
+    if R::DRAWS >= 2 {
+        rule.next_speed2(v, g, xi, xi2)
+    } else {
+        rule.next_speed(v, g, xi)
+    }
 }

@@ -25,6 +25,9 @@ pub const DRAWS_PER_ROUND: usize = 2 * LANES;
 
 /// The stream id reserved for drawing initial conditions.
 pub const INIT_STREAM: u64 = u64::MAX;
+/// The stream id of the sequential update schemes (one scalar generator for
+/// the whole ring: those schemes cannot be split into segments).
+pub const SEQUENTIAL_STREAM: u64 = u64::MAX - 1;
 
 /// One step of SplitMix64: advances `state` and returns the next output.
 #[inline]

@@ -8,19 +8,74 @@
 use crate::params::Schedule;
 use crate::rng::Threshold;
 
-/// A parallel-update speed rule.
+/// The order in which the engine updates the vehicles within one step. A
+/// rule set fixes it at compile time ([`RuleSet::SCHEME`]), so the engine's
+/// choice of loop costs nothing at run time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scheme {
+    /// Parallel (synchronous) update: every new speed from the previous
+    /// configuration, then every vehicle moves. Vectorised and threaded.
+    Parallel,
+    /// Sequential update: one sweep upstream, starting from the vehicle with
+    /// the largest gap (the first such in ring order); each vehicle sees its
+    /// leader's position of this step, already updated (Emmerich-Rank).
+    Sequential,
+    /// Random-sequential update: N sub-steps, each picks one vehicle
+    /// uniformly at random (with replacement), updates its speed and moves
+    /// it at once (TASEP).
+    RandomSequential,
+}
+
+impl Scheme {
+    /// Lower-case name for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Parallel => "parallel",
+            Self::Sequential => "sequential",
+            Self::RandomSequential => "random-sequential",
+        }
+    }
+}
+
+/// A speed rule: how one vehicle's speed changes. The engine supplies the
+/// gap and the random draws and performs the move.
 pub trait RuleSet: Clone + Send + Sync {
+    /// The update scheme the engine runs this rule under.
+    const SCHEME: Scheme = Scheme::Parallel;
+
+    /// Independent 32-bit draws per vehicle and step: 1 or 2. With 2 the
+    /// engine calls [`RuleSet::next_speed2`] instead of
+    /// [`RuleSet::next_speed`] (parallel scheme only).
+    const DRAWS: usize = 1;
+
     /// Largest speed the rule produces.
     fn vmax(&self) -> u32;
+
+    /// The value at which the engine caps the gap it passes to the rule:
+    /// large enough that the rule cannot tell a longer gap from the cap.
+    /// At least [`RuleSet::vmax`]; a small cap keeps the arithmetic narrow.
+    #[inline(always)]
+    fn gap_cap(&self) -> u32 {
+        self.vmax()
+    }
 
     /// Fixes the parameters for the update that produces step `t` (t >= 1).
     /// Called once per step, outside the per-vehicle loop.
     fn prepare(&mut self, t: u64);
 
     /// The new speed `v(t)` of a vehicle from its previous speed `v(t - 1)`,
-    /// its space gap `g_s(t - 1)` (already capped at [`RuleSet::vmax`]) and one
-    /// uniform 32-bit draw `xi`. Must never exceed `g` (no collisions).
+    /// its space gap `g_s(t - 1)` (already capped at [`RuleSet::gap_cap`])
+    /// and one uniform 32-bit draw `xi`. Must never exceed `g` (no
+    /// collisions) nor [`RuleSet::vmax`].
     fn next_speed(&self, v: u32, g: u32, xi: u32) -> u32;
+
+    /// As [`RuleSet::next_speed`], with a second independent draw `xi2`;
+    /// called instead of it when [`RuleSet::DRAWS`] is 2.
+    #[inline(always)]
+    fn next_speed2(&self, v: u32, g: u32, xi: u32, xi2: u32) -> u32 {
+        let _ = xi2;
+        self.next_speed(v, g, xi)
+    }
 }
 
 /// The VDR-TCA rules R1-R3 (the engine performs R4), with the cruise-control

@@ -47,6 +47,7 @@ prop_compose! {
             init,
             init_speed,
             seed,
+            extra: tca_sim::ExtraParams::default(),
         }
     }
 }
@@ -119,6 +120,7 @@ fn big() -> Config {
         init: Init::Random,
         init_speed: InitSpeed::Random,
         seed: 11,
+        extra: tca_sim::ExtraParams::default(),
     }
 }
 

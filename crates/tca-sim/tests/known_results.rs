@@ -14,6 +14,7 @@ fn ring(model: Model, cells: u64, vehicles: u64, (p0, p): (f64, f64), seed: u64)
         init: Init::Random,
         init_speed: InitSpeed::Zero,
         seed,
+        extra: tca_sim::ExtraParams::default(),
     }
 }
 
@@ -120,6 +121,7 @@ fn homogeneous_start_runs_at_vmax_minus_one_in_the_limiting_case() {
         init: Init::Homogeneous,
         init_speed: InitSpeed::Max,
         seed: 1,
+        extra: tca_sim::ExtraParams::default(),
     };
     let mut ring = config.build().unwrap();
     let a = run(&mut ring, 100, 1000, |_, _| true);
@@ -156,6 +158,7 @@ fn a_ramp_of_p_changes_the_dynamics_over_the_run() {
         init: Init::Random,
         init_speed: InitSpeed::Zero,
         seed: 2,
+        extra: tca_sim::ExtraParams::default(),
     };
     let mut ring = config.build().unwrap();
     let mut early = 0.0;

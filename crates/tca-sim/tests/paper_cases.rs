@@ -68,6 +68,7 @@ fn a_moving_vehicle_never_speeds_up_when_p0_is_0_and_p_is_1() {
         init: tca_sim::Init::Random,
         init_speed: tca_sim::InitSpeed::Random,
         seed: 4,
+        extra: tca_sim::ExtraParams::default(),
     };
     let mut ring = config.build().unwrap();
     for _ in 0..500 {

@@ -1,0 +1,535 @@
+//! Rule sets of the rest of the traffic CA family: Fukui-Ishibashi,
+//! Takayasu-Takayasu (original and modified), TOCA, BJH slow-to-start,
+//! TASEP and Emmerich-Rank.
+//!
+//! Each one only says how a vehicle's speed changes; the engine
+//! ([`crate::Ring`]) supplies gaps and draws and moves the vehicles in the
+//! [`Scheme`] the rule names. As in [`crate::Vdr`], the parallel rules are
+//! written with masks rather than branches so that the engine's loop stays
+//! vectorised.
+
+use crate::params::Schedule;
+use crate::rng::Threshold;
+use crate::rule::{RuleSet, Scheme};
+
+/// Resolution of the time headway H of TOCA: H is used as
+/// `round(H 2^16) / 2^16`, so the comparisons `g > v H` are exact integer
+/// arithmetic and the same on every machine.
+pub const H_SCALE: f64 = 65_536.0;
+/// Largest time headway H accepted by [`Toca`]: keeps `g 2^16` and
+/// `v H 2^16` within 32 bits for every vmax.
+pub const MAX_H: f64 = 64.0;
+
+/// The probability a threshold stands for.
+fn probability(t: Threshold) -> f64 {
+    t.below as f64 / 4_294_967_296.0 + f64::from(u8::from(t.always))
+}
+
+/// Fukui-Ishibashi: `v <- min(vmax, g)`; if `v = vmax`, with probability p,
+/// `v <- v - 1`. p = 0 is the deterministic FI model. Speeds may jump from
+/// 0 to vmax in one step.
+#[derive(Clone, Debug)]
+pub struct Fi {
+    vmax: u32,
+    p: Schedule,
+    t: Threshold,
+}
+
+impl Fi {
+    /// The FI rule set with slowdown probability p (of vehicles at vmax).
+    pub fn new(vmax: u32, p: Schedule) -> Self {
+        Self {
+            vmax,
+            p,
+            t: Threshold::new(p.at(1)),
+        }
+    }
+
+    /// The slowdown probability in force for the current step.
+    pub fn current_p(&self) -> f64 {
+        probability(self.t)
+    }
+}
+
+impl RuleSet for Fi {
+    #[inline(always)]
+    fn vmax(&self) -> u32 {
+        self.vmax
+    }
+
+    fn prepare(&mut self, t: u64) {
+        self.t = Threshold::new(self.p.at(t));
+    }
+
+    #[inline(always)]
+    fn next_speed(&self, _v: u32, g: u32, xi: u32) -> u32 {
+        let a = g.min(self.vmax);
+        a - (self.t.hit(xi) & u32::from(a == self.vmax))
+    }
+}
+
+/// Takayasu-Takayasu, original: `v <- min(v, g)`; a stopped vehicle with
+/// `g >= 2` starts (`v <- 1`); no noise. This is the slow-to-start Rule 184
+/// when vmax = 1; with a larger vmax speeds never rise above their initial
+/// values, as the rule says. Deterministic: it takes no draws.
+#[derive(Clone, Debug)]
+pub struct T2 {
+    vmax: u32,
+}
+
+impl T2 {
+    /// The original T2 rule set.
+    pub fn new(vmax: u32) -> Self {
+        Self { vmax }
+    }
+}
+
+impl RuleSet for T2 {
+    const DRAWS: usize = 0;
+
+    #[inline(always)]
+    fn vmax(&self) -> u32 {
+        self.vmax
+    }
+
+    /// The start rule must tell g = 1 from g >= 2 even when vmax = 1.
+    #[inline(always)]
+    fn gap_cap(&self) -> u32 {
+        self.vmax.max(2)
+    }
+
+    fn prepare(&mut self, _t: u64) {}
+
+    #[inline(always)]
+    fn next_speed(&self, v: u32, g: u32, _xi: u32) -> u32 {
+        let start = u32::from(g >= 2);
+        let stopped = u32::from(v == 0).wrapping_neg();
+        // Select without a branch: `stopped` is all ones or all zeros.
+        (v.min(g) & !stopped) | (start & stopped)
+    }
+}
+
+/// Takayasu-Takayasu, modified (stochastic): a stopped vehicle with `g = 1`
+/// starts (`v <- 1`) with probability `1 - p_s` and stays otherwise; every
+/// other vehicle follows STCA, `v <- min(v + 1, g, vmax)` then with
+/// probability p `v <- max(0, v - 1)`. The hesitant start replaces the STCA
+/// noise for that vehicle, so one draw per vehicle suffices.
+#[derive(Clone, Debug)]
+pub struct T2Modified {
+    vmax: u32,
+    ps: Threshold,
+    p: Schedule,
+    t: Threshold,
+}
+
+impl T2Modified {
+    /// The modified T2 rule set with start probability `1 - ps` at g = 1 and
+    /// slowdown probability p.
+    pub fn new(vmax: u32, ps: f64, p: Schedule) -> Self {
+        Self {
+            vmax,
+            ps: Threshold::new(ps),
+            p,
+            t: Threshold::new(p.at(1)),
+        }
+    }
+
+    /// The slowdown probability in force for the current step.
+    pub fn current_p(&self) -> f64 {
+        probability(self.t)
+    }
+}
+
+impl RuleSet for T2Modified {
+    #[inline(always)]
+    fn vmax(&self) -> u32 {
+        self.vmax
+    }
+
+    /// g = 1 must stay distinguishable from longer gaps when vmax = 1.
+    #[inline(always)]
+    fn gap_cap(&self) -> u32 {
+        self.vmax.max(2)
+    }
+
+    fn prepare(&mut self, t: u64) {
+        self.t = Threshold::new(self.p.at(t));
+    }
+
+    #[inline(always)]
+    fn next_speed(&self, v: u32, g: u32, xi: u32) -> u32 {
+        let a = (v + 1).min(g).min(self.vmax);
+        let stca = a - (self.t.hit(xi) & u32::from(a > 0));
+        let start = 1 - self.ps.hit(xi);
+        let hesitant = u32::from((v == 0) & (g == 1)).wrapping_neg();
+        (stca & !hesitant) | (start & hesitant)
+    }
+}
+
+/// TOCA, the time-oriented CA: if `v < vmax` and `g > v H`, with
+/// probability p_ac `v <- v + 1`; `v <- min(v, g)`; if `v > 0` and
+/// `g < v H`, with probability p_dc `v <- v - 1`. Two independent draws per
+/// vehicle: the first for p_ac, the second for p_dc. H is resolved to
+/// 2^-16 (see [`H_SCALE`]).
+#[derive(Clone, Debug)]
+pub struct Toca {
+    vmax: u32,
+    h: u32,
+    cap: u32,
+    pac: Threshold,
+    pdc: Threshold,
+}
+
+impl Toca {
+    /// The TOCA rule set with time headway `h` (H, in steps, within
+    /// `[0, MAX_H]`) and probabilities `pac`, `pdc`.
+    pub fn new(vmax: u32, h: f64, pac: f64, pdc: f64) -> Self {
+        let h = (h.clamp(0.0, MAX_H) * H_SCALE).round() as u32;
+        // The largest gap either comparison can tell apart: g < v H is
+        // decided for every g up to ceil(vmax H), g > v H (v < vmax) below it.
+        let reach = (u64::from(vmax) * u64::from(h)).div_ceil(1 << 16) as u32;
+        Self {
+            vmax,
+            h,
+            cap: vmax.max(reach + 1),
+            pac: Threshold::new(pac),
+            pdc: Threshold::new(pdc),
+        }
+    }
+
+    /// The time headway H as resolved by the rule.
+    pub fn h(&self) -> f64 {
+        f64::from(self.h) / H_SCALE
+    }
+}
+
+impl RuleSet for Toca {
+    const DRAWS: usize = 2;
+
+    #[inline(always)]
+    fn vmax(&self) -> u32 {
+        self.vmax
+    }
+
+    #[inline(always)]
+    fn gap_cap(&self) -> u32 {
+        self.cap
+    }
+
+    fn prepare(&mut self, _t: u64) {}
+
+    #[inline(always)]
+    fn next_speed(&self, v: u32, g: u32, xi: u32) -> u32 {
+        self.next_speed2(v, g, xi, u32::MAX)
+    }
+
+    #[inline(always)]
+    fn next_speed2(&self, v: u32, g: u32, xi: u32, xi2: u32) -> u32 {
+        // g and v H in units of 2^-16 cells: both below 2^31 by MAX_H.
+        let g16 = g << 16;
+        let accelerate = self.pac.hit(xi) & u32::from((v < self.vmax) & (g16 > v * self.h));
+        let a = (v + accelerate).min(g);
+        let brake = self.pdc.hit(xi2) & u32::from((a > 0) & (g16 < a * self.h));
+        a - brake
+    }
+}
+
+/// BJH (Benjamin-Johnson-Hui) slow-to-start: a vehicle that was stopped
+/// (`v(t - 1) = 0`) and may now move (`g > 0`) waits one more step with
+/// probability p_s; otherwise STCA, `v <- min(v + 1, g, vmax)` then with
+/// probability p `v <- max(0, v - 1)`. Two independent draws per vehicle:
+/// the first for p_s, the second for p.
+#[derive(Clone, Debug)]
+pub struct Bjh {
+    vmax: u32,
+    ps: Threshold,
+    p: Schedule,
+    t: Threshold,
+}
+
+impl Bjh {
+    /// The BJH rule set with slow-to-start probability `ps` and slowdown
+    /// probability p.
+    pub fn new(vmax: u32, ps: f64, p: Schedule) -> Self {
+        Self {
+            vmax,
+            ps: Threshold::new(ps),
+            p,
+            t: Threshold::new(p.at(1)),
+        }
+    }
+
+    /// The slowdown probability in force for the current step.
+    pub fn current_p(&self) -> f64 {
+        probability(self.t)
+    }
+}
+
+impl RuleSet for Bjh {
+    const DRAWS: usize = 2;
+
+    #[inline(always)]
+    fn vmax(&self) -> u32 {
+        self.vmax
+    }
+
+    fn prepare(&mut self, t: u64) {
+        self.t = Threshold::new(self.p.at(t));
+    }
+
+    #[inline(always)]
+    fn next_speed(&self, v: u32, g: u32, xi: u32) -> u32 {
+        self.next_speed2(v, g, xi, u32::MAX)
+    }
+
+    #[inline(always)]
+    fn next_speed2(&self, v: u32, g: u32, xi: u32, xi2: u32) -> u32 {
+        let waits = self.ps.hit(xi) & u32::from((v == 0) & (g > 0));
+        let a = (v + 1).min(g).min(self.vmax) * (1 - waits);
+        a - (self.t.hit(xi2) & u32::from(a > 0))
+    }
+}
+
+/// TASEP under random-sequential update: each sub-step applies
+/// `v <- min(v + 1, g, vmax)` to one randomly picked vehicle, which moves at
+/// once (the engine does the picking). vmax = 1 is the classic exclusion
+/// process. No draws of its own.
+#[derive(Clone, Debug)]
+pub struct Tasep {
+    vmax: u32,
+}
+
+impl Tasep {
+    /// The TASEP rule set.
+    pub fn new(vmax: u32) -> Self {
+        Self { vmax }
+    }
+}
+
+impl RuleSet for Tasep {
+    const SCHEME: Scheme = Scheme::RandomSequential;
+    const DRAWS: usize = 0;
+
+    #[inline(always)]
+    fn vmax(&self) -> u32 {
+        self.vmax
+    }
+
+    fn prepare(&mut self, _t: u64) {}
+
+    #[inline(always)]
+    fn next_speed(&self, v: u32, g: u32, _xi: u32) -> u32 {
+        (v + 1).min(g).min(self.vmax)
+    }
+}
+
+/// Emmerich-Rank, under sequential update (upstream from the vehicle with
+/// the largest gap): accelerate by one if `v < vmax` and `v < g`; for
+/// `g <= 10` replace v by the table `M[g][v]` (`min(v, g)` for `g <= 4`,
+/// `min(v, 4)` for `5 <= g <= 9`, `v` for `g = 10`); then with probability
+/// p, `v <- max(0, v - 1)`.
+#[derive(Clone, Debug)]
+pub struct EmmerichRank {
+    vmax: u32,
+    p: Schedule,
+    t: Threshold,
+}
+
+impl EmmerichRank {
+    /// The Emmerich-Rank rule set with slowdown probability p.
+    pub fn new(vmax: u32, p: Schedule) -> Self {
+        Self {
+            vmax,
+            p,
+            t: Threshold::new(p.at(1)),
+        }
+    }
+
+    /// The table `M[g][v]` applied after acceleration (`g <= 10`), and the
+    /// identity beyond.
+    #[inline(always)]
+    pub fn table(g: u32, v: u32) -> u32 {
+        match g {
+            0..=4 => v.min(g),
+            5..=9 => v.min(4),
+            _ => v,
+        }
+    }
+
+    /// The slowdown probability in force for the current step.
+    pub fn current_p(&self) -> f64 {
+        probability(self.t)
+    }
+}
+
+impl RuleSet for EmmerichRank {
+    const SCHEME: Scheme = Scheme::Sequential;
+
+    #[inline(always)]
+    fn vmax(&self) -> u32 {
+        self.vmax
+    }
+
+    /// The table distinguishes gaps up to 10.
+    #[inline(always)]
+    fn gap_cap(&self) -> u32 {
+        self.vmax.max(10)
+    }
+
+    fn prepare(&mut self, t: u64) {
+        self.t = Threshold::new(self.p.at(t));
+    }
+
+    #[inline(always)]
+    fn next_speed(&self, v: u32, g: u32, xi: u32) -> u32 {
+        let a = v + u32::from((v < self.vmax) & (v < g));
+        let m = Self::table(g, a);
+        m - (self.t.hit(xi) & u32::from(m > 0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A draw that triggers every event of probability > 0.
+    const HIT: u32 = 0;
+    /// A draw that triggers only events of probability 1.
+    const MISS: u32 = u32::MAX;
+
+    fn c(p: f64) -> Schedule {
+        Schedule::constant(p)
+    }
+
+    #[test]
+    fn fi_jumps_to_the_gap_and_slows_only_at_vmax() {
+        let r = Fi::new(5, c(0.5));
+        assert_eq!(r.next_speed(0, 5, MISS), 5);
+        assert_eq!(r.next_speed(0, 5, HIT), 4);
+        assert_eq!(r.next_speed(4, 3, HIT), 3);
+        assert_eq!(r.next_speed(5, 0, HIT), 0);
+        // Below vmax there is no noise even when the draw would hit.
+        assert_eq!(r.next_speed(1, 4, HIT), 4);
+        let det = Fi::new(5, c(0.0));
+        assert_eq!(det.next_speed(0, 5, HIT), 5);
+    }
+
+    #[test]
+    fn t2_starts_only_with_two_free_cells_and_never_accelerates() {
+        let r = T2::new(1);
+        assert_eq!(r.next_speed(0, 1, 0), 0);
+        assert_eq!(r.next_speed(0, 2, 0), 1);
+        assert_eq!(r.next_speed(1, 1, 0), 1);
+        assert_eq!(r.next_speed(1, 0, 0), 0);
+        assert_eq!(r.gap_cap(), 2);
+        let r = T2::new(5);
+        assert_eq!(r.next_speed(3, 5, 0), 3);
+        assert_eq!(r.next_speed(3, 2, 0), 2);
+        assert_eq!(r.next_speed(0, 5, 0), 1);
+    }
+
+    #[test]
+    fn t2_modified_hesitates_at_gap_one_and_is_stca_elsewhere() {
+        let r = T2Modified::new(5, 0.25, c(0.5));
+        // Stopped with g = 1: stays if the draw is below p_s, starts otherwise.
+        assert_eq!(r.next_speed(0, 1, HIT), 0);
+        assert_eq!(r.next_speed(0, 1, MISS), 1);
+        // A draw between p_s and p: starts at g = 1, but STCA noise elsewhere.
+        let between = (0.4 * 4_294_967_296.0) as u32;
+        assert_eq!(r.next_speed(0, 1, between), 1);
+        assert_eq!(r.next_speed(0, 3, between), 0);
+        assert_eq!(r.next_speed(2, 5, between), 2);
+        assert_eq!(r.next_speed(2, 5, MISS), 3);
+        assert_eq!(r.next_speed(5, 5, MISS), 5);
+        assert_eq!(r.next_speed(4, 2, MISS), 2);
+        // A moving vehicle with g = 1 is not hesitant.
+        assert_eq!(r.next_speed(1, 1, MISS), 1);
+        // With vmax = 1 the gap must still be told apart from 1.
+        let r = T2Modified::new(1, 1.0, c(0.0));
+        assert_eq!(r.gap_cap(), 2);
+        assert_eq!(r.next_speed(0, 1, MISS), 0);
+        assert_eq!(r.next_speed(0, 2, MISS), 1);
+    }
+
+    #[test]
+    fn toca_accelerates_and_brakes_on_time_headway() {
+        let r = Toca::new(5, 1.12, 0.9, 0.9);
+        // v = 2: v H = 2.24. g = 3 > 2.24 lets it accelerate to 3, then
+        // g = 3 < 3 H = 3.36 makes it brake back to 2 (both draws hit).
+        assert_eq!(r.next_speed2(2, 3, HIT, HIT), 2);
+        assert_eq!(r.next_speed2(2, 3, HIT, MISS), 3);
+        assert_eq!(r.next_speed2(2, 3, MISS, MISS), 2);
+        // g = 4 > 3.36: accelerated to 3 and no braking.
+        assert_eq!(r.next_speed2(2, 4, HIT, HIT), 3);
+        // g = 2 < 2.24: no acceleration, braking from 2 to 1.
+        assert_eq!(r.next_speed2(2, 2, HIT, HIT), 1);
+        assert_eq!(r.next_speed2(2, 2, HIT, MISS), 2);
+        // Capped by the gap, then braked: 4 -> min(4, 1) = 1 -> 0.
+        assert_eq!(r.next_speed2(4, 1, HIT, HIT), 0);
+        // At vmax no acceleration; g = 6 >= 5 H = 5.6 means no braking.
+        assert_eq!(r.next_speed2(5, 6, HIT, HIT), 5);
+        assert_eq!(r.next_speed2(5, 5, HIT, HIT), 4);
+        // A stopped vehicle: 0 H = 0 < g, so it may start, but then
+        // g = 1 < 1 H brakes it again.
+        assert_eq!(r.next_speed2(0, 1, HIT, MISS), 1);
+        assert_eq!(r.next_speed2(0, 1, HIT, HIT), 0);
+        assert_eq!(r.next_speed2(0, 2, HIT, HIT), 1);
+        assert_eq!(r.next_speed2(0, 0, HIT, HIT), 0);
+        // The engine's cap keeps every comparison exact: ceil(5 H) + 1 = 7.
+        assert_eq!(r.gap_cap(), 7);
+        assert!((r.h() - 1.12).abs() < 1.0 / H_SCALE);
+    }
+
+    #[test]
+    fn toca_headway_comparisons_are_exact_at_integers() {
+        // H = 1: g > v and g < v, with no rounding near equality.
+        let r = Toca::new(5, 1.0, 0.5, 0.5);
+        assert_eq!(r.next_speed2(3, 3, MISS, MISS), 3);
+        assert_eq!(r.next_speed2(3, 4, MISS, MISS), 3);
+        assert_eq!(r.next_speed2(3, 4, HIT, HIT), 4);
+        assert_eq!(r.next_speed2(3, 3, HIT, HIT), 3);
+    }
+
+    #[test]
+    fn bjh_waits_only_when_stopped_with_room() {
+        let r = Bjh::new(5, 0.5, c(0.5));
+        assert_eq!(r.next_speed2(0, 3, HIT, MISS), 0);
+        assert_eq!(r.next_speed2(0, 3, MISS, MISS), 1);
+        assert_eq!(r.next_speed2(0, 3, MISS, HIT), 0);
+        // A moving vehicle ignores p_s: STCA.
+        assert_eq!(r.next_speed2(2, 5, HIT, MISS), 3);
+        assert_eq!(r.next_speed2(2, 5, HIT, HIT), 2);
+        assert_eq!(r.next_speed2(4, 2, MISS, MISS), 2);
+        assert_eq!(r.next_speed2(0, 0, MISS, MISS), 0);
+    }
+
+    #[test]
+    fn tasep_steps_up_to_the_gap() {
+        let r = Tasep::new(1);
+        assert_eq!(r.next_speed(0, 3, 0), 1);
+        assert_eq!(r.next_speed(1, 0, 0), 0);
+        let r = Tasep::new(3);
+        assert_eq!(r.next_speed(2, 9, 0), 3);
+        assert_eq!(r.next_speed(2, 1, 0), 1);
+    }
+
+    #[test]
+    fn emmerich_rank_table_and_noise() {
+        let r = EmmerichRank::new(5, c(0.0));
+        // g <= 4: min(v + 1, g).
+        assert_eq!(r.next_speed(2, 4, MISS), 3);
+        assert_eq!(r.next_speed(4, 2, MISS), 2);
+        // 5 <= g <= 9: at most 4, even from vmax.
+        assert_eq!(r.next_speed(5, 9, MISS), 4);
+        assert_eq!(r.next_speed(3, 6, MISS), 4);
+        assert_eq!(r.next_speed(1, 6, MISS), 2);
+        // g = 10 and beyond: the accelerated speed.
+        assert_eq!(r.next_speed(4, 10, MISS), 5);
+        assert_eq!(r.next_speed(5, 10, MISS), 5);
+        assert_eq!(r.gap_cap(), 10);
+        let r = EmmerichRank::new(5, c(0.5));
+        assert_eq!(r.next_speed(4, 10, HIT), 4);
+        assert_eq!(r.next_speed(0, 0, HIT), 0);
+        assert_eq!(EmmerichRank::table(7, 2), 2);
+    }
+}
