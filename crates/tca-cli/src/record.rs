@@ -271,15 +271,23 @@ pub fn run(args: &RunArgs, config: Config) -> CliResult {
     let mut ring = config.build().map_err(|e| usage(e.to_string()))?;
     ring.set_parallel(pool.current_num_threads() > 1);
 
-    let file = create_output(out, args.force).map_err(|e| match e {
-        tca_record::RecordError::Exists(_) => usage(e.to_string()),
-        e => CliError::Runtime(e.into()),
-    })?;
-    let mut recorder = Recorder::new(file, &opts, &info).map_err(|e| match e {
+    let start_error = |e: tca_record::RecordError| match e {
         tca_record::RecordError::Option(m) => usage(m),
-        tca_record::RecordError::Time { .. } => usage(e.to_string()),
+        tca_record::RecordError::Time { .. } | tca_record::RecordError::Exists(_) => {
+            usage(e.to_string())
+        }
         e => CliError::Runtime(e.into()),
-    })?;
+    };
+    opts.validate(&info).map_err(start_error)?;
+    let file = create_output(out, args.force).map_err(start_error)?;
+    let mut recorder = match Recorder::new(file, &opts, &info) {
+        Ok(r) => r,
+        Err(e) => {
+            // Nothing of the run is in it yet.
+            let _ = std::fs::remove_file(out);
+            return Err(start_error(e));
+        }
+    };
     install_signal_handlers()?;
 
     let started = Instant::now();

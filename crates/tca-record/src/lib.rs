@@ -116,6 +116,28 @@ pub struct Options {
     pub spacetime_width: u32,
 }
 
+impl Options {
+    /// Checks the options against the run before anything is written.
+    pub fn validate(&self, info: &RunInfo) -> Result<(), RecordError> {
+        let opts = self;
+        if opts.chunk_size == 0 {
+            return Err(RecordError::Option(
+                "--chunk-size must be at least 1 byte".into(),
+            ));
+        }
+        if opts.spacetime_every > 0 && (opts.spacetime_rows == 0 || opts.spacetime_width == 0) {
+            return Err(RecordError::Option(
+                "--spacetime-rows and --spacetime-width must be at least 1".into(),
+            ));
+        }
+        u32::try_from(info.config.cells)
+            .map_err(|_| RecordError::Option(format!("{} cells do not fit", info.config.cells)))?;
+        let last = info.warmup.saturating_add(info.steps);
+        log_time_of(opts.time_offset_ns, last)?;
+        Ok(())
+    }
+}
+
 impl Default for Options {
     fn default() -> Self {
         Self {
@@ -201,6 +223,14 @@ fn with_causes(e: &dyn std::error::Error) -> String {
         cause = c.source();
     }
     text
+}
+
+/// Log time of `step`, if it fits Foxglove's 32-bit seconds.
+fn log_time_of(offset_ns: u64, step: u64) -> Result<u64, RecordError> {
+    step.checked_mul(STEP_NS)
+        .and_then(|t| t.checked_add(offset_ns))
+        .filter(|t| t / STEP_NS <= u64::from(u32::MAX))
+        .ok_or(RecordError::Time { step, offset_ns })
 }
 
 /// Channel ids of a recording.
@@ -384,20 +414,8 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
     /// Starts a recording on `w`: schemas, channels and the `tca.run`
     /// metadata.
     pub fn new(w: W, opts: &Options, info: &RunInfo) -> Result<Self, RecordError> {
-        if opts.chunk_size == 0 {
-            return Err(RecordError::Option(
-                "--chunk-size must be at least 1 byte".into(),
-            ));
-        }
-        if opts.spacetime_every > 0 && (opts.spacetime_rows == 0 || opts.spacetime_width == 0) {
-            return Err(RecordError::Option(
-                "--spacetime-rows and --spacetime-width must be at least 1".into(),
-            ));
-        }
-        let cells = u32::try_from(info.config.cells)
-            .map_err(|_| RecordError::Option(format!("{} cells do not fit", info.config.cells)))?;
-        let last = info.warmup.saturating_add(info.steps);
-        Self::log_time_of(opts.time_offset_ns, last)?;
+        opts.validate(info)?;
+        let cells = info.config.cells as u32;
 
         let compression = match opts.compression {
             Compression::Zstd => Some(mcap::Compression::Zstd),
@@ -502,13 +520,6 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         })
     }
 
-    fn log_time_of(offset_ns: u64, step: u64) -> Result<u64, RecordError> {
-        step.checked_mul(STEP_NS)
-            .and_then(|t| t.checked_add(offset_ns))
-            .filter(|t| t / STEP_NS <= u64::from(u32::MAX))
-            .ok_or(RecordError::Time { step, offset_ns })
-    }
-
     /// Ends the message just encoded into the batch.
     fn seal(&mut self, slot: usize, channel_id: u16, time: u64) {
         let header = MessageHeader {
@@ -532,7 +543,7 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         p0: f64,
     ) -> Result<(), RecordError> {
         let step = view.step;
-        let time = Self::log_time_of(self.opts.time_offset_ns, step)?;
+        let time = log_time_of(self.opts.time_offset_ns, step)?;
         let json = self.opts.encoding == Encoding::Json;
 
         if json {
