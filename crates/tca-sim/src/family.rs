@@ -327,7 +327,9 @@ impl RuleSet for Tasep {
 /// the largest gap): accelerate by one if `v < vmax` and `v < g`; for
 /// `g <= 10` replace v by the table `M[g][v]` (`min(v, g)` for `g <= 4`,
 /// `min(v, 4)` for `5 <= g <= 9`, `v` for `g = 10`); then with probability
-/// p, `v <- max(0, v - 1)`.
+/// p, `v <- max(0, v - 1)`. The table was made for vmax = 5; for vmax > 10,
+/// where it is silent about speeds above the gap, `v <- min(v, g)` keeps
+/// vehicles from colliding (it never acts when vmax <= 10).
 #[derive(Clone, Debug)]
 pub struct EmmerichRank {
     vmax: u32,
@@ -383,7 +385,7 @@ impl RuleSet for EmmerichRank {
     #[inline(always)]
     fn next_speed(&self, v: u32, g: u32, xi: u32) -> u32 {
         let a = v + u32::from((v < self.vmax) & (v < g));
-        let m = Self::table(g, a);
+        let m = Self::table(g, a).min(g);
         m - (self.t.hit(xi) & u32::from(m > 0))
     }
 }
@@ -531,5 +533,10 @@ mod tests {
         assert_eq!(r.next_speed(4, 10, HIT), 4);
         assert_eq!(r.next_speed(0, 0, HIT), 0);
         assert_eq!(EmmerichRank::table(7, 2), 2);
+        // Beyond the table's vmax: never faster than the gap.
+        let r = EmmerichRank::new(20, c(0.0));
+        assert_eq!(r.next_speed(15, 10, MISS), 10);
+        assert_eq!(r.next_speed(15, 12, MISS), 12);
+        assert_eq!(r.next_speed(11, 20, MISS), 12);
     }
 }
