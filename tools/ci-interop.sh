@@ -61,7 +61,7 @@ long=(--cells 20000 --density 0.2 --warmup 0 --steps 100000000 --quiet)
 say "SIGINT: finished file, marked interrupted, non-zero exit"
 "$tca" run "${long[@]}" --out "$work/int.mcap" >/dev/null 2>"$work/int.err" &
 pid=$!
-sleep 2
+sleep 1
 kill -INT "$pid"
 status=0
 wait "$pid" || status=$?
@@ -71,7 +71,7 @@ if [ "$status" -eq 0 ]; then echo "FAIL: interrupted run exited 0" >&2; exit 1; 
 say "SIGTERM: the same"
 "$tca" run "${long[@]}" --out "$work/term.mcap" >/dev/null 2>"$work/term.err" &
 pid=$!
-sleep 2
+sleep 1
 kill -TERM "$pid"
 status=0
 wait "$pid" || status=$?
@@ -81,7 +81,7 @@ if [ "$status" -eq 0 ]; then echo "FAIL: terminated run exited 0" >&2; exit 1; f
 say "SIGKILL: complete chunks stay readable"
 "$tca" run "${long[@]}" --chunk-size 256K --out "$work/kill.mcap" >/dev/null 2>&1 &
 pid=$!
-sleep 2
+sleep 1
 kill -KILL "$pid"
 wait "$pid" 2>/dev/null || true
 "$py" "$checks/check_truncated.py" "$work/kill.mcap" 10
