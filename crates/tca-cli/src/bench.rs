@@ -8,7 +8,9 @@ use std::time::Instant;
 
 use clap::Args;
 use serde::Serialize;
-use tca_sim::{Config, Init, InitSpeed, Isa, Model, Schedule};
+use tca_sim::{
+    Config, ExtraParams, Init, InitSpeed, Isa, Model, Ring, RingVisitor, RuleSet, Schedule,
+};
 
 use crate::error::{CliResult, usage};
 
@@ -36,12 +38,73 @@ pub struct BenchArgs {
     /// Print one JSON object per case instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Models to time, comma separated, or "all". vdr runs with p0 = 0.5,
+    /// p = 0.01, every other model with p = 0.25 and its default parameters.
+    #[arg(long, value_delimiter = ',', default_value = "vdr,stca", value_parser = parse_model)]
+    pub models: Vec<ModelChoice>,
+}
+
+/// A `--models` entry: one model or all of them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModelChoice {
+    /// One model.
+    One(Model),
+    /// Every model.
+    All,
+}
+
+fn parse_model(s: &str) -> Result<ModelChoice, String> {
+    if s == "all" {
+        return Ok(ModelChoice::All);
+    }
+    Model::ALL
+        .into_iter()
+        .find(|m| m.name() == s)
+        .map(ModelChoice::One)
+        .ok_or_else(|| {
+            let names: Vec<&str> = Model::ALL.iter().map(|m| m.name()).collect();
+            format!("unknown model '{s}' (expected all or {})", names.join(", "))
+        })
+}
+
+/// Times `runs` runs of `steps` steps after a settling period.
+struct Time {
+    isa: Isa,
+    threads: usize,
+    steps: u64,
+    runs: usize,
+}
+
+impl RingVisitor for Time {
+    type Output = Vec<f64>;
+
+    fn visit<R: RuleSet>(self, mut ring: Ring<R>) -> Vec<f64> {
+        ring.set_isa(self.isa);
+        ring.set_parallel(self.threads > 1);
+        // Settle into the steady state first: the loop has no
+        // data-dependent branches, but memory traffic does vary.
+        for _ in 0..50 {
+            ring.step();
+        }
+        (0..self.runs)
+            .map(|_| {
+                let start = Instant::now();
+                let mut sum = 0u64;
+                for _ in 0..self.steps {
+                    sum = sum.wrapping_add(ring.step().sum_speed);
+                }
+                std::hint::black_box(sum);
+                start.elapsed().as_secs_f64()
+            })
+            .collect()
+    }
 }
 
 /// One measured case.
 #[derive(Debug, Serialize)]
 struct Case {
     model: &'static str,
+    update: &'static str,
     p0: f64,
     p: f64,
     threads: usize,
@@ -74,7 +137,25 @@ pub fn run(args: &BenchArgs) -> CliResult {
     threads.dedup();
     let vehicles = tca_sim::vehicles_for_density(args.density, args.cells)
         .map_err(|e| usage(e.to_string()))?;
-    let cases = [(Model::Vdr, 0.5, 0.01), (Model::Stca, 0.25, 0.25)];
+    let mut models: Vec<Model> = Vec::new();
+    for choice in &args.models {
+        let add: &[Model] = match choice {
+            ModelChoice::All => &Model::ALL,
+            ModelChoice::One(m) => std::slice::from_ref(m),
+        };
+        for &m in add {
+            if !models.contains(&m) {
+                models.push(m);
+            }
+        }
+    }
+    let cases: Vec<(Model, f64, f64)> = models
+        .into_iter()
+        .map(|m| match m {
+            Model::Vdr | Model::VdrCc => (m, 0.5, 0.01),
+            _ => (m, 0.25, 0.25),
+        })
+        .collect();
     let isas = if args.all_isas {
         Isa::available()
     } else {
@@ -82,7 +163,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
     };
     if !args.json {
         println!(
-            "{:<6} {:>7} {:>9} {:>10} {:>12} {:>14}",
+            "{:<13} {:>7} {:>9} {:>10} {:>12} {:>14}",
             "model", "threads", "isa", "vehicles", "median [ms]", "updates/s"
         );
     }
@@ -97,7 +178,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
             init: Init::Random,
             init_speed: InitSpeed::Zero,
             seed: 1,
-            extra: tca_sim::ExtraParams::default(),
+            extra: ExtraParams::default(),
         };
         config.validate().map_err(|e| usage(e.to_string()))?;
         for &isa in &isas {
@@ -106,31 +187,20 @@ pub fn run(args: &BenchArgs) -> CliResult {
                     .num_threads(t)
                     .build()
                     .map_err(|e| anyhow::anyhow!("cannot start {t} threads: {e}"))?;
-                let mut ring = config.build().map_err(|e| usage(e.to_string()))?;
-                ring.set_isa(isa);
-                ring.set_parallel(t > 1);
-                let mut times = pool.install(|| {
-                    // Settle into the steady state first: the loop has no
-                    // data-dependent branches, but memory traffic does vary.
-                    for _ in 0..50 {
-                        ring.step();
-                    }
-                    (0..args.runs)
-                        .map(|_| {
-                            let start = Instant::now();
-                            let mut sum = 0u64;
-                            for _ in 0..args.steps {
-                                sum = sum.wrapping_add(ring.step().sum_speed);
-                            }
-                            std::hint::black_box(sum);
-                            start.elapsed().as_secs_f64()
-                        })
-                        .collect::<Vec<f64>>()
-                });
+                let timer = Time {
+                    isa,
+                    threads: t,
+                    steps: args.steps,
+                    runs: args.runs,
+                };
+                let mut times = pool
+                    .install(|| config.with_ring(timer))
+                    .map_err(|e| usage(e.to_string()))?;
                 times.sort_by(f64::total_cmp);
                 let median = times[times.len() / 2];
                 let case = Case {
                     model: model.name(),
+                    update: model.scheme().name(),
                     p0,
                     p,
                     threads: t,
@@ -150,7 +220,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
                     );
                 } else {
                     println!(
-                        "{:<6} {:>7} {:>9} {:>10} {:>12.3} {:>14.3e}",
+                        "{:<13} {:>7} {:>9} {:>10} {:>12.3} {:>14.3e}",
                         case.model,
                         t,
                         case.isa,

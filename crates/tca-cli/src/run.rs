@@ -5,7 +5,10 @@ use std::time::Instant;
 
 use clap::{Args, ValueEnum};
 use serde::Serialize;
-use tca_sim::{Averages, Config, Init, InitSpeed, Model, Schedule, vehicles_for_density};
+use tca_sim::{
+    Averages, Config, ExtraParams, Init, InitSpeed, Model, Ring, RingVisitor, RuleSet, Schedule,
+    vehicles_for_density,
+};
 
 use crate::error::{CliResult, usage};
 use crate::output;
@@ -21,6 +24,20 @@ pub enum ModelArg {
     StcaCc,
     /// VDR with cruise control.
     VdrCc,
+    /// Fukui-Ishibashi: v = min(vmax, g); at vmax, slow by one with probability p (--p 0: deterministic).
+    Fi,
+    /// Takayasu-Takayasu, original: v = min(v, g); a stopped vehicle starts only with g >= 2. No noise.
+    T2,
+    /// Takayasu-Takayasu, modified: stopped with g = 1 starts with probability 1 - ps; otherwise STCA.
+    T2Modified,
+    /// Time-oriented CA: speed up with pac if g > v H, slow down with pdc if g < v H.
+    Toca,
+    /// Benjamin-Johnson-Hui: a stopped vehicle that could start waits with probability ps; then STCA.
+    Bjh,
+    /// TASEP, random-sequential update: N random picks per step, each v = min(v + 1, g, vmax) and moves.
+    Tasep,
+    /// Emmerich-Rank, sequential update from the largest gap upstream, speed table for g <= 10, noise p.
+    EmmerichRank,
 }
 
 impl From<ModelArg> for Model {
@@ -30,6 +47,13 @@ impl From<ModelArg> for Model {
             ModelArg::Stca => Model::Stca,
             ModelArg::StcaCc => Model::StcaCc,
             ModelArg::VdrCc => Model::VdrCc,
+            ModelArg::Fi => Model::Fi,
+            ModelArg::T2 => Model::T2,
+            ModelArg::T2Modified => Model::T2Modified,
+            ModelArg::Toca => Model::Toca,
+            ModelArg::Bjh => Model::Bjh,
+            ModelArg::Tasep => Model::Tasep,
+            ModelArg::EmmerichRank => Model::EmmerichRank,
         }
     }
 }
@@ -77,9 +101,21 @@ pub struct SimArgs {
     /// Slow-to-start probability p0 of stopped vehicles (VDR models only). Default 0.5.
     #[arg(long, allow_negative_numbers = true)]
     pub p0: Option<f64>,
-    /// Slowdown probability p of moving vehicles.
-    #[arg(long, allow_negative_numbers = true, default_value_t = 0.01)]
-    pub p: f64,
+    /// Slowdown probability p of moving vehicles (not for t2, toca, tasep). Default 0.01.
+    #[arg(long, allow_negative_numbers = true)]
+    pub p: Option<f64>,
+    /// Slow-to-start probability p_s (t2-modified, bjh). Default 0.5.
+    #[arg(long, allow_negative_numbers = true)]
+    pub ps: Option<f64>,
+    /// TOCA's acceleration probability p_ac. Default 0.9.
+    #[arg(long, allow_negative_numbers = true)]
+    pub pac: Option<f64>,
+    /// TOCA's deceleration probability p_dc. Default 0.9.
+    #[arg(long, allow_negative_numbers = true)]
+    pub pdc: Option<f64>,
+    /// TOCA's time headway H in steps, within [0, 64] (resolved to 2^-16). Default 1.12.
+    #[arg(long, allow_negative_numbers = true)]
+    pub h: Option<f64>,
     /// Ramp p linearly: FROM:TO over the whole run, or FROM:TO:START:END over steps START..END
     /// (p = FROM up to START, TO from END on). Replaces --p.
     #[arg(long, value_name = "FROM:TO[:START:END]")]
@@ -155,11 +191,31 @@ impl SimArgs {
             }
         };
         if !model.has_p0() && (self.p0.is_some() || self.p0_ramp.is_some()) {
-            return Err(usage(format!(
-                "--p0 does not apply to --model {} (its p0 equals p); use --model vdr",
-                model.name()
-            )));
+            return Err(usage(if model.is_vdr_family() {
+                format!(
+                    "--p0 does not apply to --model {} (its p0 equals p); use --model vdr",
+                    model.name()
+                )
+            } else {
+                format!("--p0 does not apply to --model {}", model.name())
+            }));
         }
+        let not_for = |flag: &str, given: bool, applies: bool| {
+            if given && !applies {
+                Err(usage(format!(
+                    "--{flag} does not apply to --model {}",
+                    model.name()
+                )))
+            } else {
+                Ok(())
+            }
+        };
+        not_for("p", self.p.is_some(), model.has_p())?;
+        not_for("p-ramp", self.p_ramp.is_some(), model.has_p())?;
+        not_for("ps", self.ps.is_some(), model.has_ps())?;
+        not_for("pac", self.pac.is_some(), model.has_headway())?;
+        not_for("pdc", self.pdc.is_some(), model.has_headway())?;
+        not_for("h", self.h.is_some(), model.has_headway())?;
         if self.cells == 0 || self.cells > tca_sim::params::MAX_CELLS {
             return Err(usage(format!(
                 "--cells must be within [1, {}], got {}",
@@ -183,7 +239,17 @@ impl SimArgs {
         let total = self.warmup + self.steps;
         let p = match &self.p_ramp {
             Some(r) => parse_ramp("p", r, total)?,
-            None => Schedule::constant(check_prob("p", self.p)?),
+            // Models without p get 0, so a recorded configuration does not
+            // show a probability that played no part.
+            None if !model.has_p() => Schedule::constant(0.0),
+            None => Schedule::constant(check_prob("p", self.p.unwrap_or(0.01))?),
+        };
+        let defaults = ExtraParams::default();
+        let extra = ExtraParams {
+            ps: check_prob("ps", self.ps.unwrap_or(defaults.ps))?,
+            pac: check_prob("pac", self.pac.unwrap_or(defaults.pac))?,
+            pdc: check_prob("pdc", self.pdc.unwrap_or(defaults.pdc))?,
+            h: self.h.unwrap_or(defaults.h),
         };
         let p0 = match (&self.p0_ramp, self.p0) {
             (Some(r), _) => parse_ramp("p0", r, total)?,
@@ -209,7 +275,7 @@ impl SimArgs {
                 InitSpeedArg::Random => InitSpeed::Random,
             },
             seed: self.seed,
-            extra: tca_sim::ExtraParams::default(),
+            extra,
         };
         config.validate().map_err(|e| usage(e.to_string()))?;
         if let Some(k) = self.density {
@@ -265,16 +331,34 @@ pub struct Summary {
     pub vehicles: u64,
     /// Global density k = N/K actually simulated.
     pub density: f64,
+    /// Update scheme: parallel, sequential or random-sequential.
+    pub update: &'static str,
     /// Maximum speed.
     pub vmax: u32,
-    /// p0 at the first step.
-    pub p0: f64,
-    /// p at the first step.
-    pub p: f64,
+    /// p0 at the first step (VDR family only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p0: Option<f64>,
+    /// p at the first step (models with p only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p: Option<f64>,
     /// Full p0 schedule.
-    pub p0_schedule: Schedule,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p0_schedule: Option<Schedule>,
     /// Full p schedule.
-    pub p_schedule: Schedule,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p_schedule: Option<Schedule>,
+    /// Slow-to-start probability p_s (t2-modified, bjh).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ps: Option<f64>,
+    /// TOCA's p_ac.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pac: Option<f64>,
+    /// TOCA's p_dc.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pdc: Option<f64>,
+    /// TOCA's time headway H.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub h: Option<f64>,
     /// Seed.
     pub seed: u64,
     /// Random-number algorithm.
@@ -304,6 +388,8 @@ pub struct Summary {
 impl Summary {
     /// The summary of `config` run with `warmup` and `averages`.
     pub fn new(config: &Config, warmup: u64, averages: &Averages) -> Self {
+        let (m, e) = (config.model, config.extra);
+        let vdr = m.is_vdr_family();
         Self {
             tool: "tca",
             version: env!("CARGO_PKG_VERSION"),
@@ -311,11 +397,16 @@ impl Summary {
             cells: config.cells,
             vehicles: config.vehicles,
             density: config.vehicles as f64 / config.cells as f64,
+            update: m.scheme().name(),
             vmax: config.vmax,
-            p0: config.effective_p0().initial(),
-            p: config.p.initial(),
-            p0_schedule: config.effective_p0(),
-            p_schedule: config.p,
+            p0: vdr.then(|| config.effective_p0().initial()),
+            p: m.has_p().then(|| config.p.initial()),
+            p0_schedule: vdr.then(|| config.effective_p0()),
+            p_schedule: m.has_p().then_some(config.p),
+            ps: m.has_ps().then_some(e.ps),
+            pac: m.has_headway().then_some(e.pac),
+            pdc: m.has_headway().then_some(e.pdc),
+            h: m.has_headway().then_some(e.h),
             seed: config.seed,
             rng: tca_sim::RNG_ALGORITHM,
             init: config.init,
@@ -332,6 +423,23 @@ impl Summary {
     }
 }
 
+/// Runs a ring of any model on a pool: W warm-up and T measured steps.
+struct Simulate<'a> {
+    pool: &'a rayon::ThreadPool,
+    warmup: u64,
+    steps: u64,
+}
+
+impl RingVisitor for Simulate<'_> {
+    type Output = Averages;
+
+    fn visit<R: RuleSet>(self, mut ring: Ring<R>) -> Averages {
+        ring.set_parallel(self.pool.current_num_threads() > 1);
+        self.pool
+            .install(|| tca_sim::run(&mut ring, self.warmup, self.steps, |_, _| true))
+    }
+}
+
 /// Runs `tca run`.
 pub fn run(args: &RunArgs) -> CliResult {
     let config = args.sim.config()?;
@@ -339,14 +447,23 @@ pub fn run(args: &RunArgs) -> CliResult {
         output::check_new(path, args.force)?;
     }
     if args.record.active() {
+        if !config.model.is_vdr_family() {
+            return Err(usage(format!(
+                "recording --model {} is not supported yet (only vdr, stca, stca-cc, vdr-cc)",
+                config.model.name()
+            )));
+        }
         return crate::record::run(args, config);
     }
     let pool = args.sim.pool()?;
-    let mut ring = config.build().map_err(|e| usage(e.to_string()))?;
-    ring.set_parallel(pool.current_num_threads() > 1);
     let started = Instant::now();
-    let averages =
-        pool.install(|| tca_sim::run(&mut ring, args.sim.warmup, args.sim.steps, |_, _| true));
+    let averages = config
+        .with_ring(Simulate {
+            pool: &pool,
+            warmup: args.sim.warmup,
+            steps: args.sim.steps,
+        })
+        .map_err(|e| usage(e.to_string()))?;
     let summary = Summary::new(&config, args.sim.warmup, &averages);
     let mut json = serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)?;
     json.push('\n');

@@ -1,0 +1,230 @@
+//! `tca run --model` for the models beyond the VDR family: their flags,
+//! summaries, errors, and `tca bench --models`.
+
+use assert_cmd::Command;
+use serde_json::Value;
+
+fn tca() -> Command {
+    Command::cargo_bin("tca").unwrap()
+}
+
+fn summary(args: &[&str]) -> Value {
+    let out = tca().arg("run").args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn every_model_runs_and_reports_its_own_parameters() {
+    let cases: &[(&str, &str, &[&str], &[&str])] = &[
+        ("fi", "parallel", &["p"], &["p0", "ps", "h"]),
+        ("t2", "parallel", &[], &["p", "p0", "ps"]),
+        ("t2-modified", "parallel", &["p", "ps"], &["p0", "pac"]),
+        ("toca", "parallel", &["pac", "pdc", "h"], &["p", "p0", "ps"]),
+        ("bjh", "parallel", &["p", "ps"], &["p0", "h"]),
+        ("tasep", "random-sequential", &[], &["p", "p0", "ps"]),
+        ("emmerich-rank", "sequential", &["p"], &["p0", "ps"]),
+    ];
+    for &(model, update, present, absent) in cases {
+        let s = summary(&["--model", model, "--steps", "50", "--warmup", "10"]);
+        assert_eq!(s["model"], model);
+        assert_eq!(s["update"], update, "{model}");
+        for key in present {
+            assert!(s.get(key).is_some(), "{model}: missing {key}");
+        }
+        for key in absent {
+            assert!(s.get(key).is_none(), "{model}: {key} does not apply");
+        }
+        let v = s["mean_speed"].as_f64().unwrap();
+        assert!(v > 0.0 && v <= 5.0, "{model}: v_s = {v}");
+    }
+    let s = summary(&["--model", "vdr", "--steps", "5"]);
+    assert_eq!(s["update"], "parallel");
+    assert_eq!(s["p0"], 0.5);
+}
+
+#[test]
+fn model_parameters_reach_the_rules() {
+    let s = summary(&[
+        "--model", "toca", "--pac", "0.5", "--pdc", "0.25", "--h", "2", "--steps", "5",
+    ]);
+    assert_eq!(
+        (s["pac"].as_f64(), s["pdc"].as_f64()),
+        (Some(0.5), Some(0.25))
+    );
+    assert_eq!(s["h"], 2.0);
+    // BJH with p_s = 1 from a jam at rest: nobody ever starts.
+    let s = summary(&[
+        "--model",
+        "bjh",
+        "--ps",
+        "1",
+        "--init",
+        "jam",
+        "--cells",
+        "100",
+        "--vehicles",
+        "30",
+        "--warmup",
+        "0",
+        "--steps",
+        "20",
+    ]);
+    assert_eq!(s["mean_speed"], 0.0);
+    assert_eq!(s["stopped_fraction"], 1.0);
+    let s = summary(&[
+        "--model",
+        "bjh",
+        "--ps",
+        "0",
+        "--init",
+        "jam",
+        "--cells",
+        "100",
+        "--vehicles",
+        "30",
+        "--warmup",
+        "0",
+        "--steps",
+        "20",
+    ]);
+    assert!(s["mean_speed"].as_f64().unwrap() > 0.5);
+}
+
+#[test]
+fn deterministic_fi_flow_through_the_command_line() {
+    for (vehicles, expected) in [("100", 0.5), ("500", 0.5), ("800", 0.2)] {
+        let s = summary(&[
+            "--model",
+            "fi",
+            "--p",
+            "0",
+            "--cells",
+            "1000",
+            "--vehicles",
+            vehicles,
+            "--warmup",
+            "2000",
+            "--steps",
+            "200",
+        ]);
+        assert!(
+            (s["flow"].as_f64().unwrap() - expected).abs() < 1e-9,
+            "N = {vehicles}: {s}"
+        );
+    }
+}
+
+#[test]
+fn flags_of_other_models_are_refused_with_one_line_and_status_2() {
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["--model", "toca", "--p", "0.1"],
+            "--p does not apply to --model toca",
+        ),
+        (
+            &["--model", "tasep", "--p-ramp", "0:1"],
+            "--p-ramp does not apply to --model tasep",
+        ),
+        (
+            &["--model", "fi", "--ps", "0.1"],
+            "--ps does not apply to --model fi",
+        ),
+        (
+            &["--model", "vdr", "--h", "1"],
+            "--h does not apply to --model vdr",
+        ),
+        (
+            &["--model", "bjh", "--pac", "0.5"],
+            "--pac does not apply to --model bjh",
+        ),
+        (
+            &["--model", "fi", "--p0", "0.1"],
+            "--p0 does not apply to --model fi",
+        ),
+        (
+            &["--model", "bjh", "--ps", "1.5"],
+            "--ps must be within [0, 1], got 1.5",
+        ),
+        (
+            &["--model", "toca", "--pdc", "-1"],
+            "--pdc must be within [0, 1], got -1",
+        ),
+        (
+            &["--model", "toca", "--h", "65"],
+            "--h must be within [0, 64], got 65",
+        ),
+        (
+            &["--model", "fi", "--out", "never-written.mcap"],
+            "recording --model fi is not supported yet",
+        ),
+    ];
+    for (args, reason) in cases {
+        let out = tca().arg("run").args(*args).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(reason), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+    }
+    assert!(!std::path::Path::new("never-written.mcap").exists());
+}
+
+#[test]
+fn sweep_refuses_models_it_cannot_run_yet() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = tca()
+        .args([
+            "sweep",
+            "--models",
+            "toca",
+            "--densities",
+            "0.1",
+            "--quiet",
+            "--out",
+        ])
+        .arg(dir.path().join("s"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("model toca is not supported by sweep"));
+}
+
+#[test]
+fn bench_times_the_chosen_models() {
+    let out = tca()
+        .args([
+            "bench",
+            "--json",
+            "--cells",
+            "20000",
+            "--steps",
+            "3",
+            "--runs",
+            "1",
+            "--threads",
+            "1",
+            "--models",
+            "toca,tasep,emmerich-rank",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let models: Vec<&str> = lines.iter().map(|l| l["model"].as_str().unwrap()).collect();
+    assert_eq!(models, ["toca", "tasep", "emmerich-rank"]);
+    assert_eq!(lines[1]["update"], "random-sequential");
+    let out = tca().args(["bench", "--models", "nasch"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown model 'nasch'"));
+}
