@@ -56,6 +56,16 @@ say "uncompressed recording"
 "$tca" run "${args[@]}" --quiet --compression none --out "$work/rec-none.mcap" >/dev/null
 "$py" "$checks/check_mcap.py" "$work/rec-none.mcap" "$work/dump.jsonl"
 
+say "every other model, recorded and compared with its own dump"
+for model in stca stca-cc vdr-cc fi t2 t2-modified toca bjh tasep emmerich-rank; do
+    margs=(--model "$model" --cells 500 --density 0.2 --warmup 5 --steps 100 --seed 3 --quiet)
+    "$tca" run "${margs[@]}" --dump-states "$work/$model.jsonl" >/dev/null
+    "$tca" run "${margs[@]}" --out "$work/$model.mcap" >/dev/null
+    "$py" "$checks/check_mcap.py" "$work/$model.mcap" "$work/$model.jsonl" >/dev/null \
+        || { echo "FAIL: --model $model" >&2; exit 1; }
+done
+echo "ok: 10 models"
+
 long=(--cells 20000 --density 0.2 --warmup 0 --steps 100000000 --quiet)
 
 say "SIGINT: finished file, marked interrupted, non-zero exit"

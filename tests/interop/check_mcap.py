@@ -109,9 +109,12 @@ def main():
             else:
                 d = {k: getattr(m, k) for k in ("step", "density", "flow", "stopped", "vehicles", "warmup")}
             x, v, _ = states[d["step"]]
-            check(d["stopped"] == sum(1 for s in v if s == 0), f"stopped at step {d['step']}")
             check(d["vehicles"] == len(v), "vehicle count")
-            check(math.isclose(d["flow"], sum(v) / cells, rel_tol=1e-12, abs_tol=1e-15), "flow")
+            # Under the random-sequential update (tasep) flow and stopped
+            # count the movement during the step, not the stored speeds.
+            if config["model"] != "tasep" or d["step"] == 0:
+                check(d["stopped"] == sum(1 for s in v if s == 0), f"stopped at step {d['step']}")
+                check(math.isclose(d["flow"], sum(v) / cells, rel_tol=1e-12, abs_tol=1e-15), "flow")
             check(d["warmup"] == (d["step"] <= warmup), "warm-up flag")
             n_metrics += 1
         check(n_metrics == len(states), "one metrics message per state")

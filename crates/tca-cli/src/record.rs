@@ -3,7 +3,7 @@
 //! SIGINT/SIGTERM.
 
 use std::fs::File;
-use std::io::{BufWriter, IsTerminal, Write};
+use std::io::{BufWriter, IsTerminal, Seek, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
@@ -11,8 +11,11 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, anyhow};
 use clap::{ArgGroup, Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use tca_record::{Compression, Encoding, Options, Recorder, RunInfo, create_output, record_run};
-use tca_sim::Config;
+use tca_record::{
+    Compression, Encoding, Options, Outcome, Recorder, RunInfo, create_output, record_run,
+    record_run_with,
+};
+use tca_sim::{Config, Ring, RingVisitor, RuleSet};
 
 use crate::error::{CliError, CliResult, usage};
 use crate::output;
@@ -204,28 +207,84 @@ impl Progress {
     }
 }
 
-/// Writes the JSON-lines reference dump: one line per step, straight from
-/// the simulator, with no recorder involved.
-fn dump_states(path: &Path, force: bool, config: &Config, warmup: u64, steps: u64) -> CliResult {
-    output::check_new(path, force)?;
-    let tmp = output::temp_path(path);
-    let result = (|| -> anyhow::Result<()> {
-        let mut ring = config.build().map_err(|e| anyhow!("{e}"))?;
-        let mut w = BufWriter::new(
-            File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?,
-        );
-        let line = |w: &mut BufWriter<File>, v: tca_sim::View<'_>| -> std::io::Result<()> {
+/// Writes every step of a ring as a JSON line.
+struct Dump<'a> {
+    w: &'a mut BufWriter<File>,
+    steps: u64,
+}
+
+impl RingVisitor for Dump<'_> {
+    type Output = std::io::Result<()>;
+
+    fn visit<R: RuleSet>(self, mut ring: Ring<R>) -> std::io::Result<()> {
+        let w = self.w;
+        let mut line = |v: tca_sim::View<'_>| -> std::io::Result<()> {
             write!(w, "{{\"step\":{},\"x\":", v.step)?;
             serde_json::to_writer(&mut *w, v.positions)?;
             write!(w, ",\"v\":")?;
             serde_json::to_writer(&mut *w, v.speeds)?;
             writeln!(w, "}}")
         };
-        line(&mut w, ring.view())?;
-        for _ in 0..warmup + steps {
+        line(ring.view())?;
+        for _ in 0..self.steps {
             ring.step();
-            line(&mut w, ring.view())?;
+            line(ring.view())?;
         }
+        Ok(())
+    }
+}
+
+/// Records a ring of any model, with p and p0 taken from the schedules.
+struct RecordAny<'a, W: Write + Seek + Send + 'static> {
+    recorder: &'a mut Recorder<W>,
+    config: &'a Config,
+    warmup: u64,
+    steps: u64,
+    pool: &'a rayon::ThreadPool,
+    progress: &'a mut Progress,
+}
+
+impl<W: Write + Seek + Send + 'static> RingVisitor for RecordAny<'_, W> {
+    type Output = Result<Outcome, tca_record::RecordError>;
+
+    fn visit<R: RuleSet>(self, mut ring: Ring<R>) -> Self::Output {
+        ring.set_parallel(self.pool.current_num_threads() > 1);
+        let (p, p0) = (self.config.p, self.config.effective_p0());
+        let progress = self.progress;
+        self.pool.install(|| {
+            record_run_with(
+                self.recorder,
+                &mut ring,
+                self.warmup,
+                self.steps,
+                &STOP,
+                |s| progress.step(s),
+                // The schedule value for the update that produced this step.
+                |r| {
+                    let t = r.step_count().max(1);
+                    (p.at(t), p0.at(t))
+                },
+            )
+        })
+    }
+}
+
+/// Writes the JSON-lines reference dump: one line per step, straight from
+/// the simulator, with no recorder involved.
+fn dump_states(path: &Path, force: bool, config: &Config, warmup: u64, steps: u64) -> CliResult {
+    output::check_new(path, force)?;
+    let tmp = output::temp_path(path);
+    let result = (|| -> anyhow::Result<()> {
+        let mut w = BufWriter::new(
+            File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?,
+        );
+        config
+            .with_ring(Dump {
+                w: &mut w,
+                steps: warmup + steps,
+            })
+            .map_err(|e| anyhow!("{e}"))?
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
         w.into_inner()
             .map_err(|e| e.into_error())?
             .sync_all()
@@ -268,8 +327,8 @@ pub fn run(args: &RunArgs, config: Config) -> CliResult {
     };
     let opts = rec.options();
     let pool = args.sim.pool()?;
-    let mut ring = config.build().map_err(|e| usage(e.to_string()))?;
-    ring.set_parallel(pool.current_num_threads() > 1);
+    // Validates the model's parameters before any file is created.
+    config.validate().map_err(|e| usage(e.to_string()))?;
 
     let start_error = |e: tca_record::RecordError| match e {
         tca_record::RecordError::Option(m) => usage(m),
@@ -292,11 +351,27 @@ pub fn run(args: &RunArgs, config: Config) -> CliResult {
 
     let started = Instant::now();
     let mut progress = Progress::new(rec.quiet, warmup + steps);
-    let outcome = pool.install(|| {
-        record_run(&mut recorder, &mut ring, warmup, steps, &STOP, |s| {
-            progress.step(s)
+    let outcome = if config.model.is_vdr_family() {
+        // The VDR rules report the probabilities exactly as they apply them.
+        let mut ring = config.build().map_err(|e| usage(e.to_string()))?;
+        ring.set_parallel(pool.current_num_threads() > 1);
+        pool.install(|| {
+            record_run(&mut recorder, &mut ring, warmup, steps, &STOP, |s| {
+                progress.step(s)
+            })
         })
-    });
+    } else {
+        config
+            .with_ring(RecordAny {
+                recorder: &mut recorder,
+                config: &config,
+                warmup,
+                steps,
+                pool: &pool,
+                progress: &mut progress,
+            })
+            .map_err(|e| usage(e.to_string()))?
+    };
     progress.finish();
     let outcome = outcome.with_context(|| format!("recording into {}", out.display()))?;
     let last_step = recorder.last_step().unwrap_or(0);

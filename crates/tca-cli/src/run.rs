@@ -447,12 +447,6 @@ pub fn run(args: &RunArgs) -> CliResult {
         output::check_new(path, args.force)?;
     }
     if args.record.active() {
-        if !config.model.is_vdr_family() {
-            return Err(usage(format!(
-                "recording --model {} is not supported yet (only vdr, stca, stca-cc, vdr-cc)",
-                config.model.name()
-            )));
-        }
         return crate::record::run(args, config);
     }
     let pool = args.sim.pool()?;

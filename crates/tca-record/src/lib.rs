@@ -32,7 +32,7 @@ use foxglove::schemas::{
 use mcap::records::{MessageHeader, Metadata};
 use prost::Message as _;
 use tca_schema::{Metrics, State, encoding, metadata, schema_name, topic};
-use tca_sim::{Averages, Config, Measurement, Ring, Vdr, View};
+use tca_sim::{Averages, Config, Measurement, Ring, RuleSet, Vdr, View};
 
 use output::{Batch, Output};
 use views::{POINT_STRIDE, RingPoints, Spacetime};
@@ -692,13 +692,31 @@ pub fn record_run<W: Write + Seek + Send + 'static>(
     warmup: u64,
     steps: u64,
     stop: &AtomicBool,
-    mut progress: impl FnMut(u64),
+    progress: impl FnMut(u64),
 ) -> Result<Outcome, RecordError> {
-    rec.record_ring(ring, &ring.measure())?;
+    record_run_with(rec, ring, warmup, steps, stop, progress, |ring| {
+        (ring.rule().current_p(), ring.rule().current_p0())
+    })
+}
+
+/// [`record_run`] for a ring under any rule set: `probabilities` gives the
+/// (p, p0) recorded in `/tca/metrics` for the ring's current step.
+pub fn record_run_with<W: Write + Seek + Send + 'static, R: RuleSet>(
+    rec: &mut Recorder<W>,
+    ring: &mut Ring<R>,
+    warmup: u64,
+    steps: u64,
+    stop: &AtomicBool,
+    mut progress: impl FnMut(u64),
+    mut probabilities: impl FnMut(&Ring<R>) -> (f64, f64),
+) -> Result<Outcome, RecordError> {
+    let (p, p0) = probabilities(ring);
+    rec.record(ring.view(), &ring.measure(), p, p0)?;
     let mut failure = None;
     let mut interrupted = false;
     let averages = tca_sim::run(ring, warmup, steps, |ring, m| {
-        if let Err(e) = rec.record_ring(ring, m) {
+        let (p, p0) = probabilities(ring);
+        if let Err(e) = rec.record(ring.view(), m, p, p0) {
             failure = Some(e);
             return false;
         }

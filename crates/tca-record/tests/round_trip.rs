@@ -354,3 +354,62 @@ fn a_failing_writer_is_an_error_not_a_panic() {
         );
     }
 }
+
+/// Records a ring of any model through `record_run_with`.
+struct RecordAny<'a> {
+    rec: &'a mut Recorder<Cursor<Vec<u8>>>,
+    steps: u64,
+}
+
+impl tca_sim::RingVisitor for RecordAny<'_> {
+    type Output = tca_record::Outcome;
+
+    fn visit<R: tca_sim::RuleSet>(self, mut ring: tca_sim::Ring<R>) -> Self::Output {
+        let stop = AtomicBool::new(false);
+        tca_record::record_run_with(
+            self.rec,
+            &mut ring,
+            0,
+            self.steps,
+            &stop,
+            |_| {},
+            |_| (0.25, 0.75),
+        )
+        .unwrap()
+    }
+}
+
+#[test]
+fn other_models_record_losslessly_too() {
+    struct Reference(u64);
+    impl tca_sim::RingVisitor for Reference {
+        type Output = Vec<(Vec<u32>, Vec<u8>)>;
+        fn visit<R: tca_sim::RuleSet>(self, mut ring: tca_sim::Ring<R>) -> Self::Output {
+            let mut out = vec![(ring.view().positions.to_vec(), ring.view().speeds.to_vec())];
+            for _ in 0..self.0 {
+                ring.step();
+                out.push((ring.view().positions.to_vec(), ring.view().speeds.to_vec()));
+            }
+            out
+        }
+    }
+    for model in [Model::Fi, Model::Tasep, Model::EmmerichRank] {
+        let config = Config { model, ..config() };
+        let mut rec = Recorder::new(
+            Cursor::new(Vec::new()),
+            &Options::default(),
+            &info(&config, 0, 30),
+        )
+        .unwrap();
+        let outcome = config
+            .with_ring(RecordAny {
+                rec: &mut rec,
+                steps: 30,
+            })
+            .unwrap();
+        let bytes = rec.finish(&outcome.summary()).unwrap().into_inner();
+        let r = read(&bytes);
+        check_states(&r, &config.with_ring(Reference(30)).unwrap(), 0);
+        assert!(r.metrics.iter().all(|m| m.p == 0.25 && m.p0 == 0.75));
+    }
+}
