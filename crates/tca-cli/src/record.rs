@@ -187,16 +187,25 @@ impl Progress {
             return;
         }
         if self.bar.is_none() && self.started.elapsed() >= Duration::from_secs(1) {
-            let bar = ProgressBar::with_draw_target(Some(self.total), ProgressDrawTarget::stderr());
-            if let Ok(style) = ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:40}] step {pos}/{len} ({per_sec}, eta {eta})",
-            ) {
+            // Started late on purpose: carry over the time and steps so far.
+            let bar = ProgressBar::with_draw_target(Some(self.total), ProgressDrawTarget::stderr())
+                .with_elapsed(self.started.elapsed())
+                .with_position(step);
+            bar.reset_eta();
+            if let Ok(style) =
+                ProgressStyle::with_template("{elapsed_precise} [{bar:40}] step {pos}/{len} {msg}")
+            {
                 bar.set_style(style.progress_chars("=> "));
             }
             self.bar = Some(bar);
         }
         if let Some(bar) = &self.bar {
             bar.set_position(step);
+            // indicatif's own rate estimate is thrown off by the late start.
+            let secs = self.started.elapsed().as_secs_f64();
+            let rate = step as f64 / secs;
+            let left = self.total.saturating_sub(step) as f64 / rate.max(1e-9);
+            bar.set_message(format!("({rate:.0} steps/s, eta {left:.0} s)"));
         }
     }
 
