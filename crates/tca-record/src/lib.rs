@@ -14,6 +14,8 @@
 //! a process killed outright leaves every chunk finished before the kill
 //! readable.
 
+#![warn(missing_docs)]
+
 mod output;
 mod state_pb;
 mod views;

@@ -16,6 +16,8 @@
 //!
 //! The API only grows: names are never renamed or removed.
 
+#![warn(missing_docs)]
+
 mod base64;
 pub mod json;
 
