@@ -10,7 +10,9 @@
 //!
 //! Messages are encoded into buffers owned by the recorder, so the hot path
 //! allocates nothing once they have grown to size, and memory stays flat
-//! whatever the run length. Chunks are bounded ([`Options::chunk_size`]):
+//! whatever the run length. With [`Options::background`] (the default) the
+//! MCAP framing and the compression run on a writer thread, in parallel
+//! with the simulation and the encoding. Chunks are bounded ([`Options::chunk_size`]):
 //! a process killed outright leaves every chunk finished before the kill
 //! readable.
 
