@@ -6,8 +6,8 @@ use std::time::Instant;
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 use tca_sim::{
-    Averages, Config, ExtraParams, Init, InitSpeed, Model, Ring, RingVisitor, RuleSet, Schedule,
-    vehicles_for_density,
+    Averages, Config, ExtraParams, Init, InitSpeed, Model, OpenRoad, Ring, RingVisitor, RuleSet,
+    Schedule, TrafficLight, vehicles_for_density,
 };
 
 use crate::error::{CliResult, usage};
@@ -123,6 +123,13 @@ pub struct SimArgs {
     /// Ramp p0 linearly, as --p-ramp. Replaces --p0.
     #[arg(long, value_name = "FROM:TO[:START:END]")]
     pub p0_ramp: Option<String>,
+    /// Open road instead of a ring: vehicles enter cell 0 with probability ALPHA per step when
+    /// it is free and may leave past the last cell with probability BETA (parallel-update models).
+    #[arg(long, value_name = "ALPHA:BETA")]
+    pub open: Option<String>,
+    /// Traffic light at CELL: green for GREEN steps, then red for RED steps, starting green.
+    #[arg(long, value_name = "CELL:GREEN:RED")]
+    pub light: Option<String>,
     /// Initial positions.
     #[arg(long, value_enum, default_value = "random")]
     pub init: InitArg,
@@ -141,6 +148,42 @@ pub struct SimArgs {
     /// Worker threads for large rings (0 = all cores). Results do not depend on it.
     #[arg(long, allow_negative_numbers = true, default_value_t = 0)]
     pub threads: usize,
+}
+
+/// A parsed `--open ALPHA:BETA`.
+fn parse_open(text: &str) -> CliResult<OpenRoad> {
+    let bad = || {
+        usage(format!(
+            "--open must be ALPHA:BETA (two probabilities), got '{text}'"
+        ))
+    };
+    let parts: Vec<&str> = text.split(':').collect();
+    let [alpha, beta] = parts.as_slice() else {
+        return Err(bad());
+    };
+    let num = |s: &str| s.trim().parse::<f64>().map_err(|_| bad());
+    Ok(OpenRoad {
+        alpha: num(alpha)?,
+        beta: num(beta)?,
+    })
+}
+
+/// A parsed `--light CELL:GREEN:RED`.
+fn parse_light(text: &str) -> CliResult<TrafficLight> {
+    let bad = || {
+        usage(format!(
+            "--light must be CELL:GREEN:RED (three whole numbers), got '{text}'"
+        ))
+    };
+    let parts: Vec<&str> = text.split(':').collect();
+    let [cell, green, red] = parts.as_slice() else {
+        return Err(bad());
+    };
+    Ok(TrafficLight {
+        cell: cell.trim().parse().map_err(|_| bad())?,
+        green: green.trim().parse().map_err(|_| bad())?,
+        red: red.trim().parse().map_err(|_| bad())?,
+    })
 }
 
 /// A parsed ramp: `FROM:TO` or `FROM:TO:START:END`.
@@ -250,6 +293,8 @@ impl SimArgs {
             pac: check_prob("pac", self.pac.unwrap_or(defaults.pac))?,
             pdc: check_prob("pdc", self.pdc.unwrap_or(defaults.pdc))?,
             h: self.h.unwrap_or(defaults.h),
+            open: self.open.as_deref().map(parse_open).transpose()?,
+            light: self.light.as_deref().map(parse_light).transpose()?,
         };
         let p0 = match (&self.p0_ramp, self.p0) {
             (Some(r), _) => parse_ramp("p0", r, total)?,
@@ -359,6 +404,12 @@ pub struct Summary {
     /// TOCA's time headway H.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub h: Option<f64>,
+    /// The open road's entry and exit probabilities (absent on a ring).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub open: Option<OpenRoad>,
+    /// The traffic light.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub light: Option<TrafficLight>,
     /// Seed.
     pub seed: u64,
     /// Random-number algorithm.
@@ -396,7 +447,12 @@ impl Summary {
             model: config.model.name(),
             cells: config.cells,
             vehicles: config.vehicles,
-            density: config.vehicles as f64 / config.cells as f64,
+            // On an open road N varies: its time average over the measured steps.
+            density: if e.open.is_some() {
+                averages.density
+            } else {
+                config.vehicles as f64 / config.cells as f64
+            },
             update: m.scheme().name(),
             vmax: config.vmax,
             p0: vdr.then(|| config.effective_p0().initial()),
@@ -407,6 +463,8 @@ impl Summary {
             pac: m.has_headway().then_some(e.pac),
             pdc: m.has_headway().then_some(e.pdc),
             h: m.has_headway().then_some(e.h),
+            open: e.open,
+            light: e.light,
             seed: config.seed,
             rng: tca_sim::RNG_ALGORITHM,
             init: config.init,
@@ -447,6 +505,11 @@ pub fn run(args: &RunArgs) -> CliResult {
         output::check_new(path, args.force)?;
     }
     if args.record.active() {
+        if config.extra.open.is_some() {
+            return Err(usage(
+                "recording an --open road is not supported yet (the recording assumes a fixed N)",
+            ));
+        }
         return crate::record::run(args, config);
     }
     let pool = args.sim.pool()?;

@@ -158,9 +158,24 @@ fn flags_of_other_models_are_refused_with_one_line_and_status_2() {
             &["--model", "toca", "--h", "65"],
             "--h must be within [0, 64], got 65",
         ),
+        (&["--open", "0.5"], "--open must be ALPHA:BETA"),
         (
-            &["--model", "fi", "--out", "never-written.mcap"],
-            "recording --model fi is not supported yet",
+            &["--open", "0.5:1.5"],
+            "--beta must be within [0, 1], got 1.5",
+        ),
+        (
+            &["--model", "tasep", "--open", "0.5:0.5"],
+            "--open is not supported with --model tasep",
+        ),
+        (
+            &["--light", "300:5:5"],
+            "--light must be CELL:GREEN:RED with CELL < 300",
+        ),
+        (&["--light", "10:5:0"], "GREEN, RED >= 1"),
+        (&["--light", "10:x:5"], "three whole numbers"),
+        (
+            &["--open", "0.5:0.5", "--out", "never-written.mcap"],
+            "recording an --open road is not supported yet",
         ),
     ];
     for (args, reason) in cases {

@@ -33,7 +33,9 @@ pub mod run;
 
 pub use family::{Bjh, EmmerichRank, Fi, T2, T2Modified, Tasep, Toca};
 pub use model::{Config, ExtraParams, Model, RingVisitor};
-pub use params::{Init, InitSpeed, ParamError, Schedule, vehicles_for_density};
+pub use params::{
+    Init, InitSpeed, OpenRoad, ParamError, Schedule, TrafficLight, vehicles_for_density,
+};
 pub use ring::{Isa, Measurement, Ring, SEGMENT, StateError, View};
 pub use rule::{RuleSet, Scheme, Vdr};
 pub use run::{Accumulator, Averages, run};

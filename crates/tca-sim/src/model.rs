@@ -4,7 +4,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::family::{Bjh, EmmerichRank, Fi, MAX_H, T2, T2Modified, Tasep, Toca};
 use crate::init;
-use crate::params::{Init, InitSpeed, MAX_CELLS, MAX_VMAX, ParamError, Schedule};
+use crate::params::{
+    Init, InitSpeed, MAX_CELLS, MAX_VMAX, OpenRoad, ParamError, Schedule, TrafficLight,
+};
 use crate::ring::Ring;
 use crate::rng::{INIT_STREAM, scalar_stream};
 use crate::rule::{RuleSet, Scheme, Vdr};
@@ -141,9 +143,10 @@ pub struct Config {
     pub extra: ExtraParams,
 }
 
-/// The parameters of the models beyond the VDR family. A model reads only
-/// its own ([`Model::has_ps`], [`Model::has_headway`]); new fields get
-/// defaults, so `..ExtraParams::default()` keeps struct literals valid.
+/// The parameters beyond the VDR family's: those of the other models, and
+/// the road (open boundaries, traffic light). A model reads only its own
+/// ([`Model::has_ps`], [`Model::has_headway`]); new fields get defaults, so
+/// `..ExtraParams::default()` keeps struct literals valid.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct ExtraParams {
@@ -155,6 +158,10 @@ pub struct ExtraParams {
     pub pdc: f64,
     /// TOCA's time headway H, in steps.
     pub h: f64,
+    /// An open road instead of the ring.
+    pub open: Option<OpenRoad>,
+    /// A traffic light.
+    pub light: Option<TrafficLight>,
 }
 
 impl Default for ExtraParams {
@@ -165,6 +172,8 @@ impl Default for ExtraParams {
             pac: 0.9,
             pdc: 0.9,
             h: 1.12,
+            open: None,
+            light: None,
         }
     }
 }
@@ -225,6 +234,21 @@ impl Config {
         if !(0.0..=MAX_H).contains(&e.h) {
             return Err(ParamError::Headway(e.h));
         }
+        if let Some(road) = e.open {
+            Schedule::constant(road.alpha).validate("alpha")?;
+            Schedule::constant(road.beta).validate("beta")?;
+            if self.model.scheme() != Scheme::Parallel {
+                return Err(ParamError::OpenScheme(self.model.name()));
+            }
+        }
+        if let Some(l) = e.light
+            && (u64::from(l.cell) >= self.cells || l.green == 0 || l.red == 0)
+        {
+            return Err(ParamError::Light {
+                light: format!("{}:{}:{}", l.cell, l.green, l.red),
+                cells: self.cells,
+            });
+        }
         Ok(())
     }
 
@@ -239,10 +263,14 @@ impl Config {
     }
 
     /// A ring of a VDR-family model at step 0 in this configuration's
-    /// initial condition; other models go through [`Config::with_ring`].
+    /// initial condition; other models and open roads go through
+    /// [`Config::with_ring`].
     pub fn build(&self) -> Result<Ring<Vdr>, ParamError> {
         if !self.model.is_vdr_family() {
             return Err(ParamError::NotVdr(self.model.name()));
+        }
+        if self.extra.open.is_some() {
+            return Err(ParamError::OpenRing);
         }
         self.validate()?;
         Ok(self.ring(self.rule()))
@@ -272,7 +300,15 @@ impl Config {
         let (cells, n) = (self.cells as u32, self.vehicles as u32);
         let x = init::positions(self.init, cells, n, &mut rng);
         let v = init::speeds(self.init_speed, self.vmax, n, &mut rng);
-        Ring::new(self.cells, x, v, rule, self.seed)
-            .expect("validated parameters give a valid initial state")
+        let mut ring = Ring::new(self.cells, x, v, rule, self.seed)
+            .expect("validated parameters give a valid initial state");
+        if let Some(road) = self.extra.open {
+            ring.set_open(road)
+                .expect("validated: open roads only under parallel update");
+        }
+        if let Some(light) = self.extra.light {
+            ring.set_light(light);
+        }
+        ring
     }
 }

@@ -46,6 +46,20 @@ pub enum ParamError {
         "--model {0} is not supported here yet (only the VDR family: vdr, stca, stca-cc, vdr-cc)"
     )]
     NotVdr(&'static str),
+    /// A traffic light off the road or with an empty phase.
+    #[error("--light must be CELL:GREEN:RED with CELL < {cells} and GREEN, RED >= 1, got {light}")]
+    Light {
+        /// The rejected light, as CELL:GREEN:RED.
+        light: String,
+        /// Ring size K.
+        cells: u64,
+    },
+    /// An open road asked for where only a ring can be used.
+    #[error("--open is not supported here yet (recording and sweeps need a ring)")]
+    OpenRing,
+    /// An open road under an update scheme that does not support it.
+    #[error("--open is not supported with --model {0} yet (parallel-update models only)")]
+    OpenScheme(&'static str),
     /// A schedule whose steps are inverted.
     #[error("--{name} ramp must end after it starts, got steps {start}..{end}")]
     Ramp {
@@ -148,6 +162,36 @@ impl Schedule {
                 Ok(())
             }
         }
+    }
+}
+
+/// An open road instead of a ring: vehicles enter at cell 0 and leave past
+/// cell K - 1, so N varies.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OpenRoad {
+    /// Entry probability per step, when cell 0 is free after the move.
+    pub alpha: f64,
+    /// Probability per step that the exit is open, so the front vehicle may
+    /// drive off the end; otherwise the end of the road stops it.
+    pub beta: f64,
+}
+
+/// A traffic light with a fixed cycle: green for `green` steps, then red
+/// for `red` steps, starting green at step 1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TrafficLight {
+    /// The cell no vehicle may enter while the light is red.
+    pub cell: u32,
+    /// Green steps per cycle.
+    pub green: u64,
+    /// Red steps per cycle.
+    pub red: u64,
+}
+
+impl TrafficLight {
+    /// Whether the light is red for the update that produces step `t`.
+    pub fn is_red(&self, t: u64) -> bool {
+        (t - 1) % (self.green + self.red) >= self.green
     }
 }
 

@@ -13,7 +13,8 @@ use rand_core::RngCore;
 use rand_xoshiro::Xoshiro256PlusPlus;
 use rayon::prelude::*;
 
-use crate::rng::{DRAWS_PER_ROUND, LaneRng, SEQUENTIAL_STREAM, below, scalar_stream};
+use crate::params::{OpenRoad, TrafficLight};
+use crate::rng::{DRAWS_PER_ROUND, LaneRng, SEQUENTIAL_STREAM, Threshold, below, scalar_stream};
 use crate::rule::{RuleSet, Scheme};
 
 /// Vehicles per segment. Fixed, because it decides which random draw each
@@ -205,6 +206,7 @@ pub struct Ring<R: RuleSet> {
     v: Vec<u8>,
     rule: R,
     t: u64,
+    seed: u64,
     rngs: Vec<LaneRng>,
     heads: Vec<u32>,
     parallel: bool,
@@ -213,6 +215,21 @@ pub struct Ring<R: RuleSet> {
     seq_rng: Xoshiro256PlusPlus,
     /// Positions at the start of a random-sequential step (empty otherwise).
     before: Vec<u32>,
+    /// Entry and exit probabilities (alpha, beta) of an open road; `None` on
+    /// a ring.
+    open: Option<(Threshold, Threshold)>,
+    /// Stable identities of the vehicles on an open road (empty on a ring,
+    /// where vehicle i is always vehicle i).
+    ids: Vec<u64>,
+    /// Identity of the next vehicle to enter.
+    next_id: u64,
+    /// Where the front vehicle's leader is taken to be in this step (open
+    /// road only): the end of the road, or beyond reach when the exit is open.
+    front_leader: u32,
+    /// The traffic light, if any.
+    light: Option<TrafficLight>,
+    /// The light's cell while it is red in this step.
+    red_at: Option<u32>,
 }
 
 impl<R: RuleSet> Ring<R> {
@@ -267,11 +284,18 @@ impl<R: RuleSet> Ring<R> {
         Ok(Self {
             seq_rng: scalar_stream(seed, SEQUENTIAL_STREAM),
             before,
+            open: None,
+            ids: Vec::new(),
+            next_id: 0,
+            front_leader: 0,
+            light: None,
+            red_at: None,
             cells,
             x: positions,
             v: speeds,
             rule,
             t: 0,
+            seed,
             rngs: (0..segments as u64)
                 .map(|s| LaneRng::new(seed, s))
                 .collect(),
@@ -279,6 +303,40 @@ impl<R: RuleSet> Ring<R> {
             parallel: false,
             isa: Isa::detect(),
         })
+    }
+
+    /// Turns the ring into an open road of the same K cells, before the first
+    /// step: vehicles no longer wrap around; each step the exit is open with
+    /// probability `road.beta` (the front vehicle may drive off the end,
+    /// otherwise the end of the road stops it), and after the move a vehicle
+    /// enters cell 0 at speed 0 with probability `road.alpha` if that cell is
+    /// free. Vehicles get identities `0..N` in road order; entrants take the
+    /// next ones. Parallel scheme only (`None` otherwise).
+    pub fn set_open(&mut self, road: OpenRoad) -> Option<()> {
+        if R::SCHEME != Scheme::Parallel {
+            return None;
+        }
+        self.open = Some((Threshold::new(road.alpha), Threshold::new(road.beta)));
+        self.ids = (0..self.x.len() as u64).collect();
+        self.next_id = self.x.len() as u64;
+        Some(())
+    }
+
+    /// Puts a traffic light at `light.cell`: while red, no vehicle enters
+    /// that cell (a vehicle already in it may leave).
+    pub fn set_light(&mut self, light: TrafficLight) {
+        self.light = Some(light);
+    }
+
+    /// Whether the road is open (see [`Ring::set_open`]).
+    pub fn is_open(&self) -> bool {
+        self.open.is_some()
+    }
+
+    /// Stable identities of the vehicles, in road order, on an open road;
+    /// `None` on a ring, where vehicle i is always vehicle i.
+    pub fn ids(&self) -> Option<&[u64]> {
+        self.open.is_some().then_some(&self.ids[..])
     }
 
     /// Updates segments on the current rayon pool when `on` (same results,
@@ -344,15 +402,54 @@ impl<R: RuleSet> Ring<R> {
     pub fn step(&mut self) -> Measurement {
         self.t += 1;
         self.rule.prepare(self.t);
-        let n = self.x.len();
-        let (sum_speed, stopped) = match R::SCHEME {
+        self.red_at = self.light.filter(|l| l.is_red(self.t)).map(|l| l.cell);
+        let mut front_before = None;
+        if let Some((_, beta)) = self.open {
+            // The exit draw comes first in the step, the entry draw last.
+            let exit_open = beta.hit(self.seq_rng.next_u64() as u32) == 1;
+            if let Some(&last) = self.x.last() {
+                front_before = Some(last);
+                self.front_leader = if exit_open {
+                    last + self.rule.gap_cap() + 1
+                } else {
+                    self.cells
+                };
+            }
+        }
+        let (mut sum_speed, mut stopped) = match R::SCHEME {
             Scheme::Parallel => self.step_parallel(),
             Scheme::Sequential => self.step_sequential(),
             Scheme::RandomSequential => self.step_random_sequential(),
         };
+        if let Some((alpha, _)) = self.open {
+            // Only the front vehicle can pass the end (the kernel wrapped
+            // its position; its speed tells how far it went).
+            if let (Some(before), Some(&v)) = (front_before, self.v.last())
+                && u64::from(before) + u64::from(v) >= u64::from(self.cells)
+            {
+                let v = self.v.pop().expect("a front vehicle");
+                self.x.pop();
+                self.ids.pop();
+                sum_speed -= u64::from(v);
+            }
+            let enters = alpha.hit(self.seq_rng.next_u64() as u32) == 1;
+            if enters && self.x.first() != Some(&0) {
+                self.x.insert(0, 0);
+                self.v.insert(0, 0);
+                self.ids.insert(0, self.next_id);
+                self.next_id += 1;
+                stopped += 1;
+                let segments = self.x.len().div_ceil(SEGMENT);
+                while self.rngs.len() < segments {
+                    let s = self.rngs.len() as u64;
+                    self.rngs.push(LaneRng::new(self.seed, s));
+                    self.heads.push(0);
+                }
+            }
+        }
         Measurement {
             step: self.t,
-            vehicles: n as u64,
+            vehicles: self.x.len() as u64,
             cells: u64::from(self.cells),
             sum_speed,
             stopped,
@@ -366,20 +463,43 @@ impl<R: RuleSet> Ring<R> {
         if n > 0 {
             // Each segment's last vehicle needs its leader's old position,
             // which another segment may already have moved.
+            let segments = n.div_ceil(SEGMENT);
             for (h, chunk) in self.heads.iter_mut().zip(self.x.chunks(SEGMENT)) {
                 *h = chunk[0];
             }
-            let heads = &self.heads;
-            let segments = heads.len();
-            let (rule, cells, isa) = (&self.rule, self.cells, self.isa);
+            if self.open.is_some() {
+                // heads[0] is read only as the last segment's leader.
+                self.heads[0] = self.front_leader;
+            }
+            // While the light is red, the vehicle just upstream of it sees
+            // the light's cell as its leader's; no other vehicle can reach it.
+            let stop = match self.red_at {
+                Some(c) => self.upstream_of(c),
+                None => usize::MAX,
+            };
+            let heads = &self.heads[..segments];
+            let (rule, cells, isa, red) = (&self.rule, self.cells, self.isa, self.red_at);
             let work = |(s, ((x, v), rng)): SegmentJob<'_>| {
-                segment(isa, rule, cells, x, v, heads[(s + 1) % segments], rng)
+                let x_after = heads[(s + 1) % segments];
+                match red {
+                    Some(at) if stop / SEGMENT == s => segment_with_stop(
+                        isa,
+                        rule,
+                        cells,
+                        x,
+                        v,
+                        x_after,
+                        (stop % SEGMENT, at),
+                        rng,
+                    ),
+                    _ => segment(isa, rule, cells, x, v, x_after, rng),
+                }
             };
             (sum_speed, stopped) = if self.parallel && segments > 1 {
                 self.x
                     .par_chunks_mut(SEGMENT)
                     .zip(self.v.par_chunks_mut(SEGMENT))
-                    .zip(self.rngs.par_iter_mut())
+                    .zip(self.rngs[..segments].par_iter_mut())
                     .enumerate()
                     .map(work)
                     .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
@@ -387,7 +507,7 @@ impl<R: RuleSet> Ring<R> {
                 self.x
                     .chunks_mut(SEGMENT)
                     .zip(self.v.chunks_mut(SEGMENT))
-                    .zip(self.rngs.iter_mut())
+                    .zip(self.rngs[..segments].iter_mut())
                     .enumerate()
                     .map(work)
                     .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
@@ -405,7 +525,39 @@ impl<R: RuleSet> Ring<R> {
         } else {
             self.x[0]
         };
-        gap(self.x[i], next, self.cells).min(self.rule.gap_cap())
+        let mut g = gap(self.x[i], next, self.cells);
+        if let Some(c) = self.red_at
+            && c != self.x[i]
+        {
+            g = g.min(gap(self.x[i], c, self.cells));
+        }
+        g.min(self.rule.gap_cap())
+    }
+
+    /// The vehicle whose next cell-crossing would be into cell `c`: the
+    /// last one strictly before `c` in driving order. On an open road with
+    /// every vehicle at or past `c`, none (`usize::MAX`).
+    fn upstream_of(&self, c: u32) -> usize {
+        let (x, n) = (&self.x, self.x.len());
+        if n == 0 {
+            return usize::MAX;
+        }
+        // Positions increase along the ring with at most one wrap: find it,
+        // then search the rotated order.
+        let r = x.partition_point(|&p| p >= x[0]) % n;
+        let (mut lo, mut hi) = (0, n);
+        while lo < hi {
+            let mid = (lo + hi) / 2;
+            if x[(r + mid) % n] < c {
+                lo = mid + 1;
+            } else {
+                hi = mid;
+            }
+        }
+        if lo == 0 && self.open.is_some() {
+            return usize::MAX;
+        }
+        (r + lo + n - 1) % n
     }
 
     /// New speed and move of vehicle `i` from the current state, with one
@@ -515,6 +667,31 @@ fn segment<R: RuleSet>(
     }
 }
 
+/// Updates one segment in which vehicle `stop` sees a red light at cell
+/// `at` as its leader: the segment is cut after that vehicle, so the kernel
+/// itself never tests for a light. The second part starts a fresh round of
+/// draws, which changes the draws only while a light is red.
+#[allow(clippy::too_many_arguments)]
+fn segment_with_stop<R: RuleSet>(
+    isa: Isa,
+    rule: &R,
+    cells: u32,
+    x: &mut [u32],
+    v: &mut [u8],
+    x_after: u32,
+    (stop, at): (usize, u32),
+    rng: &mut LaneRng,
+) -> (u64, u64) {
+    let (x1, x2) = x.split_at_mut(stop + 1);
+    let (v1, v2) = v.split_at_mut(stop + 1);
+    let a = segment(isa, rule, cells, x1, v1, at, rng);
+    if x2.is_empty() {
+        return a;
+    }
+    let b = segment(isa, rule, cells, x2, v2, x_after, rng);
+    (a.0 + b.0, a.1 + b.1)
+}
+
 #[cfg(target_arch = "x86_64")]
 mod simd {
     use super::*;
@@ -576,6 +753,7 @@ fn kernel<R: RuleSet>(
         } else {
             lead[..BLOCK - 1].copy_from_slice(&x[base + 1..base + BLOCK]);
         }
+
         let xs: &mut [u32; BLOCK] = (&mut x[base..base + BLOCK]).try_into().unwrap();
         let vs: &mut [u8; BLOCK] = (&mut v[base..base + BLOCK]).try_into().unwrap();
         for j in 0..BLOCK {

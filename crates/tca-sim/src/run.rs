@@ -13,6 +13,8 @@ pub struct Accumulator {
     // order of summation and partial runs merge exactly.
     total_speed: u128,
     total_stopped: u128,
+    // Vehicle-steps: N T on a ring, the sum of N over steps on an open road.
+    total_vehicles: u128,
     vehicles: u64,
     cells: u64,
     v: Welford,
@@ -46,7 +48,7 @@ impl Welford {
 pub struct Averages {
     /// Measured steps T.
     pub steps: u64,
-    /// Global density k.
+    /// Global density k (its time average on an open road).
     pub density: f64,
     /// Time average of the space-mean speed, cells/step.
     pub mean_speed: f64,
@@ -69,6 +71,7 @@ impl Accumulator {
         self.q.push(self.steps, q);
         self.total_speed += u128::from(m.sum_speed);
         self.total_stopped += u128::from(m.stopped);
+        self.total_vehicles += u128::from(m.vehicles);
         self.vehicles = m.vehicles;
         self.cells = m.cells;
         self.density = m.density();
@@ -83,16 +86,18 @@ impl Accumulator {
             };
         }
         let n = self.steps;
+        // Quotients of exact integer totals: with a constant N they equal
+        // the per-step ratios exactly (IEEE division is correctly rounded).
         let per_vehicle_step = |total: u128| {
-            if self.vehicles == 0 {
+            if self.total_vehicles == 0 {
                 0.0
             } else {
-                total as f64 / (self.vehicles as f64 * n as f64)
+                total as f64 / self.total_vehicles as f64
             }
         };
         Averages {
             steps: n,
-            density: self.density,
+            density: self.total_vehicles as f64 / (self.cells as f64 * n as f64),
             mean_speed: per_vehicle_step(self.total_speed),
             mean_speed_std: self.v.std(n),
             flow: self.total_speed as f64 / (self.cells as f64 * n as f64),

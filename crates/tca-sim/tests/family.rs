@@ -277,7 +277,7 @@ prop_compose! {
             init,
             init_speed,
             seed,
-            extra: ExtraParams { ps, pac, pdc, h },
+            extra: ExtraParams { ps, pac, pdc, h, ..ExtraParams::default() },
         }
     }
 }
