@@ -13,7 +13,9 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use tca_sim::{Averages, Config, Init, InitSpeed, Model, Schedule};
+use tca_sim::{
+    Averages, Config, ExtraParams, Init, InitSpeed, Model, Ring, RingVisitor, RuleSet, Schedule,
+};
 
 use crate::error::{CliResult, usage};
 use crate::output;
@@ -40,6 +42,14 @@ pub struct Study {
     pub init: Vec<Init>,
     /// Initial speeds.
     pub init_speed: Vec<InitSpeed>,
+    /// Slow-to-start probabilities p_s (t2-modified, bjh only).
+    pub ps: Vec<f64>,
+    /// TOCA's acceleration probabilities p_ac.
+    pub pac: Vec<f64>,
+    /// TOCA's deceleration probabilities p_dc.
+    pub pdc: Vec<f64>,
+    /// TOCA's time headways H, in steps.
+    pub h: Vec<f64>,
     /// Seeds; each point of the grid runs once per seed.
     pub seeds: Vec<u64>,
     /// Warm-up steps W.
@@ -59,6 +69,10 @@ impl Default for Study {
             p: vec![0.01],
             init: vec![Init::Random],
             init_speed: vec![InitSpeed::Zero],
+            ps: vec![ExtraParams::default().ps],
+            pac: vec![ExtraParams::default().pac],
+            pdc: vec![ExtraParams::default().pdc],
+            h: vec![ExtraParams::default().h],
             seeds: vec![1],
             warmup: 500,
             steps: 10_000,
@@ -96,6 +110,18 @@ pub struct SweepArgs {
     /// Initial speeds, comma separated (zero, max, random).
     #[arg(long, value_delimiter = ',', value_parser = parse_init_speed)]
     pub init_speed: Option<Vec<InitSpeed>>,
+    /// Slow-to-start probabilities p_s (t2-modified, bjh), comma separated.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    pub ps: Option<Vec<f64>>,
+    /// TOCA acceleration probabilities p_ac, comma separated.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    pub pac: Option<Vec<f64>>,
+    /// TOCA deceleration probabilities p_dc, comma separated.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    pub pdc: Option<Vec<f64>>,
+    /// TOCA time headways H in steps, comma separated.
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
+    pub h: Option<Vec<f64>>,
     /// Seeds, comma separated.
     #[arg(long, value_delimiter = ',')]
     pub seeds: Option<Vec<u64>>,
@@ -215,7 +241,8 @@ impl SweepArgs {
             ($($f:ident),*) => { $( if let Some(v) = &self.$f { s.$f = v.clone(); } )* };
         }
         take!(
-            models, cells, densities, vmax, p0, p, init, init_speed, seeds, warmup, steps
+            models, cells, densities, vmax, p0, p, init, init_speed, ps, pac, pdc, h, seeds,
+            warmup, steps
         );
         Ok(s)
     }
@@ -273,20 +300,22 @@ pub struct Point {
 impl Study {
     /// Every point of the grid, validated, in grid order.
     pub fn points(&self) -> CliResult<Vec<Point>> {
-        let empty = |name: &str, len: usize| {
-            if len == 0 {
-                Err(usage(format!("sweep: '{name}' lists no values")))
-            } else {
-                Ok(())
-            }
-        };
-        empty("models", self.models.len())?;
-        empty("vmax", self.vmax.len())?;
-        empty("p0", self.p0.len())?;
-        empty("p", self.p.len())?;
-        empty("init", self.init.len())?;
-        empty("init_speed", self.init_speed.len())?;
-        empty("seeds", self.seeds.len())?;
+        let lists: [(&str, usize); 11] = [
+            ("models", self.models.len()),
+            ("vmax", self.vmax.len()),
+            ("p0", self.p0.len()),
+            ("p", self.p.len()),
+            ("init", self.init.len()),
+            ("init_speed", self.init_speed.len()),
+            ("ps", self.ps.len()),
+            ("pac", self.pac.len()),
+            ("pdc", self.pdc.len()),
+            ("h", self.h.len()),
+            ("seeds", self.seeds.len()),
+        ];
+        if let Some((name, _)) = lists.iter().find(|(_, n)| *n == 0) {
+            return Err(usage(format!("sweep: '{name}' lists no values")));
+        }
         if self.cells == 0 || self.cells > tca_sim::params::MAX_CELLS {
             return Err(usage(format!(
                 "sweep: cells must be within [1, {}], got {}",
@@ -295,50 +324,69 @@ impl Study {
             )));
         }
         let counts = vehicle_counts(&self.densities, self.cells)?;
+        // A parameter a model does not use takes one placeholder value, so
+        // the grid has no duplicate points.
+        let or_one = |used: bool, list: &[f64], unused: f64| -> Vec<f64> {
+            if used { list.to_vec() } else { vec![unused] }
+        };
+        let defaults = ExtraParams::default();
         let mut points = Vec::new();
         for &model in &self.models {
-            if !model.is_vdr_family() {
-                return Err(usage(format!(
-                    "sweep: model {} is not supported by sweep yet (vdr, stca, stca-cc, vdr-cc)",
-                    model.name()
-                )));
+            let ps_list = or_one(model.has_ps(), &self.ps, defaults.ps);
+            let pac_list = or_one(model.has_headway(), &self.pac, defaults.pac);
+            let pdc_list = or_one(model.has_headway(), &self.pdc, defaults.pdc);
+            let h_list = or_one(model.has_headway(), &self.h, defaults.h);
+            let p_list = or_one(model.has_p(), &self.p, 0.0);
+            let p0_list = or_one(model.has_p0(), &self.p0, f64::NAN);
+            let mut extras = Vec::new();
+            for &ps in &ps_list {
+                for &pac in &pac_list {
+                    for &pdc in &pdc_list {
+                        for &h in &h_list {
+                            extras.push(ExtraParams {
+                                ps,
+                                pac,
+                                pdc,
+                                h,
+                                ..defaults
+                            });
+                        }
+                    }
+                }
             }
-            // p0 is meaningless for STCA models: one value, equal to p.
-            let p0s: &[f64] = if model.has_p0() {
-                &self.p0
-            } else {
-                &[f64::NAN]
-            };
             for &vmax in &self.vmax {
-                for &p0 in p0s {
-                    for &p in &self.p {
-                        for &init in &self.init {
-                            for &init_speed in &self.init_speed {
-                                for &seed in &self.seeds {
-                                    for &vehicles in &counts {
-                                        let config = Config {
-                                            model,
-                                            cells: self.cells,
-                                            vehicles,
-                                            vmax,
-                                            p0: Schedule::constant(if p0.is_nan() {
-                                                p
-                                            } else {
-                                                p0
-                                            }),
-                                            p: Schedule::constant(p),
-                                            init,
-                                            init_speed,
-                                            seed,
-                                            extra: tca_sim::ExtraParams::default(),
-                                        };
-                                        config.validate().map_err(|e| {
-                                            usage(format!("sweep: {e}").replace("--", ""))
-                                        })?;
-                                        points.push(Point {
-                                            index: points.len(),
-                                            config,
-                                        });
+                for &p0 in &p0_list {
+                    for &p in &p_list {
+                        for extra in &extras {
+                            for &init in &self.init {
+                                for &init_speed in &self.init_speed {
+                                    for &seed in &self.seeds {
+                                        for &vehicles in &counts {
+                                            let config = Config {
+                                                model,
+                                                cells: self.cells,
+                                                vehicles,
+                                                vmax,
+                                                // STCA models: p0 is p.
+                                                p0: Schedule::constant(if p0.is_nan() {
+                                                    p
+                                                } else {
+                                                    p0
+                                                }),
+                                                p: Schedule::constant(p),
+                                                init,
+                                                init_speed,
+                                                seed,
+                                                extra: *extra,
+                                            };
+                                            config.validate().map_err(|e| {
+                                                usage(format!("sweep: {e}").replace("--", ""))
+                                            })?;
+                                            points.push(Point {
+                                                index: points.len(),
+                                                config,
+                                            });
+                                        }
                                     }
                                 }
                             }
@@ -372,8 +420,19 @@ pub struct RecordTo {
 /// The file name of a point's recording: every parameter that varies in a
 /// sweep, so names are unique within a study and sort by density.
 pub fn recording_name(c: &Config) -> String {
+    let mut own = String::new();
+    if c.model.has_ps() {
+        let _ = write!(own, "_ps-{}", c.extra.ps);
+    }
+    if c.model.has_headway() {
+        let _ = write!(
+            own,
+            "_pac-{}_pdc-{}_h-{}",
+            c.extra.pac, c.extra.pdc, c.extra.h
+        );
+    }
     format!(
-        "{}_K{}_vmax{}_p0-{}_p-{}_{}-{}_seed{}_N{:0width$}.mcap",
+        "{}_K{}_vmax{}_p0-{}_p-{}{own}_{}-{}_seed{}_N{:0width$}.mcap",
         c.model.name(),
         c.cells,
         c.vmax,
@@ -387,6 +446,42 @@ pub fn recording_name(c: &Config) -> String {
     )
 }
 
+/// Runs a freshly built ring of any model, recording it when given a recorder.
+struct Simulate<'a> {
+    config: &'a Config,
+    warmup: u64,
+    steps: u64,
+    recorder: Option<&'a mut tca_record::Recorder<std::io::BufWriter<std::fs::File>>>,
+}
+
+impl RingVisitor for Simulate<'_> {
+    type Output = Result<Averages, tca_record::RecordError>;
+
+    fn visit<R: RuleSet>(self, mut ring: Ring<R>) -> Self::Output {
+        let Some(recorder) = self.recorder else {
+            return Ok(tca_sim::run(&mut ring, self.warmup, self.steps, |_, _| {
+                true
+            }));
+        };
+        let (p, p0) = (self.config.p, self.config.effective_p0());
+        let never = std::sync::atomic::AtomicBool::new(false);
+        let outcome = tca_record::record_run_with(
+            recorder,
+            &mut ring,
+            self.warmup,
+            self.steps,
+            &never,
+            |_| {},
+            // The schedule value for the update that produced this step.
+            |r| {
+                let t = r.step_count().max(1);
+                (p.at(t), p0.at(t))
+            },
+        )?;
+        Ok(outcome.averages)
+    }
+}
+
 /// Runs one point on the current thread, recording it when asked. A
 /// recording is written under a temporary name and renamed once finished,
 /// so a file under its final name is always complete; such a file is kept
@@ -397,20 +492,29 @@ pub fn run_point(
     steps: u64,
     record: Option<&RecordTo>,
 ) -> CliResult<PointResult> {
-    let mut ring = point.config.build().expect("points are validated");
-    let path = record.map(|r| r.dir.join(recording_name(&point.config)));
+    let config = &point.config;
+    let path = record.map(|r| r.dir.join(recording_name(config)));
     let (Some(rec), Some(path)) = (record, path.filter(|p| !p.exists())) else {
-        let averages = tca_sim::run(&mut ring, warmup, steps, |_, _| true);
+        let visit = Simulate {
+            config,
+            warmup,
+            steps,
+            recorder: None,
+        };
+        let averages = config
+            .with_ring(visit)
+            .map_err(|e| usage(e.to_string()))?
+            .map_err(anyhow::Error::from)?;
         return Ok(PointResult {
             point: point.clone(),
             averages,
         });
     };
     let tmp = output::temp_path(&path);
-    let result = (|| -> anyhow::Result<tca_sim::Averages> {
+    let result = (|| -> anyhow::Result<Averages> {
         let file = tca_record::create_output(&tmp, true)?;
         let info = tca_record::RunInfo {
-            config: point.config.clone(),
+            config: config.clone(),
             warmup,
             steps,
             command_line: std::env::args().collect(),
@@ -418,14 +522,22 @@ pub fn run_point(
             tool_version: env!("CARGO_PKG_VERSION").into(),
         };
         let mut recorder = tca_record::Recorder::new(file, &rec.options, &info)?;
-        let never = std::sync::atomic::AtomicBool::new(false);
-        let outcome =
-            tca_record::record_run(&mut recorder, &mut ring, warmup, steps, &never, |_| {})?;
-        let mut file = recorder.finish(&outcome.summary())?;
+        let visit = Simulate {
+            config,
+            warmup,
+            steps,
+            recorder: Some(&mut recorder),
+        };
+        let averages = config.with_ring(visit)??;
+        let summary = tca_record::Summary {
+            averages,
+            interrupted: false,
+        };
+        let mut file = recorder.finish(&summary)?;
         std::io::Write::flush(&mut file)?;
         file.get_ref().sync_all()?;
         std::fs::rename(&tmp, &path)?;
-        Ok(outcome.averages)
+        Ok(averages)
     })();
     match result {
         Ok(averages) => Ok(PointResult {
@@ -440,7 +552,7 @@ pub fn run_point(
 }
 
 /// The header of `fundamental.csv`.
-pub const CSV_HEADER: &str = "model,cells,vehicles,density,vmax,p0,p,init,init_speed,seed,warmup,steps,mean_speed,mean_speed_std,flow,flow_std,stopped_fraction";
+pub const CSV_HEADER: &str = "model,cells,vehicles,density,vmax,p0,p,init,init_speed,seed,warmup,steps,mean_speed,mean_speed_std,flow,flow_std,stopped_fraction,ps,pac,pdc,h";
 
 /// One row of `fundamental.csv`.
 pub fn csv_row(r: &PointResult, warmup: u64, out: &mut String) {
@@ -448,7 +560,7 @@ pub fn csv_row(r: &PointResult, warmup: u64, out: &mut String) {
     let a = &r.averages;
     let _ = writeln!(
         out,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         c.model.name(),
         c.cells,
         c.vehicles,
@@ -466,7 +578,20 @@ pub fn csv_row(r: &PointResult, warmup: u64, out: &mut String) {
         a.flow,
         a.flow_std,
         a.stopped_fraction,
+        own(c.model.has_ps(), c.extra.ps),
+        own(c.model.has_headway(), c.extra.pac),
+        own(c.model.has_headway(), c.extra.pdc),
+        own(c.model.has_headway(), c.extra.h),
     );
+}
+
+/// A model's own parameter for CSV: empty where the model has no such parameter.
+fn own(used: bool, value: f64) -> String {
+    if used {
+        value.to_string()
+    } else {
+        String::new()
+    }
 }
 
 /// A progress bar on stderr with an ETA, hidden when `quiet` or when stderr

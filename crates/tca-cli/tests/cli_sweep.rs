@@ -337,3 +337,55 @@ fn record_mode_writes_one_finished_recording_per_point_and_keeps_them() {
     // Results do not depend on whether points are recorded.
     assert_eq!(first, sweep(&dir.path().join("c"), &args));
 }
+
+#[test]
+fn every_model_sweeps_and_unused_parameters_do_not_multiply_points() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = sweep(
+        dir.path(),
+        &[
+            "--models",
+            "vdr,fi,toca,bjh,tasep,emmerich-rank,t2,t2-modified",
+            "--cells",
+            "200",
+            "--densities",
+            "0.1,0.5",
+            "--p",
+            "0",
+            "--p0",
+            "0",
+            "--ps",
+            "0.2,0.4",
+            "--pac",
+            "0.9",
+            "--steps",
+            "100",
+        ],
+    );
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let count = |m: &str| rows.iter().filter(|r| r[0] == m).count();
+    // Two p_s values multiply only the models that have p_s.
+    for (model, n) in [
+        ("vdr", 2),
+        ("fi", 2),
+        ("toca", 2),
+        ("bjh", 4),
+        ("t2-modified", 4),
+        ("tasep", 2),
+    ] {
+        assert_eq!(count(model), n, "{model}");
+    }
+    // Deterministic Fukui-Ishibashi: q = min(vmax k, 1 - k).
+    let fi: Vec<&Vec<&str>> = rows.iter().filter(|r| r[0] == "fi").collect();
+    assert_eq!(fi[0][14], "0.5");
+    assert_eq!(fi[1][14], "0.5");
+    // A model's own parameters are in their columns, empty elsewhere.
+    let bjh = rows.iter().find(|r| r[0] == "bjh").unwrap();
+    assert_eq!(bjh[17], "0.2");
+    let toca = rows.iter().find(|r| r[0] == "toca").unwrap();
+    assert_eq!((toca[17], toca[18], toca[20]), ("", "0.9", "1.12"));
+}
