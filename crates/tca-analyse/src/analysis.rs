@@ -307,6 +307,11 @@ impl Analysis {
         }
     }
 
+    /// The window: first step and last step (inclusive, `None` = to the end).
+    pub fn window(&self) -> (u64, Option<u64>) {
+        (self.opts.from, self.opts.to)
+    }
+
     /// Whether a step lies in the window.
     pub fn in_window(&self, step: u64) -> bool {
         step >= self.opts.from && self.opts.to.is_none_or(|to| step <= to)

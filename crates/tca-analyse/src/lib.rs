@@ -21,10 +21,14 @@
 //! g_t = g_s / v, headways h_s = 1 + g_s and h_t = (g_s + 1) / v.
 
 pub mod analysis;
+pub mod batch;
 pub mod detector;
 pub mod frame;
 pub mod hist;
 pub mod order;
+pub mod output;
+pub mod plot;
+pub mod report;
 pub mod source;
 pub mod spacetime;
 
@@ -32,8 +36,10 @@ pub use analysis::{
     Analysis, AnalysisOptions, AnalysisResult, Discard, FrameError, GlobalAverages, Observer,
     StepRow,
 };
+pub use batch::{BatchOptions, BatchReport, batch};
 pub use detector::{DetectorRow, DetectorSpec};
 pub use frame::{Frame, Positions};
 pub use hist::{JointHistogram, Stats};
 pub use order::{OrderOptions, OrderRow};
+pub use report::{AnalyseError, RunOptions, RunReport, analyse};
 pub use spacetime::{Colouring, Image, SpaceTimeOptions};

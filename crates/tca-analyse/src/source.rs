@@ -374,6 +374,9 @@ fn decode_file(
     let mut reader = LinearReader::new_with_options(LinearReaderOptions::default());
     let mut channels: Vec<ChannelKind> = Vec::new();
     let mut index = 0u64;
+    // A buffer taken but not sent (its message was skipped), kept for the
+    // next message so the ring of buffers never shrinks.
+    let mut held: Option<State> = None;
     let fail = |send: &mut dyn FnMut(Item) -> bool, e: SourceError| {
         send(Item::Error(e));
     };
@@ -471,7 +474,7 @@ fn decode_file(
                         break;
                     }
                 }
-                let Some(mut state) = next_buffer() else {
+                let Some(mut state) = held.take().or_else(&mut *next_buffer) else {
                     break;
                 };
                 let decoded = if kind.json {
@@ -496,6 +499,7 @@ fn decode_file(
                 }
                 if state.step < from {
                     stats.skipped += 1;
+                    held = Some(state);
                     continue;
                 }
                 if to.is_some_and(|to| state.step > to) {

@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod analyse;
 mod bench;
 mod error;
 mod output;
@@ -26,6 +27,8 @@ struct Cli {
 enum Command {
     /// Simulate one run and print (or write) its averages as JSON.
     Run(Box<run::RunArgs>),
+    /// Analyse recordings: space-time diagram, histograms, detectors, fundamental diagrams.
+    Analyse(Box<analyse::AnalyseArgs>),
     /// Measure the simulation core's vehicle updates per second.
     Bench(bench::BenchArgs),
     /// Run a grid of simulations over densities and parameters into fundamental.csv.
@@ -36,6 +39,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Run(args) => run::run(args),
+        Command::Analyse(args) => analyse::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Sweep(args) => sweep::run(args),
     };

@@ -1,0 +1,507 @@
+//! Charts, drawn with plotters in an embedded font (DejaVu Sans), so the
+//! same analysis gives the same pixels on any machine. Everything renders
+//! into memory and is written atomically.
+
+use std::io;
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::FontStyle;
+
+use crate::output::{write_atomic, write_png};
+use crate::spacetime::Image;
+
+const FONT: &str = "sans-serif";
+
+fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // The embedded font is valid TrueType; failing here would be a
+        // packaging bug, and plotters would then fail each text draw with
+        // an error that is reported.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular());
+        let _ = plotters::style::register_font(FONT, FontStyle::Bold, dejavu::sans::bold());
+    });
+}
+
+fn err(e: impl std::fmt::Display) -> io::Error {
+    io::Error::other(format!("plot: {e}"))
+}
+
+/// Renders into an RGB buffer of `size`, then writes it as PNG.
+fn png_chart(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> io::Result<()>,
+) -> io::Result<()> {
+    register_font();
+    let mut buf = vec![255u8; size.0 as usize * size.1 as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        draw(&root)?;
+        root.present().map_err(err)?;
+    }
+    write_png(path, size.0, size.1, &buf)
+}
+
+/// Renders an SVG document of `size`, then writes it.
+fn svg_chart(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> io::Result<()>,
+) -> io::Result<()> {
+    register_font();
+    let mut text = String::new();
+    {
+        let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
+        draw(&root)?;
+        root.present().map_err(err)?;
+    }
+    write_atomic(path, text.as_bytes())
+}
+
+/// One histogram: class probabilities, optionally with a +infinity class.
+#[derive(Debug, Clone)]
+pub struct Bars {
+    /// Chart title.
+    pub title: String,
+    /// X axis label, with unit.
+    pub x_label: String,
+    /// Lower edge of the first class.
+    pub origin: f64,
+    /// Lower edge of class j is `origin + j * width` (width 1 for integer classes).
+    pub width: f64,
+    /// Probability of each finite class.
+    pub probabilities: Vec<f64>,
+    /// Probability of the +infinity class, drawn last, if the quantity has one.
+    pub infinite: Option<f64>,
+    /// Whether the last finite class is open (`>= value`).
+    pub open_last: bool,
+}
+
+/// Draws a histogram as a bar chart PNG.
+pub fn histogram_png(path: &Path, bars: &Bars) -> io::Result<()> {
+    png_chart(path, (900, 500), |root| draw_histogram(root, bars))
+}
+
+fn draw_histogram<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, b: &Bars) -> io::Result<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let n = b.probabilities.len();
+    let slots = n + usize::from(b.infinite.is_some());
+    let top = b
+        .probabilities
+        .iter()
+        .copied()
+        .chain(b.infinite)
+        .fold(0.0f64, f64::max);
+    let top = if top > 0.0 { top * 1.1 } else { 1.0 };
+    let mut chart = ChartBuilder::on(root)
+        .caption(&b.title, (FONT, 22))
+        .margin(12)
+        .x_label_area_size(48)
+        .y_label_area_size(70)
+        .build_cartesian_2d(-0.5f64..(slots.max(1) as f64 - 0.5), 0f64..top)
+        .map_err(err)?;
+    let (origin, width, open_last, has_inf) =
+        (b.origin, b.width, b.open_last, b.infinite.is_some());
+    let label = move |x: &f64| {
+        let j = x.round();
+        if (x - j).abs() > 1e-6 || j < 0.0 {
+            return String::new();
+        }
+        let j = j as usize;
+        if has_inf && j == n {
+            "+inf".to_string()
+        } else if open_last && j + 1 == n {
+            format!(">={}", trim(origin + j as f64 * width))
+        } else {
+            trim(origin + j as f64 * width)
+        }
+    };
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_desc(&b.x_label)
+        .y_desc("Class probability")
+        .x_labels(slots.clamp(2, 24))
+        .x_label_formatter(&label)
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 16))
+        .draw()
+        .map_err(err)?;
+    let colour = RGBColor(70, 90, 150);
+    let all = b
+        .probabilities
+        .iter()
+        .copied()
+        .chain(b.infinite)
+        .enumerate();
+    chart
+        .draw_series(all.map(|(j, p)| {
+            let x = j as f64;
+            let c = if has_inf && j == n {
+                RGBColor(180, 40, 40)
+            } else {
+                colour
+            };
+            Rectangle::new([(x - 0.4, 0.0), (x + 0.4, p)], c.filled())
+        }))
+        .map_err(err)?;
+    Ok(())
+}
+
+/// A short decimal: `2`, `0.5`, `1.25`.
+fn trim(x: f64) -> String {
+    let s = format!("{x:.3}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s.is_empty() || s == "-0" {
+        "0".into()
+    } else {
+        s.to_string()
+    }
+}
+
+/// The space-time diagram inside axes: space [cells] across, time [s]
+/// downwards, each diagram pixel drawn as an integer block of screen pixels.
+pub fn spacetime_png(
+    path: &Path,
+    img: &Image,
+    cells: (u32, u32),
+    steps: (u64, u64),
+    title: &str,
+) -> io::Result<()> {
+    let (w, h) = (img.width.max(1), img.height.max(1));
+    // Small diagrams (the paper's 300 x 580) are enlarged for reading.
+    let scale = (900 / w).clamp(1, 4).min((1600 / h).max(1));
+    let (pw, ph) = (w * scale, h * scale);
+    let (left, bottom, top, right) = (80u32, 60u32, 40u32, 20u32);
+    let size = (pw + left + right, ph + top + bottom);
+    register_font();
+    let mut buf = vec![255u8; size.0 as usize * size.1 as usize * 3];
+    let area;
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
+        root.fill(&WHITE).map_err(err)?;
+        let (c0, c1) = (f64::from(cells.0), f64::from(cells.0) + f64::from(cells.1));
+        let (t0, t1) = (steps.0 as f64, steps.1 as f64 + 1.0);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FONT, 18))
+            .margin_top(4)
+            .margin_right(right)
+            .x_label_area_size(bottom)
+            .y_label_area_size(left)
+            // Time grows downwards, as in the paper.
+            .build_cartesian_2d(c0..c1, t1..t0)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("Space [cells]")
+            .y_desc("Time [s]")
+            .label_style((FONT, 13))
+            .axis_desc_style((FONT, 15))
+            .draw()
+            .map_err(err)?;
+        area = chart.plotting_area().get_pixel_range();
+        root.present().map_err(err)?;
+    }
+    // Blit the diagram into the plotting area, block by block.
+    let (ax, ay) = (area.0.start.max(0) as u32, area.1.start.max(0) as u32);
+    let aw = (area.0.end - area.0.start).max(1) as u32;
+    let ah = (area.1.end - area.1.start).max(1) as u32;
+    for py in 0..ah.min(size.1 - ay) {
+        let sy = (u64::from(py) * u64::from(h) / u64::from(ah)) as usize;
+        for px in 0..aw.min(size.0 - ax) {
+            let sx = (u64::from(px) * u64::from(w) / u64::from(aw)) as usize;
+            let s = (sy * w as usize + sx) * 3;
+            let d = ((ay + py) as usize * size.0 as usize + (ax + px) as usize) * 3;
+            if s + 3 <= img.rgb.len() {
+                buf[d..d + 3].copy_from_slice(&img.rgb[s..s + 3]);
+            }
+        }
+    }
+    write_png(path, size.0, size.1, &buf)
+}
+
+/// One curve of a line chart.
+#[derive(Debug, Clone)]
+pub struct Curve {
+    /// Legend entry.
+    pub label: String,
+    /// Points, drawn in the given order.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// A line chart with markers and a legend.
+#[derive(Debug, Clone)]
+pub struct Lines {
+    /// Title.
+    pub title: String,
+    /// X axis label with unit.
+    pub x_label: String,
+    /// Y axis label with unit.
+    pub y_label: String,
+    /// Curves.
+    pub curves: Vec<Curve>,
+}
+
+/// Distinguishable colours for curves.
+fn palette(i: usize) -> RGBColor {
+    const P: [RGBColor; 8] = [
+        RGBColor(31, 119, 180),
+        RGBColor(214, 39, 40),
+        RGBColor(44, 160, 44),
+        RGBColor(148, 103, 189),
+        RGBColor(255, 127, 14),
+        RGBColor(23, 190, 207),
+        RGBColor(140, 86, 75),
+        RGBColor(127, 127, 127),
+    ];
+    P[i % P.len()]
+}
+
+/// Writes a line chart as PNG and SVG (`stem.png`, `stem.svg`).
+pub fn lines_png_svg(dir: &Path, stem: &str, lines: &Lines) -> io::Result<()> {
+    png_chart(&dir.join(format!("{stem}.png")), (900, 600), |r| {
+        draw_lines(r, lines)
+    })?;
+    svg_chart(&dir.join(format!("{stem}.svg")), (900, 600), |r| {
+        draw_lines(r, lines)
+    })
+}
+
+fn draw_lines<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, l: &Lines) -> io::Result<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let pts = l.curves.iter().flat_map(|c| c.points.iter());
+    let (mut x1, mut y1) = (0f64, 0f64);
+    for &(x, y) in pts {
+        x1 = x1.max(x);
+        y1 = y1.max(y);
+    }
+    let x1 = if x1 > 0.0 { x1 * 1.05 } else { 1.0 };
+    let y1 = if y1 > 0.0 { y1 * 1.1 } else { 1.0 };
+    let mut chart = ChartBuilder::on(root)
+        .caption(&l.title, (FONT, 22))
+        .margin(14)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d(0f64..x1, 0f64..y1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(&l.x_label)
+        .y_desc(&l.y_label)
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 16))
+        .draw()
+        .map_err(err)?;
+    for (i, c) in l.curves.iter().enumerate() {
+        let colour = palette(i);
+        chart
+            .draw_series(LineSeries::new(
+                c.points.iter().copied(),
+                colour.stroke_width(2),
+            ))
+            .map_err(err)?
+            .label(&c.label)
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+        chart
+            .draw_series(c.points.iter().map(|&p| Circle::new(p, 3, colour.filled())))
+            .map_err(err)?;
+    }
+    if !l.curves.is_empty() {
+        chart
+            .configure_series_labels()
+            .label_font((FONT, 13))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// A density-resolved histogram: class probabilities over (k, class), as
+/// in the paper's contour figures, with a thick centre line (mean, or
+/// median for g_t) and a thin standard-deviation line.
+#[derive(Debug, Clone)]
+pub struct HeatMap {
+    /// Title.
+    pub title: String,
+    /// Y axis label with unit.
+    pub y_label: String,
+    /// Number of class rows; row j covers y in `[j - 0.5, j + 0.5)`.
+    pub rows: usize,
+    /// Label of row j.
+    pub row_labels: Vec<String>,
+    /// Columns: global density k and the probability of each row.
+    pub columns: Vec<(f64, Vec<f64>)>,
+    /// The thick line (mean or median), in row units, per column.
+    pub centre: Vec<f64>,
+    /// Legend of the thick line.
+    pub centre_label: String,
+    /// The thin line (standard deviation), in row units, per column.
+    pub spread: Option<Vec<f64>>,
+}
+
+/// Writes a heat map PNG.
+pub fn heatmap_png(path: &Path, hm: &HeatMap) -> io::Result<()> {
+    png_chart(path, (900, 600), |r| draw_heatmap(r, hm))
+}
+
+fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hm: &HeatMap) -> io::Result<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let top = hm.rows.max(1) as f64 - 0.5;
+    let mut chart = ChartBuilder::on(root)
+        .caption(&hm.title, (FONT, 20))
+        .margin(14)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d(0f64..1f64, -0.5f64..top)
+        .map_err(err)?;
+    let labels = hm.row_labels.clone();
+    let row_label = move |y: &f64| {
+        let j = y.round();
+        if (y - j).abs() > 1e-6 || j < 0.0 {
+            return String::new();
+        }
+        labels.get(j as usize).cloned().unwrap_or_default()
+    };
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("Global density k [vehicles/cell]")
+        .y_desc(&hm.y_label)
+        .y_labels(hm.rows.clamp(2, 24))
+        .y_label_formatter(&row_label)
+        .label_style((FONT, 14))
+        .axis_desc_style((FONT, 16))
+        .draw()
+        .map_err(err)?;
+    // Each column spans half-way to its neighbours.
+    let ks: Vec<f64> = hm.columns.iter().map(|c| c.0).collect();
+    let edge = |i: usize, side: i32| -> f64 {
+        let k = ks[i];
+        let other = if side < 0 {
+            i.checked_sub(1).map(|j| ks[j])
+        } else {
+            ks.get(i + 1).copied()
+        };
+        match other {
+            Some(o) => (k + o) / 2.0,
+            None if ks.len() > 1 => {
+                let d = if side < 0 {
+                    ks[1] - ks[0]
+                } else {
+                    ks[ks.len() - 1] - ks[ks.len() - 2]
+                };
+                (k + f64::from(side) * d / 2.0).clamp(0.0, 1.0)
+            }
+            None => (k + f64::from(side) * 0.01).clamp(0.0, 1.0),
+        }
+    };
+    let mut cells = Vec::new();
+    for (i, (_, probs)) in hm.columns.iter().enumerate() {
+        let (x0, x1) = (edge(i, -1), edge(i, 1));
+        for (j, &p) in probs.iter().enumerate().take(hm.rows) {
+            if p <= 0.0 {
+                continue;
+            }
+            // Darker is more probable; the square root keeps small
+            // probabilities visible, like the paper's grey regions.
+            let g = (255.0 * (1.0 - p.clamp(0.0, 1.0).sqrt())).round() as u8;
+            let y = j as f64;
+            cells.push(Rectangle::new(
+                [(x0, y - 0.5), (x1, y + 0.5)],
+                RGBColor(g, g, g).filled(),
+            ));
+        }
+    }
+    chart.draw_series(cells).map_err(err)?;
+    let clamp = |y: f64| y.clamp(-0.5, top);
+    let centre: Vec<(f64, f64)> = ks
+        .iter()
+        .zip(&hm.centre)
+        .map(|(&k, &y)| (k, clamp(y)))
+        .collect();
+    let red = RGBColor(210, 30, 30);
+    chart
+        .draw_series(LineSeries::new(centre, red.stroke_width(3)))
+        .map_err(err)?
+        .label(&hm.centre_label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(3)));
+    if let Some(spread) = &hm.spread {
+        let blue = RGBColor(30, 80, 220);
+        let pts: Vec<(f64, f64)> = ks
+            .iter()
+            .zip(spread)
+            .map(|(&k, &y)| (k, clamp(y)))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(pts, blue.stroke_width(1)))
+            .map_err(err)?
+            .label("standard deviation")
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(1))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 13))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(err)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn charts_render_to_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let bars = Bars {
+            title: "t".into(),
+            x_label: "Time gap g_t [s]".into(),
+            origin: 0.0,
+            width: 0.5,
+            probabilities: vec![0.2, 0.3],
+            infinite: Some(0.5),
+            open_last: false,
+        };
+        histogram_png(&dir.path().join("h.png"), &bars).unwrap();
+        let lines = Lines {
+            title: "q".into(),
+            x_label: "k".into(),
+            y_label: "q".into(),
+            curves: vec![Curve {
+                label: "a".into(),
+                points: vec![(0.1, 0.2), (0.2, 0.3)],
+            }],
+        };
+        lines_png_svg(dir.path(), "fd", &lines).unwrap();
+        let svg = std::fs::read_to_string(dir.path().join("fd.svg")).unwrap();
+        assert!(svg.contains("<svg"));
+        let img = Image {
+            width: 3,
+            height: 2,
+            rgb: vec![0; 18],
+        };
+        spacetime_png(&dir.path().join("st.png"), &img, (0, 3), (0, 1), "x").unwrap();
+        for f in ["h.png", "fd.png", "st.png"] {
+            let bytes = std::fs::read(dir.path().join(f)).unwrap();
+            assert_eq!(&bytes[1..4], b"PNG", "{f}");
+        }
+        assert_eq!(trim(1.25), "1.25");
+        assert_eq!(trim(2.0), "2");
+        assert_eq!(trim(0.0), "0");
+    }
+}

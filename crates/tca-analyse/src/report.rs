@@ -1,0 +1,626 @@
+//! One recording, end to end: window selection from the metadata, the
+//! streaming pass, and the output files (`summary.json`, CSV, PNG).
+
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+
+use serde_json::{Value, json};
+use tca_schema::metadata;
+
+use crate::analysis::{Analysis, AnalysisOptions, AnalysisResult, Discard, Observer, StepRow};
+use crate::detector::{DetectorRow, DetectorSpec};
+use crate::frame::Frame;
+use crate::hist::{JointHistogram, Stats};
+use crate::order::{OrderOptions, OrderRow};
+use crate::output::{AtomicFile, write_atomic, write_png};
+use crate::plot::{self, Bars};
+use crate::source::{self, Flow, MetadataRecords, RunInfo, SourceError, StreamStats};
+use crate::spacetime::SpaceTimeOptions;
+
+/// Seconds per hour: flows in vehicles/s times this are the paper's vehicles/h.
+pub const SECONDS_PER_HOUR: f64 = 3600.0;
+/// Cell length in metres (the paper's Delta X).
+pub const CELL_METRES: f64 = 7.5;
+
+/// Any failure of an analysis, as one line.
+#[derive(Debug, thiserror::Error)]
+pub enum AnalyseError {
+    /// Reading the recording.
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    /// A frame that does not fit.
+    #[error("{path}: {source}")]
+    Frame {
+        /// The recording.
+        path: PathBuf,
+        /// The problem.
+        source: crate::analysis::FrameError,
+    },
+    /// Writing an output.
+    #[error("{path}: {source}")]
+    Output {
+        /// The output file.
+        path: PathBuf,
+        /// The cause.
+        source: io::Error,
+    },
+    /// Options that make no sense for this recording.
+    #[error("{0}")]
+    Usage(String),
+}
+
+/// What to analyse in one recording and what to write.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunOptions {
+    /// First step (default: the first measured step after the warm-up).
+    pub from: Option<u64>,
+    /// Last step (default: the last measured step).
+    pub to: Option<u64>,
+    /// Cell range `start, len` for the diagram and histograms.
+    pub cells: Option<(u32, u32)>,
+    /// Detectors.
+    pub detectors: Vec<DetectorSpec>,
+    /// Detector period in steps.
+    pub period: u64,
+    /// Space-time diagram (`None`: not drawn).
+    pub spacetime: Option<SpaceTimeOptions>,
+    /// Order parameters (`None`: not computed).
+    pub order: Option<OrderOptions>,
+    /// Class width of the time gap and time headway histograms, in s.
+    pub time_class: f64,
+    /// Whether to draw PNG plots (CSV and JSON are always written).
+    pub plots: bool,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            from: None,
+            to: None,
+            cells: None,
+            detectors: Vec::new(),
+            period: 60,
+            spacetime: Some(SpaceTimeOptions::default()),
+            order: Some(OrderOptions::default()),
+            time_class: 0.5,
+            plots: true,
+        }
+    }
+}
+
+/// The outcome of analysing one recording.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    /// The recording.
+    pub path: PathBuf,
+    /// Its `tca.run` parameters.
+    pub run: RunInfo,
+    /// Its metadata records.
+    pub metadata: MetadataRecords,
+    /// The window analysed: first step and last step requested.
+    pub window: (u64, Option<u64>),
+    /// Counts of the streaming pass.
+    pub stream: StreamStats,
+    /// The measurements.
+    pub result: AnalysisResult,
+    /// The `summary.json` document.
+    pub summary: Value,
+}
+
+/// Streams the per-step rows into CSV files as they come.
+struct CsvObserver {
+    series: AtomicFile,
+    order: Option<AtomicFile>,
+    detectors: Option<AtomicFile>,
+    error: Option<io::Error>,
+    series_path: PathBuf,
+}
+
+impl CsvObserver {
+    fn keep(&mut self, r: io::Result<()>) {
+        if let Err(e) = r
+            && self.error.is_none()
+        {
+            self.error = Some(e);
+        }
+    }
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map(|v| v.to_string()).unwrap_or_default()
+}
+
+impl Observer for CsvObserver {
+    fn step(&mut self, r: &StepRow) {
+        let res = writeln!(
+            self.series,
+            "{},{},{},{},{}",
+            r.step,
+            r.density(),
+            r.mean_speed(),
+            r.flow(),
+            r.stopped
+        );
+        self.keep(res);
+    }
+
+    fn order(&mut self, r: &OrderRow) {
+        let Some(f) = &mut self.order else { return };
+        let mut res = write!(f, "{},{},{}", r.step, r.nearest_neighbour, r.inhomogeneity);
+        for c in &r.correlation {
+            res = res.and_then(|()| write!(f, ",{c}"));
+        }
+        let res = res.and_then(|()| writeln!(f));
+        self.keep(res);
+    }
+
+    fn detector(&mut self, r: &DetectorRow) {
+        let Some(f) = &mut self.detectors else { return };
+        let (kind, width) = match r.spec.width {
+            Some(w) => ("finite", w.to_string()),
+            None => ("point", String::new()),
+        };
+        let res = writeln!(
+            f,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            r.detector,
+            kind,
+            r.spec.cell,
+            width,
+            r.start,
+            r.end,
+            r.steps,
+            r.count,
+            r.flow,
+            r.flow * SECONDS_PER_HOUR,
+            r.density,
+            r.occupancy,
+            opt(r.time_mean_speed),
+            opt(r.space_mean_speed)
+        );
+        self.keep(res);
+    }
+}
+
+fn out_err(path: &Path) -> impl Fn(io::Error) -> AnalyseError + '_ {
+    move |source| AnalyseError::Output {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Analyses one recording; with `out` it writes every output file there.
+pub fn analyse(
+    path: &Path,
+    opts: &RunOptions,
+    out: Option<&Path>,
+) -> Result<RunReport, AnalyseError> {
+    let records = source::read_metadata(path)?;
+    let run = RunInfo::from_metadata(&records, path)?;
+    let measured = run.measured_window();
+    let from = opts.from.or(measured.map(|m| m.0)).unwrap_or(0);
+    let to = opts.to.or(if opts.from.is_some() {
+        None
+    } else {
+        measured.and_then(|m| m.1)
+    });
+    if to.is_some_and(|to| to < from) {
+        return Err(AnalyseError::Usage(format!(
+            "{}: window --from {from} --to {} is empty",
+            path.display(),
+            to.unwrap_or(0)
+        )));
+    }
+    let aopts = AnalysisOptions {
+        from,
+        to,
+        cells: opts.cells,
+        detectors: opts.detectors.clone(),
+        period: opts.period,
+        spacetime: opts.spacetime,
+        order: opts.order,
+        vmax: run.vmax.unwrap_or(5),
+    };
+    let mut analysis = Analysis::new(aopts);
+
+    let (stream, result) = match out {
+        Some(dir) => {
+            std::fs::create_dir_all(dir).map_err(out_err(dir))?;
+            let series_path = dir.join("series.csv");
+            let mut series = AtomicFile::create(&series_path).map_err(out_err(&series_path))?;
+            writeln!(series, "step,density,mean_speed,flow,stopped")
+                .map_err(out_err(&series_path))?;
+            let order = match opts.order {
+                Some(o) => {
+                    let p = dir.join("order.csv");
+                    let mut f = AtomicFile::create(&p).map_err(out_err(&p))?;
+                    let mut head = String::from("step,nearest_neighbour,inhomogeneity");
+                    for d in 1..=o.max_offset {
+                        head.push_str(&format!(",correlation_{d}"));
+                    }
+                    writeln!(f, "{head}").map_err(out_err(&p))?;
+                    Some(f)
+                }
+                None => None,
+            };
+            let detectors = if opts.detectors.is_empty() {
+                None
+            } else {
+                let p = dir.join("detectors.csv");
+                let mut f = AtomicFile::create(&p).map_err(out_err(&p))?;
+                writeln!(
+                    f,
+                    "detector,kind,cell,width,start,end,steps,count,flow,flow_vph,density,occupancy,time_mean_speed,space_mean_speed"
+                )
+                .map_err(out_err(&p))?;
+                Some(f)
+            };
+            let mut obs = CsvObserver {
+                series,
+                order,
+                detectors,
+                error: None,
+                series_path,
+            };
+            let stream = run_stream(path, &mut analysis, &mut obs)?;
+            let result = analysis.finish(&mut obs);
+            if let Some(e) = obs.error {
+                return Err(AnalyseError::Output {
+                    path: obs.series_path,
+                    source: e,
+                });
+            }
+            obs.series
+                .commit()
+                .map_err(out_err(&dir.join("series.csv")))?;
+            if let Some(f) = obs.order {
+                f.commit().map_err(out_err(&dir.join("order.csv")))?;
+            }
+            if let Some(f) = obs.detectors {
+                f.commit().map_err(out_err(&dir.join("detectors.csv")))?;
+            }
+            (stream, result)
+        }
+        None => {
+            let stream = run_stream(path, &mut analysis, &mut Discard)?;
+            (stream, analysis.finish(&mut Discard))
+        }
+    };
+
+    let summary = summary_json(
+        path,
+        &records,
+        &run,
+        (from, to),
+        &stream,
+        &result,
+        opts.time_class,
+    );
+    let report = RunReport {
+        path: path.to_path_buf(),
+        run,
+        metadata: records,
+        window: (from, to),
+        stream,
+        result,
+        summary,
+    };
+    if let Some(dir) = out {
+        write_outputs(dir, &report, opts)?;
+    }
+    Ok(report)
+}
+
+fn run_stream(
+    path: &Path,
+    analysis: &mut Analysis,
+    obs: &mut impl Observer,
+) -> Result<StreamStats, AnalyseError> {
+    let (from, to) = analysis.window();
+    let outcome = source::stream_states(path, from, to, |state| {
+        if analysis.past_window(state.step) {
+            return Ok(Flow::Stop);
+        }
+        analysis
+            .push(&Frame::from_state(state), obs)
+            .map(|()| Flow::Continue)
+    })?;
+    outcome.map_err(|source| AnalyseError::Frame {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn stats_json(s: &Stats) -> Value {
+    s.to_json()
+}
+
+/// The `summary.json` document.
+fn summary_json(
+    path: &Path,
+    records: &MetadataRecords,
+    run: &RunInfo,
+    window: (u64, Option<u64>),
+    stream: &StreamStats,
+    r: &AnalysisResult,
+    time_class: f64,
+) -> Value {
+    let g = &r.global;
+    let h = &r.hist;
+    let mut doc = json!({
+        "recording": path.file_name().map(|n| n.to_string_lossy().into_owned()),
+        "window": {
+            "from": window.0,
+            "to": window.1,
+            "first_step": r.steps_seen.map(|s| s.0),
+            "last_step": r.steps_seen.map(|s| s.1),
+        },
+        "steps": g.steps,
+        "vehicles": r.vehicles,
+        "cells": r.cells,
+        "density": g.density,
+        "mean_speed": g.mean_speed,
+        "mean_speed_std": g.mean_speed_std,
+        "flow": g.flow,
+        "flow_std": g.flow_std,
+        "stopped_fraction": g.stopped_fraction,
+        "flow_vph": g.flow * SECONDS_PER_HOUR,
+        "density_vpkm": g.density * 1000.0 / CELL_METRES,
+        "mean_speed_kmh": g.mean_speed * CELL_METRES * SECONDS_PER_HOUR / 1000.0,
+        "speed": stats_json(&h.speed_stats()),
+        "space_gap": stats_json(&h.gap_stats(0)),
+        "space_headway": stats_json(&h.gap_stats(1)),
+        "time_gap": stats_json(&h.time_stats(0)),
+        "time_headway": stats_json(&h.time_stats(1)),
+        "time_class_width": time_class,
+        "vehicle_steps": h.total(),
+        "truncated": stream.truncated,
+        "messages_decoded": stream.decoded,
+    });
+    let obj = doc.as_object_mut().expect("an object");
+    if let Some(o) = &r.order {
+        obj.insert(
+            "order".into(),
+            json!({
+                "steps": o.steps,
+                "nearest_neighbour": o.nearest_neighbour,
+                "inhomogeneity": o.inhomogeneity,
+                "correlation": o.correlation,
+            }),
+        );
+    }
+    if let Some(img) = &r.spacetime {
+        obj.insert(
+            "spacetime".into(),
+            json!({
+                "width": img.width,
+                "height": img.height,
+                "cells_per_pixel": r.spacetime_bins.0,
+                "steps_per_pixel": r.spacetime_bins.1,
+            }),
+        );
+    }
+    // The run's parameters as recorded: the configuration flattened to the
+    // top level (model, vmax, p0, p, seed, ...) where it does not clash
+    // with a measured key, and every tca.run entry under "run".
+    if let Some(Value::Object(cfg)) = &run.config {
+        for (k, v) in cfg {
+            obj.entry(k.clone()).or_insert_with(|| v.clone());
+        }
+    }
+    if let Some(w) = run.warmup {
+        obj.insert("warmup".into(), json!(w));
+    }
+    if let Some(t) = run.steps {
+        obj.insert("steps_requested".into(), json!(t));
+    }
+    let mut run_obj = serde_json::Map::new();
+    for (k, v) in &run.raw {
+        let parsed = if k == metadata::key::CONFIG || k == metadata::key::COMMAND_LINE {
+            serde_json::from_str(v).unwrap_or_else(|_| Value::String(v.clone()))
+        } else {
+            Value::String(v.clone())
+        };
+        run_obj.insert(k.clone(), parsed);
+    }
+    obj.insert("run".into(), Value::Object(run_obj));
+    if let Some(s) = records.get(metadata::SUMMARY) {
+        let mut rec = serde_json::Map::new();
+        for (k, v) in s {
+            let parsed = serde_json::from_str(v).unwrap_or_else(|_| Value::String(v.clone()));
+            rec.insert(k.clone(), parsed);
+        }
+        obj.insert("recorded_summary".into(), Value::Object(rec));
+    }
+    doc
+}
+
+fn probabilities(counts: &[u64], extra: u64) -> Vec<f64> {
+    let total: u64 = counts.iter().sum::<u64>() + extra;
+    counts
+        .iter()
+        .map(|&c| {
+            if total == 0 {
+                0.0
+            } else {
+                c as f64 / total as f64
+            }
+        })
+        .collect()
+}
+
+/// Writes an integer-class histogram CSV.
+fn int_hist_csv(
+    path: &Path,
+    head: &str,
+    counts: &[u64],
+    offset: u64,
+    open_last: bool,
+) -> io::Result<()> {
+    let probs = probabilities(counts, 0);
+    let mut f = AtomicFile::create(path)?;
+    writeln!(f, "{head},count,probability")?;
+    for (j, (&c, p)) in counts.iter().zip(&probs).enumerate() {
+        let class = j as u64 + offset;
+        if open_last && j + 1 == counts.len() {
+            writeln!(f, ">={class},{c},{p}")?;
+        } else {
+            writeln!(f, "{class},{c},{p}")?;
+        }
+    }
+    f.commit()
+}
+
+/// Writes a time histogram CSV with its +infinity class last.
+fn time_hist_csv(path: &Path, classes: &[u64], infinite: u64, width: f64) -> io::Result<()> {
+    let total = classes.iter().sum::<u64>() + infinite;
+    let p = |c: u64| {
+        if total == 0 {
+            0.0
+        } else {
+            c as f64 / total as f64
+        }
+    };
+    let mut f = AtomicFile::create(path)?;
+    writeln!(f, "from_s,to_s,count,probability")?;
+    for (j, &c) in classes.iter().enumerate() {
+        writeln!(
+            f,
+            "{},{},{c},{}",
+            j as f64 * width,
+            (j + 1) as f64 * width,
+            p(c)
+        )?;
+    }
+    writeln!(f, "+inf,+inf,{infinite},{}", p(infinite))?;
+    f.commit()
+}
+
+fn write_outputs(dir: &Path, rep: &RunReport, opts: &RunOptions) -> Result<(), AnalyseError> {
+    let h: &JointHistogram = &rep.result.hist;
+    let w = opts.time_class;
+    let p = |name: &str| dir.join(name);
+    let speed = h.speed_counts();
+    let gaps = h.gap_counts();
+    let over = h.overflowed();
+    let (gt, gt_inf) = h.time_counts(0, w);
+    let (ht, ht_inf) = h.time_counts(1, w);
+    let files: [(&str, io::Result<()>); 5] = [
+        (
+            "hist_speed.csv",
+            int_hist_csv(&p("hist_speed.csv"), "v", &speed, 0, false),
+        ),
+        (
+            "hist_space_gap.csv",
+            int_hist_csv(&p("hist_space_gap.csv"), "g_s", &gaps, 0, over),
+        ),
+        (
+            "hist_space_headway.csv",
+            int_hist_csv(&p("hist_space_headway.csv"), "h_s", &gaps, 1, over),
+        ),
+        (
+            "hist_time_gap.csv",
+            time_hist_csv(&p("hist_time_gap.csv"), &gt, gt_inf, w),
+        ),
+        (
+            "hist_time_headway.csv",
+            time_hist_csv(&p("hist_time_headway.csv"), &ht, ht_inf, w),
+        ),
+    ];
+    for (name, r) in files {
+        r.map_err(out_err(&p(name)))?;
+    }
+    if opts.plots {
+        let tot_t = |c: &[u64], inf: u64| c.iter().sum::<u64>() + inf;
+        let charts = [
+            (
+                "hist_speed.png",
+                Bars {
+                    title: "Distribution of the speeds".into(),
+                    x_label: "Speed v [cells/s]".into(),
+                    origin: 0.0,
+                    width: 1.0,
+                    probabilities: probabilities(&speed, 0),
+                    infinite: None,
+                    open_last: false,
+                },
+            ),
+            (
+                "hist_space_gap.png",
+                Bars {
+                    title: "Distribution of the space gaps".into(),
+                    x_label: "Space gap g_s [cells]".into(),
+                    origin: 0.0,
+                    width: 1.0,
+                    probabilities: probabilities(&gaps, 0),
+                    infinite: None,
+                    open_last: over,
+                },
+            ),
+            (
+                "hist_space_headway.png",
+                Bars {
+                    title: "Distribution of the space headways".into(),
+                    x_label: "Space headway h_s [cells]".into(),
+                    origin: 1.0,
+                    width: 1.0,
+                    probabilities: probabilities(&gaps, 0),
+                    infinite: None,
+                    open_last: over,
+                },
+            ),
+            (
+                "hist_time_gap.png",
+                Bars {
+                    title: "Distribution of the time gaps".into(),
+                    x_label: "Time gap g_t [s]".into(),
+                    origin: 0.0,
+                    width: w,
+                    probabilities: probabilities(&gt, gt_inf),
+                    infinite: Some(gt_inf as f64 / tot_t(&gt, gt_inf).max(1) as f64),
+                    open_last: false,
+                },
+            ),
+            (
+                "hist_time_headway.png",
+                Bars {
+                    title: "Distribution of the time headways".into(),
+                    x_label: "Time headway h_t [s]".into(),
+                    origin: 0.0,
+                    width: w,
+                    probabilities: probabilities(&ht, ht_inf),
+                    infinite: Some(ht_inf as f64 / tot_t(&ht, ht_inf).max(1) as f64),
+                    open_last: false,
+                },
+            ),
+        ];
+        for (name, bars) in &charts {
+            plot::histogram_png(&p(name), bars).map_err(out_err(&p(name)))?;
+        }
+    }
+    if let Some(img) = &rep.result.spacetime {
+        write_png(&p("spacetime.png"), img.width, img.height, &img.rgb)
+            .map_err(out_err(&p("spacetime.png")))?;
+        if opts.plots
+            && let Some((first, last)) = rep.result.steps_seen
+        {
+            let (c0, len) = opts.cells.unwrap_or((0, rep.result.cells));
+            let title = format!(
+                "Space-time diagram: K = {} cells, k = {:.4}, steps {first}..{last}",
+                rep.result.cells, rep.result.global.density
+            );
+            plot::spacetime_png(
+                &p("spacetime_axes.png"),
+                img,
+                (c0, len),
+                (first, last),
+                &title,
+            )
+            .map_err(out_err(&p("spacetime_axes.png")))?;
+        }
+    }
+    let text = serde_json::to_string_pretty(&rep.summary).expect("JSON values serialise");
+    write_atomic(&p("summary.json"), format!("{text}\n").as_bytes())
+        .map_err(out_err(&p("summary.json")))?;
+    Ok(())
+}

@@ -1,0 +1,213 @@
+//! End to end: record runs with the recorder, analyse the files, and
+//! compare with what the recorder measured in-process.
+
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use serde_json::Value;
+use tca_analyse::{BatchOptions, RunOptions, analyse, batch};
+use tca_record::{Encoding, Options, Recorder, RunInfo, record_run};
+use tca_sim::{Averages, Config, Schedule};
+
+/// Records `config` for `warmup` + `steps` steps into `path`; returns the
+/// recorder's in-process averages.
+fn record(path: &Path, config: &Config, warmup: u64, steps: u64, encoding: Encoding) -> Averages {
+    let opts = Options {
+        encoding,
+        ..Options::default()
+    };
+    let info = RunInfo {
+        config: config.clone(),
+        warmup,
+        steps,
+        command_line: vec!["test".into()],
+        tool: "tca".into(),
+        tool_version: "test".into(),
+    };
+    let w = BufWriter::new(File::create(path).unwrap());
+    let mut rec = Recorder::new(w, &opts, &info).unwrap();
+    let mut ring = config.build().unwrap();
+    let outcome = record_run(
+        &mut rec,
+        &mut ring,
+        warmup,
+        steps,
+        &AtomicBool::new(false),
+        |_| {},
+    )
+    .unwrap();
+    let mut w = rec.finish(&outcome.summary()).unwrap();
+    std::io::Write::flush(&mut w).unwrap();
+    outcome.averages
+}
+
+fn normal(vehicles: u64, seed: u64) -> Config {
+    Config {
+        vehicles,
+        seed,
+        ..Config::normal_conditions()
+    }
+}
+
+fn read_json(p: PathBuf) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-12 * (1.0 + a.abs().max(b.abs()))
+}
+
+#[test]
+fn summary_agrees_with_the_recorders_in_process_averages() {
+    let dir = tempfile::tempdir().unwrap();
+    for encoding in [Encoding::Protobuf, Encoding::Json] {
+        let mcap = dir.path().join(format!("{}.mcap", encoding.name()));
+        let avg = record(&mcap, &normal(40, 7), 100, 300, encoding);
+        let out = dir.path().join(encoding.name());
+        let opts = RunOptions {
+            detectors: vec!["0".parse().unwrap(), "150:30".parse().unwrap()],
+            ..Default::default()
+        };
+        let rep = analyse(&mcap, &opts, Some(&out)).unwrap();
+        assert_eq!(rep.window, (101, Some(400)));
+        let s = read_json(out.join("summary.json"));
+        assert_eq!(s["steps"], 300);
+        assert_eq!(s["vehicles"], 40);
+        assert_eq!(s["cells"], 300);
+        assert_eq!(s["model"], "vdr");
+        assert_eq!(s["warmup"], 100);
+        for (key, want) in [
+            ("density", avg.density),
+            ("mean_speed", avg.mean_speed),
+            ("mean_speed_std", avg.mean_speed_std),
+            ("flow", avg.flow),
+            ("flow_std", avg.flow_std),
+            ("stopped_fraction", avg.stopped_fraction),
+        ] {
+            let got = s[key].as_f64().unwrap();
+            assert!(close(got, want), "{key}: analysed {got}, recorded {want}");
+            // And the recorder's own tca.summary, as carried in the file.
+            let rec = s["recorded_summary"]["averages"][key].as_f64().unwrap();
+            assert!(close(got, rec), "{key}: analysed {got}, tca.summary {rec}");
+        }
+        // The histograms cover N x T vehicle-steps; speed mean equals v_s.
+        assert_eq!(s["vehicle_steps"], 40 * 300);
+        assert!(close(s["speed"]["mean"].as_f64().unwrap(), avg.mean_speed));
+        // sum g_s = K - N at every step.
+        assert!(close(
+            s["space_gap"]["mean"].as_f64().unwrap(),
+            260.0 / 40.0
+        ));
+        // One series row per measured step, plus the header.
+        let series = std::fs::read_to_string(out.join("series.csv")).unwrap();
+        assert_eq!(series.lines().count(), 301);
+        assert!(series.lines().nth(1).unwrap().starts_with("101,"));
+        // The space-time diagram: one pixel per cell-step.
+        let st = &s["spacetime"];
+        assert_eq!(
+            (st["width"].as_u64(), st["height"].as_u64()),
+            (Some(300), Some(300))
+        );
+        // Detectors: 300 steps in 60-s periods, two detectors.
+        let det = std::fs::read_to_string(out.join("detectors.csv")).unwrap();
+        assert_eq!(det.lines().count(), 1 + 2 * 5);
+        for f in [
+            "hist_speed.png",
+            "hist_time_gap.csv",
+            "spacetime.png",
+            "spacetime_axes.png",
+            "order.csv",
+        ] {
+            assert!(out.join(f).is_file(), "{f}");
+        }
+    }
+}
+
+#[test]
+fn windows_and_encodings_give_identical_measurements() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = normal(90, 3);
+    let pb = dir.path().join("pb.mcap");
+    let js = dir.path().join("js.mcap");
+    record(&pb, &cfg, 20, 100, Encoding::Protobuf);
+    record(&js, &cfg, 20, 100, Encoding::Json);
+    let opts = RunOptions {
+        from: Some(0),
+        to: Some(50),
+        spacetime: None,
+        plots: false,
+        ..Default::default()
+    };
+    let a = analyse(&pb, &opts, None).unwrap();
+    let b = analyse(&js, &opts, None).unwrap();
+    assert_eq!(a.result.global, b.result.global);
+    assert_eq!(a.result.global.steps, 51);
+    assert_eq!(a.result.hist.gap_counts(), b.result.hist.gap_counts());
+    assert_eq!(a.summary["time_gap"], b.summary["time_gap"]);
+    // Messages before the window are skipped without decoding (protobuf).
+    let late = RunOptions {
+        from: Some(100),
+        ..opts.clone()
+    };
+    let c = analyse(&pb, &RunOptions { to: None, ..late }, None).unwrap();
+    assert_eq!(c.stream.skipped, 100);
+    assert_eq!(c.result.global.steps, 21);
+}
+
+#[test]
+fn batch_writes_one_row_per_recording_in_input_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("runs");
+    std::fs::create_dir(&runs).unwrap();
+    let mut expect = Vec::new();
+    for (i, n) in [150u64, 30, 90, 60].into_iter().enumerate() {
+        let avg = record(
+            &runs.join(format!("r{i}.mcap")),
+            &normal(n, 1),
+            50,
+            200,
+            Encoding::Protobuf,
+        );
+        expect.push((n, avg.flow));
+    }
+    // A second parameter set.
+    let stca = Config {
+        p: Schedule::constant(0.3),
+        ..normal(60, 2)
+    };
+    record(&runs.join("s.mcap"), &stca, 50, 200, Encoding::Protobuf);
+    let out = dir.path().join("batch");
+    let rep = batch(&[runs.clone()], &out, &BatchOptions::default()).unwrap();
+    assert_eq!(rep.sets.len(), 2);
+    let mut csv = csv::Reader::from_path(out.join("fundamental.csv")).unwrap();
+    let rows: Vec<csv::StringRecord> = csv.records().map(|r| r.unwrap()).collect();
+    assert_eq!(rows.len(), 5);
+    let head = csv.headers().unwrap().clone();
+    let col = |name: &str| head.iter().position(|h| h == name).unwrap();
+    for (row, (n, flow)) in rows.iter().zip(&expect) {
+        assert_eq!(row[col("vehicles")].parse::<u64>().unwrap(), *n);
+        assert!(close(row[col("flow")].parse().unwrap(), *flow));
+        assert_eq!(&row[col("set")], "1");
+    }
+    assert_eq!(&rows[4][col("recording")], "s.mcap");
+    assert_eq!(&rows[4][col("set")], "2");
+    for f in [
+        "fundamental_kq.png",
+        "fundamental_kq.svg",
+        "fundamental_kv.svg",
+        "heatmap_speed_set1.png",
+        "heatmap_space_gap_set1.png",
+        "heatmap_time_gap_set2.png",
+    ] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    // Deterministic: a second batch writes the same table.
+    let out2 = dir.path().join("batch2");
+    batch(&[runs], &out2, &BatchOptions::default()).unwrap();
+    assert_eq!(
+        std::fs::read(out.join("fundamental.csv")).unwrap(),
+        std::fs::read(out2.join("fundamental.csv")).unwrap()
+    );
+}

@@ -1,0 +1,260 @@
+//! `tca analyse`: measurements, histograms, detectors and diagrams from
+//! recordings, never re-simulating (library: `tca-analyse`).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use clap::{Args, ValueEnum};
+use tca_analyse::source;
+use tca_analyse::{
+    AnalyseError, BatchOptions, Colouring, DetectorSpec, OrderOptions, RunOptions, SpaceTimeOptions,
+};
+
+use crate::error::{CliError, CliResult, usage};
+
+/// Colourings of the space-time diagram.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ColourArg {
+    /// Occupied cells black.
+    Plain,
+    /// Occupied cells black, stopped vehicles red.
+    Stopped,
+    /// Occupied cells coloured by speed (red stopped .. blue at vmax).
+    Speed,
+}
+
+/// Arguments of `tca analyse`.
+#[derive(Debug, Clone, Args)]
+pub struct AnalyseArgs {
+    /// The recording (.mcap) to analyse.
+    #[arg(required_unless_present = "batch", conflicts_with = "batch")]
+    pub input: Option<PathBuf>,
+    /// Analyse many recordings (files or directories of .mcap files) into
+    /// fundamental.csv, fundamental diagrams and density-resolved heat maps.
+    #[arg(long, num_args = 1.., value_name = "DIR_OR_FILES")]
+    pub batch: Option<Vec<PathBuf>>,
+    /// Output directory.
+    #[arg(long, value_name = "DIR", required_unless_present = "bench")]
+    pub out: Option<PathBuf>,
+    /// First step analysed (default: the first measured step after the warm-up).
+    #[arg(long)]
+    pub from: Option<u64>,
+    /// Last step analysed, inclusive (default: the last measured step).
+    #[arg(long)]
+    pub to: Option<u64>,
+    /// Cells START:LEN (mod K) for the space-time diagram and the histograms.
+    #[arg(long, value_name = "START:LEN")]
+    pub cells: Option<String>,
+    /// Virtual loop detector: CELL (point detector at the boundary before
+    /// CELL) or CELL:WIDTH (finite detector over WIDTH cells). Repeatable.
+    #[arg(long = "detector", value_name = "CELL[:WIDTH]")]
+    pub detectors: Vec<DetectorSpec>,
+    /// Detector aggregation period in steps (s).
+    #[arg(long, default_value_t = 60)]
+    pub period: u64,
+    /// Colouring of the space-time diagram.
+    #[arg(long, value_enum, default_value_t = ColourArg::Stopped)]
+    pub colour: ColourArg,
+    /// Largest space-time image width; more cells are binned.
+    #[arg(long, default_value_t = 1200)]
+    pub st_max_width: u32,
+    /// Largest space-time image height; more steps are binned.
+    #[arg(long, default_value_t = 2400)]
+    pub st_max_height: u32,
+    /// Skip the space-time diagram.
+    #[arg(long)]
+    pub no_spacetime: bool,
+    /// Skip the order parameters.
+    #[arg(long)]
+    pub no_order: bool,
+    /// Compute the order parameters every N steps.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    pub order_every: u64,
+    /// Segment length in cells for the inhomogeneity order parameter.
+    #[arg(long, default_value_t = 30)]
+    pub segment: u32,
+    /// Largest offset in cells of the density correlation.
+    #[arg(long, default_value_t = 20)]
+    pub max_offset: u32,
+    /// Class width of the time gap and time headway histograms, in s.
+    #[arg(long, default_value_t = 0.5)]
+    pub time_class: f64,
+    /// Write CSV and JSON only, no PNG plots.
+    #[arg(long)]
+    pub no_plots: bool,
+    /// Batch: space-gap classes in the heat map (the last one open, ">=").
+    #[arg(long, default_value_t = 11)]
+    pub gap_rows: u32,
+    /// Batch: largest finite time gap in the heat map, in s.
+    #[arg(long, default_value_t = 10.0)]
+    pub time_max: f64,
+    /// Measure throughput instead: decode only, then the full analysis
+    /// (without writing files), in vehicle-steps/s, and peak memory.
+    #[arg(long)]
+    pub bench: bool,
+}
+
+fn parse_cells(s: &str) -> CliResult<(u32, u32)> {
+    let bad = || {
+        usage(format!(
+            "--cells `{s}`: expected START:LEN with whole numbers, LEN >= 1"
+        ))
+    };
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    let (a, b) = (
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    );
+    if b == 0 {
+        return Err(bad());
+    }
+    Ok((a, b))
+}
+
+fn run_options(args: &AnalyseArgs) -> CliResult<RunOptions> {
+    if !(args.time_class.is_finite() && args.time_class > 0.0) {
+        return Err(usage("--time-class must be a positive number of seconds"));
+    }
+    if args.period == 0 {
+        return Err(usage("--period must be at least 1 step"));
+    }
+    if args.st_max_width == 0 || args.st_max_height == 0 {
+        return Err(usage(
+            "--st-max-width and --st-max-height must be at least 1",
+        ));
+    }
+    if args.order_every == 0 || args.segment == 0 {
+        return Err(usage("--order-every and --segment must be at least 1"));
+    }
+    if let (Some(f), Some(t)) = (args.from, args.to)
+        && t < f
+    {
+        return Err(usage(format!("--to {t} is before --from {f}")));
+    }
+    let colouring = match args.colour {
+        ColourArg::Plain => Colouring::Plain,
+        ColourArg::Stopped => Colouring::Stopped,
+        ColourArg::Speed => Colouring::Speed,
+    };
+    Ok(RunOptions {
+        from: args.from,
+        to: args.to,
+        cells: args.cells.as_deref().map(parse_cells).transpose()?,
+        detectors: args.detectors.clone(),
+        period: args.period,
+        spacetime: (!args.no_spacetime).then_some(SpaceTimeOptions {
+            max_width: args.st_max_width,
+            max_height: args.st_max_height,
+            colouring,
+        }),
+        order: (!args.no_order).then_some(OrderOptions {
+            every: args.order_every,
+            segment: args.segment,
+            max_offset: args.max_offset.min(63),
+        }),
+        time_class: args.time_class,
+        plots: !args.no_plots,
+    })
+}
+
+fn cli_error(e: AnalyseError) -> CliError {
+    match e {
+        AnalyseError::Usage(m) => usage(m),
+        other => CliError::Runtime(anyhow::Error::new(other)),
+    }
+}
+
+/// Runs `tca analyse`.
+pub fn run(args: &AnalyseArgs) -> CliResult {
+    if args.max_offset > 63 {
+        return Err(usage("--max-offset must be at most 63 cells"));
+    }
+    let opts = run_options(args)?;
+    if args.bench {
+        let input = args
+            .input
+            .as_deref()
+            .ok_or_else(|| usage("--bench needs one recording"))?;
+        return bench(input, &opts);
+    }
+    let out = args
+        .out
+        .as_deref()
+        .ok_or_else(|| usage("--out DIR is required"))?;
+    if let Some(inputs) = &args.batch {
+        let bopts = BatchOptions {
+            run: opts,
+            gap_rows: args.gap_rows,
+            time_max: args.time_max,
+        };
+        let rep = tca_analyse::batch(inputs, out, &bopts).map_err(cli_error)?;
+        eprintln!(
+            "analysed {} recordings in {} parameter sets into {}",
+            rep.runs.len(),
+            rep.sets.len(),
+            out.display()
+        );
+        return Ok(());
+    }
+    let input = args
+        .input
+        .as_deref()
+        .ok_or_else(|| usage("a recording or --batch is required"))?;
+    let rep = tca_analyse::analyse(input, &opts, Some(out)).map_err(cli_error)?;
+    let g = &rep.result.global;
+    eprintln!(
+        "analysed steps {}..{} ({} steps, N = {}, K = {}): k = {:.4}, v_s = {:.4} cells/s, q = {:.4} vehicles/s{}",
+        rep.window.0,
+        rep.result.steps_seen.map_or(rep.window.0, |s| s.1),
+        g.steps,
+        rep.result.vehicles,
+        rep.result.cells,
+        g.density,
+        g.mean_speed,
+        g.flow,
+        if rep.stream.truncated {
+            " (recording cut short)"
+        } else {
+            ""
+        }
+    );
+    Ok(())
+}
+
+/// Peak resident memory of this process in KiB, where the system tells.
+fn peak_rss_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+fn bench(input: &Path, opts: &RunOptions) -> CliResult {
+    let t = Instant::now();
+    let dec = source::decode_only(input).map_err(|e| cli_error(e.into()))?;
+    let decode_s = t.elapsed().as_secs_f64();
+    let rss_decode = peak_rss_kib();
+    let whole = RunOptions {
+        from: Some(0),
+        to: None,
+        plots: false,
+        ..opts.clone()
+    };
+    let t = Instant::now();
+    let rep = tca_analyse::analyse(input, &whole, None).map_err(cli_error)?;
+    let analyse_s = t.elapsed().as_secs_f64();
+    let vs = rep.result.hist.total();
+    let doc = serde_json::json!({
+        "recording": input.display().to_string(),
+        "messages": dec.decoded,
+        "vehicle_steps": dec.vehicle_steps,
+        "decode_seconds": decode_s,
+        "decode_vehicle_steps_per_s": dec.vehicle_steps as f64 / decode_s,
+        "analyse_seconds": analyse_s,
+        "analyse_vehicle_steps_per_s": vs as f64 / analyse_s,
+        "analyse_over_decode": analyse_s / decode_s,
+        "peak_rss_kib_after_decode": rss_decode,
+        "peak_rss_kib": peak_rss_kib(),
+    });
+    println!("{}", serde_json::to_string_pretty(&doc).expect("JSON"));
+    Ok(())
+}
