@@ -7,9 +7,11 @@ use clap::{Parser, Subcommand};
 
 mod analyse;
 mod bench;
+mod check;
 mod error;
 mod output;
 mod record;
+mod recover;
 mod run;
 mod slurm;
 mod sweep;
@@ -33,6 +35,10 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Run a grid of simulations over densities and parameters into fundamental.csv.
     Sweep(Box<sweep::SweepArgs>),
+    /// Verify a recording: format, metadata, step continuity and the rules' invariants.
+    Check(Box<check::CheckArgs>),
+    /// Write a finished, indexed copy of what survived of a killed or damaged recording.
+    Recover(Box<recover::RecoverArgs>),
 }
 
 fn main() -> ExitCode {
@@ -42,6 +48,8 @@ fn main() -> ExitCode {
         Command::Analyse(args) => analyse::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Sweep(args) => sweep::run(args),
+        Command::Check(args) => check::run(args),
+        Command::Recover(args) => recover::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

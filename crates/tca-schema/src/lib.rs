@@ -80,6 +80,9 @@ pub mod metadata {
     pub const RUN: &str = "tca.run";
     /// Written when the recording ends: averages and how the run ended.
     pub const SUMMARY: &str = "tca.summary";
+    /// Written by `tca recover` into the copy it makes of a damaged or
+    /// truncated recording: what was kept and why reading stopped.
+    pub const RECOVERED: &str = "tca.recovered";
 
     /// Keys of [`RUN`] and [`SUMMARY`].
     pub mod key {
@@ -134,6 +137,15 @@ pub mod metadata {
         /// Summary: the in-process global averages (`tca_sim::Averages`) as
         /// JSON.
         pub const AVERAGES: &str = "averages";
+
+        /// Recovered: complete steps kept (a step is complete when both its
+        /// `/tca/state` and `/tca/metrics` messages survived), in decimal.
+        /// [`LAST_STEP`] names the last of them.
+        pub const RECOVERED_STEPS: &str = "recovered_steps";
+        /// Recovered: messages of incomplete steps left out, in decimal.
+        pub const DROPPED_MESSAGES: &str = "dropped_messages";
+        /// Recovered: how reading the damaged file ended, in words.
+        pub const SOURCE_ENDING: &str = "source_ending";
     }
 }
 

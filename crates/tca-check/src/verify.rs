@@ -1,0 +1,831 @@
+//! The checks of `tca check`, fed one MCAP record at a time.
+
+use std::collections::BTreeMap;
+use std::fmt;
+
+use mcap::records::Record;
+use prost::Message as _;
+use tca_schema::{Metrics, SCHEMA_VERSION, State, encoding, metadata, schema_name, topic};
+
+use crate::read::{Ending, Pass};
+
+/// What kind of problem; [`Report::counts`] is keyed by [`Kind::name`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Kind {
+    /// The MCAP framing: unreadable records, a truncated file.
+    Format,
+    /// Schemas and channels: missing, misnamed, wrongly encoded, unknown ids.
+    Schema,
+    /// `tca.run`, `tca.summary`, `tca.recovered`: missing or unparseable
+    /// values, an unknown schema version, a summary that disagrees.
+    Metadata,
+    /// A message that does not decode.
+    Decode,
+    /// Steps not counting up by one from 0.
+    Continuity,
+    /// A vehicle count that changes or disagrees with `tca.run`.
+    Vehicles,
+    /// A state that is not a ring: positions out of range, out of order or
+    /// sharing cells, gaps that do not close the ring, a ring size that
+    /// changes.
+    Ring,
+    /// A speed above vmax.
+    Speed,
+    /// A vehicle that moved further than its gap at the previous step.
+    Gap,
+    /// A vehicle that passed its leader.
+    Overtaking,
+    /// A vehicle whose move is not its new speed (parallel and sequential
+    /// updates move every vehicle by its speed).
+    Motion,
+    /// `/tca/metrics` disagreeing with `/tca/state`.
+    Metrics,
+}
+
+impl Kind {
+    /// The kind's name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Format => "format",
+            Self::Schema => "schema",
+            Self::Metadata => "metadata",
+            Self::Decode => "decode",
+            Self::Continuity => "continuity",
+            Self::Vehicles => "vehicles",
+            Self::Ring => "ring",
+            Self::Speed => "speed",
+            Self::Gap => "gap",
+            Self::Overtaking => "overtaking",
+            Self::Motion => "motion",
+            Self::Metrics => "metrics",
+        }
+    }
+}
+
+/// One problem found in a recording.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Problem {
+    /// The step it concerns, when it concerns one.
+    pub step: Option<u64>,
+    /// Its kind.
+    pub kind: Kind,
+    /// What is wrong, in one line.
+    pub message: String,
+}
+
+impl fmt::Display for Problem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.step {
+            Some(s) => write!(f, "step {s}: {}: {}", self.kind.name(), self.message),
+            None => write!(f, "{}: {}", self.kind.name(), self.message),
+        }
+    }
+}
+
+/// How the model moves vehicles, which decides the invariants that hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scheme {
+    /// Every vehicle moves by its new speed, at most its old gap.
+    Parallel,
+    /// One sweep (Emmerich-Rank): every vehicle moves by its new speed,
+    /// and may use the room its leader just made.
+    Sequential,
+    /// N random picks (TASEP): a vehicle may move several times a step.
+    RandomSequential,
+    /// A model this version does not know: only the model-independent
+    /// invariants are checked.
+    Unknown,
+}
+
+impl Scheme {
+    /// The scheme of a model, by its `tca.run` name.
+    pub fn of_model(model: &str) -> Self {
+        match model {
+            "vdr" | "stca" | "stca-cc" | "vdr-cc" | "fi" | "t2" | "t2-modified" | "toca"
+            | "bjh" => Self::Parallel,
+            "emmerich-rank" => Self::Sequential,
+            "tasep" => Self::RandomSequential,
+            _ => Self::Unknown,
+        }
+    }
+}
+
+/// The result of a check.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Report {
+    /// The first problems found, in file order, at most the verifier's
+    /// `max_listed`.
+    pub problems: Vec<Problem>,
+    /// Every problem found, by [`Kind::name`].
+    pub counts: BTreeMap<&'static str, u64>,
+    /// `/tca/state` messages read.
+    pub states: u64,
+    /// The last step on `/tca/state`.
+    pub last_step: Option<u64>,
+    /// Vehicle count N (from the first state).
+    pub vehicles: Option<usize>,
+    /// Ring size K (from the first state).
+    pub cells: Option<u32>,
+    /// The model named in `tca.run`.
+    pub model: Option<String>,
+    /// Whether the file is finished (footer and end magic read).
+    pub complete: bool,
+    /// `interrupted` from `tca.summary`, if there is one.
+    pub interrupted: Option<bool>,
+    /// Whether `tca.recovered` marks the file as written by `tca recover`.
+    pub recovered: bool,
+    /// Remarks that are not problems (what was not checked, and why).
+    pub notes: Vec<String>,
+    /// Messages on every topic, by topic (unknown channel ids as `#id`).
+    pub messages: BTreeMap<String, u64>,
+}
+
+impl Report {
+    /// Total number of problems.
+    pub fn total(&self) -> u64 {
+        self.counts.values().sum()
+    }
+
+    /// No problem at all.
+    pub fn is_clean(&self) -> bool {
+        self.total() == 0
+    }
+}
+
+/// What a channel carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Role {
+    State,
+    Metrics,
+    Other,
+}
+
+#[derive(Debug, Clone)]
+struct ChannelInfo {
+    topic: String,
+    role: Role,
+    json: bool,
+    usable: bool,
+}
+
+/// The values of `tca.run` the checks use.
+#[derive(Debug, Clone, Default)]
+struct RunMeta {
+    cells: Option<u32>,
+    vehicles: Option<usize>,
+    vmax: Option<u32>,
+    model: Option<String>,
+}
+
+/// One decoded configuration with its absolute positions.
+#[derive(Debug, Default)]
+struct Frame {
+    state: State,
+    positions: Vec<u32>,
+}
+
+/// Checks a recording fed to it record by record (see the crate docs).
+#[derive(Debug)]
+pub struct Verifier {
+    max_listed: usize,
+    problems: Vec<Problem>,
+    counts: BTreeMap<&'static str, u64>,
+    schemas: BTreeMap<u16, (String, String)>,
+    channels: BTreeMap<u16, ChannelInfo>,
+    unknown_channels: BTreeMap<u16, u64>,
+    messages: BTreeMap<String, u64>,
+    run: Option<RunMeta>,
+    scheme: Scheme,
+    summary: Option<BTreeMap<String, String>>,
+    recovered: Option<BTreeMap<String, String>>,
+    prev: Option<Frame>,
+    cur: Frame,
+    states: u64,
+    last_step: Option<u64>,
+    first_vehicles: Option<usize>,
+    first_cells: Option<u32>,
+    last_metrics: Option<u64>,
+    metrics: Metrics,
+    notes: Vec<String>,
+}
+
+impl Verifier {
+    /// A verifier that lists at most `max_listed` problems (all are
+    /// counted).
+    pub fn new(max_listed: usize) -> Self {
+        Self {
+            max_listed,
+            problems: Vec::new(),
+            counts: BTreeMap::new(),
+            schemas: BTreeMap::new(),
+            channels: BTreeMap::new(),
+            unknown_channels: BTreeMap::new(),
+            messages: BTreeMap::new(),
+            run: None,
+            scheme: Scheme::Unknown,
+            summary: None,
+            recovered: None,
+            prev: None,
+            cur: Frame::default(),
+            states: 0,
+            last_step: None,
+            first_vehicles: None,
+            first_cells: None,
+            last_metrics: None,
+            metrics: Metrics::default(),
+            notes: Vec::new(),
+        }
+    }
+
+    fn problem(&mut self, step: Option<u64>, kind: Kind, message: impl Into<String>) {
+        *self.counts.entry(kind.name()).or_default() += 1;
+        if self.problems.len() < self.max_listed {
+            self.problems.push(Problem {
+                step,
+                kind,
+                message: message.into(),
+            });
+        }
+    }
+
+    /// Takes the next record of the file.
+    pub fn record(&mut self, rec: &Record<'_>) {
+        match rec {
+            Record::Schema { header, .. } => {
+                if header.id == 0 {
+                    self.problem(None, Kind::Schema, "a schema record with id 0");
+                } else if let Some((name, _)) = self.schemas.get(&header.id)
+                    && *name != header.name
+                {
+                    let msg = format!(
+                        "schema id {} declared twice, as `{name}` and `{}`",
+                        header.id, header.name
+                    );
+                    self.problem(None, Kind::Schema, msg);
+                } else {
+                    self.schemas
+                        .insert(header.id, (header.name.clone(), header.encoding.clone()));
+                }
+            }
+            Record::Channel(c) => self.channel(c),
+            Record::Message { header, data } => self.message(header.channel_id, data),
+            Record::Metadata(m) => self.metadata(&m.name, &m.metadata),
+            _ => {}
+        }
+    }
+
+    fn channel(&mut self, c: &mcap::records::Channel) {
+        let (role, want_schema) = match c.topic.as_str() {
+            topic::STATE => (Role::State, Some(schema_name::STATE)),
+            topic::METRICS => (Role::Metrics, Some(schema_name::METRICS)),
+            _ => (Role::Other, None),
+        };
+        if let Some(old) = self.channels.get(&c.id) {
+            if old.topic != c.topic {
+                let msg = format!(
+                    "channel id {} declared twice, for {} and {}",
+                    c.id, old.topic, c.topic
+                );
+                self.problem(None, Kind::Schema, msg);
+            }
+            return;
+        }
+        if role != Role::Other
+            && let Some(other) = self.channels.values().find(|o| o.topic == c.topic)
+        {
+            let _ = other;
+            let msg = format!("a second channel for {} (id {})", c.topic, c.id);
+            self.problem(None, Kind::Schema, msg);
+            return;
+        }
+        let mut usable = true;
+        let json = c.message_encoding == encoding::JSON;
+        if let Some(want) = want_schema {
+            if c.message_encoding != encoding::PROTOBUF && !json {
+                let msg = format!(
+                    "channel {} has message encoding `{}` (expected protobuf or json)",
+                    c.topic, c.message_encoding
+                );
+                self.problem(None, Kind::Schema, msg);
+                usable = false;
+            }
+            match self.schemas.get(&c.schema_id).cloned() {
+                None => {
+                    let msg = format!(
+                        "channel {} refers to schema id {}, which no schema record declares",
+                        c.topic, c.schema_id
+                    );
+                    self.problem(None, Kind::Schema, msg);
+                    usable = false;
+                }
+                Some((name, enc)) => {
+                    if name != want {
+                        let msg =
+                            format!("channel {} has schema `{name}` (expected {want})", c.topic);
+                        self.problem(None, Kind::Schema, msg);
+                        usable = false;
+                    }
+                    let want_enc = if json {
+                        encoding::JSON_SCHEMA
+                    } else {
+                        encoding::PROTOBUF_SCHEMA
+                    };
+                    if usable && enc != want_enc {
+                        let msg = format!(
+                            "channel {} has schema encoding `{enc}` for message encoding `{}` (expected {want_enc})",
+                            c.topic, c.message_encoding
+                        );
+                        self.problem(None, Kind::Schema, msg);
+                    }
+                }
+            }
+        } else if c.schema_id != 0 && !self.schemas.contains_key(&c.schema_id) {
+            let msg = format!(
+                "channel {} refers to schema id {}, which no schema record declares",
+                c.topic, c.schema_id
+            );
+            self.problem(None, Kind::Schema, msg);
+        }
+        self.channels.insert(
+            c.id,
+            ChannelInfo {
+                topic: c.topic.clone(),
+                role,
+                json,
+                usable,
+            },
+        );
+    }
+
+    fn metadata(&mut self, name: &str, m: &BTreeMap<String, String>) {
+        use metadata::key;
+        match name {
+            metadata::RUN => {
+                if self.run.is_some() {
+                    self.problem(None, Kind::Metadata, "a second tca.run record");
+                    return;
+                }
+                match m.get(key::SCHEMA_VERSION) {
+                    None => self.problem(None, Kind::Metadata, "tca.run has no schema_version"),
+                    Some(v) => match v.parse::<u32>() {
+                        Ok(v) if v == SCHEMA_VERSION => {}
+                        Ok(v) => {
+                            let msg = format!(
+                                "schema version {v} is not one this tca reads (it reads {SCHEMA_VERSION})"
+                            );
+                            self.problem(None, Kind::Metadata, msg);
+                        }
+                        Err(_) => {
+                            let msg =
+                                format!("tca.run schema_version `{}` is not a number", short(v));
+                            self.problem(None, Kind::Metadata, msg);
+                        }
+                    },
+                }
+                let mut run = RunMeta {
+                    cells: self.number(m, key::CELLS),
+                    vehicles: self.number(m, key::VEHICLES),
+                    vmax: self.number(m, key::VMAX),
+                    model: m.get(key::MODEL).cloned(),
+                };
+                if let Some(cfg) = m.get(key::CONFIG) {
+                    match serde_json::from_str::<serde_json::Value>(cfg) {
+                        Ok(v) if v.is_object() => {
+                            if run.model.is_none() {
+                                run.model = v["model"].as_str().map(str::to_string);
+                            }
+                        }
+                        Ok(_) => self.problem(
+                            None,
+                            Kind::Metadata,
+                            "tca.run config is not a JSON object",
+                        ),
+                        Err(e) => {
+                            let msg = format!("tca.run config is not JSON: {e}");
+                            self.problem(None, Kind::Metadata, msg);
+                        }
+                    }
+                } else {
+                    self.problem(None, Kind::Metadata, "tca.run has no config");
+                }
+                match &run.model {
+                    None => self.problem(None, Kind::Metadata, "tca.run names no model"),
+                    Some(model) => {
+                        self.scheme = Scheme::of_model(model);
+                        if self.scheme == Scheme::Unknown {
+                            let note = format!(
+                                "model `{}` is unknown here: only the model-independent invariants were checked",
+                                short(model)
+                            );
+                            self.notes.push(note);
+                        }
+                    }
+                }
+                self.run = Some(run);
+            }
+            metadata::SUMMARY => {
+                if self.summary.is_some() {
+                    self.problem(None, Kind::Metadata, "a second tca.summary record");
+                }
+                self.summary = Some(m.clone());
+            }
+            metadata::RECOVERED => self.recovered = Some(m.clone()),
+            _ => {}
+        }
+    }
+
+    /// A decimal value of `tca.run`, with a problem when it is missing or
+    /// not a number of the right size.
+    fn number<T: std::str::FromStr>(&mut self, m: &BTreeMap<String, String>, k: &str) -> Option<T> {
+        match m.get(k) {
+            None => {
+                self.problem(None, Kind::Metadata, format!("tca.run has no {k}"));
+                None
+            }
+            Some(v) => match v.parse() {
+                Ok(x) => Some(x),
+                Err(_) => {
+                    let msg = format!("tca.run {k} `{}` is not a number in range", short(v));
+                    self.problem(None, Kind::Metadata, msg);
+                    None
+                }
+            },
+        }
+    }
+
+    fn message(&mut self, channel_id: u16, data: &[u8]) {
+        let Some(info) = self.channels.get(&channel_id) else {
+            let seen = self.unknown_channels.entry(channel_id).or_default();
+            *seen += 1;
+            *self.messages.entry(format!("#{channel_id}")).or_default() += 1;
+            if *seen == 1 {
+                let msg = format!(
+                    "a message on channel id {channel_id}, which no channel record declares"
+                );
+                self.problem(self.last_step, Kind::Schema, msg);
+            }
+            return;
+        };
+        *self.messages.entry(info.topic.clone()).or_default() += 1;
+        let (role, json, usable) = (info.role, info.json, info.usable);
+        if !usable {
+            return;
+        }
+        match role {
+            Role::State => self.state(data, json),
+            Role::Metrics => self.metric(data, json),
+            Role::Other => {}
+        }
+    }
+
+    fn metric(&mut self, data: &[u8], json: bool) {
+        let after = self.last_metrics;
+        let decoded = if json {
+            tca_schema::json::decode_metrics(data).map_err(|e| e.to_string())
+        } else {
+            self.metrics.clear();
+            let mut m = std::mem::take(&mut self.metrics);
+            m.merge(data).map(|()| m).map_err(|e| e.to_string())
+        };
+        let m = match decoded {
+            Ok(m) => m,
+            Err(e) => {
+                let step = after.map(|s| s + 1);
+                self.problem(
+                    step,
+                    Kind::Decode,
+                    format!("a {} message does not decode: {e}", topic::METRICS),
+                );
+                return;
+            }
+        };
+        let expected = after.map_or(0, |s| s.saturating_add(1));
+        if m.step != expected {
+            let msg = format!(
+                "{} jumps to step {} (expected {expected})",
+                topic::METRICS,
+                m.step
+            );
+            self.problem(Some(m.step), Kind::Continuity, msg);
+        }
+        let n = self
+            .run
+            .as_ref()
+            .and_then(|r| r.vehicles)
+            .or(self.first_vehicles);
+        if let Some(n) = n
+            && m.vehicles as usize != n
+        {
+            let msg = format!(
+                "{} counts {} vehicles, the recording {n}",
+                topic::METRICS,
+                m.vehicles
+            );
+            self.problem(Some(m.step), Kind::Metrics, msg);
+        }
+        self.last_metrics = Some(m.step);
+        self.metrics = m;
+    }
+
+    fn state(&mut self, data: &[u8], json: bool) {
+        let mut frame = std::mem::take(&mut self.cur);
+        let decoded = if json {
+            tca_schema::json::decode_state(data)
+                .map(|s| frame.state = s)
+                .map_err(|e| e.to_string())
+        } else {
+            frame.state.clear();
+            frame.state.merge(data).map_err(|e| e.to_string())
+        };
+        let expected = self.last_step.map_or(0, |s| s.saturating_add(1));
+        if let Err(e) = decoded {
+            let msg = format!("a {} message does not decode: {e}", topic::STATE);
+            self.problem(Some(expected), Kind::Decode, msg);
+            self.cur = frame;
+            self.forget();
+            return;
+        }
+        self.states += 1;
+        let step = frame.state.step;
+        if step != expected {
+            let msg = format!(
+                "{} jumps to step {step} (expected {expected})",
+                topic::STATE
+            );
+            self.problem(Some(step), Kind::Continuity, msg);
+        }
+        let consecutive = self
+            .last_step
+            .is_some_and(|s| s.checked_add(1) == Some(step));
+        self.last_step = Some(step);
+        let ok = self.shape(step, &mut frame);
+        if !ok {
+            self.cur = frame;
+            self.forget();
+            return;
+        }
+        self.speeds(step, &frame.state);
+        if consecutive && let Some(prev) = self.prev.take() {
+            self.moves(step, &prev, &frame);
+            self.cur = prev;
+        }
+        self.prev = Some(frame);
+    }
+
+    /// Drops the previous frame, so the next state is not compared with a
+    /// state that was unusable or missing.
+    fn forget(&mut self) {
+        if let Some(prev) = self.prev.take() {
+            self.cur = prev;
+        }
+    }
+
+    /// Vehicle count, ring size and ring shape; false if the state cannot
+    /// be used for further checks.
+    fn shape(&mut self, step: u64, frame: &mut Frame) -> bool {
+        let s = &frame.state;
+        let n = s.speed.len();
+        let first_n = *self.first_vehicles.get_or_insert(n);
+        let first_k = *self.first_cells.get_or_insert(s.cells);
+        let (meta_n, meta_k) = self
+            .run
+            .as_ref()
+            .map_or((None, None), |r| (r.vehicles, r.cells));
+        let mut ok = true;
+        if s.gap.len() != n {
+            let msg = format!(
+                "{} gaps but {n} speeds: positions and vehicles differ in number",
+                s.gap.len()
+            );
+            self.problem(Some(step), Kind::Ring, msg);
+            return false;
+        }
+        if let Some(want) = meta_n.filter(|&w| w != n) {
+            let msg = format!("{n} vehicles, tca.run says {want}");
+            self.problem(Some(step), Kind::Vehicles, msg);
+            ok = false;
+        } else if n != first_n {
+            let msg = format!("{n} vehicles, step 0 had {first_n}");
+            self.problem(Some(step), Kind::Vehicles, msg);
+            ok = false;
+        }
+        if let Some(want) = meta_k.filter(|&w| w != s.cells) {
+            let msg = format!("a ring of {} cells, tca.run says {want}", s.cells);
+            self.problem(Some(step), Kind::Ring, msg);
+            ok = false;
+        } else if s.cells != first_k {
+            let msg = format!("a ring of {} cells, the first state had {first_k}", s.cells);
+            self.problem(Some(step), Kind::Ring, msg);
+            ok = false;
+        }
+        if n as u64 > u64::from(s.cells) {
+            let msg = format!("{n} vehicles on {} cells", s.cells);
+            self.problem(Some(step), Kind::Ring, msg);
+            return false;
+        }
+        if let Err(e) = frame.state.positions_into(&mut frame.positions) {
+            let msg = match e {
+                tca_schema::StateError::FirstPosition { first, cells, .. } => {
+                    format!("position {first} of vehicle 0 is outside the ring of {cells} cells")
+                }
+                tca_schema::StateError::NotClosed {
+                    gap_sum,
+                    vehicles,
+                    cells,
+                    ..
+                } => format!(
+                    "gaps summing to {gap_sum} and {vehicles} vehicles do not fill {cells} cells: positions out of range, out of ring order or sharing cells"
+                ),
+                e => e.to_string(),
+            };
+            self.problem(Some(step), Kind::Ring, msg);
+            return false;
+        }
+        ok
+    }
+
+    fn speeds(&mut self, step: u64, s: &State) {
+        let Some(vmax) = self.run.as_ref().and_then(|r| r.vmax) else {
+            return;
+        };
+        let mut bad = s
+            .speed
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| u32::from(**v) > vmax);
+        if let Some((i, v)) = bad.next() {
+            let count = 1 + bad.count();
+            let msg =
+                format!("{count} vehicles faster than vmax {vmax} (first: vehicle {i} at {v})");
+            self.problem(Some(step), Kind::Speed, msg);
+        }
+    }
+
+    /// The invariants between two consecutive states.
+    fn moves(&mut self, step: u64, prev: &Frame, cur: &Frame) {
+        let k = u64::from(cur.state.cells);
+        let n = cur.positions.len();
+        if n != prev.positions.len() || k != u64::from(prev.state.cells) || n == 0 {
+            return;
+        }
+        let moved = |i: usize| {
+            let (a, b) = (u64::from(prev.positions[i]), u64::from(cur.positions[i]));
+            if b >= a { b - a } else { b + k - a }
+        };
+        let (mut gap, mut overtake, mut motion) =
+            (Tally::default(), Tally::default(), Tally::default());
+        for i in 0..n {
+            let d = moved(i);
+            let g = u64::from(prev.state.gap[i]);
+            let v = u64::from(cur.state.speed[i]);
+            if self.scheme == Scheme::Parallel && d > g {
+                gap.add(i, || format!("moved {d} with a gap of {g}"));
+            }
+            if matches!(self.scheme, Scheme::Parallel | Scheme::Sequential) && d != v {
+                motion.add(i, || format!("moved {d} at speed {v}"));
+            }
+            if n > 1 {
+                let leader = if i + 1 == n { 0 } else { i + 1 };
+                let room = g + moved(leader);
+                if d > room {
+                    overtake.add(i, || {
+                        format!("moved {d} past its leader, {room} cells ahead")
+                    });
+                }
+            }
+        }
+        for (kind, what, t) in [
+            (Kind::Gap, "moved further than their gap", gap),
+            (Kind::Overtaking, "overtook their leader", overtake),
+            (Kind::Motion, "did not move by their speed", motion),
+        ] {
+            if let Some((i, first)) = t.first {
+                let msg = format!("{} vehicles {what} (first: vehicle {i} {first})", t.count);
+                self.problem(Some(step), kind, msg);
+            }
+        }
+    }
+
+    /// The report, given how the pass over the file ended.
+    pub fn finish(mut self, pass: &Pass) -> Report {
+        let at = self.last_step;
+        match &pass.ending {
+            Ending::Complete | Ending::Stopped => {}
+            Ending::Truncated => self.problem(
+                at,
+                Kind::Format,
+                format!(
+                    "the file ends after {} bytes, inside a record or before its footer: cut short (`tca recover` writes a finished copy)",
+                    pass.bytes
+                ),
+            ),
+            Ending::Broken(why) => {
+                let msg = format!("unreadable after {} records: {why}", pass.records);
+                self.problem(at, Kind::Format, msg);
+            }
+            Ending::Io(why) => {
+                let msg = format!("reading failed after {} bytes: {why}", pass.bytes);
+                self.problem(at, Kind::Format, msg);
+            }
+        }
+        let has_state = self.channels.values().any(|c| c.role == Role::State);
+        if !has_state {
+            self.problem(
+                None,
+                Kind::Schema,
+                format!("no {} channel: not a tca recording", topic::STATE),
+            );
+        } else if self.states == 0 {
+            self.problem(None, Kind::Schema, format!("no {} message", topic::STATE));
+        }
+        if !self.channels.values().any(|c| c.role == Role::Metrics) && has_state {
+            self.problem(None, Kind::Schema, format!("no {} channel", topic::METRICS));
+        }
+        if self.run.is_none() {
+            self.problem(None, Kind::Metadata, "no tca.run metadata");
+        }
+        if self.last_metrics != self.last_step && self.states > 0 && self.last_metrics.is_some() {
+            let msg = format!(
+                "{} ends at step {}, {} at step {}",
+                topic::METRICS,
+                self.last_metrics.unwrap_or(0),
+                topic::STATE,
+                self.last_step.unwrap_or(0)
+            );
+            self.problem(at, Kind::Metrics, msg);
+        }
+        let mut interrupted = None;
+        if let Some(summary) = self.summary.clone() {
+            match summary.get(metadata::key::INTERRUPTED).map(String::as_str) {
+                Some("true") => interrupted = Some(true),
+                Some("false") => interrupted = Some(false),
+                _ => self.problem(
+                    None,
+                    Kind::Metadata,
+                    "tca.summary has no interrupted = true|false",
+                ),
+            }
+            self.last_step_matches("tca.summary", &summary);
+        } else if self.recovered.is_none() && pass.ending == Ending::Complete {
+            self.problem(at, Kind::Metadata, "a finished file without tca.summary");
+        }
+        if let Some(rec) = self.recovered.clone() {
+            self.last_step_matches("tca.recovered", &rec);
+        }
+        Report {
+            problems: self.problems,
+            counts: self.counts,
+            states: self.states,
+            last_step: self.last_step,
+            vehicles: self.first_vehicles,
+            cells: self.first_cells,
+            model: self.run.and_then(|r| r.model),
+            complete: pass.ending == Ending::Complete,
+            interrupted,
+            recovered: self.recovered.is_some(),
+            notes: self.notes,
+            messages: self.messages,
+        }
+    }
+
+    fn last_step_matches(&mut self, name: &str, m: &BTreeMap<String, String>) {
+        let said = m.get(metadata::key::LAST_STEP).map(String::as_str);
+        let want = self.last_step.map(|s| s.to_string()).unwrap_or_default();
+        if said != Some(want.as_str()) {
+            let msg = format!(
+                "{name} says the last step is `{}`, {} ends at `{want}`",
+                short(said.unwrap_or("")),
+                topic::STATE
+            );
+            self.problem(self.last_step, Kind::Metadata, msg);
+        }
+    }
+}
+
+/// Vehicles breaking one invariant in one step: how many, and the first.
+#[derive(Default)]
+struct Tally {
+    count: u64,
+    first: Option<(usize, String)>,
+}
+
+impl Tally {
+    fn add(&mut self, i: usize, what: impl FnOnce() -> String) {
+        self.count += 1;
+        if self.first.is_none() {
+            self.first = Some((i, what()));
+        }
+    }
+}
+
+/// A value from a hostile file, cut for a one-line message.
+fn short(s: &str) -> String {
+    const MAX: usize = 40;
+    if s.chars().count() <= MAX {
+        s.to_string()
+    } else {
+        let mut t: String = s.chars().take(MAX).collect();
+        t.push_str("...");
+        t
+    }
+}

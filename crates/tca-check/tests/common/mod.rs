@@ -1,0 +1,148 @@
+//! Recordings for the tests: real runs recorded into memory, and
+//! hand-made files that break one rule at a time.
+
+#![allow(dead_code)]
+
+use std::collections::BTreeMap;
+use std::io::Cursor;
+use std::sync::atomic::AtomicBool;
+
+use mcap::records::{MessageHeader, Metadata};
+use prost::Message as _;
+use tca_record::{Compression, Options, Recorder, RunInfo, record_run};
+use tca_schema::{Metrics, State, metadata, schema_name, topic};
+use tca_sim::{Config, Model};
+
+/// A finished recording of a small VDR run.
+pub fn recording(
+    cells: u64,
+    vehicles: u64,
+    steps: u64,
+    compression: Compression,
+    chunk: u64,
+) -> Vec<u8> {
+    let config = Config {
+        model: Model::Vdr,
+        cells,
+        vehicles,
+        seed: 9,
+        ..Config::normal_conditions()
+    };
+    let info = RunInfo {
+        config: config.clone(),
+        warmup: 0,
+        steps,
+        command_line: vec!["tca".into(), "run".into()],
+        tool: "tca".into(),
+        tool_version: "test".into(),
+    };
+    let opts = Options {
+        compression,
+        chunk_size: chunk,
+        ring_every: 5,
+        spacetime_every: 7,
+        spacetime_rows: 8,
+        ..Options::default()
+    };
+    let mut ring = config.build().unwrap();
+    let mut rec = Recorder::new(Cursor::new(Vec::new()), &opts, &info).unwrap();
+    let stop = AtomicBool::new(false);
+    let outcome = record_run(&mut rec, &mut ring, 0, steps, &stop, |_| {}).unwrap();
+    rec.finish(&outcome.summary()).unwrap().into_inner()
+}
+
+/// What a hand-made file contains.
+pub struct Craft {
+    pub run: Option<BTreeMap<String, String>>,
+    pub states: Vec<State>,
+    pub summary: bool,
+}
+
+/// `tca.run` of a ring of `cells` cells, `vehicles` vehicles, vmax 2.
+pub fn run_meta(cells: u32, vehicles: usize) -> BTreeMap<String, String> {
+    use metadata::key;
+    BTreeMap::from([
+        (
+            key::SCHEMA_VERSION.into(),
+            tca_schema::SCHEMA_VERSION.to_string(),
+        ),
+        (key::MODEL.into(), "vdr".into()),
+        (key::CELLS.into(), cells.to_string()),
+        (key::VEHICLES.into(), vehicles.to_string()),
+        (key::VMAX.into(), "2".into()),
+        (key::CONFIG.into(), r#"{"model":"vdr"}"#.into()),
+    ])
+}
+
+/// A state from positions and speeds.
+pub fn state(step: u64, cells: u32, x: &[u32], v: &[u8]) -> State {
+    let mut s = State::default();
+    s.fill_from_positions(step, cells, x, v);
+    s
+}
+
+/// Writes `c` as a protobuf recording with the tca schemas, one metrics
+/// message per state.
+pub fn craft(c: &Craft) -> Vec<u8> {
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .create(Cursor::new(Vec::new()))
+        .unwrap();
+    let s = w
+        .add_schema(schema_name::STATE, "protobuf", tca_schema::STATE_DESCRIPTOR)
+        .unwrap();
+    let m = w
+        .add_schema(
+            schema_name::METRICS,
+            "protobuf",
+            tca_schema::METRICS_DESCRIPTOR,
+        )
+        .unwrap();
+    let sc = w
+        .add_channel(s, topic::STATE, "protobuf", &BTreeMap::new())
+        .unwrap();
+    let mc = w
+        .add_channel(m, topic::METRICS, "protobuf", &BTreeMap::new())
+        .unwrap();
+    if let Some(run) = &c.run {
+        w.write_metadata(&Metadata {
+            name: metadata::RUN.into(),
+            metadata: run.clone(),
+        })
+        .unwrap();
+    }
+    for (i, st) in c.states.iter().enumerate() {
+        let header = |channel_id| MessageHeader {
+            channel_id,
+            sequence: i as u32,
+            log_time: st.step * 1_000_000_000,
+            publish_time: st.step * 1_000_000_000,
+        };
+        w.write_to_known_channel(&header(sc), &st.encode_to_vec())
+            .unwrap();
+        let metrics = Metrics {
+            step: st.step,
+            vehicles: st.speed.len() as u32,
+            ..Metrics::default()
+        };
+        w.write_to_known_channel(&header(mc), &metrics.encode_to_vec())
+            .unwrap();
+    }
+    if c.summary {
+        let last = c
+            .states
+            .last()
+            .map(|s| s.step.to_string())
+            .unwrap_or_default();
+        w.write_metadata(&Metadata {
+            name: metadata::SUMMARY.into(),
+            metadata: BTreeMap::from([
+                (metadata::key::INTERRUPTED.into(), "false".into()),
+                (metadata::key::LAST_STEP.into(), last),
+            ]),
+        })
+        .unwrap();
+    }
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
