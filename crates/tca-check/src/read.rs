@@ -94,11 +94,12 @@ pub fn read_records<R: Read>(
         ending: Ending::Complete,
     };
     let mut footer = false;
+    let mut framer = Framer::default();
     while let Some(event) = reader.next_event() {
         let event = match event {
             Ok(event) => event,
             Err(e) => {
-                pass.ending = classify(&e, footer);
+                pass.ending = classify(&e, footer, &framer);
                 return pass;
             }
         };
@@ -116,6 +117,7 @@ pub fn read_records<R: Read>(
                     }
                 };
                 pass.bytes += n as u64;
+                framer.feed(&buf[..n]);
                 reader.notify_read(n);
             }
             LinearReadEvent::Record { opcode, data } => {
@@ -142,11 +144,71 @@ pub fn read_records<R: Read>(
     pass
 }
 
-fn classify(e: &McapError, footer: bool) -> Ending {
+fn classify(e: &McapError, footer: bool, framer: &Framer) -> Ending {
     match e {
         // The end magic missing after a footer is damage, not a cut.
         McapError::UnexpectedEof if !footer => Ending::Truncated,
+        // The chunk a killed writer was filling: the reader trips over its
+        // placeholder sizes.
+        McapError::UnexpectedEoc
+        | McapError::BadChunkLength { .. }
+        | McapError::ChunkTooLarge(_)
+            if framer.unfinished_chunk.is_some() =>
+        {
+            Ending::Truncated
+        }
         _ => Ending::Broken(causes(e)),
+    }
+}
+
+/// Follows the top-level record framing of the bytes fed to the reader
+/// (opcode, u64 length, body), only to spot the chunk a killed writer left
+/// unfinished: the mcap writer starts each chunk with placeholder lengths
+/// of all ones and fills them in when the chunk is done.
+#[derive(Debug, Default)]
+struct Framer {
+    pos: u64,
+    /// Bytes of the current top-level record header gathered so far.
+    header: Vec<u8>,
+    /// Body bytes left to skip.
+    skip: u64,
+    /// Offset of an unfinished chunk, once seen.
+    unfinished_chunk: Option<u64>,
+}
+
+impl Framer {
+    const MAGIC: u64 = 8;
+
+    fn feed(&mut self, mut bytes: &[u8]) {
+        while !bytes.is_empty() {
+            if self.pos < Self::MAGIC {
+                let n = (Self::MAGIC - self.pos).min(bytes.len() as u64) as usize;
+                self.advance(&mut bytes, n);
+            } else if self.skip > 0 {
+                let n = self.skip.min(bytes.len() as u64) as usize;
+                self.skip -= n as u64;
+                self.advance(&mut bytes, n);
+            } else {
+                let n = (9 - self.header.len()).min(bytes.len());
+                self.header.extend_from_slice(&bytes[..n]);
+                self.advance(&mut bytes, n);
+                if self.header.len() == 9 {
+                    let mut len = [0u8; 8];
+                    len.copy_from_slice(&self.header[1..]);
+                    let len = u64::from_le_bytes(len);
+                    if self.header[0] == mcap::records::op::CHUNK && len == u64::MAX {
+                        self.unfinished_chunk.get_or_insert(self.pos - 9);
+                    }
+                    self.skip = len;
+                    self.header.clear();
+                }
+            }
+        }
+    }
+
+    fn advance(&mut self, bytes: &mut &[u8], n: usize) {
+        self.pos += n as u64;
+        *bytes = &bytes[n..];
     }
 }
 

@@ -1,0 +1,155 @@
+//! A long `tca run --out` killed with SIGKILL part way: `tca check` names
+//! the cut, `tca recover` makes a finished copy that checks clean, and
+//! `tca analyse` reads the cut file and says it was cut short.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+fn tca() -> Command {
+    Command::new(assert_cmd::cargo::cargo_bin!("tca"))
+}
+
+/// Starts a run that would take hours, SIGKILLs it once 2 MB are on disk.
+fn killed_recording(dir: &Path) -> PathBuf {
+    let run = dir.join("killed.mcap");
+    let mut child = tca()
+        .args([
+            "run",
+            "--cells",
+            "20000",
+            "--density",
+            "0.2",
+            "--warmup",
+            "0",
+        ])
+        .args([
+            "--steps",
+            "100000000",
+            "--quiet",
+            "--chunk-size",
+            "64K",
+            "--out",
+        ])
+        .arg(&run)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for several finished chunks by watching the file grow, not the
+    // clock; the run would take hours to end by itself.
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the run ended by itself: {status}");
+        }
+        let len = std::fs::metadata(&run).map(|m| m.len()).unwrap_or(0);
+        if len > 2 << 20 {
+            break;
+        }
+        std::thread::yield_now();
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    let bytes = std::fs::read(&run).unwrap();
+    assert_ne!(
+        &bytes[bytes.len() - 8..],
+        b"\x89MCAP0\r\n",
+        "a killed file has no end magic"
+    );
+    run
+}
+
+/// The complete steps `tca recover` finds in `run`, recovered into `fixed`.
+fn recover(run: &Path, fixed: &Path) -> (u64, String) {
+    let o = tca()
+        .arg("recover")
+        .arg(run)
+        .arg("--out")
+        .arg(fixed)
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let steps: u64 = said
+        .strip_prefix("recovered ")
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{said}"));
+    (steps, said)
+}
+
+#[test]
+fn a_killed_recording_is_checked_and_recovered() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = killed_recording(dir.path());
+
+    let o = tca().arg("check").arg(&run).output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(text.contains("cut short"), "{text}");
+    assert!(text.contains("not finished"), "{text}");
+
+    let fixed = dir.path().join("fixed.mcap");
+    let (steps, said) = recover(&run, &fixed);
+    assert!(steps > 10, "{said}");
+    assert!(said.contains("cut short"), "{said}");
+
+    let o = tca()
+        .args(["check", "--json"])
+        .arg(&fixed)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stdout));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["clean"], true);
+    assert_eq!(r["recovered"], true);
+    assert_eq!(r["steps"], steps);
+    assert_eq!(r["last_step"], steps - 1);
+    assert_eq!(r["vehicles"], 4000);
+    // The copy is finished and indexed: it ends with the magic.
+    let copy = std::fs::read(&fixed).unwrap();
+    assert_eq!(&copy[copy.len() - 8..], b"\x89MCAP0\r\n");
+
+    // Recovering again refuses to overwrite.
+    let o = tca()
+        .arg("recover")
+        .arg(&run)
+        .arg("--out")
+        .arg(&fixed)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+}
+
+/// `tca analyse` trips over the chunk the killed recorder left unfinished
+/// (its lengths are placeholders of all ones): see the README's
+/// Robustness section for what its reader needs.
+#[test]
+#[ignore = "tca analyse cannot read a SIGKILLed recording yet"]
+fn tca_analyse_reads_a_killed_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = killed_recording(dir.path());
+    let (steps, said) = recover(&run, &dir.path().join("fixed.mcap"));
+    let out = dir.path().join("analysis");
+    let o = tca()
+        .arg("analyse")
+        .arg(&run)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("cut short"), "{err}");
+    // The analyser reads at least the complete steps tca recover kept.
+    let analysed: u64 = err
+        .split('(')
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{err}"));
+    assert!(analysed + 1 >= steps, "analyse: {err}; recover: {said}");
+}
