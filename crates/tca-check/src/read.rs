@@ -121,6 +121,13 @@ pub fn read_records<R: Read>(
                 reader.notify_read(n);
             }
             LinearReadEvent::Record { opcode, data } => {
+                if !strings_fit(opcode, data) {
+                    pass.ending = Ending::Broken(format!(
+                        "record {} (opcode {opcode:#04x}) declares a string longer than the record",
+                        pass.records
+                    ));
+                    return pass;
+                }
                 let record = match mcap::parse_record(opcode, data) {
                     Ok(r) => r,
                     Err(e) => {
@@ -144,6 +151,80 @@ pub fn read_records<R: Read>(
     pass
 }
 
+/// Whether every string a record declares fits in the record. The mcap
+/// crate reserves a string's declared length (up to 4 GiB) before reading
+/// it, so a short hostile record could otherwise allocate gigabytes.
+fn strings_fit(opcode: u8, body: &[u8]) -> bool {
+    use mcap::records::op;
+    let mut c = Walk(body);
+    let ok = match opcode {
+        op::HEADER => c.string().and_then(|()| c.string()),
+        op::SCHEMA => c
+            .skip(2)
+            .and_then(|()| c.string())
+            .and_then(|()| c.string()),
+        op::CHANNEL => c
+            .skip(4)
+            .and_then(|()| c.string())
+            .and_then(|()| c.string())
+            .and_then(|()| c.string_map()),
+        op::CHUNK_INDEX => c
+            .skip(32)
+            .and_then(|()| c.sized())
+            .and_then(|()| c.skip(8))
+            .and_then(|()| c.string()),
+        op::ATTACHMENT => c
+            .skip(16)
+            .and_then(|()| c.string())
+            .and_then(|()| c.string()),
+        op::ATTACHMENT_INDEX => c
+            .skip(40)
+            .and_then(|()| c.string())
+            .and_then(|()| c.string()),
+        op::METADATA => c.string().and_then(|()| c.string_map()),
+        op::METADATA_INDEX => c.skip(16).and_then(|()| c.string()),
+        _ => Some(()),
+    };
+    ok.is_some()
+}
+
+/// A cursor over a record body that only checks declared sizes.
+struct Walk<'a>(&'a [u8]);
+
+impl Walk<'_> {
+    fn skip(&mut self, n: usize) -> Option<()> {
+        self.0 = self.0.get(n..)?;
+        Some(())
+    }
+
+    fn u32(&mut self) -> Option<usize> {
+        let (b, rest) = self.0.split_first_chunk::<4>()?;
+        self.0 = rest;
+        Some(u32::from_le_bytes(*b) as usize)
+    }
+
+    /// A u32 byte length and that many bytes.
+    fn sized(&mut self) -> Option<()> {
+        let n = self.u32()?;
+        self.skip(n)
+    }
+
+    fn string(&mut self) -> Option<()> {
+        self.sized()
+    }
+
+    /// A map of strings: a u32 byte length, then key and value strings.
+    fn string_map(&mut self) -> Option<()> {
+        let n = self.u32()?;
+        let mut inner = Walk(self.0.get(..n)?);
+        while !inner.0.is_empty() {
+            inner.string()?;
+            inner.string()?;
+        }
+        self.skip(n)
+    }
+}
+
 fn classify(e: &McapError, footer: bool, framer: &Framer) -> Ending {
     match e {
         // The end magic missing after a footer is damage, not a cut.
@@ -158,6 +239,18 @@ fn classify(e: &McapError, footer: bool, framer: &Framer) -> Ending {
             Ending::Truncated
         }
         _ => Ending::Broken(causes(e)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn binrw_backtraces_become_one_line() {
+        let text = "Record parse failed: \n \u{2578}\u{2501}\u{2501} Backtrace \u{2501}\u{2578}\n\n 0: \u{1b}[1m\u{1b}[1mError: failed to fill whole buffer\u{1b}[22m\n           \u{1b}[1mWhile parsing field 'log_time' in MessageIndexEntry\u{1b}[22m\u{1b}[22m\n     at /src/records.rs:371\n 1: \u{1b}[1mWhile parsing field 'records' in MessageIndex\u{1b}[22m\n     at /src/records.rs:382\n\n \u{2578}\u{2501}\u{2501}\u{2578}\n\n";
+        assert_eq!(
+            super::one_line(text),
+            "Record parse failed: failed to fill whole buffer: While parsing field 'log_time' in MessageIndexEntry: While parsing field 'records' in MessageIndex"
+        );
     }
 }
 
@@ -214,12 +307,42 @@ impl Framer {
 
 /// An error and its causes on one line.
 pub(crate) fn causes(e: &dyn std::error::Error) -> String {
-    let mut text = e.to_string();
+    let mut text = one_line(&e.to_string());
     let mut cause = e.source();
     while let Some(c) = cause {
         text.push_str(": ");
-        text.push_str(&c.to_string());
+        text.push_str(&one_line(&c.to_string()));
         cause = c.source();
     }
     text
+}
+
+/// The mcap crate's parse errors come from binrw as a framed, coloured,
+/// multi-line backtrace with source paths; a report wants the words only.
+fn one_line(text: &str) -> String {
+    let mut plain = String::with_capacity(text.len());
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            // An ANSI escape: ESC [ ... letter.
+            for c in chars.by_ref() {
+                if c.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            plain.push(c);
+        }
+    }
+    let parts: Vec<&str> = plain
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty() && !l.starts_with("at ") && !l.contains('\u{2501}'))
+        .map(|l| match l.split_once(": ") {
+            Some((n, rest)) if n.chars().all(|c| c.is_ascii_digit()) => rest,
+            _ => l,
+        })
+        .map(|l| l.strip_prefix("Error: ").unwrap_or(l).trim_end_matches(':'))
+        .collect();
+    parts.join(": ")
 }
