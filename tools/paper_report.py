@@ -91,7 +91,7 @@ def main():
             for k2, _, q2 in curve(fd, p):
                 if abs(k2 - k) < 1e-9:
                     spread = max(spread, abs(q2 - q))
-    check("jammed branch independent of p (max |q_p - q_1| for k >= 0.7)", "0", spread, spread <= 1e-3, "<= 0.001")
+    check("jammed branch independent of p (largest difference of q from the p = 1 curve, k >= 0.7)", "0", spread, spread <= 1e-3, "<= 0.001")
 
     normal = rows(os.path.join(out, "normal", "fundamental.csv"))
     # The optimal time gap is the one at the critical density k_c, where the
