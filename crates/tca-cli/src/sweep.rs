@@ -665,6 +665,69 @@ pub fn write_outputs(out: &Path, study: &Study, rows: &[String]) -> CliResult {
     }
     output::write_atomic(&out.join("fundamental.csv"), csv.as_bytes())?;
     output::write_atomic(&out.join("study.toml"), study_toml(study)?.as_bytes())?;
+    plot_fundamental(out, rows)
+}
+
+/// The (k, q) and (k, v_s) fundamental diagrams of `fundamental.csv` rows,
+/// one curve per parameter set (everything but N), as PNG and SVG. Built
+/// from the rows alone, so a merged sweep draws exactly the local plots.
+fn plot_fundamental(out: &Path, rows: &[String]) -> CliResult {
+    use tca_analyse::plot::{Curve, Lines, lines_png_svg};
+    let mut kq: Vec<Curve> = Vec::new();
+    let mut kv: Vec<Curve> = Vec::new();
+    for row in rows {
+        let f: Vec<&str> = row.trim_end().split(',').collect();
+        let num = |i: usize| {
+            f.get(i)
+                .and_then(|x| x.parse::<f64>().ok())
+                .unwrap_or(f64::NAN)
+        };
+        let mut label = format!("{} K={} vmax={} p0={} p={}", f[0], f[1], f[4], f[5], f[6]);
+        for (name, i) in [("ps", 17), ("pac", 18), ("pdc", 19), ("H", 20)] {
+            if let Some(v) = f.get(i).filter(|v| !v.is_empty()) {
+                label.push_str(&format!(" {name}={v}"));
+            }
+        }
+        label.push_str(&format!(" {}/{} seed {}", f[7], f[8], f[9]));
+        let i = match kq.iter().position(|c| c.label == label) {
+            Some(i) => i,
+            None => {
+                kq.push(Curve {
+                    label: label.clone(),
+                    points: Vec::new(),
+                });
+                kv.push(Curve {
+                    label,
+                    points: Vec::new(),
+                });
+                kq.len() - 1
+            }
+        };
+        kq[i].points.push((num(3), num(14) * 3600.0));
+        kv[i].points.push((num(3), num(12)));
+    }
+    let chart = |title: &str, y_label: &str, curves: Vec<Curve>| Lines {
+        title: title.into(),
+        x_label: "Global density k [vehicles/cell]".into(),
+        y_label: y_label.into(),
+        curves,
+    };
+    let draw = |stem: &str, lines: &Lines| {
+        lines_png_svg(out, stem, lines)
+            .map_err(|e| anyhow::anyhow!("cannot draw {}: {e}", out.join(stem).display()))
+    };
+    draw(
+        "fundamental_kq",
+        &chart("Fundamental diagram (k, q)", "Flow q [vehicles/h]", kq),
+    )?;
+    draw(
+        "fundamental_kv",
+        &chart(
+            "Fundamental diagram (k, v_s)",
+            "Space-mean speed v_s [cells/s]",
+            kv,
+        ),
+    )?;
     Ok(())
 }
 
