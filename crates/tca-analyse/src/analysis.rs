@@ -447,7 +447,7 @@ impl Analysis {
 
         if let Some(order) = &mut self.order {
             let every = order.options().every.max(1);
-            if (step - self.first_step.unwrap_or(step)) % every == 0 {
+            if (step - self.first_step.unwrap_or(step)).is_multiple_of(every) {
                 order.compute(step, &self.pos, adjacent);
                 let r = &order.row;
                 let s = &mut self.order_sums;

@@ -126,6 +126,8 @@ pub fn batch(
         order: None,
         detectors: Vec::new(),
         plots: false,
+        // Recordings already run in parallel.
+        pipeline: false,
         ..opts.run.clone()
     };
     let results: Vec<Result<RunReport, AnalyseError>> = files

@@ -56,13 +56,14 @@ impl Positions {
         self.unwrapped.partition_point(|&x| u64::from(x) < u)
     }
 
-    /// Calls `f(index, offset)` for every vehicle whose cell lies in
-    /// `start .. start + len` (mod K, `len <= K`), with `offset` its distance
-    /// from `start`. Costs two binary searches plus the vehicles visited.
+    /// The vehicles whose cell lies in `start .. start + len` (mod K,
+    /// `len <= K`), as at most two index ranges, each with the amount to
+    /// subtract from a vehicle's unwrapped cell to get its offset from
+    /// `start`. Costs up to three binary searches.
     #[inline]
-    pub fn for_range(&self, start: u32, len: u32, mut f: impl FnMut(usize, u32)) {
+    pub fn ranges(&self, start: u32, len: u32) -> [(std::ops::Range<usize>, u64); 2] {
         if self.unwrapped.is_empty() || len == 0 {
-            return;
+            return [(0..0, 0), (0..0, 0)];
         }
         let (k, x0) = (u64::from(self.cells), u64::from(self.first));
         let s = if u64::from(start) >= x0 {
@@ -72,16 +73,24 @@ impl Positions {
         };
         let end = s + u64::from(len.min(self.cells));
         let hi = end.min(x0 + k);
-        let (a, b) = (self.lower_bound(s), self.lower_bound(hi));
-        for i in a..b {
-            f(i, (u64::from(self.unwrapped[i]) - s) as u32);
-        }
-        if end > x0 + k {
-            // The rest of the range wrapped past the last vehicle's cell
-            // back to the first ones.
-            let b2 = self.lower_bound(end - k);
-            for i in 0..b2 {
-                f(i, (u64::from(self.unwrapped[i]) + k - s) as u32);
+        let first = (self.lower_bound(s)..self.lower_bound(hi), s);
+        // The rest of the range may wrap past the last vehicle's cell back
+        // to the first ones: their offsets are u + K - s.
+        let second = if end > x0 + k {
+            (0..self.lower_bound(end - k), s.wrapping_sub(k))
+        } else {
+            (0..0, 0)
+        };
+        [first, second]
+    }
+
+    /// Calls `f(index, offset)` for every vehicle whose cell lies in
+    /// `start .. start + len` (mod K, `len <= K`), in increasing offset order.
+    #[inline]
+    pub fn for_range(&self, start: u32, len: u32, mut f: impl FnMut(usize, u32)) {
+        for (r, sub) in self.ranges(start, len) {
+            for i in r {
+                f(i, u64::from(self.unwrapped[i]).wrapping_sub(sub) as u32);
             }
         }
     }

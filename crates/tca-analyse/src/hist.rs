@@ -183,7 +183,7 @@ impl JointHistogram {
             s += v as f64 * c as f64;
             s2 += (v * v) as f64 * c as f64;
         }
-        Stats::from_sums(n, s, s2, 0, median_of_classes(&counts).map(|m| m as f64))
+        Stats::from_sums(n, s, s2, 0, median_of_classes(&counts))
     }
 
     /// Statistics of the space gap g_s (`offset` 0) or the space headway

@@ -91,18 +91,55 @@ impl OrderState {
         let m = (k_cells / seg).max(1);
         self.segments.clear();
         self.segments.resize(m, 0);
+        // Density correlation on an occupancy bitmap: bits 0..K are the
+        // cells, bits K..K+D repeat cells 0..D so that c + d never needs a
+        // wrap; then each offset is one AND and popcount per 64 cells.
+        let dmax = (self.opts.max_offset as usize).min(63);
+        let words = (k_cells + dmax).div_ceil(64) + 1;
+        self.bits.clear();
+        self.bits.resize(words, 0);
+        // One pass over the cells in increasing order (the wrapped vehicles
+        // first). Segments and bitmap words are visited in increasing order
+        // and start at zero, so the running count or word of the current one
+        // is simply stored each time: no load, no branch, nothing for
+        // neighbouring vehicles to wait on. The segment index is a
+        // multiply-shift (exact for 32-bit cells), not a division.
+        self.segments.resize(m + 1, 0);
         let (wrapped, straight) = pos.split_at_wrap();
         let k = pos.cells;
-        for &u in wrapped {
-            let j = (u - k) as usize / seg;
-            if j < m {
-                self.segments[j] += 1;
-            }
+        // ceil(2^64 / seg); seg = 1 (magic 2^64) is handled apart.
+        let magic = if seg > 1 {
+            u64::MAX / seg as u64 + 1
+        } else {
+            0
+        };
+        let cells_in_order = wrapped
+            .iter()
+            .map(|&u| u - k)
+            .chain(straight.iter().copied());
+        let (mut j, mut count) = (usize::MAX, 0u32);
+        let (mut w, mut word) = (usize::MAX, 0u64);
+        for c in cells_in_order {
+            // Cells past the last whole segment go to the extra slot m.
+            let q = if seg > 1 {
+                ((u128::from(magic) * u128::from(c)) >> 64) as usize
+            } else {
+                c as usize
+            };
+            let cj = q.min(m);
+            count = if cj == j { count + 1 } else { 1 };
+            self.segments[cj] = count;
+            j = cj;
+            let cw = (c >> 6) as usize;
+            word = if cw == w { word } else { 0 } | (1 << (c & 63));
+            self.bits[cw] = word;
+            w = cw;
         }
-        for &u in straight {
-            let j = u as usize / seg;
-            if j < m {
-                self.segments[j] += 1;
+        self.segments.truncate(m);
+        for c in 0..dmax.min(k_cells) {
+            if (self.bits[c >> 6] >> (c & 63)) & 1 == 1 {
+                let e = c + k_cells;
+                self.bits[e >> 6] |= 1 << (e & 63);
             }
         }
         let (mut s, mut s2) = (0f64, 0f64);
@@ -114,21 +151,6 @@ impl OrderState {
         let mf = m as f64;
         self.row.inhomogeneity = (s2 / mf - (s / mf).powi(2)).max(0.0);
 
-        // Density correlation on an occupancy bitmap: bits 0..K are the
-        // cells, bits K..K+D repeat cells 0..D so that c + d never needs a
-        // wrap; then each offset is one AND and popcount per 64 cells.
-        let dmax = (self.opts.max_offset as usize).min(63);
-        let words = (k_cells + dmax).div_ceil(64) + 1;
-        self.bits.clear();
-        self.bits.resize(words, 0);
-        for &u in &pos.unwrapped {
-            let c = if u >= k { (u - k) as usize } else { u as usize };
-            self.bits[c >> 6] |= 1 << (c & 63);
-            if c < dmax {
-                let e = c + k_cells;
-                self.bits[e >> 6] |= 1 << (e & 63);
-            }
-        }
         let full = k_cells / 64;
         let rest = k_cells % 64;
         for d in 1..=self.opts.max_offset as usize {
@@ -136,11 +158,7 @@ impl OrderState {
                 // Offsets of a full turn or more (tiny rings) reduce mod K.
                 self.correlation_slow(pos, d)
             } else {
-                let mut pairs = 0u64;
-                for i in 0..full {
-                    let shifted = (self.bits[i] >> d) | (self.bits[i + 1] << (64 - d));
-                    pairs += u64::from((self.bits[i] & shifted).count_ones());
-                }
+                let mut pairs = count_pairs(&self.bits[..full + 1], d);
                 if rest > 0 {
                     let shifted = (self.bits[full] >> d) | (self.bits[full + 1] << (64 - d));
                     let mask = (1u64 << rest) - 1;
@@ -161,6 +179,33 @@ impl OrderState {
             .count();
         pairs as f64 / k as f64
     }
+}
+
+/// Occupied pairs (c, c + d) over the first `bits.len() - 1` whole words.
+/// Uses the POPCNT instruction where the processor has it: the baseline
+/// x86-64 target has none, and the software fallback is several times slower.
+fn count_pairs(bits: &[u64], d: usize) -> u64 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("popcnt") {
+            // SAFETY: the processor supports POPCNT (checked just above).
+            return unsafe { count_pairs_popcnt(bits, d) };
+        }
+    }
+    count_pairs_portable(bits, d)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "popcnt")]
+fn count_pairs_popcnt(bits: &[u64], d: usize) -> u64 {
+    count_pairs_portable(bits, d)
+}
+
+#[inline(always)]
+fn count_pairs_portable(bits: &[u64], d: usize) -> u64 {
+    bits.windows(2)
+        .map(|w| u64::from((w[0] & ((w[0] >> d) | (w[1] << (64 - d)))).count_ones()))
+        .sum()
 }
 
 #[cfg(test)]
@@ -224,7 +269,7 @@ mod tests {
             max_offset: 20,
         });
         o.compute(0, &pos, 0);
-        let occ = |c: u32| c % 3 == 0 || c % 7 == 1;
+        let occ = |c: u32| c.is_multiple_of(3) || c % 7 == 1;
         let k = xs.len() as f64 / f64::from(cells);
         for d in 1..=20u32 {
             let pairs = (0..cells)
@@ -236,6 +281,43 @@ mod tests {
                 "d = {d}"
             );
         }
+    }
+
+    #[test]
+    fn segment_index_by_multiplication_is_exact() {
+        for seg in [1u32, 2, 3, 7, 30, 1000, 65537] {
+            let magic = if seg > 1 {
+                u64::MAX / u64::from(seg) + 1
+            } else {
+                0
+            };
+            for c in [
+                0u32,
+                1,
+                seg - 1,
+                seg,
+                2 * seg + 1,
+                12345,
+                u32::MAX >> 1,
+                u32::MAX,
+            ] {
+                let q = if seg > 1 {
+                    ((u128::from(magic) * u128::from(c)) >> 64) as u32
+                } else {
+                    c
+                };
+                assert_eq!(q, c / seg, "{c} / {seg}");
+            }
+        }
+        // Segment length 1: the inhomogeneity is the variance of n_c, k (1 - k).
+        let pos = positions(4, &[0, 1, 3]);
+        let mut o = OrderState::new(OrderOptions {
+            every: 1,
+            segment: 1,
+            max_offset: 1,
+        });
+        o.compute(0, &pos, 1);
+        assert!((o.row.inhomogeneity - 0.75 * 0.25).abs() < 1e-12);
     }
 
     #[test]

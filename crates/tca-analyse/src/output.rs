@@ -77,6 +77,9 @@ pub fn png_bytes(width: u32, height: u32, rgb: &[u8]) -> io::Result<Vec<u8>> {
         let mut enc = png::Encoder::new(&mut out, width.max(1), height.max(1));
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
+        // Diagrams are mostly flat colour: the fast encoder compresses them
+        // well at a fraction of the default's time.
+        enc.set_compression(png::Compression::Fast);
         let mut w = enc.write_header().map_err(io::Error::other)?;
         if width == 0 || height == 0 {
             w.write_image_data(&[255, 255, 255])

@@ -177,7 +177,8 @@ pub fn spacetime_png(
     let scale = (900 / w).clamp(1, 4).min((1600 / h).max(1));
     let (pw, ph) = (w * scale, h * scale);
     let (left, bottom, top, right) = (80u32, 60u32, 40u32, 20u32);
-    let size = (pw + left + right, ph + top + bottom);
+    let size_extra = 12;
+    let size = (pw + left + right + size_extra, ph + top + bottom);
     register_font();
     let mut buf = vec![255u8; size.0 as usize * size.1 as usize * 3];
     let area;
@@ -189,6 +190,7 @@ pub fn spacetime_png(
         let mut chart = ChartBuilder::on(&root)
             .caption(title, (FONT, 18))
             .margin_top(4)
+            .margin_left(12)
             .margin_right(right)
             .x_label_area_size(bottom)
             .y_label_area_size(left)
@@ -200,6 +202,8 @@ pub fn spacetime_png(
             .disable_mesh()
             .x_desc("Space [cells]")
             .y_desc("Time [s]")
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .y_label_formatter(&|y| format!("{y:.0}"))
             .label_style((FONT, 13))
             .axis_desc_style((FONT, 15))
             .draw()

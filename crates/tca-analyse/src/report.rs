@@ -70,6 +70,9 @@ pub struct RunOptions {
     pub time_class: f64,
     /// Whether to draw PNG plots (CSV and JSON are always written).
     pub plots: bool,
+    /// Decode on a second thread while analysing (off: one thread, as in
+    /// batch mode where recordings run in parallel).
+    pub pipeline: bool,
 }
 
 impl Default for RunOptions {
@@ -84,6 +87,7 @@ impl Default for RunOptions {
             order: Some(OrderOptions::default()),
             time_class: 0.5,
             plots: true,
+            pipeline: true,
         }
     }
 }
@@ -262,7 +266,7 @@ pub fn analyse(
                 error: None,
                 series_path,
             };
-            let stream = run_stream(path, &mut analysis, &mut obs)?;
+            let stream = run_stream(path, &mut analysis, &mut obs, opts.pipeline)?;
             let result = analysis.finish(&mut obs);
             if let Some(e) = obs.error {
                 return Err(AnalyseError::Output {
@@ -282,7 +286,7 @@ pub fn analyse(
             (stream, result)
         }
         None => {
-            let stream = run_stream(path, &mut analysis, &mut Discard)?;
+            let stream = run_stream(path, &mut analysis, &mut Discard, opts.pipeline)?;
             (stream, analysis.finish(&mut Discard))
         }
     };
@@ -315,16 +319,22 @@ fn run_stream(
     path: &Path,
     analysis: &mut Analysis,
     obs: &mut impl Observer,
+    pipeline: bool,
 ) -> Result<StreamStats, AnalyseError> {
     let (from, to) = analysis.window();
-    let outcome = source::stream_states(path, from, to, |state| {
+    let consume = |state: &tca_schema::State| {
         if analysis.past_window(state.step) {
             return Ok(Flow::Stop);
         }
         analysis
             .push(&Frame::from_state(state), obs)
             .map(|()| Flow::Continue)
-    })?;
+    };
+    let outcome = if pipeline {
+        source::stream_states(path, from, to, consume)?
+    } else {
+        source::stream_states_inline(path, from, to, consume)?
+    };
     outcome.map_err(|source| AnalyseError::Frame {
         path: path.to_path_buf(),
         source,

@@ -318,6 +318,53 @@ pub fn stream_states<E>(
     })
 }
 
+/// Like [`stream_states`], but decoding and `consume` alternate on the
+/// calling thread: for batch mode, where recordings already run in
+/// parallel, and to measure the analysis cost on its own.
+pub fn stream_states_inline<E>(
+    path: &Path,
+    from: u64,
+    to: Option<u64>,
+    mut consume: impl FnMut(&State) -> Result<Flow, E>,
+) -> Result<Result<StreamStats, E>, SourceError> {
+    let file = File::open(path).map_err(|source| SourceError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let spare = std::cell::RefCell::new(Some(State::default()));
+    let mut failure: Option<Result<E, SourceError>> = None;
+    let stats = decode_file(
+        file,
+        path,
+        from,
+        to,
+        &mut || spare.borrow_mut().take(),
+        &mut |item| match item {
+            Item::State(s) => {
+                let flow = consume(&s);
+                *spare.borrow_mut() = Some(s);
+                match flow {
+                    Ok(Flow::Continue) => true,
+                    Ok(Flow::Stop) => false,
+                    Err(e) => {
+                        failure = Some(Ok(e));
+                        false
+                    }
+                }
+            }
+            Item::Error(e) => {
+                failure = Some(Err(e));
+                false
+            }
+        },
+    );
+    match failure {
+        None => Ok(Ok(stats)),
+        Some(Ok(e)) => Ok(Err(e)),
+        Some(Err(e)) => Err(e),
+    }
+}
+
 /// Decodes every `tca.State` of `path` on the calling thread and does
 /// nothing else: the baseline cost of decompressing and decoding, for the
 /// benchmark.

@@ -136,13 +136,34 @@ impl SpaceTime {
         self.row_steps += 1;
         let (bin_x, c0) = (self.bin_x, self.c0);
         let (occ, sum_v, stopped) = (&mut self.occ, &mut self.sum_v, &mut self.stopped);
-        pos.for_range(c0, self.width_cells, |i, offset| {
-            let col = (offset / bin_x) as usize;
-            let v = speeds[i];
-            occ[col] += 1;
-            sum_v[col] += u32::from(v);
-            stopped[col] += u32::from(v == 0);
-        });
+        // Vehicles come in increasing offset order: the column advances by
+        // comparison instead of a division, and the current column's sums
+        // stay in registers until a vehicle leaves it.
+        let (mut col, mut edge) = (0usize, bin_x);
+        let (mut o, mut sv, mut st) = (0u32, 0u32, 0u32);
+        for (range, sub) in pos.ranges(c0, self.width_cells) {
+            let cells = &pos.unwrapped[range.clone()];
+            let v = &speeds[range];
+            for (&u, &v) in cells.iter().zip(v) {
+                let offset = u64::from(u).wrapping_sub(sub) as u32;
+                if offset >= edge {
+                    occ[col] += o;
+                    sum_v[col] += sv;
+                    stopped[col] += st;
+                    (o, sv, st) = (0, 0, 0);
+                    while offset >= edge {
+                        col += 1;
+                        edge += bin_x;
+                    }
+                }
+                o += 1;
+                sv += u32::from(v);
+                st += u32::from(v == 0);
+            }
+        }
+        occ[col] += o;
+        sum_v[col] += sv;
+        stopped[col] += st;
     }
 
     fn flush_row(&mut self) {

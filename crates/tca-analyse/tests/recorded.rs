@@ -179,7 +179,7 @@ fn batch_writes_one_row_per_recording_in_input_order() {
     };
     record(&runs.join("s.mcap"), &stca, 50, 200, Encoding::Protobuf);
     let out = dir.path().join("batch");
-    let rep = batch(&[runs.clone()], &out, &BatchOptions::default()).unwrap();
+    let rep = batch(std::slice::from_ref(&runs), &out, &BatchOptions::default()).unwrap();
     assert_eq!(rep.sets.len(), 2);
     let mut csv = csv::Reader::from_path(out.join("fundamental.csv")).unwrap();
     let rows: Vec<csv::StringRecord> = csv.records().map(|r| r.unwrap()).collect();

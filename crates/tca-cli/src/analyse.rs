@@ -92,6 +92,10 @@ pub struct AnalyseArgs {
     /// (without writing files), in vehicle-steps/s, and peak memory.
     #[arg(long)]
     pub bench: bool,
+    /// Benchmark: repetitions of each measurement; the fastest counts, so
+    /// other work on the machine disturbs the figures less.
+    #[arg(long, default_value_t = 3, value_name = "N")]
+    pub repeat: u32,
 }
 
 fn parse_cells(s: &str) -> CliResult<(u32, u32)> {
@@ -154,6 +158,7 @@ fn run_options(args: &AnalyseArgs) -> CliResult<RunOptions> {
         }),
         time_class: args.time_class,
         plots: !args.no_plots,
+        pipeline: true,
     })
 }
 
@@ -175,7 +180,7 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
             .input
             .as_deref()
             .ok_or_else(|| usage("--bench needs one recording"))?;
-        return bench(input, &opts);
+        return bench(input, &opts, args.repeat.max(1));
     }
     let out = args
         .out
@@ -228,10 +233,16 @@ fn peak_rss_kib() -> Option<u64> {
     line.split_whitespace().nth(1)?.parse().ok()
 }
 
-fn bench(input: &Path, opts: &RunOptions) -> CliResult {
-    let t = Instant::now();
-    let dec = source::decode_only(input).map_err(|e| cli_error(e.into()))?;
-    let decode_s = t.elapsed().as_secs_f64();
+fn bench(input: &Path, opts: &RunOptions, repeat: u32) -> CliResult {
+    let mut decode_s = f64::INFINITY;
+    let mut dec = None;
+    for _ in 0..repeat {
+        let t = Instant::now();
+        let d = source::decode_only(input).map_err(|e| cli_error(e.into()))?;
+        decode_s = decode_s.min(t.elapsed().as_secs_f64());
+        dec = Some(d);
+    }
+    let dec = dec.expect("at least one repetition");
     let rss_decode = peak_rss_kib();
     let whole = RunOptions {
         from: Some(0),
@@ -239,12 +250,31 @@ fn bench(input: &Path, opts: &RunOptions) -> CliResult {
         plots: false,
         ..opts.clone()
     };
-    let t = Instant::now();
-    let rep = tca_analyse::analyse(input, &whole, None).map_err(cli_error)?;
-    let analyse_s = t.elapsed().as_secs_f64();
+    let mut analyse_s = f64::INFINITY;
+    let mut rep = None;
+    for _ in 0..repeat {
+        let t = Instant::now();
+        let r = tca_analyse::analyse(input, &whole, None).map_err(cli_error)?;
+        analyse_s = analyse_s.min(t.elapsed().as_secs_f64());
+        rep = Some(r);
+    }
+    let rep = rep.expect("at least one repetition");
+    // The same analysis on one thread: decode time plus the measurements'
+    // own cost, whatever the machine's other load.
+    let serial = RunOptions {
+        pipeline: false,
+        ..whole.clone()
+    };
+    let mut serial_s = f64::INFINITY;
+    for _ in 0..repeat {
+        let t = Instant::now();
+        tca_analyse::analyse(input, &serial, None).map_err(cli_error)?;
+        serial_s = serial_s.min(t.elapsed().as_secs_f64());
+    }
     let vs = rep.result.hist.total();
     let doc = serde_json::json!({
         "recording": input.display().to_string(),
+        "repetitions": repeat,
         "messages": dec.decoded,
         "vehicle_steps": dec.vehicle_steps,
         "decode_seconds": decode_s,
@@ -252,6 +282,9 @@ fn bench(input: &Path, opts: &RunOptions) -> CliResult {
         "analyse_seconds": analyse_s,
         "analyse_vehicle_steps_per_s": vs as f64 / analyse_s,
         "analyse_over_decode": analyse_s / decode_s,
+        "single_thread_seconds": serial_s,
+        "single_thread_vehicle_steps_per_s": vs as f64 / serial_s,
+        "single_thread_over_decode": serial_s / decode_s,
         "peak_rss_kib_after_decode": rss_decode,
         "peak_rss_kib": peak_rss_kib(),
     });
