@@ -29,8 +29,25 @@ pub fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
 }
 
+/// Whether `path` exists and is not a regular file (a device such as
+/// `/dev/stdout` or `/dev/full`, a pipe): such a target is written in
+/// place, since renaming a temporary file over it would replace it.
+pub fn is_special(path: &Path) -> bool {
+    fs::metadata(path).is_ok_and(|m| !m.is_file())
+}
+
 /// Writes `bytes` to `path` atomically (temporary file, then rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> CliResult {
+    if is_special(path) {
+        let mut f = fs::OpenOptions::new()
+            .write(true)
+            .open(path)
+            .with_context(|| format!("cannot open {}", path.display()))?;
+        f.write_all(bytes)
+            .and_then(|()| f.flush())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        return Ok(());
+    }
     let tmp = temp_path(path);
     let result = (|| -> anyhow::Result<()> {
         let mut f =

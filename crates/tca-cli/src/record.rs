@@ -347,12 +347,17 @@ pub fn run(args: &RunArgs, config: Config) -> CliResult {
         e => CliError::Runtime(e.into()),
     };
     opts.validate(&info).map_err(start_error)?;
+    // A device given with --force (/dev/full, /dev/null) is written to,
+    // never removed.
+    let special = output::is_special(out);
     let file = create_output(out, args.force).map_err(start_error)?;
     let mut recorder = match Recorder::new(file, &opts, &info) {
         Ok(r) => r,
         Err(e) => {
             // Nothing of the run is in it yet.
-            let _ = std::fs::remove_file(out);
+            if !special {
+                let _ = std::fs::remove_file(out);
+            }
             return Err(start_error(e));
         }
     };

@@ -37,11 +37,21 @@ pub fn run(args: &RecoverArgs) -> CliResult {
     let (src, len) = open(&args.file)?;
     output::check_new(&args.out, args.force)?;
     // Written under a temporary name: a failure (a full disk) leaves no
-    // file that looks finished.
-    let tmp = output::temp_path(&args.out);
+    // file that looks finished. An existing device or pipe (`--force`) is
+    // written in place: renaming over it would replace the device.
+    let in_place = output::is_special(&args.out);
+    let tmp = if in_place {
+        args.out.clone()
+    } else {
+        output::temp_path(&args.out)
+    };
     let result = (|| -> anyhow::Result<tca_check::RecoverReport> {
-        let file =
-            fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+        let file = fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(!in_place)
+            .open(&tmp)
+            .with_context(|| format!("cannot create {}", tmp.display()))?;
         let library = format!("tca {} (recover)", env!("CARGO_PKG_VERSION"));
         let mut rec = Recovery::new(
             BufWriter::with_capacity(1 << 16, file),
@@ -59,9 +69,11 @@ pub fn run(args: &RecoverArgs) -> CliResult {
         let (mut w, report) = rec.finish(&pass)?;
         w.flush()
             .with_context(|| format!("cannot write {}", tmp.display()))?;
-        w.get_ref()
-            .sync_all()
-            .with_context(|| format!("cannot flush {}", tmp.display()))?;
+        if !in_place {
+            w.get_ref()
+                .sync_all()
+                .with_context(|| format!("cannot flush {}", tmp.display()))?;
+        }
         if report.steps == 0 {
             return Err(anyhow!(
                 "{}: no complete step to recover ({})",
@@ -69,14 +81,19 @@ pub fn run(args: &RecoverArgs) -> CliResult {
                 report.source_ending
             ));
         }
-        fs::rename(&tmp, &args.out)
-            .with_context(|| format!("cannot move {} to {}", tmp.display(), args.out.display()))?;
+        if !in_place {
+            fs::rename(&tmp, &args.out).with_context(|| {
+                format!("cannot move {} to {}", tmp.display(), args.out.display())
+            })?;
+        }
         Ok(report)
     })();
     let report = match result {
         Ok(r) => r,
         Err(e) => {
-            let _ = fs::remove_file(&tmp);
+            if !in_place {
+                let _ = fs::remove_file(&tmp);
+            }
             return Err(e.into());
         }
     };
