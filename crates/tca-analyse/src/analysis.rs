@@ -4,7 +4,7 @@
 
 use crate::detector::{DetectorRow, DetectorSpec, Detectors};
 use crate::frame::{Frame, Positions};
-use crate::hist::JointHistogram;
+use crate::hist::{HotCounts, JointHistogram};
 use crate::order::{OrderOptions, OrderRow, OrderState};
 use crate::spacetime::{Image, SpaceTime, SpaceTimeOptions};
 
@@ -278,6 +278,7 @@ pub struct Analysis {
     first_step: Option<u64>,
     pos: Positions,
     hist: JointHistogram,
+    hot: HotCounts,
     sums: Sums,
     order: Option<OrderState>,
     order_sums: OrderAverages,
@@ -298,6 +299,7 @@ impl Analysis {
             first_step: None,
             pos: Positions::default(),
             hist: JointHistogram::new(1),
+            hot: HotCounts::default(),
             sums: Sums::default(),
             order,
             order_sums: OrderAverages::default(),
@@ -399,32 +401,27 @@ impl Analysis {
 
         let (mut sum_v, mut stopped, mut adjacent) = (0u64, 0u64, 0u64);
         let mut x = u64::from(f.first_position);
-        let hist = &mut self.hist;
-        let out = &mut self.pos.unwrapped[..];
+        // Positions and global sums in one pass; the histogram in a second
+        // one, whose increments would otherwise stall this loop.
+        for ((o, &g), &v) in self.pos.unwrapped.iter_mut().zip(f.gaps).zip(f.speeds) {
+            *o = x as u32;
+            x += u64::from(g) + 1;
+            sum_v += u64::from(v);
+            stopped += u64::from(v == 0);
+            adjacent += u64::from(g == 0);
+        }
         match self.opts.cells {
-            None => {
-                for ((o, &g), &v) in out.iter_mut().zip(f.gaps).zip(f.speeds) {
-                    *o = x as u32;
-                    x += u64::from(g) + 1;
-                    sum_v += u64::from(v);
-                    stopped += u64::from(v == 0);
-                    adjacent += u64::from(g == 0);
-                    hist.add(v, g);
-                }
-            }
+            None => self
+                .hot
+                .add_frame(f.gaps, f.speeds, &mut self.hist, |_| true),
             Some((c0, len)) => {
-                let kk = u64::from(k);
-                for ((o, &g), &v) in out.iter_mut().zip(f.gaps).zip(f.speeds) {
-                    *o = x as u32;
-                    let c = if x >= kk { x - kk } else { x };
-                    if (c + kk - u64::from(c0)) % kk < u64::from(len) {
-                        hist.add(v, g);
-                    }
-                    x += u64::from(g) + 1;
-                    sum_v += u64::from(v);
-                    stopped += u64::from(v == 0);
-                    adjacent += u64::from(g == 0);
-                }
+                let (kk, unwrapped) = (u64::from(k), &self.pos.unwrapped);
+                let inside = |i: usize| {
+                    let u = u64::from(unwrapped[i]);
+                    let c = if u >= kk { u - kk } else { u };
+                    (c + kk - u64::from(c0)) % kk < u64::from(len)
+                };
+                self.hot.add_frame(f.gaps, f.speeds, &mut self.hist, inside);
             }
         }
         if n > 0 && x != u64::from(f.first_position) + u64::from(k) {
@@ -473,6 +470,7 @@ impl Analysis {
 
     /// Ends the analysis: flushes the last detector period and returns the results.
     pub fn finish(mut self, obs: &mut impl Observer) -> AnalysisResult {
+        self.hot.flush_into(&mut self.hist);
         self.detectors.finish(|r| obs.detector(r));
         let (cells, vehicles) = self.ring.map_or((0, 0), |(k, n)| (k, n as u64));
         let order = self.order.as_ref().map(|_| {

@@ -85,6 +85,19 @@ impl JointHistogram {
         self.overflow_sq[v] += u128::from(g) * u128::from(g);
     }
 
+    /// Counts `c` vehicles with speed `v` and gap `g` (speed reserved).
+    pub fn add_many(&mut self, v: u8, g: u32, c: u64) {
+        let stride = self.stride();
+        if g >= self.cap {
+            let vi = usize::from(v);
+            self.counts[vi * stride + self.cap as usize] += c;
+            self.overflow_sum[vi] += u128::from(g) * u128::from(c);
+            self.overflow_sq[vi] += u128::from(g) * u128::from(g) * u128::from(c);
+        } else {
+            self.counts[usize::from(v) * stride + g as usize] += c;
+        }
+    }
+
     /// Adds another histogram (same cap) into this one.
     pub fn merge(&mut self, other: &Self) {
         assert_eq!(self.cap, other.cap, "histograms of different gap caps");
@@ -285,6 +298,79 @@ impl JointHistogram {
             0
         };
         (classes, infinite)
+    }
+}
+
+/// Speeds and gaps below these go to the [`HotCounts`] table.
+const HOT_SPEEDS: usize = 16;
+const HOT_GAPS: usize = 64;
+const LANES: usize = 4;
+
+/// A small front table for the common (v, g_s) pairs, in four lanes taken
+/// in turn by consecutive vehicles. Vehicles in a jam or a platoon share a
+/// pair; counting them all in one memory cell would make each increment
+/// wait for the previous one, while four lanes let them overlap. 16 KiB of
+/// u32 counts stay in L1; they are moved into the [`JointHistogram`]
+/// before they could overflow and at the end.
+#[derive(Debug, Clone)]
+pub struct HotCounts {
+    counts: Vec<u32>,
+    pending: u64,
+}
+
+impl Default for HotCounts {
+    fn default() -> Self {
+        Self {
+            counts: vec![0; LANES * HOT_SPEEDS * HOT_GAPS],
+            pending: 0,
+        }
+    }
+}
+
+impl HotCounts {
+    /// Counts one frame's vehicles (speeds reserved in `cold` beforehand);
+    /// `keep(i)` says whether vehicle i is counted.
+    #[inline]
+    pub fn add_frame(
+        &mut self,
+        gaps: &[u32],
+        speeds: &[u8],
+        cold: &mut JointHistogram,
+        keep: impl Fn(usize) -> bool,
+    ) {
+        if self.pending + gaps.len() as u64 > u64::from(u32::MAX) {
+            self.flush_into(cold);
+        }
+        self.pending += gaps.len() as u64;
+        let hot = &mut self.counts[..];
+        for (i, (&g, &v)) in gaps.iter().zip(speeds).enumerate() {
+            if !keep(i) {
+                continue;
+            }
+            if usize::from(v) < HOT_SPEEDS && (g as usize) < HOT_GAPS {
+                let lane = i & (LANES - 1);
+                hot[(lane * HOT_SPEEDS + usize::from(v)) * HOT_GAPS + g as usize] += 1;
+            } else {
+                cold.add(v, g);
+            }
+        }
+    }
+
+    /// Moves the counts into `cold` and clears the table.
+    pub fn flush_into(&mut self, cold: &mut JointHistogram) {
+        for lane in 0..LANES {
+            for v in 0..HOT_SPEEDS {
+                for g in 0..HOT_GAPS {
+                    let c = &mut self.counts[(lane * HOT_SPEEDS + v) * HOT_GAPS + g];
+                    if *c > 0 {
+                        cold.reserve_speed(v as u8);
+                        cold.add_many(v as u8, g as u32, u64::from(*c));
+                        *c = 0;
+                    }
+                }
+            }
+        }
+        self.pending = 0;
     }
 }
 

@@ -113,27 +113,30 @@ impl OrderState {
         } else {
             0
         };
-        let cells_in_order = wrapped
-            .iter()
-            .map(|&u| u - k)
-            .chain(straight.iter().copied());
-        let (mut j, mut count) = (usize::MAX, 0u32);
-        let (mut w, mut word) = (usize::MAX, 0u64);
-        for c in cells_in_order {
-            // Cells past the last whole segment go to the extra slot m.
-            let q = if seg > 1 {
-                ((u128::from(magic) * u128::from(c)) >> 64) as usize
-            } else {
-                c as usize
-            };
-            let cj = q.min(m);
-            count = if cj == j { count + 1 } else { 1 };
-            self.segments[cj] = count;
-            j = cj;
-            let cw = (c >> 6) as usize;
-            word = if cw == w { word } else { 0 } | (1 << (c & 63));
-            self.bits[cw] = word;
-            w = cw;
+        // Two plain loops rather than one chained iterator, so each is a
+        // tight loop the compiler keeps in registers.
+        let mut state = ((usize::MAX, 0u32), (usize::MAX, 0u64));
+        for &u in wrapped {
+            mark(
+                u - k,
+                seg,
+                magic,
+                m,
+                &mut self.segments,
+                &mut self.bits,
+                &mut state,
+            );
+        }
+        for &u in straight {
+            mark(
+                u,
+                seg,
+                magic,
+                m,
+                &mut self.segments,
+                &mut self.bits,
+                &mut state,
+            );
         }
         self.segments.truncate(m);
         for c in 0..dmax.min(k_cells) {
@@ -179,6 +182,35 @@ impl OrderState {
             .count();
         pairs as f64 / k as f64
     }
+}
+
+/// Counts cell `c` into its segment and sets its bit; `state` carries the
+/// current segment and word with their running count and bits.
+#[inline(always)]
+fn mark(
+    c: u32,
+    seg: usize,
+    magic: u64,
+    m: usize,
+    segments: &mut [u32],
+    bits: &mut [u64],
+    state: &mut ((usize, u32), (usize, u64)),
+) {
+    let ((j, count), (w, word)) = state;
+    // Cells past the last whole segment go to the extra slot m.
+    let q = if seg > 1 {
+        ((u128::from(magic) * u128::from(c)) >> 64) as usize
+    } else {
+        c as usize
+    };
+    let cj = q.min(m);
+    *count = if cj == *j { *count + 1 } else { 1 };
+    segments[cj] = *count;
+    *j = cj;
+    let cw = (c >> 6) as usize;
+    *word = if cw == *w { *word } else { 0 } | (1 << (c & 63));
+    bits[cw] = *word;
+    *w = cw;
 }
 
 /// Occupied pairs (c, c + d) over the first `bits.len() - 1` whole words.

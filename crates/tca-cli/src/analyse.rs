@@ -96,6 +96,20 @@ pub struct AnalyseArgs {
     /// other work on the machine disturbs the figures less.
     #[arg(long, default_value_t = 3, value_name = "N")]
     pub repeat: u32,
+    /// Benchmark: run only one part (for `perf stat` and the like).
+    #[arg(long, value_enum, requires = "bench")]
+    pub bench_part: Option<BenchPart>,
+}
+
+/// One part of the benchmark.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BenchPart {
+    /// Decompress and decode only, one thread.
+    Decode,
+    /// The full analysis, decoding on a second thread.
+    Analyse,
+    /// The full analysis on one thread.
+    Serial,
 }
 
 fn parse_cells(s: &str) -> CliResult<(u32, u32)> {
@@ -180,6 +194,9 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
             .input
             .as_deref()
             .ok_or_else(|| usage("--bench needs one recording"))?;
+        if let Some(part) = args.bench_part {
+            return bench_part(input, &opts, part);
+        }
         return bench(input, &opts, args.repeat.max(1));
     }
     let out = args
@@ -231,6 +248,40 @@ fn peak_rss_kib() -> Option<u64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     line.split_whitespace().nth(1)?.parse().ok()
+}
+
+fn bench_part(input: &Path, opts: &RunOptions, part: BenchPart) -> CliResult {
+    let whole = RunOptions {
+        from: Some(0),
+        to: None,
+        plots: false,
+        ..opts.clone()
+    };
+    let t = Instant::now();
+    let vehicle_steps = match part {
+        BenchPart::Decode => {
+            source::decode_only(input)
+                .map_err(|e| cli_error(e.into()))?
+                .vehicle_steps
+        }
+        BenchPart::Analyse | BenchPart::Serial => {
+            let o = RunOptions {
+                pipeline: part == BenchPart::Analyse,
+                ..whole
+            };
+            tca_analyse::analyse(input, &o, None)
+                .map_err(cli_error)?
+                .result
+                .hist
+                .total()
+        }
+    };
+    let s = t.elapsed().as_secs_f64();
+    println!(
+        "{part:?}: {vehicle_steps} vehicle-steps in {s:.3} s = {:.3e} vehicle-steps/s",
+        vehicle_steps as f64 / s
+    );
+    Ok(())
 }
 
 fn bench(input: &Path, opts: &RunOptions, repeat: u32) -> CliResult {
