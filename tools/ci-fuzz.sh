@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Fuzzes the recording reader of `tca check` and `tca recover` (libFuzzer
+# through cargo-fuzz, on stable Rust with RUSTC_BOOTSTRAP=1), seeded with
+# real recordings. Usage: bash tools/ci-fuzz.sh [SECONDS]   (default 60)
+# A long run: bash tools/ci-fuzz.sh 3600  (or -fork=N jobs, see README).
+set -euo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
+cd "$root"
+seconds="${1:-60}"
+export RUSTC_BOOTSTRAP=1
+command -v cargo-fuzz >/dev/null || cargo install --locked cargo-fuzz
+cargo build --release --quiet --bin tca
+tca="$root/target/release/tca"
+corpus="$root/target/fuzz-corpus/read_recording"
+mkdir -p "$corpus"
+# Seeds: small recordings in every encoding and compression, a finished
+# one and a cut one, so the fuzzer starts from the real format.
+seed() {
+    local name="$1"; shift
+    [ -s "$corpus/$name" ] && return 0
+    "$tca" run --cells 60 --density 0.25 --warmup 0 --steps 12 --quiet --force \
+        --ring-every 4 --spacetime-every 5 --spacetime-rows 4 --chunk-size 1K "$@" \
+        --out "$corpus/$name" >/dev/null
+}
+seed zstd.mcap
+seed lz4.mcap --compression lz4
+seed none.mcap --compression none
+seed json.mcap --encoding json
+seed tasep.mcap --model tasep
+head -c 2000 "$corpus/zstd.mcap" > "$corpus/cut.mcap"
+cd fuzz
+cargo fuzz build -O read_recording
+# -malloc_limit_mb: any single allocation above 256 MB is a bug here (the
+# harness reads with a record limit of 16 times the input plus 64 KiB).
+cargo fuzz run -O read_recording "$corpus" -- \
+    -max_total_time="$seconds" -rss_limit_mb=2048 -malloc_limit_mb=256 -max_len=65536 \
+    -print_final_stats=1 2>&1 | tail -n 25
