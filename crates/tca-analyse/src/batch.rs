@@ -137,7 +137,7 @@ pub fn batch(
     let runs = results.into_iter().collect::<Result<Vec<_>, _>>()?;
     std::fs::create_dir_all(out).map_err(|source| AnalyseError::Output {
         path: out.to_path_buf(),
-        source,
+        cause: source,
     })?;
 
     // Parameter sets in order of first appearance.
@@ -157,7 +157,7 @@ pub fn batch(
     let fpath = out.join("fundamental.csv");
     write_fundamental(&fpath, &runs, &run_set).map_err(|source| AnalyseError::Output {
         path: fpath.clone(),
-        source,
+        cause: source,
     })?;
 
     let curves = |y: &dyn Fn(&RunReport) -> f64| -> Vec<Curve> {
@@ -192,7 +192,10 @@ pub fn batch(
     };
     let io_out = |name: &str| {
         let path = out.join(name);
-        move |source| AnalyseError::Output { path, source }
+        move |source| AnalyseError::Output {
+            path,
+            cause: source,
+        }
     };
     plot::lines_png_svg(out, "fundamental_kq", &kq).map_err(io_out("fundamental_kq.png"))?;
     plot::lines_png_svg(out, "fundamental_kv", &kv).map_err(io_out("fundamental_kv.png"))?;

@@ -29,20 +29,20 @@ pub enum AnalyseError {
     #[error(transparent)]
     Source(#[from] SourceError),
     /// A frame that does not fit.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Frame {
         /// The recording.
         path: PathBuf,
         /// The problem.
-        source: crate::analysis::FrameError,
+        cause: crate::analysis::FrameError,
     },
     /// Writing an output.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Output {
         /// The output file.
         path: PathBuf,
         /// The cause.
-        source: io::Error,
+        cause: io::Error,
     },
     /// Options that make no sense for this recording.
     #[error("{0}")]
@@ -189,7 +189,7 @@ impl Observer for CsvObserver {
 fn out_err(path: &Path) -> impl Fn(io::Error) -> AnalyseError + '_ {
     move |source| AnalyseError::Output {
         path: path.to_path_buf(),
-        source,
+        cause: source,
     }
 }
 
@@ -271,7 +271,7 @@ pub fn analyse(
             if let Some(e) = obs.error {
                 return Err(AnalyseError::Output {
                     path: obs.series_path,
-                    source: e,
+                    cause: e,
                 });
             }
             obs.series
@@ -337,7 +337,7 @@ fn run_stream(
     };
     outcome.map_err(|source| AnalyseError::Frame {
         path: path.to_path_buf(),
-        source,
+        cause: source,
     })
 }
 

@@ -27,20 +27,20 @@ const DEPTH: usize = 4;
 #[derive(Debug, thiserror::Error)]
 pub enum SourceError {
     /// The file could not be opened or read.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// The file.
         path: PathBuf,
         /// The cause.
-        source: io::Error,
+        cause: io::Error,
     },
     /// Not a readable MCAP file.
-    #[error("{path}: not a readable MCAP recording: {source}")]
+    #[error("{path}: not a readable MCAP recording: {cause}")]
     Mcap {
         /// The file.
         path: PathBuf,
         /// The cause.
-        source: mcap::McapError,
+        cause: mcap::McapError,
     },
     /// A `tca.State` message that does not decode.
     #[error("{path}: message {index} on {topic}: {reason}", topic = topic::STATE)]
@@ -83,11 +83,11 @@ pub type MetadataRecords = BTreeMap<String, BTreeMap<String, String>>;
 pub fn read_metadata(path: &Path) -> Result<MetadataRecords, SourceError> {
     let io_err = |source| SourceError::Io {
         path: path.to_path_buf(),
-        source,
+        cause: source,
     };
     let mcap_err = |source| SourceError::Mcap {
         path: path.to_path_buf(),
-        source,
+        cause: source,
     };
     let mut file = File::open(path).map_err(io_err)?;
     if let Ok(Some(summary)) = read_summary(&mut file)
@@ -120,11 +120,11 @@ fn read_summary(file: &mut File) -> Result<Option<mcap::Summary>, SourceError> {
     while let Some(event) = reader.next_event() {
         let event = event.map_err(|source| SourceError::Mcap {
             path: PathBuf::new(),
-            source,
+            cause: source,
         })?;
         let io = |source| SourceError::Io {
             path: PathBuf::new(),
-            source,
+            cause: source,
         };
         match event {
             SummaryReadEvent::ReadRequest(need) => {
@@ -156,7 +156,7 @@ fn scan_metadata(mut file: File, path: &Path) -> Result<MetadataRecords, SourceE
                     .read(reader.insert(need))
                     .map_err(|source| SourceError::Io {
                         path: path.to_path_buf(),
-                        source,
+                        cause: source,
                     })?;
                 reader.notify_read(n);
             }
@@ -277,7 +277,7 @@ pub fn stream_states<E>(
 ) -> Result<Result<StreamStats, E>, SourceError> {
     let file = File::open(path).map_err(|source| SourceError::Io {
         path: path.to_path_buf(),
-        source,
+        cause: source,
     })?;
     std::thread::scope(|s| {
         let (full_tx, full_rx) = mpsc::sync_channel::<Item>(DEPTH);
@@ -329,7 +329,7 @@ pub fn stream_states_inline<E>(
 ) -> Result<Result<StreamStats, E>, SourceError> {
     let file = File::open(path).map_err(|source| SourceError::Io {
         path: path.to_path_buf(),
-        source,
+        cause: source,
     })?;
     let spare = std::cell::RefCell::new(Some(State::default()));
     let mut failure: Option<Result<E, SourceError>> = None;
@@ -371,7 +371,7 @@ pub fn stream_states_inline<E>(
 pub fn decode_only(path: &Path) -> Result<StreamStats, SourceError> {
     let file = File::open(path).map_err(|source| SourceError::Io {
         path: path.to_path_buf(),
-        source,
+        cause: source,
     })?;
     // One buffer, handed out and given back after each message.
     let spare = std::cell::RefCell::new(Some(State::default()));
@@ -440,7 +440,7 @@ fn decode_file(
                     send,
                     SourceError::Mcap {
                         path: path.to_path_buf(),
-                        source,
+                        cause: source,
                     },
                 );
                 break;
@@ -457,7 +457,7 @@ fn decode_file(
                         send,
                         SourceError::Io {
                             path: path.to_path_buf(),
-                            source,
+                            cause: source,
                         },
                     );
                     break;

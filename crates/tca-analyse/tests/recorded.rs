@@ -211,3 +211,24 @@ fn batch_writes_one_row_per_recording_in_input_order() {
         std::fs::read(out2.join("fundamental.csv")).unwrap()
     );
 }
+
+#[test]
+fn a_recording_cut_short_is_analysed_up_to_its_last_whole_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let full = dir.path().join("full.mcap");
+    record(&full, &normal(40, 5), 0, 2000, Encoding::Protobuf);
+    let bytes = std::fs::read(&full).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let opts = RunOptions {
+        plots: false,
+        ..Default::default()
+    };
+    let rep = analyse(&cut, &opts, Some(&dir.path().join("out"))).unwrap();
+    assert!(rep.stream.truncated);
+    let steps = rep.result.global.steps;
+    assert!(steps > 0 && steps < 2000, "{steps}");
+    let s = read_json(dir.path().join("out/summary.json"));
+    assert_eq!(s["truncated"], true);
+    assert_eq!(s["steps"], steps);
+}

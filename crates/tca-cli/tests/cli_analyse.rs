@@ -1,0 +1,95 @@
+//! `tca analyse` end to end through the binary: outputs, and one-line
+//! errors with the right exit status.
+
+use assert_cmd::Command;
+
+fn tca() -> Command {
+    Command::cargo_bin("tca").unwrap()
+}
+
+#[test]
+fn records_then_analyses_one_run_and_a_batch() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("runs");
+    std::fs::create_dir(&runs).unwrap();
+    for n in [30, 60] {
+        let file = runs.join(format!("n{n}.mcap"));
+        tca()
+            .args([
+                "run",
+                "--cells",
+                "300",
+                "--vehicles",
+                &n.to_string(),
+                "--warmup",
+                "50",
+            ])
+            .args(["--steps", "120", "--quiet", "--out"])
+            .arg(&file)
+            .assert()
+            .success();
+    }
+    let out = dir.path().join("one");
+    tca()
+        .arg("analyse")
+        .arg(runs.join("n30.mcap"))
+        .args([
+            "--detector",
+            "10",
+            "--detector",
+            "100:20",
+            "--period",
+            "30",
+            "--out",
+        ])
+        .arg(&out)
+        .assert()
+        .success();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["steps"], 120);
+    assert_eq!(s["vehicles"], 30);
+    // 120 steps in 30-s periods for two detectors, plus the header.
+    let det = std::fs::read_to_string(out.join("detectors.csv")).unwrap();
+    assert_eq!(det.lines().count(), 1 + 2 * 4);
+    let batch = dir.path().join("batch");
+    tca()
+        .args(["analyse", "--batch"])
+        .arg(&runs)
+        .arg("--out")
+        .arg(&batch)
+        .assert()
+        .success();
+    let fd = std::fs::read_to_string(batch.join("fundamental.csv")).unwrap();
+    assert_eq!(fd.lines().count(), 3);
+    assert!(batch.join("heatmap_time_gap.png").is_file());
+}
+
+fn one_line_failure(args: &[&str], code: i32) {
+    let out = tca().args(args).output().unwrap();
+    assert_eq!(out.status.code(), Some(code), "{args:?}");
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.starts_with("error: "), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    if code == 1 {
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    }
+}
+
+#[test]
+fn errors_are_one_line_with_a_status() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.mcap");
+    std::fs::write(&bad, b"not a recording").unwrap();
+    let out = dir.path().join("o");
+    let (bad, out) = (bad.to_str().unwrap(), out.to_str().unwrap());
+    one_line_failure(&["analyse", bad, "--out", out], 1);
+    one_line_failure(&["analyse", "/nonexistent/x.mcap", "--out", out], 1);
+    one_line_failure(
+        &["analyse", bad, "--out", out, "--from", "9", "--to", "3"],
+        2,
+    );
+    one_line_failure(&["analyse", bad, "--out", out, "--cells", "5"], 2);
+    one_line_failure(&["analyse", bad, "--out", out, "--detector", "3:0"], 2);
+    one_line_failure(&["analyse", "--batch", "/nonexistent-dir", "--out", out], 1);
+}
