@@ -297,6 +297,8 @@ fn draw_lines<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, l: &Lines) -> i
         .configure_mesh()
         .x_desc(&l.x_label)
         .y_desc(&l.y_label)
+        .x_label_formatter(&|x| trim(*x))
+        .y_label_formatter(&|y| trim(*y))
         .label_style((FONT, 14))
         .axis_desc_style((FONT, 16))
         .draw()
@@ -368,25 +370,48 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hm: &HeatMap)
         .y_label_area_size(80)
         .build_cartesian_2d(0f64..1f64, -0.5f64..top)
         .map_err(err)?;
-    let labels = hm.row_labels.clone();
-    let row_label = move |y: &f64| {
-        let j = y.round();
-        if (y - j).abs() > 1e-6 || j < 0.0 {
-            return String::new();
-        }
-        labels.get(j as usize).cloned().unwrap_or_default()
-    };
     chart
         .configure_mesh()
         .disable_mesh()
         .x_desc("Global density k [vehicles/cell]")
         .y_desc(&hm.y_label)
-        .y_labels(hm.rows.clamp(2, 24))
-        .y_label_formatter(&row_label)
+        // Row labels are drawn below, one per class row, so that the open
+        // and +infinity classes on top are always labelled.
+        .y_labels(0)
         .label_style((FONT, 14))
         .axis_desc_style((FONT, 16))
         .draw()
         .map_err(err)?;
+    // A round number of rows between labels (1, 2, 5, 10, 20, ...), at
+    // most about 20 labels; the top rows (the open class and +infinity)
+    // first, and no label closer than 14 pixels to one already drawn.
+    let step = [1usize, 2, 5]
+        .iter()
+        .flat_map(|&m| (0..7).map(move |e| m * 10usize.pow(e)))
+        .filter(|&s| hm.rows.div_ceil(s) <= 20)
+        .min()
+        .unwrap_or(1);
+    let style =
+        TextStyle::from((FONT, 13).into_font()).pos(plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Right,
+            plotters::style::text_anchor::VPos::Center,
+        ));
+    let mut drawn: Vec<i32> = Vec::new();
+    for (j, label) in hm.row_labels.iter().enumerate().rev() {
+        let top_two = j + 2 >= hm.rows;
+        if j % step != 0 && !top_two {
+            continue;
+        }
+        let (px, py) = chart.backend_coord(&(0.0, j as f64));
+        if drawn.iter().any(|&d| (d - py).abs() < 14) {
+            continue;
+        }
+        drawn.push(py);
+        root.draw(&Text::new(label.clone(), (px - 6, py), style.clone()))
+            .map_err(err)?;
+        root.draw(&PathElement::new(vec![(px - 4, py), (px, py)], BLACK))
+            .map_err(err)?;
+    }
     // Each column spans half-way to its neighbours.
     let ks: Vec<f64> = hm.columns.iter().map(|c| c.0).collect();
     let edge = |i: usize, side: i32| -> f64 {
