@@ -83,7 +83,39 @@ pub struct Bars {
 
 /// Draws a histogram as a bar chart PNG.
 pub fn histogram_png(path: &Path, bars: &Bars) -> io::Result<()> {
-    png_chart(path, (900, 500), |root| draw_histogram(root, bars))
+    let shown = shorten(bars, MAX_BARS);
+    png_chart(path, (900, 500), |root| draw_histogram(root, &shown))
+}
+
+/// Most bars drawn; a long sparse tail (huge rings at low density) is
+/// merged into one open class so the bulk stays readable.
+const MAX_BARS: usize = 120;
+
+/// Cuts the finite classes after 99.9 % of their probability (at most
+/// `max` classes) and merges the rest into an open last class.
+fn shorten(b: &Bars, max: usize) -> Bars {
+    let n = b.probabilities.len();
+    if n <= max {
+        return b.clone();
+    }
+    let total: f64 = b.probabilities.iter().sum();
+    let mut acc = 0.0;
+    let mut keep = n;
+    for (j, p) in b.probabilities.iter().enumerate() {
+        acc += p;
+        if acc >= 0.999 * total {
+            keep = j + 1;
+            break;
+        }
+    }
+    let keep = keep.clamp(2, max);
+    let mut probabilities = b.probabilities[..keep].to_vec();
+    probabilities[keep - 1] += b.probabilities[keep..].iter().sum::<f64>();
+    Bars {
+        probabilities,
+        open_last: true,
+        ..b.clone()
+    }
 }
 
 fn draw_histogram<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, b: &Bars) -> io::Result<()> {
@@ -529,6 +561,16 @@ mod tests {
             let bytes = std::fs::read(dir.path().join(f)).unwrap();
             assert_eq!(&bytes[1..4], b"PNG", "{f}");
         }
+        let long = Bars {
+            probabilities: vec![0.001; 1000],
+            infinite: None,
+            ..bars.clone()
+        };
+        let cut = shorten(&long, 120);
+        assert_eq!(cut.probabilities.len(), 120);
+        assert!(cut.open_last);
+        assert!((cut.probabilities.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        assert_eq!(shorten(&bars, 120).probabilities, bars.probabilities);
         assert_eq!(trim(1.25), "1.25");
         assert_eq!(trim(2.0), "2");
         assert_eq!(trim(0.0), "0");

@@ -203,11 +203,20 @@ pub fn analyse(
     let run = RunInfo::from_metadata(&records, path)?;
     let measured = run.measured_window();
     let from = opts.from.or(measured.map(|m| m.0)).unwrap_or(0);
-    let to = opts.to.or(if opts.from.is_some() {
-        None
-    } else {
-        measured.and_then(|m| m.1)
-    });
+    // The last step: as asked, else the end of the measured window, else
+    // the last step the recorder wrote (it also sizes the space-time image).
+    let last_written = records
+        .get(metadata::SUMMARY)
+        .and_then(|s| s.get(metadata::key::LAST_STEP))
+        .and_then(|v| v.parse::<u64>().ok());
+    let to = opts
+        .to
+        .or(if opts.from.is_some() {
+            None
+        } else {
+            measured.and_then(|m| m.1)
+        })
+        .or(last_written);
     if to.is_some_and(|to| to < from) {
         return Err(AnalyseError::Usage(format!(
             "{}: window --from {from} --to {} is empty",
