@@ -20,6 +20,8 @@
 //! k = N / K, space-mean speed v_s, flow q = k v_s, space gap g_s, time gap
 //! g_t = g_s / v, headways h_s = 1 + g_s and h_t = (g_s + 1) / v.
 
+#![warn(missing_docs)]
+
 pub mod analysis;
 pub mod batch;
 pub mod detector;
