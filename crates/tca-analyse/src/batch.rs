@@ -351,10 +351,13 @@ fn heatmaps(
         spread: Some(cols.iter().map(|c| c.1.gap_stats(0).std).collect()),
     };
 
-    // Time gap: classes of the run's width up to time_max, one ">= max"
+    // Time gap: classes of the run's width (or time_max / 40 if wider) up
+    // to time_max, one ">= max"
     // class, then +infinity on top. Row j is centred on y = j, so a value t
     // sits at t / w - 0.5.
-    let w = opts.run.time_class;
+    // At most 40 finite rows, so each (and the +infinity row) stays tall
+    // enough to see.
+    let w = opts.run.time_class.max(opts.time_max / 40.0);
     let finite_rows = class_of(opts.time_max, w).max(1);
     let rows = finite_rows + 2;
     let mut labels: Vec<String> = (0..finite_rows).map(|j| short(j as f64 * w)).collect();
