@@ -414,10 +414,11 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hm: &HeatMap)
         .axis_desc_style((FONT, 16))
         .draw()
         .map_err(err)?;
-    // A round number of rows between labels (1, 2, 5, 10, 20, ...), at
-    // most about 20 labels; the top rows (the open class and +infinity)
-    // first, and no label closer than 14 pixels to one already drawn.
-    let step = [1usize, 2, 5]
+    // A round number of rows between labels (1, 2, 4, 5, 8, 10, 20, ...:
+    // with quarter- or half-second classes, 4 and 2 rows are whole
+    // seconds), at most about 20 labels; the top rows (the open class and
+    // +infinity) first, and no label closer than 14 pixels to one drawn.
+    let step = [1usize, 2, 4, 5, 8]
         .iter()
         .flat_map(|&m| (0..7).map(move |e| m * 10usize.pow(e)))
         .filter(|&s| hm.rows.div_ceil(s) <= 20)
