@@ -47,6 +47,13 @@ pub enum AnalyseError {
     /// Options that make no sense for this recording.
     #[error("{0}")]
     Usage(String),
+    /// A readable MCAP file with nothing to analyse: no `tca.State`
+    /// message at all (another tool's file, or one cut before its first step).
+    #[error("{path}: no tca.State messages on {topic} (not a tca recording, or cut before its first step)", topic = tca_schema::topic::STATE)]
+    NoStates {
+        /// The recording.
+        path: PathBuf,
+    },
 }
 
 /// What to analyse in one recording and what to write.
@@ -344,10 +351,16 @@ fn run_stream(
     } else {
         source::stream_states_inline(path, from, to, consume)?
     };
-    outcome.map_err(|source| AnalyseError::Frame {
+    let stats = outcome.map_err(|source| AnalyseError::Frame {
         path: path.to_path_buf(),
         cause: source,
-    })
+    })?;
+    if stats.decoded == 0 && stats.skipped == 0 {
+        return Err(AnalyseError::NoStates {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(stats)
 }
 
 fn stats_json(s: &Stats) -> Value {

@@ -95,7 +95,16 @@ pub fn read_metadata(path: &Path) -> Result<MetadataRecords, SourceError> {
     {
         let mut out = MetadataRecords::new();
         let mut buf = Vec::new();
+        let file_len = file.metadata().map_err(io_err)?.len();
         for index in &summary.metadata_indexes {
+            // A damaged index must not make us allocate beyond the file.
+            if index
+                .offset
+                .checked_add(index.length)
+                .is_none_or(|end| end > file_len)
+            {
+                return Err(mcap_err(mcap::McapError::BadIndex));
+            }
             file.seek(SeekFrom::Start(index.offset)).map_err(io_err)?;
             buf.resize(index.length as usize, 0);
             file.read_exact(&mut buf).map_err(io_err)?;
@@ -140,12 +149,21 @@ fn read_summary(file: &mut File) -> Result<Option<mcap::Summary>, SourceError> {
     Ok(reader.finish())
 }
 
+/// The longest record a file can hold: its own size. Declared lengths
+/// beyond it are damage (or a killed writer's placeholder), and without a
+/// limit the reader would trust them (overflowing or allocating them).
+fn record_limit(file: &File) -> usize {
+    let len = file.metadata().map_or(u64::MAX, |m| m.len());
+    usize::try_from(len).unwrap_or(usize::MAX)
+}
+
 /// A linear pass over the top-level records only: chunks are skipped
 /// unopened, and a truncated tail ends the scan without error.
 fn scan_metadata(mut file: File, path: &Path) -> Result<MetadataRecords, SourceError> {
     let opts = LinearReaderOptions::default()
         .with_emit_chunks(true)
-        .with_skip_end_magic(true);
+        .with_skip_end_magic(true)
+        .with_record_length_limit(record_limit(&file));
     let mut reader = LinearReader::new_with_options(opts);
     let mut out = MetadataRecords::new();
     while let Some(event) = reader.next_event() {
@@ -206,6 +224,19 @@ impl RunInfo {
                 .map(|v| v.trim().parse::<u64>().map_err(|e| bad(key, e.to_string())))
                 .transpose()
         };
+        // A newer layout may mean something else by the same fields:
+        // refuse rather than misread it.
+        if let Some(version) = number(metadata::key::SCHEMA_VERSION)?
+            && version > u64::from(tca_schema::SCHEMA_VERSION)
+        {
+            return Err(bad(
+                metadata::key::SCHEMA_VERSION,
+                format!(
+                    "schema version {version} is newer than this tca reads ({}); use a newer tca",
+                    tca_schema::SCHEMA_VERSION
+                ),
+            ));
+        }
         let config = run
             .get(metadata::key::CONFIG)
             .map(|c| serde_json::from_str(c).map_err(|e| bad(metadata::key::CONFIG, e.to_string())))
@@ -418,7 +449,8 @@ fn decode_file(
     send: &mut dyn FnMut(Item) -> bool,
 ) -> StreamStats {
     let mut stats = StreamStats::default();
-    let mut reader = LinearReader::new_with_options(LinearReaderOptions::default());
+    let opts = LinearReaderOptions::default().with_record_length_limit(record_limit(&file));
+    let mut reader = LinearReader::new_with_options(opts);
     let mut channels: Vec<ChannelKind> = Vec::new();
     let mut index = 0u64;
     // A buffer taken but not sent (its message was skipped), kept for the
@@ -430,8 +462,15 @@ fn decode_file(
     while let Some(event) = reader.next_event() {
         let event = match event {
             Ok(e) => e,
-            Err(mcap::McapError::UnexpectedEof) if stats.decoded > 0 => {
-                // A recording cut short (killed recorder): keep what was read.
+            // A recording cut short (killed recorder): keep what was read.
+            // Its last chunk may still carry the writer's placeholder length
+            // (all ones), which the length limit turns into RecordTooLarge.
+            Err(
+                mcap::McapError::UnexpectedEof
+                | mcap::McapError::UnexpectedEoc
+                | mcap::McapError::RecordTooLarge { .. }
+                | mcap::McapError::BadChunkLength { .. },
+            ) if stats.decoded > 0 => {
                 stats.truncated = true;
                 break;
             }

@@ -349,10 +349,6 @@ fn bad_inputs_give_one_line_reasons_and_the_right_status() {
             args(&["analyse", &d("garbage.mcap"), "--out", &d("a1")]),
             1,
         ),
-    ];
-    // The analyser panics on the first and accepts the second (see the
-    // README's Robustness section); TCA_ANALYSE_KNOWN=1 runs just them.
-    let analyser_known: Vec<(&str, Vec<String>, i32)> = vec![
         (
             "analyse: another tool's MCAP",
             args(&["analyse", &d("foreign.mcap"), "--out", &d("a2")]),
@@ -364,11 +360,6 @@ fn bad_inputs_give_one_line_reasons_and_the_right_status() {
             1,
         ),
     ];
-    let cases = if std::env::var_os("TCA_ANALYSE_KNOWN").is_some() {
-        analyser_known
-    } else {
-        cases
-    };
     let mut failures = Vec::new();
     for (what, argv, want) in &cases {
         let o = tca().args(argv).output().unwrap();

@@ -124,11 +124,9 @@ fn a_killed_recording_is_checked_and_recovered() {
     assert_eq!(o.status.code(), Some(2));
 }
 
-/// `tca analyse` trips over the chunk the killed recorder left unfinished
-/// (its lengths are placeholders of all ones): see the README's
-/// Robustness section for what its reader needs.
+/// `tca analyse` reads what a killed recorder left, up to the chunk it had
+/// not finished (whose lengths are placeholders of all ones), and says so.
 #[test]
-#[ignore = "tca analyse cannot read a SIGKILLed recording yet"]
 fn tca_analyse_reads_a_killed_recording() {
     let dir = tempfile::tempdir().unwrap();
     let run = killed_recording(dir.path());
