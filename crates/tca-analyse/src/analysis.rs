@@ -169,7 +169,7 @@ pub enum FrameError {
 
 /// Time averages of the global measurements over the window, computed the
 /// same way as the simulator's in-process averages so the two agree.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GlobalAverages {
     /// Steps T averaged.
     pub steps: u64,

@@ -10,8 +10,10 @@ use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
+use crate::analysis::GlobalAverages;
 use crate::hist::{JointHistogram, class_of};
 use crate::output::AtomicFile;
 use crate::plot::{self, Curve, HeatMap, Lines};
@@ -100,13 +102,89 @@ fn value_label(v: &Value) -> String {
     }
 }
 
+/// What the batch outputs need of one recording: its name, parameters,
+/// global averages and joint histogram.
+///
+/// This is the unit a sharded batch carries from its shards to the merge
+/// (as JSON). The outputs never average across recordings: each recording
+/// is one row of `fundamental.csv` and one curve point, and the heat maps
+/// add histogram counts. So a recording's own averages (exact f64 round
+/// trips) and its integer counts let the merge write exactly the bytes a
+/// local batch writes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordingResult {
+    /// The recording's file name (the `recording` column).
+    pub name: String,
+    /// Its run configuration as recorded (`tca.run`), which decides its
+    /// parameter set and the parameter columns.
+    pub config: Option<Value>,
+    /// Ring size K.
+    pub cells: u32,
+    /// Vehicle count N.
+    pub vehicles: u64,
+    /// Its time averages over the analysed window.
+    pub global: GlobalAverages,
+    /// Its joint (v, g_s) histogram over the window.
+    pub hist: JointHistogram,
+}
+
+impl RecordingResult {
+    /// The batch's part of one recording's analysis.
+    pub fn from_report(rep: RunReport) -> Self {
+        Self {
+            name: rep
+                .path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_default(),
+            config: rep.run.config,
+            cells: rep.result.cells,
+            vehicles: rep.result.vehicles,
+            global: rep.result.global,
+            hist: rep.result.hist,
+        }
+    }
+}
+
 /// Outcome of a batch.
 #[derive(Debug)]
 pub struct BatchReport {
     /// Per recording, in input order.
-    pub runs: Vec<RunReport>,
+    pub recordings: Vec<RecordingResult>,
     /// Parameter set labels, in order of first appearance.
     pub sets: Vec<String>,
+}
+
+/// Analyses one recording for a batch (its space-time diagram, order
+/// parameters, detectors and plots are skipped).
+pub fn analyse_recording(
+    path: &Path,
+    opts: &BatchOptions,
+) -> Result<RecordingResult, AnalyseError> {
+    let run_opts = RunOptions {
+        spacetime: None,
+        order: None,
+        detectors: Vec::new(),
+        plots: false,
+        // Recordings already run in parallel.
+        pipeline: false,
+        ..opts.run.clone()
+    };
+    report::analyse(path, &run_opts, None).map(RecordingResult::from_report)
+}
+
+/// Analyses recordings in parallel; results in input order.
+pub fn analyse_recordings(
+    files: &[PathBuf],
+    opts: &BatchOptions,
+) -> Result<Vec<RecordingResult>, AnalyseError> {
+    files
+        .par_iter()
+        .map(|f| analyse_recording(f, opts))
+        .collect::<Vec<_>>()
+        .into_iter()
+        .collect()
 }
 
 /// Analyses every recording and writes the batch outputs into `out`.
@@ -121,20 +199,23 @@ pub fn batch(
             "--batch: no .mcap recordings found".into(),
         ));
     }
-    let run_opts = RunOptions {
-        spacetime: None,
-        order: None,
-        detectors: Vec::new(),
-        plots: false,
-        // Recordings already run in parallel.
-        pipeline: false,
-        ..opts.run.clone()
-    };
-    let results: Vec<Result<RunReport, AnalyseError>> = files
-        .par_iter()
-        .map(|f| report::analyse(f, &run_opts, None))
-        .collect();
-    let runs = results.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let recordings = analyse_recordings(&files, opts)?;
+    let sets = write_batch(out, &recordings, opts)?;
+    Ok(BatchReport { recordings, sets })
+}
+
+/// Writes the batch outputs (`fundamental.csv`, the fundamental diagrams
+/// and the heat maps) of recordings in input order into `out`; returns the
+/// parameter set labels. A local batch and the merge of a sharded one both
+/// end here, so they write the same bytes.
+pub fn write_batch(
+    out: &Path,
+    runs: &[RecordingResult],
+    opts: &BatchOptions,
+) -> Result<Vec<String>, AnalyseError> {
+    if runs.is_empty() {
+        return Err(AnalyseError::Usage("--batch: no recordings".into()));
+    }
     std::fs::create_dir_all(out).map_err(|source| AnalyseError::Output {
         path: out.to_path_buf(),
         cause: source,
@@ -144,8 +225,8 @@ pub fn batch(
     let mut set_of: BTreeMap<String, usize> = BTreeMap::new();
     let mut sets: Vec<String> = Vec::new();
     let mut run_set = Vec::new();
-    for r in &runs {
-        let (key, label) = set_key(r.run.config.as_ref());
+    for r in runs {
+        let (key, label) = set_key(r.config.as_ref());
         let next = sets.len();
         let i = *set_of.entry(key).or_insert(next);
         if i == next {
@@ -155,12 +236,12 @@ pub fn batch(
     }
 
     let fpath = out.join("fundamental.csv");
-    write_fundamental(&fpath, &runs, &run_set).map_err(|source| AnalyseError::Output {
+    write_fundamental(&fpath, runs, &run_set).map_err(|source| AnalyseError::Output {
         path: fpath.clone(),
         cause: source,
     })?;
 
-    let curves = |y: &dyn Fn(&RunReport) -> f64| -> Vec<Curve> {
+    let curves = |y: &dyn Fn(&RecordingResult) -> f64| -> Vec<Curve> {
         sets.iter()
             .enumerate()
             .map(|(s, label)| {
@@ -168,7 +249,7 @@ pub fn batch(
                     .iter()
                     .zip(&run_set)
                     .filter(|(_, i)| **i == s)
-                    .map(|(r, _)| (r.result.global.density, y(r)))
+                    .map(|(r, _)| (r.global.density, y(r)))
                     .collect();
                 pts.sort_by(|a, b| a.0.total_cmp(&b.0));
                 Curve {
@@ -182,13 +263,13 @@ pub fn batch(
         title: "Fundamental diagram (k, q)".into(),
         x_label: "Global density k [vehicles/cell]".into(),
         y_label: "Flow q [vehicles/h]".into(),
-        curves: curves(&|r| r.result.global.flow * SECONDS_PER_HOUR),
+        curves: curves(&|r| r.global.flow * SECONDS_PER_HOUR),
     };
     let kv = Lines {
         title: "Fundamental diagram (k, v_s)".into(),
         x_label: "Global density k [vehicles/cell]".into(),
         y_label: "Space-mean speed v_s [cells/s]".into(),
-        curves: curves(&|r| r.result.global.mean_speed),
+        curves: curves(&|r| r.global.mean_speed),
     };
     let io_out = |name: &str| {
         let path = out.join(name);
@@ -206,7 +287,7 @@ pub fn batch(
         } else {
             format!("_set{}", s + 1)
         };
-        let members: Vec<&RunReport> = runs
+        let members: Vec<&RecordingResult> = runs
             .iter()
             .zip(&run_set)
             .filter(|(_, i)| **i == s)
@@ -217,37 +298,32 @@ pub fn batch(
             plot::heatmap_png(&out.join(&file), &hm).map_err(io_out(&file))?;
         }
     }
-    Ok(BatchReport { runs, sets })
+    Ok(sets)
 }
 
-fn write_fundamental(path: &Path, runs: &[RunReport], run_set: &[usize]) -> io::Result<()> {
+fn write_fundamental(path: &Path, runs: &[RecordingResult], run_set: &[usize]) -> io::Result<()> {
     let mut f = AtomicFile::create(path)?;
     writeln!(
         f,
         "recording,set,model,cells,vehicles,vmax,p0,p,seed,steps,density,flow,flow_std,mean_speed,mean_speed_std,flow_vph,density_vpkm,stopped_fraction,mean_space_gap,median_time_gap"
     )?;
     for (r, s) in runs.iter().zip(run_set) {
-        let cfg = r.run.config.as_ref();
+        let cfg = r.config.as_ref();
         let field = |k: &str| {
             cfg.and_then(|c| c.get(k))
                 .map(value_label)
                 .unwrap_or_default()
         };
-        let g = &r.result.global;
-        let median = r.result.hist.time_stats(0).median;
-        let name = r
-            .path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
+        let g = &r.global;
+        let median = r.hist.time_stats(0).median;
         writeln!(
             f,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            csv_text(&name),
+            csv_text(&r.name),
             s + 1,
             field("model"),
-            r.result.cells,
-            r.result.vehicles,
+            r.cells,
+            r.vehicles,
             field("vmax"),
             csv_text(&field("p0")),
             csv_text(&field("p")),
@@ -261,7 +337,7 @@ fn write_fundamental(path: &Path, runs: &[RunReport], run_set: &[usize]) -> io::
             g.flow * SECONDS_PER_HOUR,
             g.density * 1000.0 / CELL_METRES,
             g.stopped_fraction,
-            r.result.hist.gap_stats(0).mean,
+            r.hist.gap_stats(0).mean,
             match median {
                 None => String::new(),
                 Some(m) if m.is_infinite() => "+inf".into(),
@@ -284,19 +360,16 @@ fn csv_text(s: &str) -> String {
 /// The three density-resolved histograms of one parameter set. Recordings
 /// of the same N are merged into one column.
 fn heatmaps(
-    members: &[&RunReport],
+    members: &[&RecordingResult],
     label: &str,
     opts: &BatchOptions,
 ) -> Vec<(&'static str, HeatMap)> {
     let mut by_n: BTreeMap<u64, (f64, JointHistogram)> = BTreeMap::new();
     for r in members {
-        let e = by_n.entry(r.result.vehicles).or_insert_with(|| {
-            (
-                r.result.global.density,
-                JointHistogram::with_cap(r.result.hist.cap()),
-            )
-        });
-        e.1.merge(&r.result.hist);
+        let e = by_n
+            .entry(r.vehicles)
+            .or_insert_with(|| (r.global.density, JointHistogram::with_cap(r.hist.cap())));
+        e.1.merge(&r.hist);
     }
     let cols: Vec<(f64, &JointHistogram)> = by_n.values().map(|(k, h)| (*k, h)).collect();
 
@@ -425,5 +498,48 @@ mod tests {
         assert_ne!(ka, set_key(Some(&b)).0);
         assert_eq!(set_key(Some(&b)).1, "vdr K=300 vmax=5 p0=0.5 p=0.0->1.0");
         assert_eq!(csv_text("a,b"), "\"a,b\"");
+    }
+
+    #[test]
+    fn a_recording_result_round_trips_through_json_exactly() {
+        let mut hist = JointHistogram::with_cap(8);
+        hist.reserve_speed(5);
+        hist.add_many(0, 0, 7);
+        hist.add_many(5, 3, u64::MAX / 4);
+        // Overflowed gaps keep their exact sums.
+        hist.add_many(2, 1_000_000, 3);
+        let r = RecordingResult {
+            name: "a,b.mcap".into(),
+            config: Some(json!({"model":"vdr","cells":300,"p":{"kind":"constant","value":0.1}})),
+            cells: 300,
+            vehicles: 42,
+            global: GlobalAverages {
+                steps: 1000,
+                density: 42.0 / 300.0,
+                // Values whose shortest decimal forms parse back only with
+                // correctly rounded parsing.
+                mean_speed: 0.1 + 0.2,
+                mean_speed_std: f64::MIN_POSITIVE,
+                flow: 2.225_073_858_507_201e-308,
+                flow_std: 1.0 / 3.0,
+                stopped_fraction: 0.999_999_999_999_999_9,
+            },
+            hist,
+        };
+        let text = serde_json::to_string(&r).unwrap();
+        let back: RecordingResult = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, r);
+        assert_eq!(back.hist.gap_stats(0), r.hist.gap_stats(0));
+        for bad in [
+            r#"{"cap":8,"rows":6,"counts":[[6,0,1]],"overflow":[]}"#,
+            r#"{"cap":8,"rows":6,"counts":[[0,9,1]],"overflow":[]}"#,
+            r#"{"cap":0,"rows":0,"counts":[],"overflow":[]}"#,
+            r#"{"cap":8,"rows":6,"counts":[],"overflow":[[1,"x","1"]]}"#,
+        ] {
+            assert!(
+                serde_json::from_str::<JointHistogram>(bad).is_err(),
+                "{bad}"
+            );
+        }
     }
 }

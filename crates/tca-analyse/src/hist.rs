@@ -8,7 +8,7 @@
 //! time gap, which the paper uses because g_t is infinite for stopped
 //! vehicles. The hot loop does one increment per vehicle.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Gaps at or beyond this many cells share one overflow class per speed
 /// (with exact sums, so means and standard deviations stay exact). It bounds
@@ -16,7 +16,12 @@ use serde::Serialize;
 pub const GAP_CAP: u32 = 1 << 16;
 
 /// Counts of (v, g_s) pairs over a window.
-#[derive(Debug, Clone)]
+///
+/// It serializes sparsely (the non-zero classes only, overflow sums as
+/// decimal strings since they are 128-bit), so shards of a batch can carry
+/// it to the merge; deserializing checks every class against the cap.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(into = "HistogramParts", try_from = "HistogramParts")]
 pub struct JointHistogram {
     /// Gap classes per speed row: `0..cap` exact, `cap` the overflow class.
     cap: u32,
@@ -298,6 +303,87 @@ impl JointHistogram {
             0
         };
         (classes, infinite)
+    }
+}
+
+/// The serialized form of a [`JointHistogram`].
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HistogramParts {
+    cap: u32,
+    rows: usize,
+    /// Non-zero classes as `[v, g, count]`, `g == cap` the overflow class.
+    counts: Vec<(u8, u32, u64)>,
+    /// Speeds with overflowed gaps as `[v, sum, sum of squares]`.
+    overflow: Vec<(u8, String, String)>,
+}
+
+impl From<JointHistogram> for HistogramParts {
+    fn from(h: JointHistogram) -> Self {
+        let stride = h.stride();
+        let mut counts = Vec::new();
+        for (i, &c) in h.counts.iter().enumerate() {
+            if c > 0 {
+                counts.push(((i / stride) as u8, (i % stride) as u32, c));
+            }
+        }
+        let overflow = (0..h.rows)
+            .filter(|&v| h.overflow_sum[v] > 0 || h.overflow_sq[v] > 0)
+            .map(|v| {
+                (
+                    v as u8,
+                    h.overflow_sum[v].to_string(),
+                    h.overflow_sq[v].to_string(),
+                )
+            })
+            .collect();
+        Self {
+            cap: h.cap,
+            rows: h.rows,
+            counts,
+            overflow,
+        }
+    }
+}
+
+impl TryFrom<HistogramParts> for JointHistogram {
+    type Error = String;
+
+    fn try_from(p: HistogramParts) -> Result<Self, String> {
+        if p.cap == 0 || p.cap > GAP_CAP {
+            return Err(format!("histogram gap cap {} out of 1..={GAP_CAP}", p.cap));
+        }
+        if p.rows > 256 {
+            return Err(format!("histogram has {} speed rows, at most 256", p.rows));
+        }
+        let mut h = Self::with_cap(p.cap);
+        if p.rows > 0 {
+            h.reserve_speed((p.rows - 1) as u8);
+        }
+        let stride = h.stride();
+        for (v, g, c) in p.counts {
+            if usize::from(v) >= p.rows || g > p.cap {
+                return Err(format!(
+                    "histogram class (v {v}, g {g}) outside the histogram"
+                ));
+            }
+            let cell = &mut h.counts[usize::from(v) * stride + g as usize];
+            *cell = cell
+                .checked_add(c)
+                .ok_or_else(|| format!("histogram count of (v {v}, g {g}) overflows"))?;
+        }
+        for (v, sum, sq) in p.overflow {
+            if usize::from(v) >= p.rows {
+                return Err(format!("histogram overflow row {v} outside the histogram"));
+            }
+            let parse = |s: &str| {
+                s.parse::<u128>()
+                    .map_err(|_| format!("histogram overflow sum '{s}' is not a whole number"))
+            };
+            h.overflow_sum[usize::from(v)] = parse(&sum)?;
+            h.overflow_sq[usize::from(v)] = parse(&sq)?;
+        }
+        Ok(h)
     }
 }
 

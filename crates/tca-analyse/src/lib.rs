@@ -38,7 +38,10 @@ pub use analysis::{
     Analysis, AnalysisOptions, AnalysisResult, Discard, FrameError, GlobalAverages, Observer,
     StepRow,
 };
-pub use batch::{BatchOptions, BatchReport, batch};
+pub use batch::{
+    BatchOptions, BatchReport, RecordingResult, analyse_recording, analyse_recordings, batch,
+    write_batch,
+};
 pub use detector::{DetectorRow, DetectorSpec};
 pub use frame::{Frame, Positions};
 pub use hist::{JointHistogram, Stats};

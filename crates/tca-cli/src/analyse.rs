@@ -99,6 +99,24 @@ pub struct AnalyseArgs {
     /// Benchmark: run only one part (for `perf stat` and the like).
     #[arg(long, value_enum, requires = "bench")]
     pub bench_part: Option<BenchPart>,
+    /// Batch: analyse only shard I of N (recordings I, I+N, I+2N, ... of the
+    /// expanded input list) into OUT/partials/.
+    #[arg(long, value_name = "I/N", value_parser = crate::slurm::parse_shard,
+          requires = "batch", conflicts_with = "merge")]
+    pub shard: Option<(usize, usize)>,
+    /// Batch: write the outputs from the partial results of N shards;
+    /// refuses if any shard is missing.
+    #[arg(long, value_name = "N", requires = "batch")]
+    pub merge: Option<usize>,
+    /// Batch: where to run: here, or as a Slurm job array of shards with a
+    /// dependent merge job.
+    #[arg(long, value_enum, default_value = "local")]
+    pub engine: crate::slurm::Engine,
+    /// Batch with --shard: analyse the shard again even if it is complete.
+    #[arg(long)]
+    pub force: bool,
+    #[command(flatten)]
+    pub slurm: crate::slurm::SlurmArgs,
 }
 
 /// One part of the benchmark.
@@ -176,7 +194,8 @@ fn run_options(args: &AnalyseArgs) -> CliResult<RunOptions> {
     })
 }
 
-fn cli_error(e: AnalyseError) -> CliError {
+/// An analysis error as the CLI reports it (usage errors exit with 2).
+pub fn cli_error(e: AnalyseError) -> CliError {
     match e {
         AnalyseError::Usage(m) => usage(m),
         other => CliError::Runtime(anyhow::Error::new(other)),
@@ -189,6 +208,9 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
         return Err(usage("--max-offset must be at most 63 cells"));
     }
     let opts = run_options(args)?;
+    if args.engine == crate::slurm::Engine::Slurm && args.batch.is_none() {
+        return Err(usage("--engine slurm needs --batch"));
+    }
     if args.bench {
         let input = args
             .input
@@ -209,10 +231,31 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
             gap_rows: args.gap_rows,
             time_max: args.time_max,
         };
+        let sharded = args.engine == crate::slurm::Engine::Slurm
+            || args.shard.is_some()
+            || args.merge.is_some();
+        if sharded {
+            let b = crate::analyse_batch::Batch::new(inputs, out, bopts)?;
+            if args.engine == crate::slurm::Engine::Slurm {
+                return crate::analyse_batch::submit(&b, &args.slurm);
+            }
+            if let Some(shard) = args.shard {
+                return crate::analyse_batch::run_shard(&b, shard, args.force);
+            }
+            let n = args.merge.unwrap_or_default();
+            let sets = crate::analyse_batch::merge(&b, n)?;
+            eprintln!(
+                "merged {n} shards: {} recordings in {} parameter sets into {}",
+                b.files.len(),
+                sets.len(),
+                out.display()
+            );
+            return Ok(());
+        }
         let rep = tca_analyse::batch(inputs, out, &bopts).map_err(cli_error)?;
         eprintln!(
             "analysed {} recordings in {} parameter sets into {}",
-            rep.runs.len(),
+            rep.recordings.len(),
             rep.sets.len(),
             out.display()
         );

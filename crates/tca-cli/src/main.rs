@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod analyse;
+mod analyse_batch;
 mod bench;
 mod check;
 mod error;

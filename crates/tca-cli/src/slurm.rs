@@ -1,4 +1,5 @@
-//! Sharded sweeps and their Slurm job arrays.
+//! Sharded sweeps and their Slurm job arrays, and the Slurm machinery that
+//! sharded batch analyses (`crate::analyse_batch`) share with them.
 //!
 //! A sweep of P points splits into N shards: shard I runs points I, I + N,
 //! I + 2N, ... (round robin, so every shard gets a similar mix of cheap and
@@ -35,7 +36,8 @@ pub enum Engine {
 /// Options of `--engine slurm`.
 #[derive(Debug, Clone, Args)]
 pub struct SlurmArgs {
-    /// Number of array tasks (shards). Default: one per 8 points, at most 64.
+    /// Number of array tasks (shards). Default: one per 8 points (or
+    /// recordings), at most 64.
     #[arg(long, value_name = "N")]
     pub shards: Option<usize>,
     /// At most this many array tasks run at once (sbatch --array=...%K).
@@ -88,12 +90,28 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
 /// of different studies never merge.
 pub fn fingerprint(study: &Study) -> CliResult<String> {
     let text = toml::to_string(study).map_err(anyhow::Error::from)?;
+    Ok(fnv1a(&text))
+}
+
+/// FNV-1a 64 of a text, as 16 hex digits: short, stable across builds and
+/// platforms (unlike `std`'s hasher), enough to tell studies apart.
+pub fn fnv1a(text: &str) -> String {
     let mut h: u64 = 0xCBF2_9CE4_8422_2325;
     for b in text.bytes() {
         h ^= u64::from(b);
         h = h.wrapping_mul(0x0000_0100_0000_01B3);
     }
-    Ok(format!("{h:016x}"))
+    format!("{h:016x}")
+}
+
+/// The error of a merge with shards missing, naming them.
+pub fn missing_shards(missing: &[usize], n: usize, hint: &str) -> crate::error::CliError {
+    let list: Vec<String> = missing.iter().map(ToString::to_string).collect();
+    crate::error::CliError::Runtime(anyhow::anyhow!(
+        "cannot merge: {} of {n} shards missing (shards {}); rerun them with --shard I/{n}{hint}",
+        missing.len(),
+        list.join(", ")
+    ))
 }
 
 fn partial_path(out: &Path, fp: &str, i: usize, n: usize) -> PathBuf {
@@ -157,16 +175,11 @@ pub fn merge(args: &SweepArgs, study: &Study, points: usize, n: usize) -> CliRes
     }
     output::check_new(&args.out.join("fundamental.csv"), args.force)?;
     let fp = fingerprint(study)?;
-    let missing: Vec<String> = (0..n)
+    let missing: Vec<usize> = (0..n)
         .filter(|&i| !partial_path(&args.out, &fp, i, n).exists())
-        .map(|i| i.to_string())
         .collect();
     if !missing.is_empty() {
-        return Err(crate::error::CliError::Runtime(anyhow::anyhow!(
-            "cannot merge: {} of {n} shards missing (shards {}); rerun them with --shard I/{n}",
-            missing.len(),
-            missing.join(", ")
-        )));
+        return Err(missing_shards(&missing, n, ""));
     }
     let mut rows: Vec<Option<String>> = vec![None; points];
     for i in 0..n {
@@ -213,7 +226,7 @@ pub fn merge(args: &SweepArgs, study: &Study, points: usize, n: usize) -> CliRes
 }
 
 /// Quotes a word for a POSIX shell.
-fn sh(word: &str) -> String {
+pub fn sh(word: &str) -> String {
     if !word.is_empty()
         && word
             .bytes()
@@ -226,7 +239,7 @@ fn sh(word: &str) -> String {
 }
 
 /// The `#SBATCH` lines every generated script shares.
-fn sbatch_header(a: &SlurmArgs, name: &str, log: &Path) -> String {
+pub fn sbatch_header(a: &SlurmArgs, name: &str, log: &Path) -> String {
     let mut s = format!(
         "#!/bin/bash\n#SBATCH --job-name={name}\n#SBATCH --output={}\n",
         sh(&log.to_string_lossy())
@@ -248,42 +261,67 @@ fn sbatch_header(a: &SlurmArgs, name: &str, log: &Path) -> String {
     s
 }
 
-/// Writes the study and the two scripts, then submits them (or prints them
-/// with `--dry-run`).
-pub fn submit(args: &SweepArgs, study: &Study, points: usize) -> CliResult {
-    let a = &args.slurm;
+/// An array job and its dependent merge job, ready to write and submit.
+#[derive(Debug, Clone)]
+pub struct ArrayJob {
+    /// What the job does, for job names and messages (`sweep`, `analyse`).
+    pub kind: &'static str,
+    /// Folder of the scripts (`OUT/slurm`), absolute.
+    pub dir: PathBuf,
+    /// Array tasks (shards).
+    pub shards: usize,
+    /// The tca command line both jobs run, without `--shard` or `--merge`.
+    pub command: String,
+    /// Extra words of the merge command (e.g. `--force`).
+    pub merge_extra: String,
+    /// What the shards share out, for the dry run (e.g. `40 points`).
+    pub work: String,
+    /// The merged result, for the message after submitting.
+    pub result: PathBuf,
+    /// Files the jobs read, written before submitting.
+    pub files: Vec<(PathBuf, Vec<u8>)>,
+}
+
+/// Shards for `items` items: `--shards`, by default one per 8 items (at
+/// most 64), never more than the items.
+pub fn shard_count(a: &SlurmArgs, items: usize) -> CliResult<usize> {
     let shards = a
         .shards
-        .unwrap_or_else(|| points.div_ceil(8).clamp(1, 64))
-        .min(points);
+        .unwrap_or_else(|| items.div_ceil(8).clamp(1, 64))
+        .min(items);
     if shards == 0 || a.array_limit == 0 {
         return Err(usage("--shards and --array-limit must be at least 1"));
     }
-    let out = std::path::absolute(&args.out)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
-    let bin = match &a.tca_bin {
-        Some(b) => b.clone(),
-        None => std::env::current_exe()
-            .map_err(|e| anyhow::anyhow!("cannot locate the tca binary: {e}"))?,
-    };
-    let spec = out.join("slurm").join("study.toml");
-    let common = format!(
-        "{} sweep --spec {} --out {} --threads 0 --quiet",
-        sh(&bin.to_string_lossy()),
-        sh(&spec.to_string_lossy()),
-        sh(&out.to_string_lossy())
-    );
-    let logs = out.join("slurm").join("logs");
+    Ok(shards)
+}
+
+/// The tca binary the jobs run: `--tca-bin`, else this one.
+pub fn tca_bin(a: &SlurmArgs) -> CliResult<PathBuf> {
+    match &a.tca_bin {
+        Some(b) => Ok(b.clone()),
+        None => Ok(std::env::current_exe()
+            .map_err(|e| anyhow::anyhow!("cannot locate the tca binary: {e}"))?),
+    }
+}
+
+/// Writes the two scripts (and the job's files), then submits them, or
+/// prints them with `--dry-run`.
+pub fn submit_array(a: &SlurmArgs, job: &ArrayJob) -> CliResult {
+    let (kind, shards) = (job.kind, job.shards);
+    let logs = job.dir.join("logs");
     let array = format!(
-        "{}{common} --shard \"$SLURM_ARRAY_TASK_ID/{shards}\"\n",
-        sbatch_header(a, "tca-sweep", &logs.join("shard-%a.out"))
+        "{}{} --shard \"$SLURM_ARRAY_TASK_ID/{shards}\"\n",
+        sbatch_header(a, &format!("tca-{kind}"), &logs.join("shard-%a.out")),
+        job.command
     );
     let reduce = format!(
-        "{}{common} --merge {shards} --force\n",
-        sbatch_header(a, "tca-sweep-merge", &logs.join("merge.out"))
+        "{}{} --merge {shards}{}\n",
+        sbatch_header(a, &format!("tca-{kind}-merge"), &logs.join("merge.out")),
+        job.command,
+        job.merge_extra
     );
-    let array_path = out.join("slurm").join("sweep-array.sbatch");
-    let merge_path = out.join("slurm").join("sweep-merge.sbatch");
+    let array_path = job.dir.join(format!("{kind}-array.sbatch"));
+    let merge_path = job.dir.join(format!("{kind}-merge.sbatch"));
     let array_cmd = format!(
         "sbatch --parsable --array=0-{}%{} {}",
         shards - 1,
@@ -296,8 +334,9 @@ pub fn submit(args: &SweepArgs, study: &Study, points: usize) -> CliResult {
     );
     if a.dry_run {
         println!(
-            "# {} -- {points} points in {shards} shards",
-            array_path.display()
+            "# {} -- {} in {shards} shards",
+            array_path.display(),
+            job.work
         );
         print!("{array}");
         println!("\n# {}", merge_path.display());
@@ -305,10 +344,11 @@ pub fn submit(args: &SweepArgs, study: &Study, points: usize) -> CliResult {
         println!("\n# submit with:\nARRAY_JOB=$({array_cmd})\n{merge_cmd}");
         return Ok(());
     }
-    output::check_new(&out.join("fundamental.csv"), args.force)?;
     std::fs::create_dir_all(&logs)
         .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", logs.display()))?;
-    output::write_atomic(&spec, sweep::study_toml(study)?.as_bytes())?;
+    for (path, bytes) in &job.files {
+        output::write_atomic(path, bytes)?;
+    }
     output::write_atomic(&array_path, array.as_bytes())?;
     output::write_atomic(&merge_path, reduce.as_bytes())?;
     let array_job = sbatch(&[
@@ -325,9 +365,41 @@ pub fn submit(args: &SweepArgs, study: &Study, points: usize) -> CliResult {
     eprintln!(
         "submitted array job {array_job} ({shards} tasks, at most {} at once) and merge job {merge_job}; results in {}",
         a.array_limit,
-        out.join("fundamental.csv").display()
+        job.result.display()
     );
     Ok(())
+}
+
+/// Submits a sweep: its study file, then the array and merge jobs.
+pub fn submit(args: &SweepArgs, study: &Study, points: usize) -> CliResult {
+    let a = &args.slurm;
+    let shards = shard_count(a, points)?;
+    let out = std::path::absolute(&args.out)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
+    let bin = tca_bin(a)?;
+    let spec = out.join("slurm").join("study.toml");
+    let command = format!(
+        "{} sweep --spec {} --out {} --threads 0 --quiet",
+        sh(&bin.to_string_lossy()),
+        sh(&spec.to_string_lossy()),
+        sh(&out.to_string_lossy())
+    );
+    if !a.dry_run {
+        output::check_new(&out.join("fundamental.csv"), args.force)?;
+    }
+    submit_array(
+        a,
+        &ArrayJob {
+            kind: "sweep",
+            dir: out.join("slurm"),
+            shards,
+            command,
+            merge_extra: " --force".into(),
+            work: format!("{points} points"),
+            result: out.join("fundamental.csv"),
+            files: vec![(spec, sweep::study_toml(study)?.into_bytes())],
+        },
+    )
 }
 
 /// Runs sbatch and returns the job id it prints with `--parsable`.
