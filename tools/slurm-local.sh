@@ -67,10 +67,20 @@ CONF
 }
 
 stop() {
+  local pids=()
   for d in slurmd slurmctld munged; do
     if [ -s "$dir/$d.pid" ]; then
-      kill "$(cat "$dir/$d.pid")" 2>/dev/null || true
+      pids+=("$(cat "$dir/$d.pid")")
+      kill "${pids[-1]}" 2>/dev/null || true
     fi
+  done
+  # Wait until they are gone: slurmctld saves its state on the way out, and
+  # the caller may remove the folder next.
+  for pid in "${pids[@]}"; do
+    for _ in $(seq 100); do
+      kill -0 "$pid" 2>/dev/null || break
+      sleep 0.1
+    done
   done
 }
 
