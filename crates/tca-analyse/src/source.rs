@@ -149,12 +149,15 @@ fn read_summary(file: &mut File) -> Result<Option<mcap::Summary>, SourceError> {
     Ok(reader.finish())
 }
 
-/// The longest record a file can hold: its own size. Declared lengths
-/// beyond it are damage (or a killed writer's placeholder), and without a
-/// limit the reader would trust them (overflowing or allocating them).
+/// The longest record the reader accepts. Chunks decompress, so a record
+/// may outgrow the file, but not by more than zstd's best ratio allows; a
+/// declared length beyond that is damage (or a killed writer's placeholder
+/// of all ones), which without a limit the reader would trust (overflowing
+/// or allocating it).
 fn record_limit(file: &File) -> usize {
     let len = file.metadata().map_or(u64::MAX, |m| m.len());
-    usize::try_from(len).unwrap_or(usize::MAX)
+    let limit = len.saturating_mul(1024).max(64 << 20);
+    usize::try_from(limit).unwrap_or(usize::MAX)
 }
 
 /// A linear pass over the top-level records only: chunks are skipped

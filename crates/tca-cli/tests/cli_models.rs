@@ -189,23 +189,52 @@ fn flags_of_other_models_are_refused_with_one_line_and_status_2() {
 }
 
 #[test]
-fn sweep_refuses_models_it_cannot_run_yet() {
+fn a_sweep_point_of_another_model_is_the_same_run_as_tca_run() {
     let dir = tempfile::tempdir().unwrap();
     let out = tca()
         .args([
             "sweep",
             "--models",
             "toca",
+            "--cells",
+            "200",
             "--densities",
-            "0.1",
-            "--quiet",
-            "--out",
+            "0.3",
         ])
+        .args(["--steps", "300", "--quiet", "--out"])
         .arg(dir.path().join("s"))
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("model toca is not supported by sweep"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(dir.path().join("s").join("fundamental.csv")).unwrap();
+    let row: Vec<String> = csv
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(String::from)
+        .collect();
+    let run = tca()
+        .args([
+            "run",
+            "--model",
+            "toca",
+            "--cells",
+            "200",
+            "--vehicles",
+            "60",
+            "--steps",
+            "300",
+        ])
+        .output()
+        .unwrap();
+    let s: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    assert_eq!(row[0], "toca");
+    assert_eq!(row[14].parse::<f64>().unwrap(), s["flow"].as_f64().unwrap());
 }
 
 #[test]
