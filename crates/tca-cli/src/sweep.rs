@@ -166,19 +166,46 @@ pub struct SweepArgs {
     pub slurm: crate::slurm::SlurmArgs,
 }
 
+/// The choice among `choices` whose name is `s`, or a reason listing them all.
+fn named<T: Copy>(
+    s: &str,
+    what: &str,
+    choices: &[T],
+    name: fn(T) -> &'static str,
+) -> Result<T, String> {
+    choices
+        .iter()
+        .copied()
+        .find(|&c| name(c) == s)
+        .ok_or_else(|| {
+            let names: Vec<&str> = choices.iter().map(|&c| name(c)).collect();
+            format!(
+                "unknown {what} '{s}' (expected one of {})",
+                names.join(", ")
+            )
+        })
+}
+
 fn parse_model(s: &str) -> Result<Model, String> {
-    serde_json::from_value(serde_json::Value::String(s.to_string()))
-        .map_err(|_| format!("unknown model '{s}' (expected vdr, stca, stca-cc or vdr-cc)"))
+    named(s, "model", &Model::ALL, Model::name)
 }
 
 fn parse_init(s: &str) -> Result<Init, String> {
-    serde_json::from_value(serde_json::Value::String(s.to_string()))
-        .map_err(|_| format!("unknown init '{s}' (expected homogeneous, jam or random)"))
+    named(
+        s,
+        "init",
+        &[Init::Homogeneous, Init::Jam, Init::Random],
+        Init::name,
+    )
 }
 
 fn parse_init_speed(s: &str) -> Result<InitSpeed, String> {
-    serde_json::from_value(serde_json::Value::String(s.to_string()))
-        .map_err(|_| format!("unknown init speed '{s}' (expected zero, max or random)"))
+    named(
+        s,
+        "init speed",
+        &[InitSpeed::Zero, InitSpeed::Max, InitSpeed::Random],
+        InitSpeed::name,
+    )
 }
 
 /// Vehicle counts for a density expression on `cells` cells, ascending and
