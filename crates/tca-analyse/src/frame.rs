@@ -49,6 +49,27 @@ pub struct Positions {
     pub first: u32,
 }
 
+#[cfg(test)]
+impl Positions {
+    /// The unwrapped positions of vehicles at cells `xs` (ring order, at
+    /// least one) on a ring of `cells` cells: each one ahead of the last.
+    pub(crate) fn from_cells(cells: u32, xs: &[u32]) -> Self {
+        let mut unwrapped: Vec<u32> = Vec::new();
+        for &x in xs {
+            let mut v = x;
+            while unwrapped.last().is_some_and(|&l| v <= l) {
+                v += cells;
+            }
+            unwrapped.push(v);
+        }
+        Self {
+            unwrapped,
+            cells,
+            first: xs[0],
+        }
+    }
+}
+
 impl Positions {
     /// Index of the first vehicle whose unwrapped cell is `>= u`.
     #[inline]

@@ -242,19 +242,7 @@ mod tests {
     use super::*;
 
     fn pos(cells: u32, xs: &[u32]) -> Positions {
-        let mut u: Vec<u32> = Vec::new();
-        for &x in xs {
-            let mut v = x;
-            while u.last().is_some_and(|&l| v <= l) {
-                v += cells;
-            }
-            u.push(v);
-        }
-        Positions {
-            unwrapped: u,
-            cells,
-            first: xs[0],
-        }
+        Positions::from_cells(cells, xs)
     }
 
     #[test]
