@@ -126,6 +126,19 @@ impl RecordArgs {
 }
 
 /// A byte count with an optional K, M or G suffix (powers of 1024).
+/// The `tca.run` description of a run started by this process: its
+/// configuration, its step counts, this command line and this tool.
+pub fn run_info(config: &Config, warmup: u64, steps: u64) -> RunInfo {
+    RunInfo {
+        config: config.clone(),
+        warmup,
+        steps,
+        command_line: std::env::args().collect(),
+        tool: "tca".into(),
+        tool_version: env!("CARGO_PKG_VERSION").into(),
+    }
+}
+
 fn parse_size(text: &str) -> Result<u64, String> {
     let t = text.trim();
     let (digits, unit) = match t.char_indices().last() {
@@ -326,14 +339,7 @@ pub fn run(args: &RunArgs, config: Config) -> CliResult {
     {
         return Err(usage("--summary and --out must name different files"));
     }
-    let info = RunInfo {
-        config: config.clone(),
-        warmup,
-        steps,
-        command_line: std::env::args().collect(),
-        tool: "tca".into(),
-        tool_version: env!("CARGO_PKG_VERSION").into(),
-    };
+    let info = run_info(&config, warmup, steps);
     let opts = rec.options();
     let pool = args.sim.pool()?;
     // Validates the model's parameters before any file is created.

@@ -540,14 +540,7 @@ pub fn run_point(
     let tmp = output::temp_path(&path);
     let result = (|| -> anyhow::Result<Averages> {
         let file = tca_record::create_output(&tmp, true)?;
-        let info = tca_record::RunInfo {
-            config: config.clone(),
-            warmup,
-            steps,
-            command_line: std::env::args().collect(),
-            tool: "tca".into(),
-            tool_version: env!("CARGO_PKG_VERSION").into(),
-        };
+        let info = crate::record::run_info(config, warmup, steps);
         let mut recorder = tca_record::Recorder::new(file, &rec.options, &info)?;
         let visit = Simulate {
             config,
