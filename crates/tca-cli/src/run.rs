@@ -259,13 +259,8 @@ impl SimArgs {
         not_for("pac", self.pac.is_some(), model.has_headway())?;
         not_for("pdc", self.pdc.is_some(), model.has_headway())?;
         not_for("h", self.h.is_some(), model.has_headway())?;
-        if self.cells == 0 || self.cells > tca_sim::params::MAX_CELLS {
-            return Err(usage(format!(
-                "--cells must be within [1, {}], got {}",
-                tca_sim::params::MAX_CELLS,
-                self.cells
-            )));
-        }
+        // K is checked by `Config::validate`; vmax must be checked here,
+        // before it is narrowed to u32.
         if self.vmax == 0 || self.vmax > u64::from(tca_sim::params::MAX_VMAX) {
             return Err(usage(format!(
                 "--vmax must be within [1, 255], got {}",
