@@ -223,6 +223,9 @@ pub struct Ring<R: RuleSet> {
     ids: Vec<u64>,
     /// Identity of the next vehicle to enter.
     next_id: u64,
+    /// Speeds of the vehicles that drove off the end in the latest step
+    /// (open road only; at most one on a single lane).
+    exits: Vec<u8>,
     /// Where the front vehicle's leader is taken to be in this step (open
     /// road only): the end of the road, or beyond reach when the exit is open.
     front_leader: u32,
@@ -287,6 +290,7 @@ impl<R: RuleSet> Ring<R> {
             open: None,
             ids: Vec::new(),
             next_id: 0,
+            exits: Vec::new(),
             front_leader: 0,
             light: None,
             red_at: None,
@@ -337,6 +341,23 @@ impl<R: RuleSet> Ring<R> {
     /// `None` on a ring, where vehicle i is always vehicle i.
     pub fn ids(&self) -> Option<&[u64]> {
         self.open.is_some().then_some(&self.ids[..])
+    }
+
+    /// Speeds of the vehicles that drove off the end of an open road in the
+    /// latest step (they are no longer among [`Ring::view`]'s vehicles);
+    /// empty on a ring.
+    pub fn exited(&self) -> &[u8] {
+        &self.exits
+    }
+
+    /// Identity the next vehicle to enter an open road will get (on a ring,
+    /// N).
+    pub fn next_id(&self) -> u64 {
+        if self.open.is_some() {
+            self.next_id
+        } else {
+            self.x.len() as u64
+        }
     }
 
     /// Updates segments on the current rayon pool when `on` (same results,
@@ -404,6 +425,7 @@ impl<R: RuleSet> Ring<R> {
         self.rule.prepare(self.t);
         self.red_at = self.light.filter(|l| l.is_red(self.t)).map(|l| l.cell);
         let mut front_before = None;
+        self.exits.clear();
         if let Some((_, beta)) = self.open {
             // The exit draw comes first in the step, the entry draw last.
             let exit_open = beta.hit(self.seq_rng.next_u64() as u32) == 1;
@@ -430,6 +452,7 @@ impl<R: RuleSet> Ring<R> {
                 let v = self.v.pop().expect("a front vehicle");
                 self.x.pop();
                 self.ids.pop();
+                self.exits.push(v);
                 sum_speed -= u64::from(v);
             }
             let enters = alpha.hit(self.seq_rng.next_u64() as u32) == 1;
