@@ -314,14 +314,18 @@ impl<R: RuleSet> Ring<R> {
     /// probability `road.beta` (the front vehicle may drive off the end,
     /// otherwise the end of the road stops it), and after the move a vehicle
     /// enters cell 0 at speed 0 with probability `road.alpha` if that cell is
-    /// free. Vehicles get identities `0..N` in road order; entrants take the
-    /// next ones. Parallel scheme only (`None` otherwise).
+    /// free. Vehicles get identities `N - 1 - i` (the front vehicle is 0);
+    /// entrants take the next ones, so vehicle i always has identity
+    /// [`Ring::next_id`]` - 1 - i`. Parallel scheme only (`None` otherwise).
     pub fn set_open(&mut self, road: OpenRoad) -> Option<()> {
         if R::SCHEME != Scheme::Parallel {
             return None;
         }
         self.open = Some((Threshold::new(road.alpha), Threshold::new(road.beta)));
-        self.ids = (0..self.x.len() as u64).collect();
+        // Identities count in order of entry, taking the vehicles already on
+        // the road to have entered front first: then the vehicles present
+        // always carry next_id - 1 - i, whatever has entered or left.
+        self.ids = (0..self.x.len() as u64).rev().collect();
         self.next_id = self.x.len() as u64;
         Some(())
     }

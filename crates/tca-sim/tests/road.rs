@@ -104,7 +104,10 @@ fn the_front_vehicle_leaves_only_through_an_open_exit() {
     ring.set_open(open(0.0, 1.0)).unwrap();
     let m = ring.step();
     assert_eq!(state(&ring), (vec![8], vec![1]));
-    assert_eq!(ring.ids(), Some(&[0][..]));
+    // The front vehicle (identity 0) left; the one behind it was 1.
+    assert_eq!(ring.ids(), Some(&[1][..]));
+    assert_eq!(ring.next_id(), 2);
+    assert_eq!(ring.exited(), &[3][..]);
     assert_eq!((m.vehicles, m.sum_speed, m.stopped), (1, 1, 0));
     assert_eq!(m, ring.measure());
 
@@ -191,6 +194,12 @@ fn a_growing_open_road_is_independent_of_threads_and_isa() {
                     // Entrants come in at the back, leavers go at the front,
                     // so the survivors keep their order.
                     let ids = ring.ids().unwrap();
+                    let next = ring.next_id();
+                    assert!(
+                        ids.iter()
+                            .enumerate()
+                            .all(|(i, &id)| id == next - 1 - i as u64)
+                    );
                     let entered = usize::from(ids.first() != before.first().map(|b| &b.0));
                     for (i, &id) in ids.iter().enumerate().skip(entered) {
                         let (old_id, x) = before[i - entered];
