@@ -47,6 +47,28 @@ const HANDOVER_BYTES: usize = 256 << 10;
 /// Nanoseconds per simulated step: one step is one second.
 pub const STEP_NS: u64 = 1_000_000_000;
 
+/// What an open road adds to a step's configuration: the identities and
+/// the vehicles that left (see `tca.State` in `schemas/`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Road<'a> {
+    /// The identity the next vehicle to enter will get ([`Ring::next_id`]).
+    pub next_id: u64,
+    /// Speeds of the vehicles that drove off the end in the step that led
+    /// to this configuration ([`Ring::exited`]).
+    pub exited: &'a [u8],
+}
+
+impl<'a> Road<'a> {
+    /// The open-road fields of `ring`'s current configuration; `None` on a
+    /// ring.
+    pub fn of<R: RuleSet>(ring: &'a Ring<R>) -> Option<Self> {
+        ring.is_open().then(|| Self {
+            next_id: ring.next_id(),
+            exited: ring.exited(),
+        })
+    }
+}
+
 /// Message encoding of every channel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Encoding {
@@ -483,7 +505,9 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
                 .transpose()?,
         };
 
-        let ring = (opts.ring_every > 0).then(|| (RingPoints::new(cells), point_cloud_header()));
+        let open = info.config.extra.open.is_some();
+        let ring =
+            (opts.ring_every > 0).then(|| (RingPoints::new(cells, open), point_cloud_header()));
         let spacetime = (opts.spacetime_every > 0).then(|| {
             let st = Spacetime::new(
                 cells,
@@ -536,12 +560,14 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         self.batch.seal(header);
     }
 
-    /// Records one step: the configuration `view`, its measurements `m` and
-    /// the probabilities `p`, `p0` that produced it. Steps must come in
-    /// increasing order; step 0 is the initial configuration.
+    /// Records one step: the configuration `view` (with `road` on an open
+    /// road), its measurements `m` and the probabilities `p`, `p0` that
+    /// produced it. Steps must come in increasing order; step 0 is the
+    /// initial configuration.
     pub fn record(
         &mut self,
         view: View<'_>,
+        road: Option<Road<'_>>,
         m: &Measurement,
         p: f64,
         p0: f64,
@@ -551,11 +577,23 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         let json = self.opts.encoding == Encoding::Json;
 
         if json {
-            self.state
-                .fill_from_positions(step, view.cells, view.positions, view.speeds);
+            match road {
+                Some(r) => self.state.fill_open(
+                    step,
+                    view.cells,
+                    view.positions,
+                    view.speeds,
+                    r.next_id,
+                    r.exited,
+                ),
+                None => {
+                    self.state
+                        .fill_from_positions(step, view.cells, view.positions, view.speeds)
+                }
+            }
             tca_schema::json::encode_state(&self.state, &mut self.batch.data);
         } else {
-            state_pb::encode(&view, &mut self.scratch, &mut self.batch.data);
+            state_pb::encode(&view, road, &mut self.scratch, &mut self.batch.data);
         }
         self.seal(0, self.channels.state, time);
 
@@ -623,7 +661,13 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
     /// measurements (as returned by [`Ring::step`] or [`Ring::measure`]).
     pub fn record_ring(&mut self, ring: &Ring<Vdr>, m: &Measurement) -> Result<(), RecordError> {
         let rule = ring.rule();
-        self.record(ring.view(), m, rule.current_p(), rule.current_p0())
+        self.record(
+            ring.view(),
+            Road::of(ring),
+            m,
+            rule.current_p(),
+            rule.current_p0(),
+        )
     }
 
     /// The last step recorded.
@@ -715,12 +759,12 @@ pub fn record_run_with<W: Write + Seek + Send + 'static, R: RuleSet>(
     mut probabilities: impl FnMut(&Ring<R>) -> (f64, f64),
 ) -> Result<Outcome, RecordError> {
     let (p, p0) = probabilities(ring);
-    rec.record(ring.view(), &ring.measure(), p, p0)?;
+    rec.record(ring.view(), Road::of(ring), &ring.measure(), p, p0)?;
     let mut failure = None;
     let mut interrupted = false;
     let averages = tca_sim::run(ring, warmup, steps, |ring, m| {
         let (p, p0) = probabilities(ring);
-        if let Err(e) = rec.record(ring.view(), m, p, p0) {
+        if let Err(e) = rec.record(ring.view(), Road::of(ring), m, p, p0) {
             failure = Some(e);
             return false;
         }

@@ -5,6 +5,8 @@
 
 use tca_sim::View;
 
+use crate::Road;
+
 /// Appends the varint encoding of `v`.
 #[inline]
 fn varint(out: &mut Vec<u8>, mut v: u64) {
@@ -16,8 +18,8 @@ fn varint(out: &mut Vec<u8>, mut v: u64) {
 }
 
 /// Writes the varints of the space gaps into `scratch` (replacing its
-/// contents).
-fn gaps(view: &View<'_>, scratch: &mut Vec<u8>) {
+/// contents). On an open road the last gap reaches the road's end.
+fn gaps(view: &View<'_>, open: bool, scratch: &mut Vec<u8>) {
     let x = view.positions;
     let n = x.len();
     scratch.clear();
@@ -30,6 +32,8 @@ fn gaps(view: &View<'_>, scratch: &mut Vec<u8>) {
         let d = next.wrapping_sub(here).wrapping_sub(1);
         let mut g = if next > here {
             d
+        } else if open {
+            cells - 1 - here
         } else {
             d.wrapping_add(cells)
         };
@@ -45,8 +49,14 @@ fn gaps(view: &View<'_>, scratch: &mut Vec<u8>) {
     scratch.truncate(at);
 }
 
-/// Appends the protobuf `tca.State` of `view` to `out`.
-pub(crate) fn encode(view: &View<'_>, scratch: &mut Vec<u8>, out: &mut Vec<u8>) {
+/// Appends the protobuf `tca.State` of `view` (with `road`'s fields on an
+/// open road) to `out`.
+pub(crate) fn encode(
+    view: &View<'_>,
+    road: Option<Road<'_>>,
+    scratch: &mut Vec<u8>,
+    out: &mut Vec<u8>,
+) {
     let first = view.positions.first().copied().unwrap_or(0);
     if view.step != 0 {
         out.push(1 << 3);
@@ -61,13 +71,25 @@ pub(crate) fn encode(view: &View<'_>, scratch: &mut Vec<u8>, out: &mut Vec<u8>) 
         varint(out, u64::from(first));
     }
     if !view.positions.is_empty() {
-        gaps(view, scratch);
+        gaps(view, road.is_some(), scratch);
         out.push(4 << 3 | 2);
         varint(out, scratch.len() as u64);
         out.extend_from_slice(scratch);
         out.push(5 << 3 | 2);
         varint(out, view.speeds.len() as u64);
         out.extend_from_slice(view.speeds);
+    }
+    if let Some(road) = road {
+        out.extend_from_slice(&[6 << 3, 1]);
+        if road.next_id != 0 {
+            out.push(7 << 3);
+            varint(out, road.next_id);
+        }
+        if !road.exited.is_empty() {
+            out.push(8 << 3 | 2);
+            varint(out, road.exited.len() as u64);
+            out.extend_from_slice(road.exited);
+        }
     }
 }
 
@@ -86,7 +108,7 @@ mod tests {
             speeds,
         };
         let (mut scratch, mut ours) = (Vec::new(), Vec::new());
-        encode(&view, &mut scratch, &mut ours);
+        encode(&view, None, &mut scratch, &mut ours);
         let mut state = State::default();
         state.fill_from_positions(step, cells, positions, speeds);
         assert_eq!(ours, state.encode_to_vec());
@@ -94,6 +116,39 @@ mod tests {
             State::decode(&ours[..]).unwrap().positions().unwrap(),
             positions
         );
+    }
+
+    fn check_open(cells: u32, positions: &[u32], speeds: &[u8], next_id: u64, exited: &[u8]) {
+        let view = View {
+            cells,
+            step: 3,
+            positions,
+            speeds,
+        };
+        let (mut scratch, mut ours) = (Vec::new(), Vec::new());
+        encode(
+            &view,
+            Some(Road { next_id, exited }),
+            &mut scratch,
+            &mut ours,
+        );
+        let mut state = State::default();
+        state.fill_open(3, cells, positions, speeds, next_id, exited);
+        assert_eq!(ours, state.encode_to_vec());
+        let back = State::decode(&ours[..]).unwrap();
+        assert_eq!(back.positions().unwrap(), positions);
+        assert_eq!(
+            (back.open, back.next_id, &back.exit_speed[..]),
+            (true, next_id, exited)
+        );
+    }
+
+    #[test]
+    fn open_road_bytes_equal_prosts() {
+        check_open(10, &[], &[], 0, &[]);
+        check_open(10, &[], &[], 4, &[3]);
+        check_open(10, &[0, 9], &[0, 1], 2, &[]);
+        check_open(1000, &[5, 200, 300], &[1, 5, 0], 1 << 40, &[5, 4]);
     }
 
     #[test]

@@ -12,9 +12,11 @@ pub(crate) const POINT_STRIDE: u32 = 16;
 const TABLE_CELLS: u32 = 1 << 20;
 
 /// Places vehicles on a circle whose circumference is K units, so that
-/// neighbouring cells are one unit apart.
+/// neighbouring cells are one unit apart; on an open road, on a straight
+/// line from the entry at the origin along x.
 pub(crate) struct RingPoints {
     cells: u32,
+    open: bool,
     radius: f64,
     table: Vec<[f32; 2]>,
     /// Point data of the latest message.
@@ -22,9 +24,10 @@ pub(crate) struct RingPoints {
 }
 
 impl RingPoints {
-    pub(crate) fn new(cells: u32) -> Self {
+    pub(crate) fn new(cells: u32, open: bool) -> Self {
         Self {
             cells,
+            open,
             radius: f64::from(cells) / TAU,
             table: Vec::new(),
             data: Vec::new(),
@@ -32,13 +35,16 @@ impl RingPoints {
     }
 
     fn coords(&self, x: u32) -> [f32; 2] {
+        if self.open {
+            return [x as f32, 0.0];
+        }
         let (s, c) = (TAU * f64::from(x) / f64::from(self.cells)).sin_cos();
         [(self.radius * c) as f32, (self.radius * s) as f32]
     }
 
     /// Fills [`RingPoints::data`] from positions and speeds.
     pub(crate) fn fill(&mut self, positions: &[u32], speeds: &[u8]) {
-        if self.table.is_empty() && self.cells <= TABLE_CELLS {
+        if self.table.is_empty() && !self.open && self.cells <= TABLE_CELLS {
             self.table = (0..self.cells).map(|x| self.coords(x)).collect();
         }
         self.data.clear();
@@ -155,7 +161,7 @@ mod tests {
 
     #[test]
     fn points_lie_on_the_circle_with_speeds() {
-        let mut r = RingPoints::new(400);
+        let mut r = RingPoints::new(400, false);
         r.fill(&[0, 100], &[3, 0]);
         let f = |i: usize| f32::from_le_bytes(r.data[i * 4..i * 4 + 4].try_into().unwrap());
         let radius = (400.0 / TAU) as f32;
@@ -163,6 +169,17 @@ mod tests {
         assert_eq!(f(3), 3.0);
         assert!(f(4).abs() < 1e-3 && (f(5) - radius).abs() < 1e-3);
         assert_eq!(f(7), 0.0);
+    }
+
+    #[test]
+    fn open_road_points_lie_on_a_line() {
+        let mut r = RingPoints::new(400, true);
+        r.fill(&[0, 399], &[0, 5]);
+        let f = |i: usize| f32::from_le_bytes(r.data[i * 4..i * 4 + 4].try_into().unwrap());
+        assert_eq!(
+            (0..8).map(f).collect::<Vec<_>>(),
+            [0.0, 0.0, 0.0, 0.0, 399.0, 0.0, 0.0, 5.0]
+        );
     }
 
     #[test]

@@ -217,7 +217,7 @@ fn protobuf_recording_is_lossless_and_complete() {
     let back: Config = serde_json::from_str(&run[metadata::key::CONFIG]).unwrap();
     assert_eq!(back, config());
     assert_eq!(run[metadata::key::RNG_ALGORITHM], tca_sim::RNG_ALGORITHM);
-    assert_eq!(run[metadata::key::SCHEMA_VERSION], "1");
+    assert_eq!(run[metadata::key::SCHEMA_VERSION], "2");
     let end = &meta[metadata::SUMMARY];
     assert_eq!(end[metadata::key::INTERRUPTED], "false");
     assert_eq!(end[metadata::key::LAST_STEP], "60");
@@ -411,5 +411,77 @@ fn other_models_record_losslessly_too() {
         let r = read(&bytes);
         check_states(&r, &config.with_ring(Reference(30)).unwrap(), 0);
         assert!(r.metrics.iter().all(|m| m.p == 0.25 && m.p0 == 0.75));
+    }
+}
+
+/// An open road, where N varies: every step's positions, speeds,
+/// identities and leavers come back exactly, in both encodings.
+#[test]
+fn open_road_recordings_carry_identities_and_leavers() {
+    let config = Config {
+        vehicles: 40,
+        p: Schedule::constant(0.2),
+        extra: tca_sim::ExtraParams {
+            open: Some(tca_sim::OpenRoad {
+                alpha: 0.6,
+                beta: 0.7,
+            }),
+            ..tca_sim::ExtraParams::default()
+        },
+        ..config()
+    };
+    let steps = 400;
+    // The reference: (positions, speeds, identities, leavers) per step.
+    let mut ring = config.build().unwrap();
+    let snapshot = |ring: &tca_sim::Ring<tca_sim::Vdr>| {
+        (
+            ring.view().positions.to_vec(),
+            ring.view().speeds.to_vec(),
+            ring.ids().unwrap().to_vec(),
+            ring.exited().to_vec(),
+        )
+    };
+    let mut want = vec![snapshot(&ring)];
+    for _ in 0..steps {
+        ring.step();
+        want.push(snapshot(&ring));
+    }
+    let counts: Vec<usize> = want.iter().map(|w| w.0.len()).collect();
+    assert!(counts.iter().min() != counts.iter().max(), "N must vary");
+    assert!(want.iter().any(|w| !w.3.is_empty()), "someone must leave");
+
+    for encoding in [Encoding::Protobuf, Encoding::Json] {
+        let opts = Options {
+            encoding,
+            background: false,
+            ..Options::default()
+        };
+        let mut ring = config.build().unwrap();
+        let mut rec =
+            Recorder::new(Cursor::new(Vec::new()), &opts, &info(&config, 0, steps)).unwrap();
+        let outcome = record_run(
+            &mut rec,
+            &mut ring,
+            0,
+            steps,
+            &AtomicBool::new(false),
+            |_| {},
+        )
+        .unwrap();
+        let bytes = rec.finish(&outcome.summary()).unwrap().into_inner();
+        let r = read(&bytes);
+        assert_eq!(r.states.len(), want.len());
+        for (t, ((_, s), (x, v, ids, exits))) in r.states.iter().zip(&want).enumerate() {
+            s.validate().unwrap();
+            assert!(s.open, "step {t}");
+            assert_eq!(&s.positions().unwrap(), x, "positions at step {t}");
+            assert_eq!(&s.speed, v, "speeds at step {t}");
+            let got: Vec<u64> = (0..s.vehicles()).map(|i| s.identity(i)).collect();
+            assert_eq!(&got, ids, "identities at step {t}");
+            assert_eq!(&s.exit_speed, exits, "leavers at step {t}");
+        }
+        for (m, w) in r.metrics.iter().zip(&want) {
+            assert_eq!(m.vehicles as usize, w.0.len());
+        }
     }
 }

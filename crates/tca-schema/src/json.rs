@@ -47,7 +47,18 @@ pub fn encode_state(s: &State, out: &mut Vec<u8>) {
     }
     out.extend_from_slice(br#"],"speed":""#);
     base64::encode_base64(&s.speed, out);
-    out.extend_from_slice(br#""}"#);
+    out.push(b'"');
+    // Ring messages stay exactly those of schema version 1.
+    if s.open {
+        let _ = write!(
+            out,
+            r#","open":true,"next_id":{},"exit_speed":""#,
+            s.next_id
+        );
+        base64::encode_base64(&s.exit_speed, out);
+        out.push(b'"');
+    }
+    out.push(b'}');
 }
 
 /// Appends the JSON encoding of `m` to `out`.
@@ -112,12 +123,37 @@ pub fn decode_state(bytes: &[u8]) -> Result<State, JsonError> {
         field: "speed",
         source,
     })?;
+    // Version 2 fields: absent means a ring, as in version 1.
+    let open = match v.get("open") {
+        None | Some(Value::Null) => false,
+        Some(b) => b.as_bool().ok_or(JsonError::Field("open"))?,
+    };
+    let next_id = match v.get("next_id") {
+        None | Some(Value::Null) => 0,
+        Some(_) => uint(&v, "next_id")?,
+    };
+    let mut exit_speed = Vec::new();
+    match v.get("exit_speed") {
+        None | Some(Value::Null) => {}
+        Some(t) => {
+            let t = t.as_str().ok_or(JsonError::Field("exit_speed"))?;
+            base64::decode_base64(t.as_bytes(), &mut exit_speed).map_err(|source| {
+                JsonError::Base64 {
+                    field: "exit_speed",
+                    source,
+                }
+            })?;
+        }
+    }
     Ok(State {
         step: uint(&v, "step")?,
         cells: uint32(&v, "cells")?,
         first_position: uint32(&v, "first_position")?,
         gap,
         speed,
+        open,
+        next_id,
+        exit_speed,
     })
 }
 
@@ -154,6 +190,33 @@ mod tests {
         let v: Value = serde_json::from_slice(&out).unwrap();
         assert_eq!(v["speed"], "BQD/");
         assert_eq!(v["gap"], serde_json::json!([3, 6, 988]));
+    }
+
+    #[test]
+    fn open_road_states_round_trip_and_rings_keep_version_1_bytes() {
+        let mut s = State::default();
+        s.fill_open(9, 100, &[0, 4, 97], &[0, 3, 2], 57, &[5]);
+        assert_eq!(s.gap, vec![3, 92, 2]);
+        assert_eq!((s.identity(0), s.identity(2)), (56, 54));
+        let mut out = Vec::new();
+        encode_state(&s, &mut out);
+        assert_eq!(decode_state(&out).unwrap(), s);
+        let v: Value = serde_json::from_slice(&out).unwrap();
+        assert_eq!(
+            (&v["open"], &v["next_id"], &v["exit_speed"]),
+            (
+                &Value::Bool(true),
+                &serde_json::json!(57),
+                &serde_json::json!("BQ==")
+            )
+        );
+        s.fill_from_positions(9, 100, &[0, 4], &[0, 3]);
+        out.clear();
+        encode_state(&s, &mut out);
+        assert_eq!(
+            std::str::from_utf8(&out).unwrap(),
+            r#"{"step":9,"cells":100,"first_position":0,"gap":[3,95],"speed":"AAM="}"#
+        );
     }
 
     #[test]

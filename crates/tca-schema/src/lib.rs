@@ -33,7 +33,15 @@ pub use proto::{Metrics, State};
 
 /// Version of the message layout and metadata keys. Bumped on any change a
 /// reader of older files must know about.
-pub const SCHEMA_VERSION: u32 = 1;
+///
+/// - 1: rings only.
+/// - 2: [`State`] gains `open`, `next_id` and `exit_speed` for open roads,
+///   where N varies. A ring's messages are byte for byte those of version 1,
+///   so every version 1 recording reads as version 2.
+pub const SCHEMA_VERSION: u32 = 2;
+
+/// The oldest schema version readers of this crate still accept.
+pub const OLDEST_READABLE_VERSION: u32 = 1;
 
 /// Channel topics.
 pub mod topic {
@@ -205,6 +213,41 @@ pub enum StateError {
         /// Ring size.
         cells: u32,
     },
+    /// On an open road, the first position, the gaps and the vehicles do not
+    /// reach exactly to the road's end.
+    #[error(
+        "step {step}: open road of {cells} cells, but the first position {first}, {vehicles} vehicles and gaps summing to {gap_sum} end at cell {end}"
+    )]
+    NotEnded {
+        /// Step of the message.
+        step: u64,
+        /// The first position.
+        first: u32,
+        /// Vehicle count.
+        vehicles: usize,
+        /// Sum of the gaps.
+        gap_sum: u64,
+        /// Road length.
+        cells: u32,
+        /// The cell one past the last vehicle's gap (should be K).
+        end: u64,
+    },
+    /// Fewer identities handed out than vehicles on the road.
+    #[error("step {step}: next identity {next_id} but {vehicles} vehicles on the road")]
+    Identities {
+        /// Step of the message.
+        step: u64,
+        /// `next_id`.
+        next_id: u64,
+        /// Vehicle count.
+        vehicles: usize,
+    },
+    /// Vehicles that left a ring, or fields of open roads on a ring.
+    #[error("step {step}: a ring with open-road fields (next_id or exit_speed)")]
+    RingWithRoadFields {
+        /// Step of the message.
+        step: u64,
+    },
 }
 
 impl State {
@@ -225,6 +268,41 @@ impl State {
         self.gap.extend(gaps);
         self.speed.clear();
         self.speed.extend_from_slice(speeds);
+        self.open = false;
+        self.next_id = 0;
+        self.exit_speed.clear();
+    }
+
+    /// Overwrites `self` with the configuration of an open road from
+    /// absolute positions (driving order, strictly increasing in
+    /// `0..cells`), speeds, the next identity and the speeds of the vehicles
+    /// that left in the latest step, reusing its buffers.
+    pub fn fill_open(
+        &mut self,
+        step: u64,
+        cells: u32,
+        positions: &[u32],
+        speeds: &[u8],
+        next_id: u64,
+        exit_speed: &[u8],
+    ) {
+        let first = positions.first().copied().unwrap_or(0);
+        let inner = positions.windows(2).map(|w| w[1] - w[0] - 1);
+        let to_end = positions.last().map(|&x| cells - 1 - x);
+        self.fill(step, cells, first, inner.chain(to_end), speeds);
+        self.open = true;
+        self.next_id = next_id;
+        self.exit_speed.extend_from_slice(exit_speed);
+    }
+
+    /// Identity of vehicle `i`: stable over the whole recording (on a ring
+    /// it is `i` itself).
+    pub fn identity(&self, i: usize) -> u64 {
+        if self.open {
+            self.next_id - 1 - i as u64
+        } else {
+            i as u64
+        }
     }
 
     /// Overwrites `self` from absolute positions (ring order, each in
@@ -246,8 +324,10 @@ impl State {
         self.speed.len()
     }
 
-    /// Checks that the message describes a ring: as many gaps as speeds,
-    /// the first position inside the ring, gaps and vehicles filling it.
+    /// Checks that the message describes a ring or an open road: as many
+    /// gaps as speeds, the first position inside the road, gaps and vehicles
+    /// filling a ring or reaching exactly to an open road's end, enough
+    /// identities for the vehicles.
     pub fn validate(&self) -> Result<(), StateError> {
         let step = self.step;
         if self.gap.len() != self.speed.len() {
@@ -264,7 +344,29 @@ impl State {
                 cells: self.cells,
             });
         }
-        if !self.gap.is_empty() {
+        if self.open {
+            if self.next_id < self.gap.len() as u64 {
+                return Err(StateError::Identities {
+                    step,
+                    next_id: self.next_id,
+                    vehicles: self.gap.len(),
+                });
+            }
+            let gap_sum: u64 = self.gap.iter().map(|&g| u64::from(g)).sum();
+            let end = u64::from(self.first_position) + gap_sum + self.gap.len() as u64;
+            if !self.gap.is_empty() && end != u64::from(self.cells) {
+                return Err(StateError::NotEnded {
+                    step,
+                    first: self.first_position,
+                    vehicles: self.gap.len(),
+                    gap_sum,
+                    cells: self.cells,
+                    end,
+                });
+            }
+        } else if self.next_id != 0 || !self.exit_speed.is_empty() {
+            return Err(StateError::RingWithRoadFields { step });
+        } else if !self.gap.is_empty() {
             let gap_sum: u64 = self.gap.iter().map(|&g| u64::from(g)).sum();
             if gap_sum + self.gap.len() as u64 != u64::from(self.cells) {
                 return Err(StateError::NotClosed {
@@ -296,7 +398,7 @@ impl State {
         Ok(())
     }
 
-    /// The absolute positions, in ring order.
+    /// The absolute positions, in driving order.
     pub fn positions(&self) -> Result<Vec<u32>, StateError> {
         let mut out = Vec::new();
         self.positions_into(&mut out)?;
@@ -339,6 +441,7 @@ mod tests {
             first_position: 0,
             gap: vec![1, 1],
             speed: vec![0],
+            ..State::default()
         };
         assert!(matches!(s.validate(), Err(StateError::Length { .. })));
         let s = State {
@@ -347,6 +450,7 @@ mod tests {
             first_position: 10,
             gap: vec![9],
             speed: vec![0],
+            ..State::default()
         };
         assert!(matches!(
             s.validate(),
@@ -358,8 +462,37 @@ mod tests {
             first_position: 0,
             gap: vec![1, 1],
             speed: vec![0, 0],
+            ..State::default()
         };
         assert!(matches!(s.validate(), Err(StateError::NotClosed { .. })));
+        // An open road must reach exactly to its end, and hand out at least
+        // one identity per vehicle.
+        let mut road = State::default();
+        road.fill_open(1, 10, &[2, 5], &[1, 1], 2, &[]);
+        assert_eq!(road.validate(), Ok(()));
+        assert_eq!(road.positions().unwrap(), vec![2, 5]);
+        road.gap[1] += 1;
+        assert!(matches!(
+            road.validate(),
+            Err(StateError::NotEnded { end: 11, .. })
+        ));
+        road.gap[1] -= 1;
+        road.next_id = 1;
+        assert!(matches!(
+            road.validate(),
+            Err(StateError::Identities { .. })
+        ));
+        // An empty road has no gaps to check.
+        road.fill_open(1, 10, &[], &[], 0, &[]);
+        assert_eq!(road.validate(), Ok(()));
+        // A ring may not carry open-road fields.
+        let mut ring = State::default();
+        ring.fill_from_positions(1, 10, &[2], &[1]);
+        ring.exit_speed = vec![1];
+        assert!(matches!(
+            ring.validate(),
+            Err(StateError::RingWithRoadFields { .. })
+        ));
     }
 
     #[test]

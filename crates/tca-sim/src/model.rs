@@ -262,15 +262,12 @@ impl Config {
         )
     }
 
-    /// A ring of a VDR-family model at step 0 in this configuration's
-    /// initial condition; other models and open roads go through
+    /// A ring (or open road) of a VDR-family model at step 0 in this
+    /// configuration's initial condition; other models go through
     /// [`Config::with_ring`].
     pub fn build(&self) -> Result<Ring<Vdr>, ParamError> {
         if !self.model.is_vdr_family() {
             return Err(ParamError::NotVdr(self.model.name()));
-        }
-        if self.extra.open.is_some() {
-            return Err(ParamError::OpenRing);
         }
         self.validate()?;
         Ok(self.ring(self.rule()))

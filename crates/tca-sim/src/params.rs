@@ -54,8 +54,9 @@ pub enum ParamError {
         /// Ring size K.
         cells: u64,
     },
-    /// An open road asked for where only a ring can be used.
-    #[error("--open is not supported here yet (recording and sweeps need a ring)")]
+    /// An open road asked for where only a ring can be used (sweeps, whose
+    /// points are densities of a ring).
+    #[error("--open is not supported here (sweeps run rings of given densities)")]
     OpenRing,
     /// An open road under an update scheme that does not support it.
     #[error("--open is not supported with --model {0} yet (parallel-update models only)")]

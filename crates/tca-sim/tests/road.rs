@@ -233,5 +233,11 @@ fn a_growing_open_road_is_independent_of_threads_and_isa() {
             );
         }
     }
-    assert!(config.build().is_err(), "build() is for rings only");
+    // build() gives the same road as with_ring for VDR-family models.
+    let mut built = config.build().unwrap();
+    for _ in 0..60 {
+        built.step();
+    }
+    assert_eq!(built.view().positions, &reference.0[..]);
+    assert_eq!(built.ids().unwrap(), &reference.2[..]);
 }
