@@ -128,6 +128,29 @@ pub enum FrameError {
         /// K.
         cells: u32,
     },
+    /// On an open road, gaps and vehicles that do not reach exactly to the
+    /// road's end.
+    #[error(
+        "step {step}: {vehicles} vehicles and their gaps do not end at the end of the open road of {cells} cells"
+    )]
+    NotEnded {
+        /// Step.
+        step: u64,
+        /// N.
+        vehicles: usize,
+        /// K.
+        cells: u32,
+    },
+    /// A ring frame among open-road frames, or the other way round.
+    #[error("step {step}: {now} after earlier steps of {was}")]
+    Boundary {
+        /// Step.
+        step: u64,
+        /// What this frame is (`an open road` or `a ring`).
+        now: &'static str,
+        /// What the earlier frames were.
+        was: &'static str,
+    },
     /// Gaps and vehicles that do not fill the ring.
     #[error("step {step}: {vehicles} vehicles and their gaps do not fill {cells} cells")]
     NotClosed {
@@ -168,14 +191,17 @@ pub enum FrameError {
 }
 
 /// Time averages of the global measurements over the window, computed the
-/// same way as the simulator's in-process averages so the two agree.
+/// same way as the simulator's in-process averages so the two agree:
+/// quotients of exact integer totals, so that on an open road, where N
+/// varies, speeds and the stopped fraction are averages over vehicle-steps.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GlobalAverages {
     /// Steps T averaged.
     pub steps: u64,
-    /// Global density k (of the last step; constant on a closed ring).
+    /// Global density k: vehicle-steps / (K T) (constant on a closed ring).
     pub density: f64,
-    /// Time average of the space-mean speed, cells/s.
+    /// Space-mean speed: sum of speeds / vehicle-steps, cells/s (on a ring,
+    /// the time average of the per-step v_s).
     pub mean_speed: f64,
     /// Standard deviation over steps of the space-mean speed.
     pub mean_speed_std: f64,
@@ -183,7 +209,7 @@ pub struct GlobalAverages {
     pub flow: f64,
     /// Standard deviation over steps of the flow.
     pub flow_std: f64,
-    /// Time average of the fraction of stopped vehicles.
+    /// Stopped vehicle-steps / vehicle-steps.
     pub stopped_fraction: f64,
 }
 
@@ -192,9 +218,11 @@ struct Sums {
     steps: u64,
     v: f64,
     v2: f64,
-    q: f64,
     q2: f64,
-    stopped: f64,
+    total_speed: u128,
+    total_vehicles: u128,
+    total_stopped: u128,
+    cells: u64,
     density: f64,
 }
 
@@ -204,13 +232,11 @@ impl Sums {
         self.steps += 1;
         self.v += v;
         self.v2 += v * v;
-        self.q += q;
         self.q2 += q * q;
-        self.stopped += if r.vehicles == 0 {
-            0.0
-        } else {
-            r.stopped as f64 / r.vehicles as f64
-        };
+        self.total_speed += u128::from(r.sum_speed);
+        self.total_vehicles += u128::from(r.vehicles);
+        self.total_stopped += u128::from(r.stopped);
+        self.cells = r.cells;
         self.density = r.density();
     }
 
@@ -223,14 +249,23 @@ impl Sums {
         }
         let n = self.steps as f64;
         let std = |s: f64, s2: f64| ((s2 / n) - (s / n).powi(2)).max(0.0).sqrt();
+        let cell_steps = self.cells as f64 * n;
+        let per_vehicle_step = |total: u128| {
+            if self.total_vehicles == 0 {
+                0.0
+            } else {
+                total as f64 / self.total_vehicles as f64
+            }
+        };
+        let flow = self.total_speed as f64 / cell_steps;
         GlobalAverages {
             steps: self.steps,
-            density: self.density,
-            mean_speed: self.v / n,
+            density: self.total_vehicles as f64 / cell_steps,
+            mean_speed: per_vehicle_step(self.total_speed),
             mean_speed_std: std(self.v, self.v2),
-            flow: self.q / n,
-            flow_std: std(self.q, self.q2),
-            stopped_fraction: self.stopped / n,
+            flow,
+            flow_std: std(flow * n, self.q2),
+            stopped_fraction: per_vehicle_step(self.total_stopped),
         }
     }
 }
@@ -253,8 +288,17 @@ pub struct OrderAverages {
 pub struct AnalysisResult {
     /// Ring size K.
     pub cells: u32,
-    /// Vehicle count N.
+    /// Vehicle count N (on an open road, the mean over the window, rounded).
     pub vehicles: u64,
+    /// An open road rather than a ring.
+    pub open: bool,
+    /// Fewest and most vehicles in one step of the window (equal on a ring).
+    pub vehicles_range: (u64, u64),
+    /// Open road: vehicles that entered and that left in the steps of the
+    /// window (entries are counted between consecutive frames).
+    pub entered: u64,
+    /// See [`AnalysisResult::entered`].
+    pub left: u64,
     /// First and last step analysed (`None` if no frame fell in the window).
     pub steps_seen: Option<(u64, u64)>,
     /// Global averages.
@@ -273,7 +317,16 @@ pub struct AnalysisResult {
 #[derive(Debug)]
 pub struct Analysis {
     opts: AnalysisOptions,
-    ring: Option<(u32, usize)>,
+    ring: Option<(u32, usize, bool)>,
+    vehicles_range: (u64, u64),
+    /// Step and positions of the front vehicles of the frame before, which
+    /// tell where the vehicles that left an open road came from.
+    before: Option<u64>,
+    front_before: Vec<u32>,
+    next_id_before: u64,
+    entered: u64,
+    left: u64,
+    exits: Vec<(u32, u8)>,
     last_step: Option<u64>,
     first_step: Option<u64>,
     pos: Positions,
@@ -295,6 +348,13 @@ impl Analysis {
         Self {
             opts,
             ring: None,
+            vehicles_range: (u64::MAX, 0),
+            before: None,
+            front_before: Vec::new(),
+            next_id_before: 0,
+            entered: 0,
+            left: 0,
+            exits: Vec::new(),
             last_step: None,
             first_step: None,
             pos: Positions::default(),
@@ -327,11 +387,18 @@ impl Analysis {
     fn first_frame(&mut self, f: &Frame) -> Result<(), FrameError> {
         let k = f.cells;
         self.hist = JointHistogram::new(k);
-        self.detectors.check(k).map_err(FrameError::Options)?;
+        self.detectors
+            .check(k, f.open)
+            .map_err(FrameError::Options)?;
         let (c0, len) = self.opts.cells.unwrap_or((0, k));
         if c0 >= k || len == 0 || len > k {
             return Err(FrameError::Options(format!(
                 "cell range {c0}+{len} does not fit the ring of {k} cells"
+            )));
+        }
+        if f.open && u64::from(c0) + u64::from(len) > u64::from(k) {
+            return Err(FrameError::Options(format!(
+                "cell range {c0}+{len} runs past the end of the open road of {k} cells"
             )));
         }
         if let Some(st) = self.opts.spacetime {
@@ -350,6 +417,7 @@ impl Analysis {
     /// come in increasing step order, all of the same ring.
     pub fn push(&mut self, f: &Frame, obs: &mut impl Observer) -> Result<(), FrameError> {
         if !self.in_window(f.step) {
+            self.remember_front(f);
             return Ok(());
         }
         let (step, k, n) = (f.step, f.cells, f.vehicles());
@@ -372,13 +440,24 @@ impl Analysis {
         {
             return Err(FrameError::Order { step, previous });
         }
+        let what = |open: bool| if open { "an open road" } else { "a ring" };
         match self.ring {
             None => {
                 self.first_frame(f)?;
-                self.ring = Some((k, n));
+                self.ring = Some((k, n, f.open));
                 self.first_step = Some(step);
             }
-            Some((was_cells, was_vehicles)) if (was_cells, was_vehicles) != (k, n) => {
+            Some((_, _, was_open)) if was_open != f.open => {
+                return Err(FrameError::Boundary {
+                    step,
+                    now: what(f.open),
+                    was: what(was_open),
+                });
+            }
+            // N varies on an open road, K never.
+            Some((was_cells, was_vehicles, open))
+                if was_cells != k || (!open && was_vehicles != n) =>
+            {
                 return Err(FrameError::Changed {
                     step,
                     cells: k,
@@ -390,6 +469,19 @@ impl Analysis {
             Some(_) => {}
         }
         self.last_step = Some(step);
+        let range = &mut self.vehicles_range;
+        *range = (range.0.min(n as u64), range.1.max(n as u64));
+        // Where the leavers came from: the front of the frame just before.
+        self.exits.clear();
+        self.left += f.exit_speeds.len() as u64;
+        if self.before == Some(step.wrapping_sub(1)) {
+            self.entered += f.next_id.saturating_sub(self.next_id_before);
+            let tail = &self.front_before;
+            for (j, &v) in f.exit_speeds.iter().enumerate().take(tail.len()) {
+                self.exits.push((tail[tail.len() - 1 - j], v));
+            }
+        }
+        self.remember_front(f);
 
         // A separate pass for the largest speed is one vectorised byte scan;
         // it lets the main loop index the histogram without a check.
@@ -397,6 +489,7 @@ impl Analysis {
         self.hist.reserve_speed(max_speed);
         self.pos.cells = k;
         self.pos.first = f.first_position;
+        self.pos.open = f.open;
         self.pos.unwrapped.resize(n, 0);
 
         let (mut sum_v, mut stopped, mut adjacent) = (0u64, 0u64, 0u64);
@@ -410,10 +503,12 @@ impl Analysis {
             stopped += u64::from(v == 0);
             adjacent += u64::from(g == 0);
         }
+        // The front vehicle of an open road has no leader: its gap only
+        // reaches the road's end, so it stays out of the (v, g_s) table.
+        let led = if f.open { n.saturating_sub(1) } else { n };
+        let (gaps, speeds) = (&f.gaps[..led], &f.speeds[..led]);
         match self.opts.cells {
-            None => self
-                .hot
-                .add_frame(f.gaps, f.speeds, &mut self.hist, |_| true),
+            None => self.hot.add_frame(gaps, speeds, &mut self.hist, |_| true),
             Some((c0, len)) => {
                 let (kk, unwrapped) = (u64::from(k), &self.pos.unwrapped);
                 let inside = |i: usize| {
@@ -421,10 +516,20 @@ impl Analysis {
                     let c = if u >= kk { u - kk } else { u };
                     (c + kk - u64::from(c0)) % kk < u64::from(len)
                 };
-                self.hot.add_frame(f.gaps, f.speeds, &mut self.hist, inside);
+                self.hot.add_frame(gaps, speeds, &mut self.hist, inside);
             }
         }
-        if n > 0 && x != u64::from(f.first_position) + u64::from(k) {
+        if f.open {
+            if n > 0 && x != u64::from(k) {
+                return Err(FrameError::NotEnded {
+                    step,
+                    vehicles: n,
+                    cells: k,
+                });
+            }
+            // A front vehicle at the last cell has no neighbour pair.
+            adjacent -= u64::from(f.gaps.last() == Some(&0));
+        } else if n > 0 && x != u64::from(f.first_position) + u64::from(k) {
             return Err(FrameError::NotClosed {
                 step,
                 vehicles: n,
@@ -460,7 +565,9 @@ impl Analysis {
         }
         if !self.detectors.is_empty() {
             self.detectors
-                .observe(step, &self.pos, f.speeds, max_speed, |r| obs.detector(r));
+                .observe(step, &self.pos, f.speeds, max_speed, &self.exits, |r| {
+                    obs.detector(r)
+                });
         }
         if let Some(st) = &mut self.spacetime {
             st.observe(step, &self.pos, f.speeds);
@@ -468,11 +575,46 @@ impl Analysis {
         Ok(())
     }
 
+    /// Keeps the step and the front positions of `f` (a few vehicles: on a
+    /// single lane at most one leaves per step), for the leavers of the
+    /// next frame.
+    fn remember_front(&mut self, f: &Frame) {
+        const KEPT: usize = 8;
+        self.before = None;
+        self.front_before.clear();
+        if !f.open || f.gaps.len() != f.speeds.len() {
+            return;
+        }
+        let n = f.gaps.len();
+        let skip = n.saturating_sub(KEPT);
+        let mut x = u64::from(f.first_position);
+        // Only the tail is kept, but positions need the gaps before it.
+        for (i, &g) in f.gaps.iter().enumerate() {
+            if i >= skip {
+                self.front_before.push(x.min(u64::from(u32::MAX)) as u32);
+            }
+            x += u64::from(g) + 1;
+        }
+        self.before = Some(f.step);
+        self.next_id_before = f.next_id;
+    }
+
     /// Ends the analysis: flushes the last detector period and returns the results.
     pub fn finish(mut self, obs: &mut impl Observer) -> AnalysisResult {
         self.hot.flush_into(&mut self.hist);
         self.detectors.finish(|r| obs.detector(r));
-        let (cells, vehicles) = self.ring.map_or((0, 0), |(k, n)| (k, n as u64));
+        let (cells, mut vehicles, open) = self
+            .ring
+            .map_or((0, 0, false), |(k, n, open)| (k, n as u64, open));
+        let global = self.sums.averages();
+        if open {
+            vehicles = (global.density * f64::from(cells)).round() as u64;
+        }
+        let vehicles_range = if self.vehicles_range.0 > self.vehicles_range.1 {
+            (0, 0)
+        } else {
+            self.vehicles_range
+        };
         let order = self.order.as_ref().map(|_| {
             let mut o = self.order_sums.clone();
             if o.steps > 0 {
@@ -486,8 +628,12 @@ impl Analysis {
         AnalysisResult {
             cells,
             vehicles,
+            open,
+            vehicles_range,
+            entered: self.entered,
+            left: self.left,
             steps_seen: self.first_step.zip(self.last_step),
-            global: self.sums.averages(),
+            global,
             hist: self.hist,
             order,
             spacetime: self.spacetime.map(SpaceTime::finish),
@@ -532,6 +678,7 @@ mod tests {
             first_position: first,
             gaps,
             speeds,
+            ..Frame::default()
         }
     }
 

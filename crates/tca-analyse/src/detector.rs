@@ -116,8 +116,9 @@ impl Detectors {
         self.specs.is_empty()
     }
 
-    /// Checks the detectors against the ring size.
-    pub fn check(&self, cells: u32) -> Result<(), String> {
+    /// Checks the detectors against the ring size (on an open road a
+    /// finite detector may not run past the end).
+    pub fn check(&self, cells: u32, open: bool) -> Result<(), String> {
         for d in &self.specs {
             if d.cell >= cells {
                 return Err(format!(
@@ -129,19 +130,30 @@ impl Detectors {
                     "detector {d}: wider than the ring of {cells} cells"
                 ));
             }
+            if open
+                && d.width
+                    .is_some_and(|w| u64::from(d.cell) + u64::from(w) > u64::from(cells))
+            {
+                return Err(format!(
+                    "detector {d}: runs past the end of the open road of {cells} cells"
+                ));
+            }
         }
         Ok(())
     }
 
     /// Observes one step. `max_speed` is the frame's largest speed, which
     /// bounds how far upstream of a boundary a crossing vehicle can be.
-    /// Completed periods are passed to `emit`.
+    /// `exits` are the vehicles that drove off an open road in the step, as
+    /// (cell before the step, speed): they crossed every boundary past that
+    /// cell. Completed periods are passed to `emit`.
     pub fn observe(
         &mut self,
         step: u64,
         pos: &Positions,
         speeds: &[u8],
         max_speed: u8,
+        exits: &[(u32, u8)],
         mut emit: impl FnMut(&DetectorRow),
     ) {
         let period = step.saturating_sub(self.origin) / self.period;
@@ -160,7 +172,18 @@ impl Detectors {
                 None => {
                     // A vehicle now in cell c with speed v came from c - v; it
                     // crossed the boundary before `cell` iff 0 <= c - cell < v.
-                    let reach = u32::from(max_speed).clamp(1, cells);
+                    let mut reach = u32::from(max_speed).clamp(1, cells);
+                    if pos.open {
+                        // Nothing upstream of the entry, nothing wraps.
+                        reach = reach.min(cells - spec.cell);
+                    }
+                    for &(from, v) in exits {
+                        if from < spec.cell && v > 0 {
+                            acc.crossings += 1;
+                            acc.sum_v += u64::from(v);
+                            acc.sum_inv_v += 1.0 / f64::from(v);
+                        }
+                    }
                     pos.for_range(spec.cell, reach, |i, offset| {
                         let v = speeds[i];
                         if offset == 0 {
@@ -283,11 +306,11 @@ mod tests {
         let mut rows = Vec::new();
         // K = 10; the detector covers cells 8 9 0 1 (across the wrap).
         // Step 1: vehicles at 9 (v 2), 0 (v 1), 5 (v 3).
-        d.observe(1, &pos(10, &[5, 9, 0]), &[3, 2, 1], 3, |r| {
+        d.observe(1, &pos(10, &[5, 9, 0]), &[3, 2, 1], 3, &[], |r| {
             rows.push(r.clone())
         });
         // Step 2: vehicles at 1 (v 1), 4 (v 4), 7 (v 2).
-        d.observe(2, &pos(10, &[1, 4, 7]), &[1, 4, 2], 4, |r| {
+        d.observe(2, &pos(10, &[1, 4, 7]), &[1, 4, 2], 4, &[], |r| {
             rows.push(r.clone())
         });
         d.finish(|r| rows.push(r.clone()));
@@ -315,15 +338,17 @@ mod tests {
         // K = 10, boundary between cells 9 and 0.
         // Step 0: at 1 with v 2 (from 9: crossed), at 0 with v 0 (stopped:
         // not crossed), at 3 with v 3 (from 0: not crossed, it started there).
-        d.observe(0, &pos(10, &[0, 1, 3]), &[0, 2, 3], 3, |r| {
+        d.observe(0, &pos(10, &[0, 1, 3]), &[0, 2, 3], 3, &[], |r| {
             rows.push(r.clone())
         });
         // Step 1: at 2 with v 4 (from 8: crossed); at 0 with v 1 (from 9: crossed).
-        d.observe(1, &pos(10, &[0, 2, 6]), &[1, 4, 0], 4, |r| {
+        d.observe(1, &pos(10, &[0, 2, 6]), &[1, 4, 0], 4, &[], |r| {
             rows.push(r.clone())
         });
         // Step 2 starts a new period: nothing crosses.
-        d.observe(2, &pos(10, &[5, 6]), &[0, 0], 0, |r| rows.push(r.clone()));
+        d.observe(2, &pos(10, &[5, 6]), &[0, 0], 0, &[], |r| {
+            rows.push(r.clone())
+        });
         d.finish(|r| rows.push(r.clone()));
         assert_eq!(rows.len(), 2);
         let r = &rows[0];

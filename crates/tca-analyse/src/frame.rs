@@ -1,8 +1,9 @@
-//! One configuration of the ring, as carried by a `tca.State` message.
+//! One configuration of the ring or open road, as carried by a `tca.State`
+//! message.
 
-/// A ring configuration borrowed from a decoded `tca.State`: vehicles in
-/// ring order, positions carried as space gaps.
-#[derive(Debug, Clone, Copy)]
+/// A configuration borrowed from a decoded `tca.State`: vehicles in
+/// driving order, positions carried as space gaps.
+#[derive(Debug, Clone, Copy, Default)]
 pub struct Frame<'a> {
     /// Step number t (one step is 1 s).
     pub step: u64,
@@ -14,6 +15,15 @@ pub struct Frame<'a> {
     pub gaps: &'a [u32],
     /// Speed v of each vehicle in cells/s.
     pub speeds: &'a [u8],
+    /// An open road (schema version 2): nothing wraps, the last gap reaches
+    /// the road's end and N may change from step to step.
+    pub open: bool,
+    /// Open road: speeds of the vehicles that drove off the end in the step
+    /// that led here, in the order they left.
+    pub exit_speeds: &'a [u8],
+    /// Open road: the identity the next vehicle to enter will get; vehicle i
+    /// has identity `next_id - 1 - i`.
+    pub next_id: u64,
 }
 
 impl<'a> Frame<'a> {
@@ -25,6 +35,9 @@ impl<'a> Frame<'a> {
             first_position: s.first_position,
             gaps: &s.gap,
             speeds: &s.speed,
+            open: s.open,
+            exit_speeds: &s.exit_speed,
+            next_id: s.next_id,
         }
     }
 
@@ -38,7 +51,8 @@ impl<'a> Frame<'a> {
 /// `u[i + 1] = u[i] + g_s[i] + 1`, so they increase strictly and lie in
 /// `first_position .. first_position + K` (below 2^32 since K <= 2^31).
 /// The cell of vehicle i is `u[i] mod K`. Keeping them unwrapped makes every
-/// range lookup a binary search on a sorted slice.
+/// range lookup a binary search on a sorted slice. On an open road nothing
+/// wraps: every `u[i]` is below K, and cell ranges must not wrap either.
 #[derive(Debug, Clone, Default)]
 pub struct Positions {
     /// Unwrapped cells, one per vehicle.
@@ -47,6 +61,8 @@ pub struct Positions {
     pub cells: u32,
     /// `unwrapped[0]`, or 0 on an empty ring.
     pub first: u32,
+    /// An open road rather than a ring.
+    pub open: bool,
 }
 
 #[cfg(test)]
@@ -66,6 +82,7 @@ impl Positions {
             unwrapped,
             cells,
             first: xs[0],
+            open: false,
         }
     }
 }

@@ -34,7 +34,8 @@ pub struct OrderRow {
     pub nearest_neighbour: f64,
     /// Variance over segments of the segment density.
     pub inhomogeneity: f64,
-    /// Density correlation G(d) = (1/K) sum_c n_c n_(c+d) - k^2, for d = 1..=max_offset.
+    /// Density correlation G(d) = (1/K) sum_c n_c n_(c+d) - k^2, for d = 1..=max_offset
+    /// (on an open road, the mean over the K - d pairs that exist).
     pub correlation: Vec<f64>,
 }
 
@@ -139,7 +140,9 @@ impl OrderState {
             );
         }
         self.segments.truncate(m);
-        for c in 0..dmax.min(k_cells) {
+        // An open road has nothing past its end: cells K.. stay empty.
+        let wrap = if pos.open { 0 } else { dmax.min(k_cells) };
+        for c in 0..wrap {
             if (self.bits[c >> 6] >> (c & 63)) & 1 == 1 {
                 let e = c + k_cells;
                 self.bits[e >> 6] |= 1 << (e & 63);
@@ -167,16 +170,32 @@ impl OrderState {
                     let mask = (1u64 << rest) - 1;
                     pairs += u64::from((self.bits[full] & shifted & mask).count_ones());
                 }
-                pairs as f64 / kf
+                if pos.open {
+                    // Only K - d pairs (c, c + d) lie on an open road.
+                    pairs as f64 / (k_cells - d) as f64
+                } else {
+                    pairs as f64 / kf
+                }
             };
             self.row.correlation[d - 1] = g - density * density;
         }
     }
 
-    /// (1/K) sum_c n_c n_(c+d) by looking up cells one by one.
+    /// (1/K) sum_c n_c n_(c+d) by looking up cells one by one (on an open
+    /// road, the mean over the K - d pairs that exist, 0 if none).
     fn correlation_slow(&self, pos: &Positions, d: usize) -> f64 {
         let k = pos.cells as usize;
         let occupied = |c: usize| (self.bits[c >> 6] >> (c & 63)) & 1 == 1;
+        if pos.open {
+            let pairs = (0..k.saturating_sub(d))
+                .filter(|&c| occupied(c) && occupied(c + d))
+                .count();
+            return if d < k {
+                pairs as f64 / (k - d) as f64
+            } else {
+                0.0
+            };
+        }
         let pairs = (0..k)
             .filter(|&c| occupied(c) && occupied((c + d) % k))
             .count();
@@ -261,6 +280,7 @@ mod tests {
             unwrapped: u,
             cells,
             first: xs.first().copied().unwrap_or(0),
+            open: false,
         }
     }
 

@@ -410,6 +410,26 @@ fn summary_json(
         "messages_decoded": stream.decoded,
     });
     let obj = doc.as_object_mut().expect("an object");
+    if r.open {
+        let per_step = |n: u64| {
+            if g.steps == 0 {
+                0.0
+            } else {
+                n as f64 / g.steps as f64
+            }
+        };
+        obj.insert(
+            "open_road".into(),
+            json!({
+                "vehicles_min": r.vehicles_range.0,
+                "vehicles_max": r.vehicles_range.1,
+                "entered": r.entered,
+                "left": r.left,
+                "inflow": per_step(r.entered),
+                "outflow": per_step(r.left),
+            }),
+        );
+    }
     if let Some(o) = &r.order {
         obj.insert(
             "order".into(),

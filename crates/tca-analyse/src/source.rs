@@ -639,6 +639,7 @@ mod tests {
             first_position: 1,
             gap: vec![9],
             speed: vec![2],
+            ..Default::default()
         };
         assert_eq!(peek_step(&s.encode_to_vec()), Some(300));
         let s0 = State {

@@ -5,7 +5,9 @@ use std::fmt;
 
 use mcap::records::Record;
 use prost::Message as _;
-use tca_schema::{Metrics, SCHEMA_VERSION, State, encoding, metadata, schema_name, topic};
+use tca_schema::{
+    Metrics, OLDEST_READABLE_VERSION, SCHEMA_VERSION, State, encoding, metadata, schema_name, topic,
+};
 
 use crate::read::{Ending, Pass};
 
@@ -23,7 +25,9 @@ pub enum Kind {
     Decode,
     /// Steps not counting up by one from 0.
     Continuity,
-    /// A vehicle count that changes or disagrees with `tca.run`.
+    /// A vehicle count that changes or disagrees with `tca.run`; on an open
+    /// road, one that entries and exits do not account for, identities
+    /// that go back, an entrant not at the entry.
     Vehicles,
     /// A state that is not a ring: positions out of range, out of order or
     /// sharing cells, gaps that do not close the ring, a ring size that
@@ -36,7 +40,8 @@ pub enum Kind {
     /// A vehicle that passed its leader.
     Overtaking,
     /// A vehicle whose move is not its new speed (parallel and sequential
-    /// updates move every vehicle by its speed).
+    /// updates move every vehicle by its speed), or that left an open road
+    /// short of its end.
     Motion,
     /// `/tca/metrics` disagreeing with `/tca/state`.
     Metrics,
@@ -124,6 +129,8 @@ pub struct Report {
     pub last_step: Option<u64>,
     /// Vehicle count N (from the first state).
     pub vehicles: Option<usize>,
+    /// Whether the first state is of an open road (N then varies).
+    pub open: bool,
     /// Ring size K (from the first state).
     pub cells: Option<u32>,
     /// The model named in `tca.run`.
@@ -175,6 +182,8 @@ struct RunMeta {
     vehicles: Option<usize>,
     vmax: Option<u32>,
     model: Option<String>,
+    /// Whether the config describes an open road.
+    open: bool,
 }
 
 /// One decoded configuration with its absolute positions.
@@ -204,6 +213,10 @@ pub struct Verifier {
     last_step: Option<u64>,
     first_vehicles: Option<usize>,
     first_cells: Option<u32>,
+    first_open: Option<bool>,
+    /// Step and vehicle count of the latest usable state, for the metrics
+    /// of an open road, whose N varies.
+    state_n: Option<(u64, usize)>,
     last_metrics: Option<u64>,
     metrics: Metrics,
     notes: Vec<String>,
@@ -231,6 +244,8 @@ impl Verifier {
             last_step: None,
             first_vehicles: None,
             first_cells: None,
+            first_open: None,
+            state_n: None,
             last_metrics: None,
             metrics: Metrics::default(),
             notes: Vec::new(),
@@ -368,10 +383,10 @@ impl Verifier {
                 match m.get(key::SCHEMA_VERSION) {
                     None => self.problem(None, Kind::Metadata, "tca.run has no schema_version"),
                     Some(v) => match v.parse::<u32>() {
-                        Ok(v) if v == SCHEMA_VERSION => {}
+                        Ok(v) if (OLDEST_READABLE_VERSION..=SCHEMA_VERSION).contains(&v) => {}
                         Ok(v) => {
                             let msg = format!(
-                                "schema version {v} is not one this tca reads (it reads {SCHEMA_VERSION})"
+                                "schema version {v} is not one this tca reads (it reads {OLDEST_READABLE_VERSION} to {SCHEMA_VERSION})"
                             );
                             self.problem(None, Kind::Metadata, msg);
                         }
@@ -387,6 +402,7 @@ impl Verifier {
                     vehicles: self.number(m, key::VEHICLES),
                     vmax: self.number(m, key::VMAX),
                     model: m.get(key::MODEL).cloned(),
+                    open: false,
                 };
                 if let Some(cfg) = m.get(key::CONFIG) {
                     match serde_json::from_str::<serde_json::Value>(cfg) {
@@ -394,6 +410,7 @@ impl Verifier {
                             if run.model.is_none() {
                                 run.model = v["model"].as_str().map(str::to_string);
                             }
+                            run.open = v["extra"]["open"].is_object();
                         }
                         Ok(_) => self.problem(
                             None,
@@ -508,11 +525,15 @@ impl Verifier {
             );
             self.problem(Some(m.step), Kind::Continuity, msg);
         }
-        let n = self
-            .run
-            .as_ref()
-            .and_then(|r| r.vehicles)
-            .or(self.first_vehicles);
+        // An open road's N is that of the state of the same step.
+        let n = if self.first_open == Some(true) {
+            self.state_n.filter(|&(s, _)| s == m.step).map(|(_, n)| n)
+        } else {
+            self.run
+                .as_ref()
+                .and_then(|r| r.vehicles)
+                .or(self.first_vehicles)
+        };
         if let Some(n) = n
             && m.vehicles as usize != n
         {
@@ -559,6 +580,7 @@ impl Verifier {
             .is_some_and(|s| s.checked_add(1) == Some(step));
         self.last_step = Some(step);
         let ok = self.shape(step, &mut frame);
+        self.state_n = Some((step, frame.state.speed.len()));
         if !ok {
             self.cur = frame;
             self.forget();
@@ -587,11 +609,22 @@ impl Verifier {
         let n = s.speed.len();
         let first_n = *self.first_vehicles.get_or_insert(n);
         let first_k = *self.first_cells.get_or_insert(s.cells);
-        let (meta_n, meta_k) = self
+        let first_open = *self.first_open.get_or_insert(s.open);
+        let (meta_n, meta_k, meta_open) = self
             .run
             .as_ref()
-            .map_or((None, None), |r| (r.vehicles, r.cells));
+            .map_or((None, None, None), |r| (r.vehicles, r.cells, Some(r.open)));
         let mut ok = true;
+        let what = |open: bool| if open { "an open road" } else { "a ring" };
+        if let Some(want) = meta_open.filter(|&o| o != s.open) {
+            let msg = format!("{}, tca.run describes {}", what(s.open), what(want));
+            self.problem(Some(step), Kind::Ring, msg);
+            ok = false;
+        } else if s.open != first_open {
+            let msg = format!("{}, the first state was {}", what(s.open), what(first_open));
+            self.problem(Some(step), Kind::Ring, msg);
+            ok = false;
+        }
         if s.gap.len() != n {
             let msg = format!(
                 "{} gaps but {n} speeds: positions and vehicles differ in number",
@@ -600,7 +633,14 @@ impl Verifier {
             self.problem(Some(step), Kind::Ring, msg);
             return false;
         }
-        if let Some(want) = meta_n.filter(|&w| w != n) {
+        if s.open {
+            // N varies: the step-to-step checks account for it, and step 0
+            // must hold the vehicles tca.run starts with.
+            if let Some(want) = meta_n.filter(|&w| step == 0 && w != n) {
+                let msg = format!("{n} vehicles at step 0, tca.run says {want}");
+                self.problem(Some(step), Kind::Vehicles, msg);
+            }
+        } else if let Some(want) = meta_n.filter(|&w| w != n) {
             let msg = format!("{n} vehicles, tca.run says {want}");
             self.problem(Some(step), Kind::Vehicles, msg);
             ok = false;
@@ -636,7 +676,19 @@ impl Verifier {
                 } => format!(
                     "gaps summing to {gap_sum} and {vehicles} vehicles do not fill {cells} cells: positions out of range, out of ring order or sharing cells"
                 ),
-                e => e.to_string(),
+                tca_schema::StateError::NotEnded {
+                    gap_sum,
+                    vehicles,
+                    cells,
+                    first,
+                    ..
+                } => format!(
+                    "first position {first}, gaps summing to {gap_sum} and {vehicles} vehicles do not end at the end of the open road of {cells} cells: positions out of range, out of order or sharing cells"
+                ),
+                e => e
+                    .to_string()
+                    .split_once(": ")
+                    .map_or_else(|| e.to_string(), |(_, m)| m.to_string()),
             };
             self.problem(Some(step), Kind::Ring, msg);
             return false;
@@ -659,39 +711,125 @@ impl Verifier {
                 format!("{count} vehicles faster than vmax {vmax} (first: vehicle {i} at {v})");
             self.problem(Some(step), Kind::Speed, msg);
         }
+        if let Some(v) = s.exit_speed.iter().find(|&&v| u32::from(v) > vmax) {
+            let msg = format!("a vehicle left the road at {v}, faster than vmax {vmax}");
+            self.problem(Some(step), Kind::Speed, msg);
+        }
     }
 
-    /// The invariants between two consecutive states.
+    /// The invariants between two consecutive states. On an open road the
+    /// vehicles are matched by identity: the survivors of the step before
+    /// sit behind the entrants and ahead of nobody who left.
     fn moves(&mut self, step: u64, prev: &Frame, cur: &Frame) {
-        let k = u64::from(cur.state.cells);
-        let n = cur.positions.len();
-        if n != prev.positions.len() || k != u64::from(prev.state.cells) || n == 0 {
+        let (ps, cs) = (&prev.state, &cur.state);
+        let k = u64::from(cs.cells);
+        if k != u64::from(ps.cells) || ps.open != cs.open {
             return;
         }
-        let moved = |i: usize| {
-            let (a, b) = (u64::from(prev.positions[i]), u64::from(cur.positions[i]));
-            if b >= a { b - a } else { b + k - a }
+        let (np, nc) = (prev.positions.len(), cur.positions.len());
+        let open = cs.open;
+        let (entered, left) = if open {
+            if cs.next_id < ps.next_id {
+                let msg = format!(
+                    "identities go back: next_id {} after {}",
+                    cs.next_id, ps.next_id
+                );
+                self.problem(Some(step), Kind::Vehicles, msg);
+                return;
+            }
+            ((cs.next_id - ps.next_id) as usize, cs.exit_speed.len())
+        } else {
+            (0, 0)
         };
+        if open {
+            if left > np || np - left + entered != nc {
+                let msg =
+                    format!("{nc} vehicles after {np}, but {entered} entered and {left} left");
+                self.problem(Some(step), Kind::Vehicles, msg);
+                return;
+            }
+            // One entry cell: at most one entrant, at cell 0 and standing.
+            if entered > 1 {
+                let msg = format!("{entered} vehicles entered in one step through one entry cell");
+                self.problem(Some(step), Kind::Vehicles, msg);
+            }
+            if entered > 0 && (cur.positions[0], cs.speed[0]) != (0, 0) {
+                let msg = format!(
+                    "entrant {} at cell {} with speed {}, not at cell 0 standing",
+                    cs.identity(0),
+                    cur.positions[0],
+                    cs.speed[0]
+                );
+                self.problem(Some(step), Kind::Vehicles, msg);
+            }
+            if matches!(self.scheme, Scheme::Parallel | Scheme::Sequential) {
+                for (j, &v) in cs.exit_speed.iter().enumerate() {
+                    let i = np - 1 - j;
+                    let x = u64::from(prev.positions[i]);
+                    if x + u64::from(v) < k {
+                        let msg = format!(
+                            "vehicle {} left the road from cell {x} at speed {v}, short of the end at cell {k}",
+                            ps.identity(i)
+                        );
+                        self.problem(Some(step), Kind::Motion, msg);
+                    }
+                }
+            }
+        } else if np != nc {
+            return;
+        }
+        let survivors = np - left;
+        if survivors == 0 {
+            return;
+        }
+        // Vehicle i of the step before is vehicle i + entered now.
+        let moved = |i: usize| {
+            let (a, b) = (
+                u64::from(prev.positions[i]),
+                u64::from(cur.positions[i + entered]),
+            );
+            if b >= a {
+                Some(b - a)
+            } else if open {
+                None
+            } else {
+                Some(b + k - a)
+            }
+        };
+        let name = |i: usize| if open { ps.identity(i) } else { i as u64 };
         let (mut gap, mut overtake, mut motion) =
             (Tally::default(), Tally::default(), Tally::default());
-        for i in 0..n {
-            let d = moved(i);
-            let g = u64::from(prev.state.gap[i]);
-            let v = u64::from(cur.state.speed[i]);
+        for i in 0..survivors {
+            let Some(d) = moved(i) else {
+                motion.add(name(i), || {
+                    format!(
+                        "went back from cell {} to {}",
+                        prev.positions[i],
+                        cur.positions[i + entered]
+                    )
+                });
+                continue;
+            };
+            let g = u64::from(ps.gap[i]);
+            let v = u64::from(cs.speed[i + entered]);
             if self.scheme == Scheme::Parallel && d > g {
-                gap.add(i, || format!("moved {d} with a gap of {g}"));
+                gap.add(name(i), || format!("moved {d} with a gap of {g}"));
             }
             if matches!(self.scheme, Scheme::Parallel | Scheme::Sequential) && d != v {
-                motion.add(i, || format!("moved {d} at speed {v}"));
+                motion.add(name(i), || format!("moved {d} at speed {v}"));
             }
-            if n > 1 {
-                let leader = if i + 1 == n { 0 } else { i + 1 };
-                let room = g + moved(leader);
-                if d > room {
-                    overtake.add(i, || {
-                        format!("moved {d} past its leader, {room} cells ahead")
-                    });
-                }
+            // On an open road a vehicle whose leader left has nobody to pass.
+            let leader = match (i + 1 < survivors, open) {
+                (true, _) => Some(i + 1),
+                (false, false) if np > 1 => Some(0),
+                _ => None,
+            };
+            if let Some(room) = leader.and_then(moved).map(|m| g + m)
+                && d > room
+            {
+                overtake.add(name(i), || {
+                    format!("moved {d} past its leader, {room} cells ahead")
+                });
             }
         }
         for (kind, what, t) in [
@@ -778,6 +916,7 @@ impl Verifier {
             states: self.states,
             last_step: self.last_step,
             vehicles: self.first_vehicles,
+            open: self.first_open == Some(true),
             cells: self.first_cells,
             model: self.run.and_then(|r| r.model),
             complete: pass.ending == Ending::Complete,
@@ -806,11 +945,12 @@ impl Verifier {
 #[derive(Default)]
 struct Tally {
     count: u64,
-    first: Option<(usize, String)>,
+    first: Option<(u64, String)>,
 }
 
 impl Tally {
-    fn add(&mut self, i: usize, what: impl FnOnce() -> String) {
+    /// Counts vehicle `i` (its identity on an open road).
+    fn add(&mut self, i: u64, what: impl FnOnce() -> String) {
         self.count += 1;
         if self.first.is_none() {
             self.first = Some((i, what()));

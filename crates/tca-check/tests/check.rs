@@ -118,6 +118,7 @@ fn every_rule_broken_is_named_with_its_step() {
                 first_position: 12,
                 gap: vec![4, 4],
                 speed: vec![0, 0],
+                ..Default::default()
             }],
             Kind::Ring,
             0,
@@ -130,6 +131,7 @@ fn every_rule_broken_is_named_with_its_step() {
                 first_position: 0,
                 gap: vec![9, 9],
                 speed: vec![0, 0],
+                ..Default::default()
             }],
             Kind::Ring,
             0,
@@ -142,6 +144,7 @@ fn every_rule_broken_is_named_with_its_step() {
                 first_position: 0,
                 gap: vec![8],
                 speed: vec![0, 0],
+                ..Default::default()
             }],
             Kind::Ring,
             0,

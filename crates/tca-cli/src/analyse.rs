@@ -267,12 +267,20 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
         .ok_or_else(|| usage("a recording or --batch is required"))?;
     let rep = tca_analyse::analyse(input, &opts, Some(out)).map_err(cli_error)?;
     let g = &rep.result.global;
+    let r = &rep.result;
+    let vehicles = if r.open {
+        format!(
+            "open road, N = {}..{}, {} in, {} out",
+            r.vehicles_range.0, r.vehicles_range.1, r.entered, r.left
+        )
+    } else {
+        format!("N = {}", r.vehicles)
+    };
     eprintln!(
-        "analysed steps {}..{} ({} steps, N = {}, K = {}): k = {:.4}, v_s = {:.4} cells/s, q = {:.4} vehicles/s{}",
+        "analysed steps {}..{} ({} steps, {vehicles}, K = {}): k = {:.4}, v_s = {:.4} cells/s, q = {:.4} vehicles/s{}",
         rep.window.0,
         rep.result.steps_seen.map_or(rep.window.0, |s| s.1),
         g.steps,
-        rep.result.vehicles,
         rep.result.cells,
         g.density,
         g.mean_speed,

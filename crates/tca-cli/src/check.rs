@@ -80,8 +80,10 @@ pub fn describe(r: &Report) -> String {
     if let Some(k) = r.cells {
         parts.push(format!("{k} cells"));
     }
-    if let Some(n) = r.vehicles {
-        parts.push(format!("{n} vehicles"));
+    match r.vehicles {
+        Some(n) if r.open => parts.push(format!("open road, {n} vehicles at the first step")),
+        Some(n) => parts.push(format!("{n} vehicles")),
+        None => {}
     }
     if let Some(m) = &r.model {
         parts.push(format!("model {m}"));
@@ -135,6 +137,7 @@ fn json(path: &Path, r: &Report) -> serde_json::Value {
         "last_step": r.last_step,
         "cells": r.cells,
         "vehicles": r.vehicles,
+        "open": r.open,
         "model": r.model,
         "complete": r.complete,
         "interrupted": r.interrupted,

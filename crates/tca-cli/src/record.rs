@@ -411,9 +411,13 @@ pub fn run(args: &RunArgs, config: Config) -> CliResult {
         Some(path) => output::write_atomic(path, json.as_bytes())?,
         None => print!("{json}"),
     }
+    let vehicles = if config.extra.open.is_some() {
+        format!("an open road starting with {} vehicles", config.vehicles)
+    } else {
+        format!("{} vehicles", config.vehicles)
+    };
     eprintln!(
-        "recorded steps 0..={last_step} of {} vehicles into {} ({:.1} MB, {:.2} s)",
-        config.vehicles,
+        "recorded steps 0..={last_step} of {vehicles} into {} ({:.1} MB, {:.2} s)",
         out.display(),
         bytes as f64 / 1e6,
         started.elapsed().as_secs_f64()

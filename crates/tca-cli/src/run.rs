@@ -500,11 +500,6 @@ pub fn run(args: &RunArgs) -> CliResult {
         output::check_new(path, args.force)?;
     }
     if args.record.active() {
-        if config.extra.open.is_some() {
-            return Err(usage(
-                "recording an --open road is not supported yet (the recording assumes a fixed N)",
-            ));
-        }
         return crate::record::run(args, config);
     }
     let pool = args.sim.pool()?;

@@ -174,8 +174,15 @@ fn flags_of_other_models_are_refused_with_one_line_and_status_2() {
         (&["--light", "10:5:0"], "GREEN, RED >= 1"),
         (&["--light", "10:x:5"], "three whole numbers"),
         (
-            &["--open", "0.5:0.5", "--out", "never-written.mcap"],
-            "recording an --open road is not supported yet",
+            &[
+                "--open",
+                "0.5:0.5",
+                "--out",
+                "never-written.mcap",
+                "--cells",
+                "0",
+            ],
+            "--cells",
         ),
     ];
     for (args, reason) in cases {
