@@ -237,6 +237,8 @@ impl Config {
         if let Some(road) = e.open {
             Schedule::constant(road.alpha).validate("alpha")?;
             Schedule::constant(road.beta).validate("beta")?;
+            // The engine runs sequential open roads too; configurations
+            // keep refusing them until the command line takes them up.
             if self.model.scheme() != Scheme::Parallel {
                 return Err(ParamError::OpenScheme(self.model.name()));
             }
@@ -300,8 +302,7 @@ impl Config {
         let mut ring = Ring::new(self.cells, x, v, rule, self.seed)
             .expect("validated parameters give a valid initial state");
         if let Some(road) = self.extra.open {
-            ring.set_open(road)
-                .expect("validated: open roads only under parallel update");
+            ring.set_open(road).expect("set_open accepts every scheme");
         }
         if let Some(light) = self.extra.light {
             ring.set_light(light);

@@ -58,7 +58,10 @@ pub enum ParamError {
     /// points are densities of a ring).
     #[error("--open is not supported here (sweeps run rings of given densities)")]
     OpenRing,
-    /// An open road under an update scheme that does not support it.
+    /// An open road for a model with a sequential update scheme, refused by
+    /// [`crate::Config::validate`] only: [`crate::Ring::set_open`] runs open
+    /// roads under every scheme, but configurations (and so the command
+    /// line) do not offer them there yet.
     #[error("--open is not supported with --model {0} yet (parallel-update models only)")]
     OpenScheme(&'static str),
     /// A schedule whose steps are inverted.

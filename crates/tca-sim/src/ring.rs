@@ -128,6 +128,10 @@ impl Isa {
 /// the step as `sum_speed` and the vehicles that did not move as `stopped`:
 /// the flow is then the true flux. [`Ring::measure`] always sums the stored
 /// speeds.
+///
+/// On an open road a step's measurements cover the vehicles on the road at
+/// its end: those that left are in [`Ring::exited`] instead, and an entrant
+/// counts as stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Measurement {
     /// Step number t (0 is the initial configuration).
@@ -224,11 +228,14 @@ pub struct Ring<R: RuleSet> {
     /// Identity of the next vehicle to enter.
     next_id: u64,
     /// Speeds of the vehicles that drove off the end in the latest step
-    /// (open road only; at most one on a single lane).
+    /// (open road only; at most one under the parallel scheme).
     exits: Vec<u8>,
     /// Where the front vehicle's leader is taken to be in this step (open
-    /// road only): the end of the road, or beyond reach when the exit is open.
+    /// road, parallel scheme): the end of the road, or beyond reach when the
+    /// exit is open.
     front_leader: u32,
+    /// Whether the exit is open in this step (open road only).
+    exit_open: bool,
     /// The traffic light, if any.
     light: Option<TrafficLight>,
     /// The light's cell while it is red in this step.
@@ -292,6 +299,7 @@ impl<R: RuleSet> Ring<R> {
             next_id: 0,
             exits: Vec::new(),
             front_leader: 0,
+            exit_open: false,
             light: None,
             red_at: None,
             cells,
@@ -316,11 +324,23 @@ impl<R: RuleSet> Ring<R> {
     /// enters cell 0 at speed 0 with probability `road.alpha` if that cell is
     /// free. Vehicles get identities `N - 1 - i` (the front vehicle is 0);
     /// entrants take the next ones, so vehicle i always has identity
-    /// [`Ring::next_id`]` - 1 - i`. Parallel scheme only (`None` otherwise).
+    /// [`Ring::next_id`]` - 1 - i`.
+    ///
+    /// Every [`Scheme`] has the same boundary: the exit draw comes first in
+    /// the step and holds for all of it, the entry draw comes last. Under the
+    /// parallel scheme only the front vehicle can leave in a step. Under the
+    /// sequential one the sweep starts at the front vehicle (a road has no
+    /// cycle to cut, so no largest-gap rule is needed) and each vehicle sees
+    /// its leader's new position even when that lies past the end: several
+    /// vehicles may leave in one step, none overtaking another. Under the
+    /// random-sequential one a step is as many sub-steps as vehicles at its
+    /// start, each picking one of those uniformly; a vehicle that left is
+    /// gone at once, its later picks are idle sub-steps, and whoever becomes
+    /// the front vehicle may leave too while the exit is open.
+    ///
+    /// Always `Some`: the `Option` is kept for callers written when only the
+    /// parallel scheme had open roads.
     pub fn set_open(&mut self, road: OpenRoad) -> Option<()> {
-        if R::SCHEME != Scheme::Parallel {
-            return None;
-        }
         self.open = Some((Threshold::new(road.alpha), Threshold::new(road.beta)));
         // Identities count in order of entry, taking the vehicles already on
         // the road to have entered front first: then the vehicles present
@@ -348,8 +368,12 @@ impl<R: RuleSet> Ring<R> {
     }
 
     /// Speeds of the vehicles that drove off the end of an open road in the
-    /// latest step (they are no longer among [`Ring::view`]'s vehicles);
-    /// empty on a ring.
+    /// latest step, in the order they left, the front vehicle first (they are
+    /// no longer among [`Ring::view`]'s vehicles); empty on a ring. At most
+    /// one under the parallel scheme, possibly several under the sequential
+    /// ones (see [`Ring::set_open`]). Under the random-sequential scheme the
+    /// speed is that of the hop that took the vehicle off the road, as stored
+    /// speeds are there, not the cells it moved in the whole step.
     pub fn exited(&self) -> &[u8] {
         &self.exits
     }
@@ -433,6 +457,7 @@ impl<R: RuleSet> Ring<R> {
         if let Some((_, beta)) = self.open {
             // The exit draw comes first in the step, the entry draw last.
             let exit_open = beta.hit(self.seq_rng.next_u64() as u32) == 1;
+            self.exit_open = exit_open;
             if let Some(&last) = self.x.last() {
                 front_before = Some(last);
                 self.front_leader = if exit_open {
@@ -448,9 +473,11 @@ impl<R: RuleSet> Ring<R> {
             Scheme::RandomSequential => self.step_random_sequential(),
         };
         if let Some((alpha, _)) = self.open {
-            // Only the front vehicle can pass the end (the kernel wrapped
-            // its position; its speed tells how far it went).
-            if let (Some(before), Some(&v)) = (front_before, self.v.last())
+            // Under the parallel scheme only the front vehicle can pass the
+            // end (the kernel wrapped its position; its speed tells how far
+            // it went). The sequential schemes removed their leavers already.
+            if R::SCHEME == Scheme::Parallel
+                && let (Some(before), Some(&v)) = (front_before, self.v.last())
                 && u64::from(before) + u64::from(v) >= u64::from(self.cells)
             {
                 let v = self.v.pop().expect("a front vehicle");
@@ -544,21 +571,30 @@ impl<R: RuleSet> Ring<R> {
     }
 
     /// Gap of vehicle `i` in the current (possibly partly updated) state,
-    /// capped for the rule.
+    /// capped for the rule. On an open road the front vehicle's gap runs to
+    /// the end of the road, or is beyond reach while the exit is open; a
+    /// leader already past the end (sequential sweep) still counts at its
+    /// new position; a red light behind a vehicle does not concern it.
     #[inline(always)]
     fn capped_gap(&self, i: usize) -> u32 {
-        let next = if i + 1 < self.x.len() {
-            self.x[i + 1]
+        let (x, cap) = (self.x[i], self.rule.gap_cap());
+        let open = self.open.is_some();
+        let mut g = if i + 1 < self.x.len() {
+            gap(x, self.x[i + 1], self.cells)
+        } else if !open {
+            gap(x, self.x[0], self.cells)
+        } else if self.exit_open {
+            cap
         } else {
-            self.x[0]
+            self.cells - 1 - x
         };
-        let mut g = gap(self.x[i], next, self.cells);
         if let Some(c) = self.red_at
-            && c != self.x[i]
+            && c != x
+            && (!open || c > x)
         {
-            g = g.min(gap(self.x[i], c, self.cells));
+            g = g.min(gap(x, c, self.cells));
         }
-        g.min(self.rule.gap_cap())
+        g.min(cap)
     }
 
     /// The vehicle whose next cell-crossing would be into cell `c`: the
@@ -588,13 +624,14 @@ impl<R: RuleSet> Ring<R> {
     }
 
     /// New speed and move of vehicle `i` from the current state, with one
-    /// draw `xi`; returns the new speed.
+    /// draw `xi`; returns the new speed. On an open road a vehicle that
+    /// passes the end keeps its position beyond it, for the caller to remove.
     #[inline(always)]
     fn update_one(&mut self, i: usize, xi: u32) -> u32 {
         let g = self.capped_gap(i);
         let vn = self.rule.next_speed(u32::from(self.v[i]), g, xi);
         let moved = self.x[i] + vn;
-        self.x[i] = if moved >= self.cells {
+        self.x[i] = if moved >= self.cells && self.open.is_none() {
             moved - self.cells
         } else {
             moved
@@ -616,18 +653,23 @@ impl<R: RuleSet> Ring<R> {
 
     /// The sequential update: upstream from the vehicle with the largest gap.
     /// That vehicle sees its leader's old position (the leader comes last);
-    /// every other one sees its leader's new position.
+    /// every other one sees its leader's new position. On an open road the
+    /// sweep starts at the front vehicle, whose leader is the road's end or
+    /// the open exit; the vehicles that passed the end are removed after the
+    /// sweep, so that their followers saw them where they went.
     fn step_sequential(&mut self) -> (u64, u64) {
         let n = self.x.len();
         if n == 0 {
             return (0, 0);
         }
-        let (mut first, mut largest) = (0, 0);
-        for i in 0..n {
-            let next = if i + 1 < n { self.x[i + 1] } else { self.x[0] };
-            let g = gap(self.x[i], next, self.cells);
-            if i == 0 || g > largest {
-                (first, largest) = (i, g);
+        let (mut first, mut largest) = (n - 1, 0);
+        if self.open.is_none() {
+            for i in 0..n {
+                let next = if i + 1 < n { self.x[i + 1] } else { self.x[0] };
+                let g = gap(self.x[i], next, self.cells);
+                if i == 0 || g > largest {
+                    (first, largest) = (i, g);
+                }
             }
         }
         let (mut sum, mut stopped) = (0u64, 0u64);
@@ -639,23 +681,58 @@ impl<R: RuleSet> Ring<R> {
             stopped += u64::from(vn == 0);
             i = if i == 0 { n - 1 } else { i - 1 };
         }
+        // Leavers are the vehicles beyond the end, front first; each moved
+        // at least one cell, so none was counted as stopped.
+        while self.x.last().is_some_and(|&x| x >= self.cells) {
+            self.x.pop();
+            self.ids.pop();
+            let v = self.v.pop().expect("one speed per position");
+            self.exits.push(v);
+            sum -= u64::from(v);
+        }
         (sum, stopped)
     }
 
     /// The random-sequential update: N sub-steps, each on a vehicle drawn
     /// uniformly (Lemire's method on the sequential stream), then its draw.
-    /// Returns the cells moved and the vehicles that never moved.
+    /// Returns the cells moved and the vehicles that never moved, over the
+    /// vehicles still on the road at the end of the step.
+    ///
+    /// On an open road N is the count at the start of the step and each
+    /// sub-step picks one of those N vehicles, so a vehicle on the road is
+    /// picked with probability 1/N at every sub-step, once per step on
+    /// average as on a ring, whether or not others leave. Only the front
+    /// vehicle can pass the end; it is removed at once, and since leavers
+    /// are always the highest indices, a later pick of one is an index past
+    /// the vehicles left and an idle sub-step. Picking among the vehicles
+    /// left instead would speed up everyone else in a step where one leaves.
     fn step_random_sequential(&mut self) -> (u64, u64) {
         let n = self.x.len();
         if n == 0 {
             return (0, 0);
         }
-        self.before.copy_from_slice(&self.x);
+        self.before.clear();
+        self.before.extend_from_slice(&self.x);
         let mut sum = 0u64;
         for _ in 0..n {
             let i = below(&mut self.seq_rng, n as u64) as usize;
+            if i >= self.x.len() {
+                continue;
+            }
             let xi = self.sequential_draw();
-            sum += u64::from(self.update_one(i, xi));
+            let vn = self.update_one(i, xi);
+            sum += u64::from(vn);
+            if self.x[i] >= self.cells {
+                // The sum covers the vehicles on the road at the end of the
+                // step, so every cell this one moved in it leaves the sum;
+                // its exit records the speed of the hop that took it off, a
+                // stored speed like any other (at most vmax, 1 for TASEP).
+                sum -= u64::from(self.x[i] - self.before[i]);
+                self.x.pop();
+                self.v.pop();
+                self.ids.pop();
+                self.exits.push(vn as u8);
+            }
         }
         // A vehicle cannot come back to its cell within a step: it would
         // have to pass its leader.

@@ -17,12 +17,14 @@ pub enum Scheme {
     /// configuration, then every vehicle moves. Vectorised and threaded.
     Parallel,
     /// Sequential update: one sweep upstream, starting from the vehicle with
-    /// the largest gap (the first such in ring order); each vehicle sees its
-    /// leader's position of this step, already updated (Emmerich-Rank).
+    /// the largest gap (the first such in ring order; on an open road, the
+    /// front vehicle); each vehicle sees its leader's position of this step,
+    /// already updated (Emmerich-Rank).
     Sequential,
     /// Random-sequential update: N sub-steps, each picks one vehicle
     /// uniformly at random (with replacement), updates its speed and moves
-    /// it at once (TASEP).
+    /// it at once (TASEP). On an open road N and the picks are those of the
+    /// start of the step (see [`crate::Ring::set_open`]).
     RandomSequential,
 }
 
