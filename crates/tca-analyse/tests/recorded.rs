@@ -232,3 +232,144 @@ fn a_recording_cut_short_is_analysed_up_to_its_last_whole_chunk() {
     assert_eq!(s["truncated"], true);
     assert_eq!(s["steps"], steps);
 }
+
+/// Recordings written before schema version 2 (open roads) analyse to the
+/// same bytes as they did then.
+#[test]
+fn schema_version_1_recordings_give_the_same_analysis() {
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/schema-v1");
+    let expected = fixtures.join("expected");
+    let then = read_json(expected.join("summary.json"));
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["ring-protobuf", "ring-json"] {
+        let out = dir.path().join(name);
+        analyse(
+            &fixtures.join(format!("{name}.mcap")),
+            &RunOptions::default(),
+            Some(&out),
+        )
+        .unwrap();
+        for f in std::fs::read_dir(&expected).unwrap() {
+            let f = f.unwrap().path();
+            if f.extension().is_some_and(|e| e == "csv") {
+                let file = f.file_name().unwrap();
+                let now = std::fs::read(out.join(file)).unwrap();
+                assert!(
+                    now == std::fs::read(&f).unwrap(),
+                    "{name}: {file:?} differs"
+                );
+            }
+        }
+        let now = read_json(out.join("summary.json"));
+        for key in [
+            "density",
+            "mean_speed",
+            "mean_speed_std",
+            "flow",
+            "flow_std",
+            "stopped_fraction",
+        ] {
+            let (a, b) = (now[key].as_f64().unwrap(), then[key].as_f64().unwrap());
+            assert!(close(a, b), "{name}: {key} is {a}, was {b}");
+        }
+        for key in ["speed", "space_gap", "time_gap", "vehicle_steps", "order"] {
+            assert_eq!(now[key], then[key], "{name}: {key}");
+        }
+        assert!(now.get("open_road").is_none());
+    }
+}
+
+/// An open road: N varies, the averages are over vehicle-steps and equal
+/// the simulator's exactly, entries and exits are counted, and a point
+/// detector counts the vehicles that drive off the end.
+#[test]
+fn open_road_analysis_averages_over_vehicle_steps() {
+    let config = Config {
+        vehicles: 20,
+        seed: 3,
+        extra: tca_sim::ExtraParams {
+            open: Some(tca_sim::OpenRoad {
+                alpha: 0.6,
+                beta: 0.5,
+            }),
+            ..Default::default()
+        },
+        ..Config::normal_conditions()
+    };
+    let (warmup, steps, k) = (50, 600, 300u32);
+    // The independent count: crossings of the boundary before cell c, with
+    // vehicles matched by identity between steps.
+    let detectors = [1u32, 150, 299];
+    let mut ring = config.build().unwrap();
+    let (mut crossings, mut entered, mut left, mut led) = ([0u64; 3], 0u64, 0u64, 0u64);
+    for t in 1..=warmup + steps {
+        let before: std::collections::HashMap<u64, u32> = ring
+            .ids()
+            .unwrap()
+            .iter()
+            .copied()
+            .zip(ring.view().positions.iter().copied())
+            .collect();
+        let front = ring.view().positions.last().copied();
+        let next = ring.next_id();
+        ring.step();
+        if t <= warmup {
+            continue;
+        }
+        entered += ring.next_id() - next;
+        left += ring.exited().len() as u64;
+        led += (ring.vehicles() as u64).saturating_sub(1);
+        for (d, &c) in detectors.iter().enumerate() {
+            for (id, &x) in ring.ids().unwrap().iter().zip(ring.view().positions) {
+                if let Some(&from) = before.get(id) {
+                    crossings[d] += u64::from(from < c && x >= c);
+                }
+            }
+            if !ring.exited().is_empty() {
+                crossings[d] += u64::from(front.unwrap() < c);
+            }
+        }
+    }
+    assert!(entered > 50 && left > 50, "{entered} in, {left} out");
+
+    let dir = tempfile::tempdir().unwrap();
+    for encoding in [Encoding::Protobuf, Encoding::Json] {
+        let mcap = dir.path().join(format!("open-{}.mcap", encoding.name()));
+        let avg = record(&mcap, &config, warmup, steps, encoding);
+        let out = dir.path().join(format!("open-{}", encoding.name()));
+        let opts = RunOptions {
+            detectors: detectors
+                .iter()
+                .map(|c| c.to_string().parse().unwrap())
+                .collect(),
+            period: 1000,
+            ..Default::default()
+        };
+        analyse(&mcap, &opts, Some(&out)).unwrap();
+        let s = read_json(out.join("summary.json"));
+        for (key, want) in [
+            ("density", avg.density),
+            ("mean_speed", avg.mean_speed),
+            ("flow", avg.flow),
+            ("stopped_fraction", avg.stopped_fraction),
+        ] {
+            assert_eq!(s[key].as_f64().unwrap(), want, "{key}");
+        }
+        assert_eq!(s["cells"], k);
+        let road = &s["open_road"];
+        assert_eq!(
+            (road["entered"].as_u64(), road["left"].as_u64()),
+            (Some(entered), Some(left))
+        );
+        assert!(road["vehicles_min"].as_u64() < road["vehicles_max"].as_u64());
+        // The front vehicle has no leader and stays out of the histograms.
+        assert_eq!(s["vehicle_steps"].as_u64(), Some(led));
+        let det = std::fs::read_to_string(out.join("detectors.csv")).unwrap();
+        let counts: Vec<u64> = det
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').nth(7).unwrap().parse().unwrap())
+            .collect();
+        assert_eq!(counts, crossings, "{det}");
+    }
+}

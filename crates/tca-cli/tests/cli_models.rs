@@ -279,3 +279,55 @@ fn bench_times_the_chosen_models() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown model 'nasch'"));
 }
+
+/// An open road recorded, checked and analysed end to end, for a model of
+/// the VDR family and one beyond it, with a traffic light on the road.
+#[test]
+fn an_open_road_records_checks_and_analyses() {
+    let dir = tempfile::tempdir().unwrap();
+    for model in ["vdr", "toca"] {
+        let mcap = dir.path().join(format!("{model}.mcap"));
+        let s = summary(&[
+            "--model",
+            model,
+            "--cells",
+            "400",
+            "--vehicles",
+            "30",
+            "--open",
+            "0.4:0.6",
+            "--light",
+            "200:20:10",
+            "--warmup",
+            "100",
+            "--steps",
+            "500",
+            "--out",
+            mcap.to_str().unwrap(),
+        ]);
+        let check = tca().arg("check").arg(&mcap).output().unwrap();
+        let text = String::from_utf8_lossy(&check.stdout);
+        assert!(check.status.success(), "{model}: {text}");
+        assert!(
+            text.contains("open road, 30 vehicles at the first step"),
+            "{text}"
+        );
+        let out = dir.path().join(model);
+        let a = tca()
+            .args(["analyse", "--detector", "399", "--out"])
+            .arg(&out)
+            .arg(&mcap)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&a.stderr);
+        assert!(a.status.success(), "{model}: {err}");
+        assert!(err.contains("open road, N = "), "{err}");
+        let an: Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        for key in ["density", "mean_speed", "flow", "stopped_fraction"] {
+            assert_eq!(an[key], s[key], "{model}: {key}");
+        }
+        assert!(an["open_road"]["left"].as_u64().unwrap() > 0, "{an}");
+    }
+}
