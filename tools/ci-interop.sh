@@ -66,6 +66,16 @@ for model in stca stca-cc vdr-cc fi t2 t2-modified toca bjh tasep emmerich-rank;
 done
 echo "ok: 10 models"
 
+say "an open road with a traffic light: identities, leavers, both encodings"
+oargs=(--cells 600 --vehicles 40 --open 0.5:0.6 --light 300:20:10 --warmup 10 --steps 400 --seed 5 --quiet)
+"$tca" run "${oargs[@]}" --dump-states "$work/open.jsonl" >/dev/null
+"$tca" run "${oargs[@]}" --out "$work/open.mcap" >/dev/null
+"$py" "$checks/check_mcap.py" "$work/open.mcap" "$work/open.jsonl"
+"$tca" run "${oargs[@]}" --encoding json --out "$work/open-json.mcap" >/dev/null
+"$py" "$checks/check_mcap.py" "$work/open-json.mcap" "$work/open.jsonl"
+"$py" "$checks/extract_json.py" "$work/open-json.mcap" "$work/json-open"
+node "$checks/validate_json.js" "$work/json-open" "$root/schemas/json"
+
 long=(--cells 20000 --density 0.2 --warmup 0 --steps 100000000 --quiet)
 
 say "SIGINT: finished file, marked interrupted, non-zero exit"

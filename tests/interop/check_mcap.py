@@ -7,7 +7,8 @@ usage: check_mcap.py RECORDING [DUMP] [--interrupted]
   summary's statistics;
 * /tca/state, decoded through the descriptors embedded in the file
   (mcap-protobuf-support) or as plain JSON, gives exactly the positions and
-  speeds of the dump, step by step from step 0;
+  speeds of the dump, step by step from step 0, and on an open road its
+  vehicles' identities and the speeds of those that left;
 * /tca/ring and /tca/spacetime parse with Foxglove's own protobuf classes
   (foxglove-schemas-protobuf), their timestamps equal the log times, and
   their contents agree with the states;
@@ -68,7 +69,7 @@ def main():
         config = json.loads(run["config"])
         for key in ("model", "cells", "vehicles", "vmax", "p0", "p", "init", "init_speed", "seed"):
             check(key in config, f"tca.run config lacks {key}")
-        check(run["schema_version"] == "1", "schema version")
+        check(run["schema_version"] == "2", "schema version")
         check(run["rng_algorithm"], "no RNG algorithm")
         check(json.loads(run["command_line"])[0].endswith("tca"), "command line")
         check(end["interrupted"] == ("true" if interrupted else "false"), f"interrupted = {end['interrupted']}")
@@ -78,24 +79,36 @@ def main():
         states = {}
         if enc == "protobuf":
             for _, channel, message, st in reader.iter_decoded_messages(topics=["/tca/state"]):
-                x = positions(st.cells, st.first_position, list(st.gap))
-                states[st.step] = (x, list(st.speed), message.log_time)
+                x = positions(st.cells, st.first_position, list(st.gap), st.open)
+                road = (st.next_id, list(st.exit_speed)) if st.open else None
+                states[st.step] = (x, list(st.speed), message.log_time, road)
         else:
             for _, channel, message in reader.iter_messages(topics=["/tca/state"]):
                 st = json.loads(message.data)
-                x = positions(st["cells"], st["first_position"], st["gap"])
-                states[st["step"]] = (x, list(base64.b64decode(st["speed"])), message.log_time)
+                is_open = st.get("open", False)
+                x = positions(st["cells"], st["first_position"], st["gap"], is_open)
+                road = None
+                if is_open:
+                    road = (st.get("next_id", 0), list(base64.b64decode(st.get("exit_speed", ""))))
+                states[st["step"]] = (x, list(base64.b64decode(st["speed"])), message.log_time, road)
         last = int(end["last_step"])
         check(sorted(states) == list(range(last + 1)), "state steps are not exactly 0..=last_step")
         offset = int(run["time_offset_ns"])
-        for t, (_, _, time) in states.items():
+        for t, (_, _, time, _) in states.items():
             check(time == offset + t * NS, f"log time of step {t} is {time}")
+        is_open = config.get("extra", {}).get("open") is not None
+        check(all((s[3] is not None) == is_open for s in states.values()), "open flag differs from tca.run")
         if dump is not None:
             if not interrupted:
                 check(len(dump) == len(states), f"{len(states)} states but {len(dump)} dump lines")
-            for t, (x, v, _) in states.items():
+            for t, (x, v, _, road) in states.items():
                 check(x == dump[t][0], f"positions differ at step {t}")
                 check(v == dump[t][1], f"speeds differ at step {t}")
+                if road is not None:
+                    next_id, exited = road
+                    ids = [next_id - 1 - i for i in range(len(x))]
+                    check(ids == dump[t][2], f"identities differ at step {t}")
+                    check(exited == dump[t][3], f"leavers differ at step {t}")
 
         # Metrics agree with the states.
         warmup = int(run["warmup"])
@@ -108,7 +121,7 @@ def main():
                 d = json.loads(message.data)
             else:
                 d = {k: getattr(m, k) for k in ("step", "density", "flow", "stopped", "vehicles", "warmup")}
-            x, v, _ = states[d["step"]]
+            x, v, _, _ = states[d["step"]]
             check(d["vehicles"] == len(v), "vehicle count")
             # Under the random-sequential update (tasep) flow and stopped
             # count the movement during the step, not the stored speeds.
@@ -136,11 +149,15 @@ def main():
             step = (message.log_time - offset) // NS
             check(step % ring_every == 0, f"ring message at step {step}")
             check(("x", 0, 7) in fields and ("y", 4, 7) in fields, f"fields {fields}")
-            _, v, _ = states[step]
+            x, v, _, _ = states[step]
             check(len(data) == stride * len(v), "point count")
             speed_at = [f[1] for f in fields if f[0] == "speed"][0]
             speeds = [struct.unpack_from("<f", data, i * stride + speed_at)[0] for i in range(len(v))]
             check(speeds == [float(s) for s in v], f"point speeds differ at step {step}")
+            if is_open:
+                # An open road is drawn as a line: x is the cell, y is 0.
+                xs = [struct.unpack_from("<ff", data, i * stride)[0:2] for i in range(len(v))]
+                check(xs == [(float(c), 0.0) for c in x], f"open-road points differ at step {step}")
             rings += 1
         check(rings == counts.get("/tca/ring", 0) and (ring_every == 0 or rings > 0), "ring messages")
 

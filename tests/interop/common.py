@@ -16,23 +16,28 @@ def check(cond, msg):
 
 
 def read_dump(path):
-    """One (positions, speeds) pair per step, as `tca run --dump-states` wrote them."""
+    """One (positions, speeds, identities, leavers) tuple per step, as
+    `tca run --dump-states` wrote them (identities and leavers are None on
+    a ring)."""
     steps = []
     with open(path) as f:
         for i, line in enumerate(f):
             d = json.loads(line)
             check(d["step"] == i, f"dump line {i} has step {d['step']}")
-            steps.append((d["x"], d["v"]))
+            steps.append((d["x"], d["v"], d.get("ids"), d.get("exited")))
     return steps
 
 
-def positions(cells, first, gaps):
-    """x[0] = first, x[i + 1] = (x[i] + gap[i] + 1) mod cells (state.proto)."""
+def positions(cells, first, gaps, open_road=False):
+    """x[0] = first, x[i + 1] = (x[i] + gap[i] + 1) mod cells (state.proto);
+    on an open road nothing wraps and the last gap reaches the road's end."""
     out = []
     x = first
     for g in gaps:
         out.append(x)
-        x = (x + g + 1) % cells
-    if gaps:
+        x = x + g + 1 if open_road else (x + g + 1) % cells
+    if gaps and open_road:
+        check(x == cells, "the gaps do not reach the end of the open road")
+    elif gaps:
         check(x == first, "the gaps do not close the ring")
     return out

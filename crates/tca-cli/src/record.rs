@@ -240,17 +240,24 @@ impl RingVisitor for Dump<'_> {
 
     fn visit<R: RuleSet>(self, mut ring: Ring<R>) -> std::io::Result<()> {
         let w = self.w;
-        let mut line = |v: tca_sim::View<'_>| -> std::io::Result<()> {
+        let mut line = |ring: &Ring<R>| -> std::io::Result<()> {
+            let v = ring.view();
             write!(w, "{{\"step\":{},\"x\":", v.step)?;
             serde_json::to_writer(&mut *w, v.positions)?;
             write!(w, ",\"v\":")?;
             serde_json::to_writer(&mut *w, v.speeds)?;
+            if let Some(ids) = ring.ids() {
+                write!(w, ",\"ids\":")?;
+                serde_json::to_writer(&mut *w, ids)?;
+                write!(w, ",\"exited\":")?;
+                serde_json::to_writer(&mut *w, ring.exited())?;
+            }
             writeln!(w, "}}")
         };
-        line(ring.view())?;
+        line(&ring)?;
         for _ in 0..self.steps {
             ring.step();
-            line(ring.view())?;
+            line(&ring)?;
         }
         Ok(())
     }
