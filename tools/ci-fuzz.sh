@@ -27,6 +27,7 @@ seed lz4.mcap --compression lz4
 seed none.mcap --compression none
 seed json.mcap --encoding json
 seed tasep.mcap --model tasep
+seed open.mcap --open 0.5:0.5
 head -c 2000 "$corpus/zstd.mcap" > "$corpus/cut.mcap"
 cd fuzz
 cargo fuzz build -O read_recording

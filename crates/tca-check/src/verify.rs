@@ -737,12 +737,17 @@ impl Verifier {
                 self.problem(Some(step), Kind::Vehicles, msg);
                 return;
             }
-            ((cs.next_id - ps.next_id) as usize, cs.exit_speed.len())
+            (cs.next_id - ps.next_id, cs.exit_speed.len())
         } else {
             (0, 0)
         };
         if open {
-            if left > np || np - left + entered != nc {
+            // A hostile next_id may be anything: compare in u64, unchecked
+            // sums could overflow.
+            let expected = (np as u64)
+                .checked_sub(left as u64)
+                .map(|s| s.checked_add(entered));
+            if expected.flatten() != Some(nc as u64) {
                 let msg =
                     format!("{nc} vehicles after {np}, but {entered} entered and {left} left");
                 self.problem(Some(step), Kind::Vehicles, msg);
@@ -778,6 +783,8 @@ impl Verifier {
         } else if np != nc {
             return;
         }
+        // Checked above: the entrants are among the nc vehicles.
+        let entered = entered as usize;
         let survivors = np - left;
         if survivors == 0 {
             return;

@@ -77,6 +77,7 @@ static BASES: LazyLock<Vec<Vec<u8>>> = LazyLock::new(|| {
         common::recording(120, 30, 40, Compression::Zstd, 2 << 10),
         common::recording(90, 20, 30, Compression::None, 1 << 10),
         common::recording(100, 25, 30, Compression::Lz4, 4 << 10),
+        common::open_recording(100, 20, 40, Compression::Zstd, 2 << 10),
     ]
 });
 
@@ -202,7 +203,7 @@ proptest! {
 
     #[test]
     fn mutated_recordings_are_reported_within_bounded_memory(
-        which in 0usize..3,
+        which in 0usize..4,
         mutations in prop::collection::vec(mutation(), 1..4),
     ) {
         let base = &BASES[which];

@@ -296,10 +296,11 @@ impl State {
     }
 
     /// Identity of vehicle `i`: stable over the whole recording (on a ring
-    /// it is `i` itself).
+    /// it is `i` itself). Meaningful after [`State::validate`]; a state that
+    /// fails it gets wrapped numbers, never a panic.
     pub fn identity(&self, i: usize) -> u64 {
         if self.open {
-            self.next_id - 1 - i as u64
+            self.next_id.wrapping_sub(1).wrapping_sub(i as u64)
         } else {
             i as u64
         }

@@ -21,11 +21,41 @@ pub fn recording(
     compression: Compression,
     chunk: u64,
 ) -> Vec<u8> {
+    recording_of(cells, vehicles, steps, compression, chunk, None)
+}
+
+/// A finished recording of a small VDR run on an open road.
+pub fn open_recording(
+    cells: u64,
+    vehicles: u64,
+    steps: u64,
+    compression: Compression,
+    chunk: u64,
+) -> Vec<u8> {
+    let road = tca_sim::OpenRoad {
+        alpha: 0.5,
+        beta: 0.5,
+    };
+    recording_of(cells, vehicles, steps, compression, chunk, Some(road))
+}
+
+fn recording_of(
+    cells: u64,
+    vehicles: u64,
+    steps: u64,
+    compression: Compression,
+    chunk: u64,
+    open: Option<tca_sim::OpenRoad>,
+) -> Vec<u8> {
     let config = Config {
         model: Model::Vdr,
         cells,
         vehicles,
         seed: 9,
+        extra: tca_sim::ExtraParams {
+            open,
+            ..tca_sim::ExtraParams::default()
+        },
         ..Config::normal_conditions()
     };
     let info = RunInfo {
