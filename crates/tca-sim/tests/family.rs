@@ -382,6 +382,303 @@ fn deterministic_fi_flow_is_min_of_vmax_k_and_one_minus_k() {
     }
 }
 
+/// The configuration after `steps` steps of `config`.
+fn final_state(config: &Config, steps: usize) -> (Vec<u32>, Vec<u8>) {
+    config.with_ring(Trajectory { steps, isa: None }).unwrap()
+}
+
+/// A ring of `model` with explicit vmax, initial condition and extra
+/// parameters (p = p0 = 0).
+fn start(
+    model: Model,
+    (cells, vehicles, vmax): (u64, u64, u32),
+    (init, init_speed): (Init, InitSpeed),
+    extra: ExtraParams,
+) -> Config {
+    Config {
+        model,
+        cells,
+        vehicles,
+        vmax,
+        p0: c(0.0),
+        p: c(0.0),
+        init,
+        init_speed,
+        seed: 1,
+        extra,
+    }
+}
+
+#[test]
+fn t2_has_a_jammed_branch_half_of_one_minus_k_beside_free_flow_q_equals_k() {
+    // Original T2, vmax = 1 (slow-to-start Rule 184), deterministic. The
+    // front vehicle of a jam starts once its gap is 2, two steps after its
+    // leader did, so the jam's front recedes one cell every two steps and
+    // emits vehicles 3 cells apart at speed 1. A jam of L_J cells and an
+    // outflow of L_F cells at density 1/3 fill the ring: L_J + L_F = K,
+    // L_J + L_F / 3 = N, so (K - N) / 2 vehicles move and q = (1 - k) / 2.
+    // Below k = 1/3 the outflow is denser than the ring and the jam
+    // dissolves into free flow, q = k. A homogeneous start at speed 1 with
+    // every gap >= 1 (k <= 1/2) never stops anyone: q = k. Between 1/3 and
+    // 1/2 both branches exist (the model's metastability).
+    let t2 = |vmax, n, init| start(Model::T2, (1000, n, vmax), init, ExtraParams::default());
+    for n in [100, 200, 300, 333, 334, 350, 400, 450, 500, 600, 800, 900] {
+        let k = n as f64 / 1000.0;
+        let jam = average(&t2(1, n, (Init::Jam, InitSpeed::Zero)), 3000, 1000);
+        let expected = k.min((1.0 - k) / 2.0);
+        assert!(
+            (jam.flow - expected).abs() < 1e-9 && jam.flow_std < 1e-9,
+            "k = {k}: q = {} vs {expected}",
+            jam.flow
+        );
+        // Speeds never rise above their start: from rest, vmax = 5 is vmax = 1.
+        let jam5 = average(&t2(5, n, (Init::Jam, InitSpeed::Zero)), 3000, 1000);
+        assert_eq!(jam5.flow, jam.flow, "k = {k}");
+        if n <= 500 {
+            let free = average(&t2(1, n, (Init::Homogeneous, InitSpeed::Max)), 3000, 1000);
+            assert!((free.flow - k).abs() < 1e-9, "k = {k}: q = {}", free.flow);
+        }
+    }
+}
+
+#[test]
+fn t2_modified_with_certain_hesitation_has_the_jammed_branch_half_of_one_minus_k() {
+    // p_s = 1, p = 0: a stopped vehicle with g = 1 never starts, one with
+    // g >= 2 always does, so again each vehicle leaves the jam two steps
+    // after its leader (whose second move takes the gap from 1 to at least
+    // 3) and the flux argument of original T2 gives q = (1 - k) / 2 whatever
+    // vmax. The outflow, vehicles 2 vmax + 1 cells apart at vmax, is denser
+    // than the ring below k = 1 / (2 vmax + 1), where the jam dissolves into
+    // free flow, q = vmax k: the two meet there, so q = min(vmax k, (1 - k) / 2).
+    // At vmax = 5 the departures every other step make q alternate with
+    // period 2, so the measured steps are even in number. At vmax = 1 the
+    // rule is original T2.
+    let hesitant = ExtraParams {
+        ps: 1.0,
+        ..ExtraParams::default()
+    };
+    let jam = (Init::Jam, InitSpeed::Zero);
+    for vmax in [1, 2, 5] {
+        for n in [50, 100, 150, 300, 500, 700, 900] {
+            let k = n as f64 / 1000.0;
+            let config = start(Model::T2Modified, (1000, n, vmax), jam, hesitant);
+            let a = average(&config, 5000, 1000);
+            let expected = (f64::from(vmax) * k).min((1.0 - k) / 2.0);
+            assert!(
+                (a.flow - expected).abs() < 1e-9,
+                "vmax = {vmax}, k = {k}: q = {} vs {expected}",
+                a.flow
+            );
+            if vmax == 1 {
+                let t2 = start(Model::T2, (1000, n, 1), jam, ExtraParams::default());
+                assert_eq!(final_state(&config, 500), final_state(&t2, 500));
+            }
+        }
+    }
+}
+
+#[test]
+fn t2_modified_without_hesitation_or_noise_is_deterministic_nasch() {
+    // p_s = 0 starts every stopped vehicle with g = 1 at speed 1, which is
+    // what min(v + 1, g, vmax) gives: with p = 0 the rule is NaSch's, so
+    // q = min(vmax k, 1 - k) from a random start.
+    let eager = ExtraParams {
+        ps: 0.0,
+        ..ExtraParams::default()
+    };
+    for n in [50, 100, 160, 166, 167, 170, 250, 500, 900] {
+        let config = start(
+            Model::T2Modified,
+            (1000, n, 5),
+            (Init::Random, InitSpeed::Random),
+            eager,
+        );
+        let a = average(&config, 2000, 500);
+        let k = n as f64 / 1000.0;
+        let expected = (5.0 * k).min(1.0 - k);
+        assert!(
+            (a.flow - expected).abs() < 1e-9 && a.flow_std < 1e-9,
+            "k = {k}: q = {} vs {expected}",
+            a.flow
+        );
+    }
+}
+
+#[test]
+fn t2_modified_jammed_branch_is_one_minus_k_over_one_plus_ps() {
+    // p = 0, 0 < p_s < 1: the vehicle at a jam's front has g = 1 the step
+    // after its leader leaves and starts with probability 1 - p_s; if it
+    // stays, its leader's second move gives it g >= 3 and it starts next
+    // step. Departures are a renewal process with intervals 1 or 2 (mean
+    // mu = 1 + p_s, variance p_s (1 - p_s)): the front recedes 1 / mu cells
+    // per step, and the flux argument gives q = (1 - k) / (1 + p_s). Over T
+    // steps the departures' standard deviation makes that of q
+    // (1 - k) sqrt(p_s (1 - p_s) / (mu^3 T)), at most 7e-4 here; the bound
+    // is 5 of them, while at p_s = 1/4 and 3/4 taking p_s for the start
+    // probability would be off by more than 0.06.
+    let steps = 100_000;
+    for (ps, seed) in [(0.25, 1), (0.5, 2), (0.75, 3)] {
+        for n in [300, 500, 700] {
+            let k = n as f64 / 1000.0;
+            let config = Config {
+                seed,
+                ..start(
+                    Model::T2Modified,
+                    (1000, n, 5),
+                    (Init::Jam, InitSpeed::Zero),
+                    ExtraParams {
+                        ps,
+                        ..ExtraParams::default()
+                    },
+                )
+            };
+            let a = average(&config, 5000, steps);
+            let mu: f64 = 1.0 + ps;
+            let expected = (1.0 - k) / mu;
+            let sigma = (1.0 - k) * (ps * (1.0 - ps) / (mu.powi(3) * steps as f64)).sqrt();
+            assert!(
+                (a.flow - expected).abs() < 5.0 * sigma,
+                "p_s = {ps}, k = {k}: q = {} vs {expected} (sigma {sigma:.1e})",
+                a.flow
+            );
+        }
+    }
+}
+
+#[test]
+fn toca_with_unit_headway_and_certain_acceleration_is_deterministic_nasch() {
+    // H = 1, p_ac = 1: g > v H is g >= v + 1, so v <- min(v + 1, g, vmax)
+    // exactly; and after v <- min(v, g), g < v H never holds, so p_dc has
+    // no effect. Same trajectories as NaSch (p = p0 = 0) from the same
+    // start, hence q = min(vmax k, 1 - k).
+    for pdc in [0.0, 0.5, 1.0] {
+        let toca = ExtraParams {
+            h: 1.0,
+            pac: 1.0,
+            pdc,
+            ..ExtraParams::default()
+        };
+        let random = (Init::Random, InitSpeed::Random);
+        for n in [50, 100, 160, 166, 167, 170, 250, 500, 900] {
+            let config = start(Model::Toca, (1000, n, 5), random, toca);
+            let a = average(&config, 2000, 500);
+            let k = n as f64 / 1000.0;
+            let expected = (5.0 * k).min(1.0 - k);
+            assert!(
+                (a.flow - expected).abs() < 1e-9 && a.flow_std < 1e-9,
+                "p_dc = {pdc}, k = {k}: q = {} vs {expected}",
+                a.flow
+            );
+        }
+        let nasch = start(Model::Stca, (1000, 300, 5), random, ExtraParams::default());
+        assert_eq!(
+            final_state(&start(Model::Toca, (1000, 300, 5), random, toca), 300),
+            final_state(&nasch, 300),
+            "p_dc = {pdc}"
+        );
+    }
+}
+
+#[test]
+fn toca_homogeneous_flow_keeps_the_time_headway() {
+    // p_ac = p_dc = 1 on a homogeneous ring with every gap g, from rest:
+    // all vehicles stay alike. From v a vehicle accelerates when g > v H and
+    // then brakes back unless g >= (v + 1) H, so it climbs while (v + 1) H
+    // <= g and settles at v* = min(vmax, floor(g / H)) (at most g for
+    // H >= 1): q = v* / (g + 1). The time headway H caps every speed at
+    // g / H; at g = v H exactly it neither accelerates nor brakes.
+    for h in [1.12, 1.5, 2.0] {
+        let toca = ExtraParams {
+            h,
+            pac: 1.0,
+            pdc: 1.0,
+            ..ExtraParams::default()
+        };
+        // The rule's own H (resolved to 2^-16), for the expected value.
+        let resolved = Toca::new(5, h, 1.0, 1.0).h();
+        for g in 0..=13u64 {
+            let n = 60;
+            let config = start(
+                Model::Toca,
+                (n * (g + 1), n, 5),
+                (Init::Homogeneous, InitSpeed::Zero),
+                toca,
+            );
+            let a = average(&config, 20, 100);
+            let v = (g as f64 / resolved).floor().min(5.0);
+            let expected = v / (g + 1) as f64;
+            assert!(
+                (a.flow - expected).abs() < 1e-12 && a.flow_std == 0.0,
+                "H = {h}, g = {g}: q = {} vs {expected}",
+                a.flow
+            );
+        }
+    }
+}
+
+#[test]
+fn toca_free_vehicles_accelerate_binomially_and_never_slow_down() {
+    // A vehicle far from others (g > vmax H) accelerates by one with
+    // probability p_ac per step and never brakes: from rest its speed at
+    // step t is min(vmax, B) with B ~ Binomial(t, p_ac), and once at vmax
+    // it stays there (TOCA has no noise in free flow, unlike STCA's
+    // vmax - p). 10^5 vehicles 100 cells apart cannot meet within 10 steps;
+    // the bound on each step's mean speed is 5 standard errors of it.
+    let m = 100_000;
+    for pac in [0.3, 0.9] {
+        let config = start(
+            Model::Toca,
+            (100 * m, m, 5),
+            (Init::Homogeneous, InitSpeed::Zero),
+            ExtraParams {
+                pac,
+                ..ExtraParams::default()
+            },
+        );
+        let means = config.with_ring(MeanSpeeds { steps: 10 }).unwrap();
+        for (t, &got) in (1u32..).zip(&means) {
+            // min(5, B): its mean and variance from the binomial law.
+            let (mut mean, mut square, mut choose) = (0.0, 0.0, 1.0);
+            for j in 0..=t {
+                if j > 0 {
+                    choose *= f64::from(t - j + 1) / f64::from(j);
+                }
+                let prob = choose * pac.powi(j as i32) * (1.0 - pac).powi((t - j) as i32);
+                let v = f64::from(j.min(5));
+                mean += prob * v;
+                square += prob * v * v;
+            }
+            let se = ((square - mean * mean) / m as f64).sqrt();
+            assert!(
+                (got - mean).abs() < 5.0 * se,
+                "p_ac = {pac}, t = {t}: v_s = {got} vs {mean} (se {se:.1e})"
+            );
+        }
+        let free = start(
+            Model::Toca,
+            (10_000, 20, 5),
+            (Init::Homogeneous, InitSpeed::Zero),
+            ExtraParams {
+                pac,
+                ..ExtraParams::default()
+            },
+        );
+        assert_eq!(average(&free, 500, 5000).mean_speed, 5.0, "p_ac = {pac}");
+    }
+}
+
+/// The space-mean speed after each of the first `steps` steps.
+struct MeanSpeeds {
+    steps: usize,
+}
+
+impl RingVisitor for MeanSpeeds {
+    type Output = Vec<f64>;
+    fn visit<R: RuleSet>(self, mut ring: Ring<R>) -> Vec<f64> {
+        (0..self.steps).map(|_| ring.step().mean_speed()).collect()
+    }
+}
+
 #[test]
 fn free_flow_speed_is_vmax_minus_p_for_fi_and_emmerich_rank() {
     // 20 vehicles on 10^4 cells barely interact; each speed is 5 or 4 with
