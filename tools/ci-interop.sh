@@ -75,6 +75,13 @@ oargs=(--cells 600 --vehicles 40 --open 0.5:0.6 --light 300:20:10 --warmup 10 --
 "$py" "$checks/check_mcap.py" "$work/open-json.mcap" "$work/open.jsonl"
 "$py" "$checks/extract_json.py" "$work/open-json.mcap" "$work/json-open"
 node "$checks/validate_json.js" "$work/json-open" "$root/schemas/json"
+for model in toca emmerich-rank tasep; do
+    "$tca" run "${oargs[@]}" --model "$model" --dump-states "$work/open-$model.jsonl" >/dev/null
+    "$tca" run "${oargs[@]}" --model "$model" --out "$work/open-$model.mcap" >/dev/null
+    "$py" "$checks/check_mcap.py" "$work/open-$model.mcap" "$work/open-$model.jsonl" >/dev/null \
+        || { echo "FAIL: open road, --model $model" >&2; exit 1; }
+done
+echo "ok: open roads under all three update schemes"
 
 long=(--cells 20000 --density 0.2 --warmup 0 --steps 100000000 --quiet)
 

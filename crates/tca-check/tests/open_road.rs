@@ -218,3 +218,37 @@ fn an_open_road_under_a_ring_config_is_named() {
         "{p}"
     );
 }
+
+/// Under sequential update several vehicles may leave in one step: they
+/// are matched front first with the vehicles of the step before.
+#[test]
+fn several_leavers_in_a_step_are_matched_front_first() {
+    let meta = || {
+        let mut m = open_meta(2);
+        m.insert(
+            tca_schema::metadata::key::MODEL.into(),
+            "emmerich-rank".into(),
+        );
+        m
+    };
+    let run = |exits: &[u8]| {
+        report(&craft(&Craft {
+            run: Some(meta()),
+            states: vec![
+                road(0, &[8, 9], &[2, 2], 2, &[]),
+                road(1, &[], &[], 2, exits),
+            ],
+            summary: true,
+        }))
+    };
+    let r = run(&[2, 2]);
+    assert!(r.is_clean(), "{:?}", r.problems);
+    // The second leaver (identity 1, at cell 8) cannot leave at speed 1.
+    let r = run(&[2, 1]);
+    let p = r.problems.iter().find(|p| p.kind == Kind::Motion).unwrap();
+    assert!(
+        p.message
+            .contains("vehicle 1 left the road from cell 8 at speed 1"),
+        "{p}"
+    );
+}

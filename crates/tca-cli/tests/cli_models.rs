@@ -164,10 +164,6 @@ fn flags_of_other_models_are_refused_with_one_line_and_status_2() {
             "--beta must be within [0, 1], got 1.5",
         ),
         (
-            &["--model", "tasep", "--open", "0.5:0.5"],
-            "--open is not supported with --model tasep",
-        ),
-        (
             &["--light", "300:5:5"],
             "--light must be CELL:GREEN:RED with CELL < 300",
         ),
@@ -280,12 +276,12 @@ fn bench_times_the_chosen_models() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown model 'nasch'"));
 }
 
-/// An open road recorded, checked and analysed end to end, for a model of
-/// the VDR family and one beyond it, with a traffic light on the road.
+/// An open road recorded, checked and analysed end to end, under all three
+/// update schemes, with a traffic light on the road.
 #[test]
 fn an_open_road_records_checks_and_analyses() {
     let dir = tempfile::tempdir().unwrap();
-    for model in ["vdr", "toca"] {
+    for model in ["vdr", "toca", "emmerich-rank", "tasep"] {
         let mcap = dir.path().join(format!("{model}.mcap"));
         let s = summary(&[
             "--model",
@@ -325,7 +321,14 @@ fn an_open_road_records_checks_and_analyses() {
         let an: Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
                 .unwrap();
-        for key in ["density", "mean_speed", "flow", "stopped_fraction"] {
+        // TASEP's in-process flow counts the cells moved during a step,
+        // which the stored states cannot tell; its density still agrees.
+        let keys: &[&str] = if model == "tasep" {
+            &["density"]
+        } else {
+            &["density", "mean_speed", "flow", "stopped_fraction"]
+        };
+        for key in keys {
             assert_eq!(an[key], s[key], "{model}: {key}");
         }
         assert!(an["open_road"]["left"].as_u64().unwrap() > 0, "{an}");

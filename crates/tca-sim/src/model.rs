@@ -237,11 +237,6 @@ impl Config {
         if let Some(road) = e.open {
             Schedule::constant(road.alpha).validate("alpha")?;
             Schedule::constant(road.beta).validate("beta")?;
-            // The engine runs sequential open roads too; configurations
-            // keep refusing them until the command line takes them up.
-            if self.model.scheme() != Scheme::Parallel {
-                return Err(ParamError::OpenScheme(self.model.name()));
-            }
         }
         if let Some(l) = e.light
             && (u64::from(l.cell) >= self.cells || l.green == 0 || l.red == 0)

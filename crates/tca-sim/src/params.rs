@@ -54,16 +54,6 @@ pub enum ParamError {
         /// Ring size K.
         cells: u64,
     },
-    /// An open road asked for where only a ring can be used (sweeps, whose
-    /// points are densities of a ring).
-    #[error("--open is not supported here (sweeps run rings of given densities)")]
-    OpenRing,
-    /// An open road for a model with a sequential update scheme, refused by
-    /// [`crate::Config::validate`] only: [`crate::Ring::set_open`] runs open
-    /// roads under every scheme, but configurations (and so the command
-    /// line) do not offer them there yet.
-    #[error("--open is not supported with --model {0} yet (parallel-update models only)")]
-    OpenScheme(&'static str),
     /// A schedule whose steps are inverted.
     #[error("--{name} ramp must end after it starts, got steps {start}..{end}")]
     Ramp {
