@@ -767,7 +767,7 @@ fn segment<R: RuleSet>(
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
         Isa::Avx2 => unsafe { simd::avx2(rule, cells, x, v, x_after, rng) },
-        _ => kernel(rule, cells, x, v, x_after, rng),
+        _ => kernel::<R, SSE2_ROUND>(rule, cells, x, v, x_after, rng),
     }
 }
 
@@ -809,7 +809,7 @@ mod simd {
         x_after: u32,
         rng: &mut LaneRng,
     ) -> (u64, u64) {
-        kernel(rule, cells, x, v, x_after, rng)
+        kernel::<R, AVX2_ROUND>(rule, cells, x, v, x_after, rng)
     }
 
     #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
@@ -821,7 +821,7 @@ mod simd {
         x_after: u32,
         rng: &mut LaneRng,
     ) -> (u64, u64) {
-        kernel(rule, cells, x, v, x_after, rng)
+        kernel::<R, PLAIN_ROUND>(rule, cells, x, v, x_after, rng)
     }
 }
 
@@ -829,8 +829,9 @@ mod simd {
 /// (R1-R3 via the rule set), then movement (R4), block by block.
 /// `x_after` is the old position of the vehicle ahead of the segment's last.
 /// Returns the sum of new speeds and the number of stopped vehicles.
+/// `ROUND` picks how the draws are made (see [`round`]).
 #[inline(always)]
-fn kernel<R: RuleSet>(
+fn kernel<R: RuleSet, const ROUND: u8>(
     rule: &R,
     cells: u32,
     x: &mut [u32],
@@ -848,7 +849,7 @@ fn kernel<R: RuleSet>(
     let blocks = n / BLOCK;
     for b in 0..blocks {
         let base = b * BLOCK;
-        let (xi, xi2) = draws::<R>(rng);
+        let (xi, xi2) = draws::<R, ROUND>(rng);
         // The leaders' old positions: one unaligned load, except in the
         // segment's last block, whose last leader lies in the next segment.
         let mut lead = [x_after; BLOCK];
@@ -874,7 +875,7 @@ fn kernel<R: RuleSet>(
     let mut stopped: u64 = lane_stopped.iter().map(|&s| u64::from(s)).sum();
     let base = blocks * BLOCK;
     if base < n {
-        let (xi, xi2) = draws::<R>(rng);
+        let (xi, xi2) = draws::<R, ROUND>(rng);
         for j in base..n {
             let next = if j + 1 < n { x[j + 1] } else { x_after };
             let g = gap(x[j], next, cells).min(cap);
@@ -894,18 +895,43 @@ fn kernel<R: RuleSet>(
 /// first round and, for two-draw rules, draw `j` of the second. `R::DRAWS`
 /// is a constant, so the unused rounds compile away.
 #[inline(always)]
-fn draws<R: RuleSet>(rng: &mut LaneRng) -> ([u32; BLOCK], [u32; BLOCK]) {
+fn draws<R: RuleSet, const ROUND: u8>(rng: &mut LaneRng) -> ([u32; BLOCK], [u32; BLOCK]) {
     let xi = if R::DRAWS >= 1 {
-        rng.round()
+        round::<ROUND>(rng)
     } else {
         [0; BLOCK]
     };
     let xi2 = if R::DRAWS >= 2 {
-        rng.round()
+        round::<ROUND>(rng)
     } else {
         [0; BLOCK]
     };
     (xi, xi2)
+}
+
+/// [`round`] as the portable loop, left to the compiler: with AVX-512 it
+/// vectorises the rotations itself.
+const PLAIN_ROUND: u8 = 0;
+/// [`round`] in SSE2 registers: the portable build on x86-64.
+const SSE2_ROUND: u8 = 1;
+/// [`round`] in AVX2 registers: only inside the AVX2 build of the kernel.
+const AVX2_ROUND: u8 = 2;
+
+/// One round of the lane generators, made as `ROUND` says: without a
+/// vector rotation (SSE2, AVX2) the compiler would run the lanes one by one
+/// in general registers, so those builds use the explicit versions. All
+/// give the same draws.
+#[inline(always)]
+fn round<const ROUND: u8>(rng: &mut LaneRng) -> [u32; BLOCK] {
+    #[cfg(target_arch = "x86_64")]
+    match ROUND {
+        // SAFETY: AVX2_ROUND is used only by `simd::avx2`, which runs only
+        // where `Isa::available` found AVX2.
+        AVX2_ROUND => return unsafe { rng.round_avx2() },
+        SSE2_ROUND => return rng.round_sse2(),
+        _ => {}
+    }
+    rng.round()
 }
 
 /// The rule's new speed with as many draws as it declared.
