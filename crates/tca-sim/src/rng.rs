@@ -128,14 +128,48 @@ impl LaneRng {
     }
 }
 
+/// One xoshiro256++ step of the lanes in vector registers, written once for
+/// SSE2 and AVX2: `$v` is the vector type, `$load`, `$store` and the
+/// 64-bit `$add`, `$xor`, `$or`, `$sll`, `$srl` its intrinsics, `$width`
+/// its lanes. Advances the lanes `$at * $width ..` of `$s` and evaluates to
+/// their outputs. Rotations are two shifts and an or: neither instruction
+/// set has a 64-bit vector rotation.
+#[cfg(target_arch = "x86_64")]
+macro_rules! vector_step {
+    ($s:expr, $at:expr, $width:literal, $v:ty, $load:ident, $store:ident,
+     $add:ident, $xor:ident, $or:ident, $sll:ident, $srl:ident) => {{
+        let ptr = |w: &[u64; LANES]| w.as_ptr().add($width * $at) as *const $v;
+        let [s0, s1, s2, s3] = &$s;
+        let (mut a, mut b, mut c, mut d) = (
+            $load(ptr(s0)),
+            $load(ptr(s1)),
+            $load(ptr(s2)),
+            $load(ptr(s3)),
+        );
+        let sum = $add(a, d);
+        let r = $add($or($sll::<23>(sum), $srl::<41>(sum)), a);
+        let t = $sll::<17>(b);
+        c = $xor(c, a);
+        d = $xor(d, b);
+        b = $xor(b, c);
+        a = $xor(a, d);
+        c = $xor(c, t);
+        d = $or($sll::<45>(d), $srl::<19>(d));
+        let [s0, s1, s2, s3] = &mut $s;
+        for (w, val) in [(s0, a), (s1, b), (s2, c), (s3, d)] {
+            $store(w.as_mut_ptr().add($width * $at) as *mut $v, val);
+        }
+        r
+    }};
+}
+
 #[cfg(target_arch = "x86_64")]
 impl LaneRng {
     /// [`LaneRng::round`] in AVX2 registers, with the same draws. AVX2 has
     /// no 64-bit vector rotation, and without one LLVM runs the portable
     /// loop lane by lane in general registers, moving every output into a
-    /// vector: that cost the AVX2 kernel two thirds of its speed. Here each
-    /// rotation is two shifts and an or, and the 32-bit halves are sorted
-    /// into draw order with two permutes.
+    /// vector; here the lanes stay in vectors and the 32-bit halves are
+    /// sorted into draw order with permutes.
     ///
     /// # Safety
     /// The CPU must support AVX2.
@@ -144,65 +178,44 @@ impl LaneRng {
     pub unsafe fn round_avx2(&mut self) -> [u32; DRAWS_PER_ROUND] {
         use std::arch::x86_64::*;
         const { assert!(LANES == 8) };
-        // Shift counts are immediates, so each rotation is its own macro.
-        macro_rules! rotl {
-            ($x:expr, $k:literal) => {
-                _mm256_or_si256(
-                    _mm256_slli_epi64::<$k>($x),
-                    _mm256_srli_epi64::<{ 64 - $k }>($x),
-                )
-            };
-        }
         let mut out = [0u32; DRAWS_PER_ROUND];
         // SAFETY: every pointer covers 4 u64 (32 bytes) inside a [u64; 8]
         // or the [u32; 16] output; unaligned loads and stores.
         unsafe {
-            let ptr = |w: &[u64; LANES], half: usize| w.as_ptr().add(4 * half) as *const __m256i;
             let mut halves = [_mm256_setzero_si256(); 2];
             for (half, r_out) in halves.iter_mut().enumerate() {
-                let [s0, s1, s2, s3] = &self.s;
-                let mut a = _mm256_loadu_si256(ptr(s0, half));
-                let mut b = _mm256_loadu_si256(ptr(s1, half));
-                let mut c = _mm256_loadu_si256(ptr(s2, half));
-                let mut d = _mm256_loadu_si256(ptr(s3, half));
-                let r = _mm256_add_epi64(rotl!(_mm256_add_epi64(a, d), 23), a);
-                let t = _mm256_slli_epi64::<17>(b);
-                c = _mm256_xor_si256(c, a);
-                d = _mm256_xor_si256(d, b);
-                b = _mm256_xor_si256(b, c);
-                a = _mm256_xor_si256(a, d);
-                c = _mm256_xor_si256(c, t);
-                d = rotl!(d, 45);
-                let [s0, s1, s2, s3] = &mut self.s;
-                for (w, val) in [(s0, a), (s1, b), (s2, c), (s3, d)] {
-                    _mm256_storeu_si256(w.as_mut_ptr().add(4 * half) as *mut __m256i, val);
-                }
+                let r = vector_step!(
+                    self.s,
+                    half,
+                    4,
+                    __m256i,
+                    _mm256_loadu_si256,
+                    _mm256_storeu_si256,
+                    _mm256_add_epi64,
+                    _mm256_xor_si256,
+                    _mm256_or_si256,
+                    _mm256_slli_epi64,
+                    _mm256_srli_epi64
+                );
                 // Low halves of the four outputs first, then the high ones.
                 *r_out = _mm256_permutevar8x32_epi32(r, _mm256_setr_epi32(0, 2, 4, 6, 1, 3, 5, 7));
             }
-            let lows = _mm256_permute2x128_si256::<0x20>(halves[0], halves[1]);
-            let highs = _mm256_permute2x128_si256::<0x31>(halves[0], halves[1]);
             let o = out.as_mut_ptr() as *mut __m256i;
-            _mm256_storeu_si256(o, lows);
-            _mm256_storeu_si256(o.add(1), highs);
+            _mm256_storeu_si256(o, _mm256_permute2x128_si256::<0x20>(halves[0], halves[1]));
+            _mm256_storeu_si256(
+                o.add(1),
+                _mm256_permute2x128_si256::<0x31>(halves[0], halves[1]),
+            );
         }
         out
     }
-}
 
-#[cfg(target_arch = "x86_64")]
-impl LaneRng {
     /// [`LaneRng::round`] in SSE2 registers (every x86-64 CPU has them),
     /// with the same draws: the portable kernel's version of
     /// [`LaneRng::round_avx2`], for the same reason.
     #[inline]
     pub fn round_sse2(&mut self) -> [u32; DRAWS_PER_ROUND] {
         use std::arch::x86_64::*;
-        macro_rules! rotl {
-            ($x:expr, $k:literal) => {
-                _mm_or_si128(_mm_slli_epi64::<$k>($x), _mm_srli_epi64::<{ 64 - $k }>($x))
-            };
-        }
         let mut out = [0u32; DRAWS_PER_ROUND];
         // SAFETY: every pointer covers 2 u64 (16 bytes) inside a [u64; 8]
         // or the [u32; 16] output; unaligned loads and stores; SSE2 is part
@@ -210,24 +223,19 @@ impl LaneRng {
         unsafe {
             let mut r4 = [_mm_setzero_si128(); 4];
             for (q, r_out) in r4.iter_mut().enumerate() {
-                let at = |w: &[u64; LANES]| w.as_ptr().add(2 * q) as *const __m128i;
-                let [s0, s1, s2, s3] = &self.s;
-                let mut a = _mm_loadu_si128(at(s0));
-                let mut b = _mm_loadu_si128(at(s1));
-                let mut c = _mm_loadu_si128(at(s2));
-                let mut d = _mm_loadu_si128(at(s3));
-                let r = _mm_add_epi64(rotl!(_mm_add_epi64(a, d), 23), a);
-                let t = _mm_slli_epi64::<17>(b);
-                c = _mm_xor_si128(c, a);
-                d = _mm_xor_si128(d, b);
-                b = _mm_xor_si128(b, c);
-                a = _mm_xor_si128(a, d);
-                c = _mm_xor_si128(c, t);
-                d = rotl!(d, 45);
-                let [s0, s1, s2, s3] = &mut self.s;
-                for (w, val) in [(s0, a), (s1, b), (s2, c), (s3, d)] {
-                    _mm_storeu_si128(w.as_mut_ptr().add(2 * q) as *mut __m128i, val);
-                }
+                let r = vector_step!(
+                    self.s,
+                    q,
+                    2,
+                    __m128i,
+                    _mm_loadu_si128,
+                    _mm_storeu_si128,
+                    _mm_add_epi64,
+                    _mm_xor_si128,
+                    _mm_or_si128,
+                    _mm_slli_epi64,
+                    _mm_srli_epi64
+                );
                 // Low halves of the two outputs, then the high ones.
                 *r_out = _mm_shuffle_epi32::<0b11_01_10_00>(r);
             }
