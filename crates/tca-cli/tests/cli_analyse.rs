@@ -1,11 +1,9 @@
 //! `tca analyse` end to end through the binary: outputs, and one-line
 //! errors with the right exit status.
 
-use assert_cmd::Command;
+mod common;
 
-fn tca() -> Command {
-    Command::cargo_bin("tca").unwrap()
-}
+use common::tca;
 
 #[test]
 fn records_then_analyses_one_run_and_a_batch() {

@@ -2,14 +2,14 @@
 //! bytes of a local batch; an incomplete merge is refused with the missing
 //! shards named; complete shards are skipped; the Slurm scripts of a dry run.
 
+mod common;
+
+use common::tca;
+
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use assert_cmd::Command;
-
-fn tca() -> Command {
-    Command::cargo_bin("tca").unwrap()
-}
 
 fn record(file: &Path, args: &[&str]) {
     tca()

@@ -1,22 +1,11 @@
 //! `tca run --model` for the models beyond the VDR family: their flags,
 //! summaries, errors, and `tca bench --models`.
 
-use assert_cmd::Command;
+mod common;
+
+use common::{summary, tca};
+
 use serde_json::Value;
-
-fn tca() -> Command {
-    Command::cargo_bin("tca").unwrap()
-}
-
-fn summary(args: &[&str]) -> Value {
-    let out = tca().arg("run").args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
 
 #[test]
 fn every_model_runs_and_reports_its_own_parameters() {

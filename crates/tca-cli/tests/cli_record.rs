@@ -2,12 +2,11 @@
 //! exit statuses. (Reading recordings back is tested in tca-record and, with
 //! independent readers, by tools/ci-interop.sh.)
 
-use assert_cmd::Command;
-use serde_json::Value;
+mod common;
 
-fn tca() -> Command {
-    Command::cargo_bin("tca").unwrap()
-}
+use common::tca;
+
+use serde_json::Value;
 
 const SMALL: &[&str] = &[
     "run",

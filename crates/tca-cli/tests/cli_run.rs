@@ -1,21 +1,10 @@
 //! The `tca run` contract: flags, summary keys, errors and exit statuses.
 
-use assert_cmd::Command;
+mod common;
+
+use common::{summary, tca};
+
 use serde_json::Value;
-
-fn tca() -> Command {
-    Command::cargo_bin("tca").unwrap()
-}
-
-fn summary(args: &[&str]) -> Value {
-    let out = tca().arg("run").args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).unwrap()
-}
 
 #[test]
 fn default_run_prints_a_summary_with_every_contract_key() {

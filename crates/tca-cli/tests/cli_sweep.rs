@@ -1,10 +1,8 @@
 //! `tca sweep`: grids, spec files, determinism and errors.
 
-use assert_cmd::Command;
+mod common;
 
-fn tca() -> Command {
-    Command::cargo_bin("tca").unwrap()
-}
+use common::tca;
 
 fn sweep(dir: &std::path::Path, args: &[&str]) -> String {
     let out = tca()
