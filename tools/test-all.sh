@@ -3,7 +3,16 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-step() { printf '\n== %s\n' "$*"; }
+t0=$(date +%s)
+last=$t0
+# Each step names itself and says how long the previous one took, so the
+# CI budget stays visible in the log.
+step() {
+  local now
+  now=$(date +%s)
+  printf '\n== %s   (previous step %ds, %ds in all)\n' "$*" $((now - last)) $((now - t0))
+  last=$now
+}
 
 step "formatting"
 cargo fmt --all -- --check
