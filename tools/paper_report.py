@@ -44,6 +44,53 @@ def modal_class(path):
     return best[0] if best else "?"
 
 
+def mean_ci(values):
+    """Mean, half-width of its 95 % confidence interval (Student's t) and n."""
+    n = len(values)
+    m = sum(values) / n
+    if n < 2:
+        return m, math.nan, n
+    sd = math.sqrt(sum((x - m) ** 2 for x in values) / (n - 1))
+    # Two-sided 97.5 % quantiles of Student's t for 1..30 degrees of freedom.
+    t = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
+         2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
+         2.045, 2.042]
+    return m, (t[n - 2] if n - 1 <= len(t) else 1.96) * sd / math.sqrt(n), n
+
+
+def gap_classes(path, warmup):
+    """Who has a space gap of 1-4 cells: counts of vehicle-steps by speed and
+    by the leader's speed, from a --dump-states file of a ring."""
+    counts = {"stopped (slow to start at a jam head)": 0, "moving, leader stopped (braking at a jam tail)": 0,
+              "moving, leader moving (accelerating out of a jam)": 0}
+    total = 0
+    cells = None
+    with open(path) as f:
+        for line in f:
+            d = json.loads(line)
+            if d["step"] <= warmup:
+                if cells is None:
+                    cells = d.get("cells")
+                continue
+            pairs = sorted(zip(d["x"], d["v"]))
+            n = len(pairs)
+            total += n
+            for i, (x, v) in enumerate(pairs):
+                xl, vl = pairs[(i + 1) % n]
+                g = (xl - x - 1) % K_GAPS
+                if 1 <= g <= 4:
+                    if v == 0:
+                        counts["stopped (slow to start at a jam head)"] += 1
+                    elif vl == 0:
+                        counts["moving, leader stopped (braking at a jam tail)"] += 1
+                    else:
+                        counts["moving, leader moving (accelerating out of a jam)"] += 1
+    return counts, total
+
+
+K_GAPS = 300
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("out")
@@ -61,16 +108,77 @@ def main():
 
     fd = rows(os.path.join(out, "fundamental", "fundamental.csv"))
     one = curve(fd, 1.0)
-    # A transition is located to within one density step of the sweep, plus 1/K.
-    tol_k = a.fd_step + 1.0 / a.fd_cells
-    plateau1 = [k for k, v, _ in one if abs(v - 1.0) < 0.01]
-    plateau05 = [k for k, v, _ in one if abs(v - 0.5) < 0.01]
-    k12 = max(plateau1) if plateau1 else math.nan
-    k23 = min(plateau05) if plateau05 else math.nan
-    k34 = max(plateau05) if plateau05 else math.nan
-    check("transition (I) -> (II), p0 = 0, p = 1", "k = 1/3", k12, abs(k12 - 1 / 3) <= tol_k, f"+-{tol_k:.4f}")
-    check("transition (II) -> (III), p0 = 0, p = 1", "k = 0.4", k23, abs(k23 - 0.4) <= tol_k, f"+-{tol_k:.4f}")
-    check("transition (III) -> (IV), p0 = 0, p = 1", "k = 2/3", k34, abs(k34 - 2 / 3) <= tol_k, f"+-{tol_k:.4f}")
+    notes = {}
+
+    # --- p0 = 0, p = 1 at every vehicle count of K = 300 (section 4.4) ---
+    exact = sorted(
+        (int(r["vehicles"]), int(r["cells"]), fnum(r["mean_speed"]), fnum(r["flow"]), fnum(r["mean_speed_std"]))
+        for r in rows(os.path.join(out, "exact", "fundamental.csv"))
+    )
+    K = exact[0][1]
+    eps = 1e-9
+    at1 = [n for n, _, v, _, _ in exact if abs(v - 1) < eps]
+    at05 = [n for n, _, v, _, _ in exact if abs(v - 0.5) < eps]
+    # The sweep holds every N, so a transition is located exactly: the
+    # tolerance is zero vehicles (a density of 1/K would be one vehicle).
+    for name, paper, n in (
+        ("largest density with every vehicle at 1 cell/s: transition (I) -> (II)", "k = 1/3", max(at1, default=0)),
+        ("smallest density of the 0.5 cell/s plateau: transition (II) -> (III)", "k = 0.4", min(at05, default=0)),
+        ("largest density of the 0.5 cell/s plateau: transition (III) -> (IV)", "k = 2/3", max(at05, default=0)),
+    ):
+        target = {"k = 1/3": K / 3, "k = 0.4": 0.4 * K, "k = 2/3": 2 * K / 3}[paper]
+        check(f"{name}, p0 = 0, p = 1, every N on K = {K}", paper, f"N = {n}, k = {n / K:.4f}",
+              n == round(target), "exact (the same N)")
+    laws = (
+        ("(I)", "q = k", lambda k: k, 0, 1 / 3),
+        ("(II)", "q = 1 - 2k", lambda k: 1 - 2 * k, 1 / 3, 0.4),
+        ("(III)", "q = k / 2", lambda k: k / 2, 0.4, 2 / 3),
+        ("(IV)", "q = 1 - k", lambda k: 1 - k, 2 / 3, 1.0),
+    )
+    for region, law, f, lo, hi in laws:
+        dev = max((abs(q - f(n / K)) for n, _, _, q, _ in exact if lo - eps <= n / K <= hi + eps), default=math.nan)
+        check(f"flow law of region {region}, largest |q - law| over every N on K = {K}", law, dev,
+              dev <= 1e-6, "<= 1e-6 (exact)", "{:.2e}")
+    std1 = max((s for n, _, _, _, s in exact if n / K <= 1 / 3 + eps), default=math.nan)
+    check(f"standard deviation of the speed in region (I), largest over every N <= K/3 on K = {K}", "0", std1,
+          std1 == 0.0, "exact")
+
+    # --- Effects of the initial conditions (section 4.2) ---
+    hom = sorted((int(r["vehicles"]), int(r["cells"]), fnum(r["mean_speed"]), fnum(r["flow"]))
+                 for r in rows(os.path.join(out, "initial", "sweep", "fundamental.csv")))
+    Kh = hom[0][1]
+    vmax = 5
+    law_dev = max((abs(v - min(vmax - 1, Kh // n - 2)) for n, _, v, _ in hom if n / Kh <= 1 / 3), default=math.nan)
+    check(f"speed after a homogeneous start at vmax, p0 = 0, p = 1, every k <= 1/3 on K = {Kh}: largest deviation",
+          "min(vmax - 1, floor(K/N) - 2): 4 up to k = 1/6, then 3, 2, 1", law_dev, law_dev <= 1e-9, "exact", "{:.2e}")
+    v_low = hom[0][2]
+    check(f"free-flow speed at k = {hom[0][0] / Kh:.3f}, p = 1 (homogeneous start at vmax)", "vmax - p = 4", v_low,
+          abs(v_low - 4) <= 0.05, "+-0.05")
+    four = [n / Kh for n, _, v, _ in hom if abs(v - 4) < eps]
+    above = [(n, q) for n, _, v, q in hom if n / Kh > max(four, default=0)]
+    k4 = max(four, default=math.nan)
+    q4 = max((q for n, _, v, q in hom if abs(v - 4) < eps), default=math.nan)
+    notes["drop16"] = (k4, q4, above[0][0] / Kh if above else math.nan, above[0][1] if above else math.nan)
+    check("end of the 4 cells/s branch after a homogeneous start at vmax, p = 1", "k = 1/6 (space gap vmax)", k4,
+          abs(k4 - 1 / 6) <= 0.004 + 1 / Kh, f"+-{0.004 + 1 / Kh:.4f} (the sweep's step)")
+    low = {}
+    for r in rows(os.path.join(out, "initial", "low-density", "fundamental.csv")):
+        low.setdefault(round(fnum(r["density"]), 6), []).append(fnum(r["mean_speed"]))
+    notes["low"] = low
+    kmin = min(low)
+    m = sum(low[kmin]) / len(low[kmin])
+    # One vehicle keeps v0 for v0 = 1..4 and drops to 4 from 5 and to 1 from 0:
+    # uniform v0 in 0..=5 gives (1+1+2+3+4+4)/6 = 2.5, standard deviation 1.258.
+    tol = 3 * 1.258 / math.sqrt(len(low[kmin]))
+    check(f"free-flow speed of one vehicle after a random start (random speed), p = 1, mean of {len(low[kmin])} seeds: "
+          "the small capacity drop at very low density", "2.5 (mean of 1, 1, 2, 3, 4, 4)", m, abs(m - 2.5) <= tol,
+          f"+-{tol:.2f} (3 standard errors)")
+    dense = [v for k, vs in low.items() if k >= 0.02 for v in vs]
+    worst = max((abs(v - 1) for v in dense), default=math.nan)
+    check(f"speed after a random start at k >= 0.02, p = 1, {len(dense)} runs: the slowest vehicle sets it",
+          "1 cell/s (region I)", worst, worst <= eps, "exact", "{:.2e}")
+
+    # --- The four regions' plateaus (sections 4.3, 4.4) ---
     reg1 = [v for k, v, _ in one if 0.05 <= k <= 0.30]
     reg3 = [v for k, v, _ in one if 0.42 <= k <= 0.64]
     m1 = sum(reg1) / len(reg1) if reg1 else math.nan
@@ -93,6 +201,7 @@ def main():
                     spread = max(spread, abs(q2 - q))
     check("jammed branch independent of p (largest difference of q from the p = 1 curve, k >= 0.7)", "0", spread, spread <= 1e-3, "<= 0.001")
 
+    # --- Normal conditions (section 3.2) ---
     normal = rows(os.path.join(out, "normal", "fundamental.csv"))
     # The optimal time gap is the one at the critical density k_c, where the
     # free-flow branch carries its largest flow.
@@ -100,13 +209,78 @@ def main():
         ((fnum(r["flow"]), fnum(r["density"]), fnum(r["median_time_gap"])) for r in normal),
         default=(math.nan, math.nan, math.nan),
     )[1:]
+    # Time gaps are ratios g/v of small integers: 1.2 = 6/5; the nearest other
+    # values are 1.0 (5/5, noise-free) and 1.25 (5/4).
     check(f"median time gap at the critical density k_c = {k_c:.3f}, normal conditions", "about 1.2 s",
-          gt_opt, 1.0 <= gt_opt <= 1.5, "1.0 .. 1.5 s")
+          gt_opt, abs(gt_opt - 1.2) <= 0.05, "+-0.05 s")
+    vf = 5 - 0.01
+    branches = {}
+    for b in ("homogeneous", "jam"):
+        pts = {}
+        for r in rows(os.path.join(out, "branches", b, "fundamental.csv")):
+            pts.setdefault(round(fnum(r["density"]), 6), []).append(fnum(r["flow"]))
+        branches[b] = {k: mean_ci(v) for k, v in sorted(pts.items())}
+    notes["branches"] = branches
+    hb, jb = branches["homogeneous"], branches["jam"]
+    worst = max((abs(m / k - vf) for k, (m, _, _) in hb.items() if k <= 0.14), default=math.nan)
+    check("free-flow branch (homogeneous start at vmax), k <= 0.14: largest |v_s - (vmax - p)| of the seed means",
+          "vmax - p = 4.99", worst, worst <= 0.02, "<= 0.02 cell/s")
+    det = rows(os.path.join(out, "outflow", "analysis", "detectors.csv"))
+    per = {}
+    for r in det:
+        per.setdefault(r["detector"], []).append(fnum(r["flow"]))
+    # Periods of a dissolving jam are nearly independent (the jam head emits
+    # a renewal process), so the batch means give the standard error.
+    jo = {d: mean_ci(v) for d, v in per.items()}
+    j_out, j_ci, _ = jo.get("0", (math.nan, math.nan, 0))
+    j2, j2_ci, _ = jo.get("1", (math.nan, math.nan, 0))
+    notes["jout"] = (jo, det)
+    check("jam outflow J_out at two detectors downstream of a dissolving jam: the same flow",
+          "one outflow (a property of the jam head)", f"{j_out:.4f} +- {j_ci:.4f} and {j2:.4f} +- {j2_ci:.4f} veh/s",
+          abs(j_out - j2) <= math.hypot(j_ci, j2_ci), "within the combined 95 % intervals")
+    k_max = max(hb, key=lambda k: hb[k][0])
+    q_max, q_ci, _ = hb[k_max]
+    drop = (q_max - j_out) * 3600
+    drop_ci = math.hypot(q_ci, j_ci) * 3600
+    notes["drop"] = (k_max, q_max, q_ci, j_out, j_ci)
+    check(f"capacity drop: largest free flow (k = {k_max:.2f}) minus the jam outflow J_out",
+          "J_out below the maximal free flow", f"{q_max * 3600:.0f} - {j_out * 3600:.0f} = {drop:.0f} +- {drop_ci:.0f} veh/h",
+          drop > 5 * drop_ci, "> 5 times its 95 % interval")
+    k_out = j_out / vf
+    law = lambda k: j_out * (1 - k) / (1 - k_out)
+    devs = [abs(m - law(k)) / law(k) for k, (m, _, _) in jb.items() if k >= 0.10]
+    dev = max(devs, default=math.nan)
+    check("jam branch (compact-jam start), k >= 0.10: largest relative |q - J_out (1 - k) / (1 - J_out / (vmax - p))|",
+          "phase separation: a jam at k = 1 beside free flow at J_out", dev, dev <= 0.03, "<= 3 %", "{:.4f}")
+    # Below k_out the jam dissolves, but a large one takes long to (its
+    # remnant costs about 1 % of the flow at k = 0.08 after 1.1 10^4 s): a
+    # difference of 2 % of the flow, and beyond the combined interval, counts.
+    meta = [k for k in hb if k in jb
+            and hb[k][0] - jb[k][0] > max(math.hypot(hb[k][1], jb[k][1]), 0.02 * hb[k][0])]
+    k_lo, k_hi = (min(meta), max(meta)) if meta else (math.nan, math.nan)
+    notes["meta"] = (k_lo, k_hi, k_out)
+    check("lower end of the metastable range (the branches differ by more than 2 % and their combined 95 % interval)",
+          f"k_out = J_out / (vmax - p) = {k_out:.4f}", k_lo, abs(k_lo - k_out) <= 0.01 + 0.005,
+          "+-0.015 (the sweep's step 0.01, plus half a step)")
+
+    # --- Space gaps of 1-4 cells at k = 0.4 (section 3.2) ---
+    frac = {}
+    for Kg in (300, 3000):
+        h = rows(os.path.join(out, "gaps", f"jam-K{Kg}", "hist_space_gap.csv"))
+        frac[Kg] = sum(fnum(r["probability"]) for r in h if 1 <= int(r["g_s"]) <= 4)
+    notes["gaps"] = (frac, gap_classes(os.path.join(out, "gaps", "K300.jsonl"), 500))
+    check("fraction of space gaps of 1-4 cells at k = 0.4, one compact jam, K = 3000 against K = 300",
+          "none in the bulk (a boundary effect of the jam falls as 1/K)",
+          f"{frac[3000]:.4f} vs {frac[300]:.4f}", frac[3000] <= frac[300] / 4, "at most a quarter (1/K: a tenth)")
     for k, region, expected in (("0.25", "I", "2"), ("0.5", "III", "1"), ("0.8", "IV", "0")):
         path = os.path.join(out, "limiting", f"k{k}", "hist_space_gap.csv")
         mode = modal_class(path) if os.path.exists(path) else "missing"
         check(f"space-gap plateau in region ({region}), k = {k}", f"{expected} cells", mode,
               str(mode).strip() == expected, "exact")
+    path = os.path.join(out, "limiting", "k0.25", "hist_speed.csv")
+    p1 = sum(fnum(r["probability"]) for r in rows(path) if r["v"] == "1") if os.path.exists(path) else math.nan
+    check("share of vehicle-steps at 1 cell/s in region (I), k = 0.25 (zero spread between vehicles)", "1", p1,
+          p1 == 1.0, "exact")
 
     failed = [c for c in checks if not c[4]]
     md = []
@@ -122,14 +296,94 @@ def main():
     md.append("| quantity | paper | ours | tolerance | verdict |\n|---|---|---|---|---|")
     for name, paper, ours, tol, ok in checks:
         md.append(f"| {name} | {paper} | {ours} | {tol} | {'pass' if ok else 'FAIL'} |")
+    md.append("\n## Why the tolerances are what they are\n")
+    md.append(
+        "- *exact*: rule outcomes with p0 = 0, p = 1 are deterministic once settled; the sweeps hold every vehicle "
+        "count, so transitions are located to the vehicle and the region laws hold to rounding (1e-6 allows float sums, "
+        "a model off by one vehicle in a wave of K = 300 is off by 1/300).\n"
+        "- vmax - p within 0.05 (0.02 on the large ring): the per-vehicle speed is averaged over 10^6-10^7 "
+        "vehicle-steps; a model with a slowdown probability off by 0.05 (0.02) fails.\n"
+        "- the median time gap within 0.05 s: time gaps are ratios of small integers; 1.2 s = 6/5, a noise-free model "
+        "gives 1.0 s = 5/5, the next values are 1.25 s and 1.33 s.\n"
+        "- statistical checks use 95 % intervals from the spread of independent replicates (seeds) or of "
+        "non-overlapping periods of a dissolving jam (Student's t), never the per-step standard deviation, which "
+        "understates the error of a mean of correlated steps roughly tenfold near k_c.\n"
+        "- the jam branch within 3 %: the law assumes one jam at k = 1 and free flow at J_out everywhere else; the "
+        "accelerating vehicles at the jam head and finite rings cost about 1-2 %, a model without slow-to-start has no "
+        "such branch at all.\n"
+    )
+
+    md.append("\n## Effects of the initial conditions at p0 = 0, p = 1 (paper, section 4.2)\n")
+    k4, q4, k3, q3 = notes["drop16"]
+    md.append(
+        "With p = 1 a moving vehicle never accelerates, so the start decides the free-flow speed. Started "
+        "homogeneously at vmax, every vehicle keeps vmax - 1 = 4 cells/s while the smallest gap is at least vmax "
+        "(k <= 1/6); beyond that the smallest gap g sets the speed g - 1 for all: 3, 2 and 1 cells/s, exactly "
+        f"min(vmax - 1, floor(K/N) - 2). At k = {k4:.3f} the flow is {q4 * 3600:.0f} veh/h; one step later "
+        f"(k = {k3:.3f}) {q3 * 3600:.0f} veh/h: the capacity drop of the homogeneous start. Started at rest "
+        "(the paper's histograms), speeds are capped at 1 cell/s from the first step, which forces the region (I) plateau. "
+        "Started randomly with random speeds, a vehicle keeps v0 for v0 = 1..4 (4 from 5, 1 from 0) and the slowest "
+        "one sets everybody's speed: at very low density the flow lies above the k * 1 cell/s line, the small capacity "
+        "drop at very low density the paper mentions, and from a few tens of vehicles on it is exactly 1 cell/s:\n"
+    )
+    md.append("| k | mean speed over seeds | min | max |\n|---|---|---|---|")
+    for k, vs in sorted(notes["low"].items()):
+        md.append(f"| {k:g} | {sum(vs) / len(vs):.3f} | {min(vs):g} | {max(vs):g} |")
+
+    md.append("\n## Normal conditions: two branches, capacity drop, metastability (paper, section 3.2)\n")
+    k_lo, k_hi, k_out = notes["meta"]
+    k_max, q_max, q_ci, j_out, j_ci = notes["drop"]
+    md.append(
+        "Two starts on a large ring, four seeds each (mean and 95 % interval over seeds): homogeneous at vmax "
+        "(the free-flow branch) and one compact jam (the jam branch). The jam outflow J_out is counted by point "
+        "detectors 1 % and 5 % of the ring downstream of a dissolving jam, over periods of "
+        "the run (mean and 95 % interval over periods).\n\n"
+        f"- largest free flow: q = {q_max:.4f} +- {q_ci:.4f} veh/s = {q_max * 3600:.0f} veh/h at k = {k_max:.2f};\n"
+        f"- jam outflow: J_out = {j_out:.4f} +- {j_ci:.4f} veh/s = {j_out * 3600:.0f} veh/h; the capacity drop is "
+        f"{(q_max - j_out) * 3600:.0f} veh/h ({100 * (1 - j_out / q_max):.0f} %);\n"
+        f"- metastable range (both states live for the whole run): k = {k_lo:.2f} .. {k_hi:.2f}; below "
+        f"k_out = J_out / (vmax - p) = {k_out:.4f} a jam dissolves, above the upper end the homogeneous state broke "
+        "down within the run on this ring (the upper end depends on ring size and duration, the lower one does not).\n"
+    )
+    md.append("| k | free-flow branch q | jam branch q | J_out (1 - k) / (1 - k_out) |\n|---|---|---|---|")
+    hb, jb = notes["branches"]["homogeneous"], notes["branches"]["jam"]
+    for k in sorted(hb):
+        law = f"{j_out * (1 - k) / (1 - k_out):.4f}" if k >= k_out else "(no jam)"
+        md.append(f"| {k:.2f} | {hb[k][0]:.4f} +- {hb[k][1]:.4f} | {jb[k][0]:.4f} +- {jb[k][1]:.4f} | {law} |")
+
+    md.append("\n## Space gaps of 1-4 cells under normal conditions (paper, section 3.2)\n")
+    frac, (classes, total) = notes["gaps"]
+    n_g = sum(classes.values())
+    md.append(
+        "The paper: no recorded space gaps between the free-flow cluster around five cells and the zero gaps of the "
+        f"compact jam. We record {100 * frac[300]:.1f} % of gaps of 1-4 cells at k = 0.4 on K = 300 "
+        f"(one compact jam), but only {100 * frac[3000]:.2f} % on K = 3000: they belong to the ends of the jam, "
+        "a fixed number of vehicles per jam, not to a bulk state, so their share falls as 1/K. Our rules are the "
+        "paper's: a stopped vehicle waits with probability p0 = 0.5 each step, so the vehicle at a jam head sees "
+        "its leader drive away and sits with gaps 1, 2, 3... before it starts; accelerating behind it the next ones "
+        "keep short gaps for a few steps. Counted from the dumped states (K = 300, k = 0.4, compact-jam start), the gaps of 1-4 cells are:\n"
+    )
+    md.append("| who | share of the 1-4 cell gaps | share of all vehicle-steps |\n|---|---|---|")
+    for name, c in classes.items():
+        md.append(f"| {name} | {c / max(n_g, 1):.3f} | {c / max(total, 1):.4f} |")
+    md.append(
+        "\nOn the paper's heat map (grey levels of class probabilities over 150 densities on K = 300) 1-2 % "
+        "spread over four classes is below the lightest grey, so its statement is true of the bulk and overstated "
+        "for the recording as a whole; our histograms count every vehicle-step, so the measurement shows them.\n"
+    )
+
     figures = [
         ("Speeds under normal conditions (p0 = 0.5, p = 0.01) as a function of k", "normal/heatmap_speed.png"),
         ("Speed cross section at k = 0.1325", "normal/cross-section-k0.1325/hist_speed.png"),
         ("Speed cross section at k = 0.4000", "normal/cross-section-k0.4000/hist_speed.png"),
         ("Space gaps under normal conditions", "normal/heatmap_space_gap.png"),
         ("Time gaps under normal conditions", "normal/heatmap_time_gap.png"),
+        ("Normal conditions on a large ring: free-flow branch (homogeneous start, set 1) and jam branch (set 2)",
+         "branches/fundamental_kq.png"),
         ("Space-time diagram, p ramped from 0 to 1 over 580 s (p0 = 0, k = 0.1667)", "spacetime/ramp/spacetime.png"),
         ("(k, q) fundamental diagrams, p0 = 0, p = 0 .. 1", "fundamental/fundamental_kq.png"),
+        ("p0 = 0, p = 1: homogeneous start at vmax (set 1) against random start at rest (set 2)",
+         "initial/fundamental_kq.png"),
         ("Speeds for p0 = 0, p = 1", "limiting/heatmap_speed.png"),
         ("Space gaps for p0 = 0, p = 1", "limiting/heatmap_space_gap.png"),
         ("Time gaps for p0 = 0, p = 1", "limiting/heatmap_time_gap.png"),
