@@ -91,6 +91,48 @@ def gap_classes(path, warmup):
 K_GAPS = 300
 
 
+def unwrap_speed(positions, cells):
+    """Mean speed in cells/s of one object from its position at consecutive
+    steps on a ring (each step's move taken as the shortest way round)."""
+    total = 0
+    for a, b in zip(positions, positions[1:]):
+        total += (b - a + cells // 2) % cells - cells // 2
+    return total / max(len(positions) - 1, 1)
+
+
+def spacetime_features(path, cells, warmup):
+    """Per step of a --dump-states file after the warm-up: the stopped
+    vehicles, the cells of vehicles with a zero space gap, and the chains of
+    vehicles bumper to bumper (consecutive zero gaps; size = gaps + 1) with
+    the cell of each chain's head."""
+    steps = []
+    with open(path) as f:
+        for line in f:
+            d = json.loads(line)
+            if d["step"] <= warmup:
+                continue
+            pairs = sorted(zip(d["x"], d["v"]))
+            n = len(pairs)
+            gaps = [(pairs[(i + 1) % n][0] - x - 1) % cells for i, (x, _) in enumerate(pairs)]
+            stopped = [x for x, v in pairs if v == 0]
+            zero = [pairs[i][0] for i in range(n) if gaps[i] == 0]
+            chains = []
+            # Start a chain after a nonzero gap so none is cut at the seam.
+            first = next((i for i in range(n) if gaps[i] != 0), None)
+            if first is not None:
+                size = 1
+                for j in range(1, n + 1):
+                    i = (first + j) % n
+                    if gaps[i] == 0:
+                        size += 1
+                    else:
+                        if size > 1:
+                            chains.append((size, pairs[i][0]))
+                        size = 1
+            steps.append((stopped, zero, chains))
+    return steps
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("out")
@@ -272,6 +314,41 @@ def main():
     check("fraction of space gaps of 1-4 cells at k = 0.4, one compact jam, K = 3000 against K = 300",
           "none in the bulk (a boundary effect of the jam falls as 1/K)",
           f"{frac[3000]:.4f} vs {frac[300]:.4f}", frac[3000] <= frac[300] / 4, "at most a quarter (1/K: a tenth)")
+    # --- Space-time features of the four regions (section 4.4), from the
+    # states of the runs drawn as space-time diagrams (300 cells, 580 s) ---
+    st = {n: spacetime_features(os.path.join(out, "spacetime", f"region-N{n}.jsonl"), 300, 1000)
+          for n in (60, 101, 121, 201)}
+    most = max((len(s_[0]) for s_ in st[60]), default=-1)
+    check("stopped vehicles in region (I), k = 0.2, largest count over 580 s", "none has to stop", most,
+          most == 0, "exact")
+    counts = {len(s_[0]) for s_ in st[101]}
+    centre = []
+    for stopped, _, _ in st[101]:
+        # The mini-jam spans a few cells: its middle is the circular mean.
+        ang = [2 * math.pi * x / 300 for x in stopped]
+        centre.append(round(300 * math.atan2(sum(map(math.sin, ang)), sum(map(math.cos, ang))) / (2 * math.pi)) % 300
+                      if stopped else 0)
+    c2 = unwrap_speed(centre, 300)
+    notes["st"] = {"II": (sorted(counts), c2)}
+    check("stopped vehicles per step in region (II), k = 1/3 + 1/K (one extra vehicle)",
+          "a mini-jam of 3 stop-and-go cycles", ", ".join(map(str, sorted(counts))), counts == {3}, "exact, every step")
+    check("speed of the mini-jam in region (II) (middle of its stopped vehicles)", "backward: -2 cells/s", c2,
+          abs(c2 + 2) <= 0.01, "+-0.01")
+    zc = {len(s_[1]) for s_ in st[121]}
+    c3 = unwrap_speed([s_[1][0] if s_[1] else 0 for s_ in st[121]], 300)
+    notes["st"]["III"] = (sorted(zc), c3)
+    check("zero space gaps per step in region (III), k = 0.4 + 1/K (the extra vehicle's jam)", "1", ", ".join(map(str, sorted(zc))),
+          zc == {1}, "exact, every step")
+    check("speed of the jam in region (III) (its zero gap)", "forward: 0.5 cells/s", c3, abs(c3 - 0.5) <= 0.01, "+-0.01")
+    blocks = [[c for c in s_[2] if c[0] >= 3] for s_ in st[201]]
+    sizes = {c[0] for b in blocks for c in b}
+    nb = {len(b) for b in blocks}
+    c4 = unwrap_speed([b[0][1] if b else 0 for b in blocks], 300)
+    notes["st"]["IV"] = (sorted(sizes), c4)
+    check("vehicles bumper to bumper in the block of region (IV), k = 2/3 + 1/K (one block, every step)",
+          "a block of five", ", ".join(map(str, sorted(sizes))), sizes == {5} and nb == {1}, "exact, every step")
+    check("speed of the block in region (IV) (its head)", "backward: -1 cell/s", c4, abs(c4 + 1) <= 0.01, "+-0.01")
+
     for k, region, expected in (("0.25", "I", "2"), ("0.5", "III", "1"), ("0.8", "IV", "0")):
         path = os.path.join(out, "limiting", f"k{k}", "hist_space_gap.csv")
         mode = modal_class(path) if os.path.exists(path) else "missing"
@@ -370,6 +447,17 @@ def main():
         "\nOn the paper's heat map (grey levels of class probabilities over 150 densities on K = 300) 1-2 % "
         "spread over four classes is below the lightest grey, so its statement is true of the bulk and overstated "
         "for the recording as a whole; our histograms count every vehicle-step, so the measurement shows them.\n"
+    )
+
+    md.append("\n## Space-time features of the four regions (paper, section 4.4)\n")
+    md.append(
+        "Measured on the states of the four runs drawn below (K = 300, p0 = 0, p = 1, 580 s after 1000 s; "
+        "`tca run --dump-states` writes them from the simulator beside the recording). One vehicle beyond each "
+        "transition: in region (II) three vehicles are stopped at every step, a mini-jam moving backward at "
+        f"{notes['st']['II'][1]:.3f} cells/s (its middle); in region (III) one zero space gap, a jam moving forward "
+        f"at {notes['st']['III'][1]:.3f} cells/s; in region (IV) one block of five vehicles bumper to bumper (four "
+        f"stopped and the one arriving) moving backward at {notes['st']['IV'][1]:.3f} cells/s; in region (I) no "
+        "vehicle ever stops.\n"
     )
 
     figures = [
