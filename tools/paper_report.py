@@ -100,6 +100,48 @@ def unwrap_speed(positions, cells):
     return total / max(len(positions) - 1, 1)
 
 
+def jam_fronts(path, cells, skip):
+    """Cells of the head (downstream front) and tail of the largest cluster
+    of stopped vehicles bumper to bumper, at each step after `skip`."""
+    heads, tails = [], []
+    with open(path) as f:
+        for line in f:
+            d = json.loads(line)
+            if d["step"] < skip:
+                continue
+            pairs = sorted(zip(d["x"], d["v"]))
+            n = len(pairs)
+            gaps = [(pairs[(i + 1) % n][0] - x - 1) % cells for i, (x, _) in enumerate(pairs)]
+            inside = [v == 0 and g == 0 for (_, v), g in zip(pairs, gaps)]
+            first = next((i for i in range(n) if not inside[i]), None)
+            if first is None:
+                return heads, tails
+            best, run = [], []
+            for j in range(1, n + 1):
+                i = (first + j) % n
+                if pairs[i][1] == 0:
+                    run.append(i)
+                    if gaps[i] != 0:
+                        if len(run) > len(best):
+                            best = run
+                        run = []
+                else:
+                    run = []
+            if len(best) < 2:
+                break
+            heads.append(pairs[best[-1]][0])
+            tails.append(pairs[best[0]][0])
+    return heads, tails
+
+
+def batch_speed(positions, cells, batches=10):
+    """Mean speed of a front and the half-width of its 95 % interval from
+    the speeds over `batches` consecutive stretches of the track."""
+    m = len(positions) // batches
+    speeds = [unwrap_speed(positions[b * m:(b + 1) * m + 1], cells) for b in range(batches)]
+    return mean_ci(speeds)[:2]
+
+
 def spacetime_features(path, cells, warmup):
     """Per step of a --dump-states file after the warm-up: the stopped
     vehicles, the cells of vehicles with a zero space gap, and the chains of
@@ -280,6 +322,18 @@ def main():
     check("jam outflow J_out at two detectors downstream of a dissolving jam: the same flow",
           "one outflow (a property of the jam head)", f"{j_out:.4f} +- {j_ci:.4f} and {j2:.4f} +- {j2_ci:.4f} veh/s",
           abs(j_out - j2) <= math.hypot(j_ci, j2_ci), "within the combined 95 % intervals")
+    heads, tails = jam_fronts(os.path.join(out, "outflow", "frame.jsonl"), 10000, 200)
+    c_head, c_ci = batch_speed(heads, 10000) if len(heads) > 20 else (math.nan, math.nan)
+    c_tail, ct_ci = batch_speed(tails, 10000) if len(tails) > 20 else (math.nan, math.nan)
+    notes["frame"] = (c_head, c_ci, c_tail, ct_ci, len(heads))
+    # A jam at density 1 loses one vehicle each time its head moves back one
+    # cell, so vehicles leave it at -c_head per step; downstream they carry
+    # J_out = -c_head (1 - k_out) with k_out = J_out / (vmax - p).
+    pred = -j_out / (1 - j_out / vf)
+    pred_ci = j_ci / (1 - j_out / vf) ** 2
+    check("speed of the jam head (downstream front) against the detectors' J_out: c = -J_out / (1 - J_out / (vmax - p))",
+          f"{pred:.4f} +- {pred_ci:.4f} cells/s", f"{c_head:.4f} +- {c_ci:.4f} cells/s",
+          abs(c_head - pred) <= math.hypot(c_ci, pred_ci), "within the combined 95 % intervals")
     k_max = max(hb, key=lambda k: hb[k][0])
     q_max, q_ci, _ = hb[k_max]
     drop = (q_max - j_out) * 3600
@@ -418,6 +472,11 @@ def main():
         f"- largest free flow: q = {q_max:.4f} +- {q_ci:.4f} veh/s = {q_max * 3600:.0f} veh/h at k = {k_max:.2f};\n"
         f"- jam outflow: J_out = {j_out:.4f} +- {j_ci:.4f} veh/s = {j_out * 3600:.0f} veh/h; the capacity drop is "
         f"{(q_max - j_out) * 3600:.0f} veh/h ({100 * (1 - j_out / q_max):.0f} %);\n"
+        f"- in the jam's own frame (2000 vehicles in one jam on 10^4 cells, states dumped): its head moves at "
+        f"{notes['frame'][0]:.4f} +- {notes['frame'][1]:.4f} cells/s (10 stretches), i.e. vehicles leave it at "
+        f"{-notes['frame'][0]:.4f} per step, which carry J_out = {-notes['frame'][0] * (1 - k_out):.4f} veh/s "
+        f"at the density k_out downstream; its tail moves at {notes['frame'][2]:.4f} +- {notes['frame'][3]:.4f} "
+        "cells/s (it stands until the first leavers come round the ring, then moves back as they join);\n"
         f"- metastable range (both states live for the whole run): k = {k_lo:.2f} .. {k_hi:.2f}; below "
         f"k_out = J_out / (vmax - p) = {k_out:.4f} a jam dissolves, above the upper end the homogeneous state broke "
         "down within the run on this ring (the upper end depends on ring size and duration, the lower one does not).\n"
