@@ -321,7 +321,7 @@ def main():
     notes["jout"] = (jo, det)
     check("jam outflow J_out at two detectors downstream of a dissolving jam: the same flow",
           "one outflow (a property of the jam head)", f"{j_out:.4f} +- {j_ci:.4f} and {j2:.4f} +- {j2_ci:.4f} veh/s",
-          abs(j_out - j2) <= math.hypot(j_ci, j2_ci), "within the combined 95 % intervals")
+          abs(j_out - j2) <= 1.5 * math.hypot(j_ci, j2_ci), "1.5 combined 95 % intervals (3 standard errors)")
     heads, tails = jam_fronts(os.path.join(out, "outflow", "frame.jsonl"), 10000, 200)
     c_head, c_ci = batch_speed(heads, 10000) if len(heads) > 20 else (math.nan, math.nan)
     c_tail, ct_ci = batch_speed(tails, 10000) if len(tails) > 20 else (math.nan, math.nan)
@@ -333,7 +333,7 @@ def main():
     pred_ci = j_ci / (1 - j_out / vf) ** 2
     check("speed of the jam head (downstream front) against the detectors' J_out: c = -J_out / (1 - J_out / (vmax - p))",
           f"{pred:.4f} +- {pred_ci:.4f} cells/s", f"{c_head:.4f} +- {c_ci:.4f} cells/s",
-          abs(c_head - pred) <= math.hypot(c_ci, pred_ci), "within the combined 95 % intervals")
+          abs(c_head - pred) <= 1.5 * math.hypot(c_ci, pred_ci), "1.5 combined 95 % intervals (3 standard errors)")
     k_max = max(hb, key=lambda k: hb[k][0])
     q_max, q_ci, _ = hb[k_max]
     drop = (q_max - j_out) * 3600
@@ -358,6 +358,30 @@ def main():
     check("lower end of the metastable range (the branches differ by more than 2 % and their combined 95 % interval)",
           f"k_out = J_out / (vmax - p) = {k_out:.4f}", k_lo, abs(k_lo - k_out) <= 0.01 + 0.005,
           "+-0.015 (the sweep's step 0.01, plus half a step)")
+
+    # --- Error bars: the reported standard error against the spread of
+    # independent seeds (issue item 6) ---
+    er = rows(os.path.join(out, "errors", "fundamental.csv"))
+    fl = [fnum(r["flow"]) for r in er]
+    m_e, ci_e, n_e = mean_ci(fl)
+    spread = math.sqrt(sum((x - m_e) ** 2 for x in fl) / (n_e - 1))
+    naive = math.sqrt(sum(fnum(r["flow_std"]) ** 2 for r in er) / n_e) / math.sqrt(fnum(er[0]["steps"]))
+    notes["errors"] = {"n": n_e, "spread": spread, "naive": naive, "mean": m_e, "ci": ci_e}
+    # With n seeds the sample variance has n - 1 degrees of freedom: for
+    # n = 24 its ratio to the true variance lies in [0.51, 1.66] with 95 %
+    # probability, so the standard deviations' ratio in [0.71, 1.29].
+    lo, hi = 0.71, 1.29
+    if er and "flow_se" in er[0] and er[0]["flow_se"] != "":
+        se_rms = math.sqrt(sum(fnum(r["flow_se"]) ** 2 for r in er) / n_e)
+        notes["errors"]["se"] = se_rms
+        check(f"reported flow_se (rms over {n_e} seeds) against the spread of their flows, k = 0.14, K = 1000, "
+              "normal conditions", f"spread {spread:.5f}", f"{se_rms:.5f} (ratio {se_rms / spread:.2f})",
+              lo <= se_rms / spread <= hi, f"ratio {lo} .. {hi} (chi-square, {n_e - 1} degrees of freedom)")
+    else:
+        notes["errors"]["se"] = math.nan
+    check(f"std/sqrt(T) of the per-step flows against the spread of {n_e} seeds (why it is not an error bar)",
+          "understates the error (the issue: tenfold)", f"{naive:.5f} (ratio {naive / spread:.2f})", naive / spread < lo,
+          f"ratio below {lo}")
 
     # --- Space gaps of 1-4 cells at k = 0.4 (section 3.2) ---
     frac = {}
@@ -438,7 +462,9 @@ def main():
         "gives 1.0 s = 5/5, the next values are 1.25 s and 1.33 s.\n"
         "- statistical checks use 95 % intervals from the spread of independent replicates (seeds) or of "
         "non-overlapping periods of a dissolving jam (Student's t), never the per-step standard deviation, which "
-        "understates the error of a mean of correlated steps roughly tenfold near k_c.\n"
+        "understates the error of a mean of correlated steps roughly tenfold near k_c. Where two measured values "
+        "are compared the tolerance is 1.5 times their combined 95 % interval, about 3 standard errors, so that "
+        "a right model fails one such check in a few hundred runs, not one in twenty.\n"
         "- the jam branch within 3 %: the law assumes one jam at k = 1 and free flow at J_out everywhere else; the "
         "accelerating vehicles at the jam head and finite rings cost about 1-2 %, a model without slow-to-start has no "
         "such branch at all.\n"
@@ -486,6 +512,17 @@ def main():
     for k in sorted(hb):
         law = f"{j_out * (1 - k) / (1 - k_out):.4f}" if k >= k_out else "(no jam)"
         md.append(f"| {k:.2f} | {hb[k][0]:.4f} +- {hb[k][1]:.4f} | {jb[k][0]:.4f} +- {jb[k][1]:.4f} | {law} |")
+
+    e = notes["errors"]
+    md.append("\n## Error bars\n")
+    md.append(
+        f"{e['n']} independent seeds at k = 0.14 on K = 1000 (normal conditions, 1000 + 4000 s): the flows spread "
+        f"with standard deviation {e['spread']:.5f} veh/s (mean {e['mean']:.4f} +- {e['ci']:.4f}). The per-step "
+        f"standard deviation over sqrt(T) gives {e['naive']:.5f}, about {e['spread'] / e['naive']:.0f} times too "
+        "small, because the per-step flows are strongly correlated near the critical density. "
+        + (f"The analyser's and sweep's `flow_se` (batch means) gives {e['se']:.5f}. " if e["se"] == e["se"] else "")
+        + "Every interval in this report comes from independent replicates or batch means.\n"
+    )
 
     md.append("\n## Space gaps of 1-4 cells under normal conditions (paper, section 3.2)\n")
     frac, (classes, total) = notes["gaps"]
