@@ -186,15 +186,18 @@ def main():
     out = a.out
     checks = []
 
+    section = ["4.4"]
+
     def check(name, paper, ours, ok, tol, fmt="{:.4f}"):
         shown = fmt.format(ours) if isinstance(ours, float) else str(ours)
-        checks.append((name, paper, shown, tol, bool(ok)))
+        checks.append((name, paper, shown, tol, bool(ok), section[0]))
 
     fd = rows(os.path.join(out, "fundamental", "fundamental.csv"))
     one = curve(fd, 1.0)
     notes = {}
 
-    # --- p0 = 0, p = 1 at every vehicle count of K = 300 (section 4.4) ---
+    # --- p0 = 0, p = 1 at every vehicle count of K = 300 (section 4.5) ---
+    section[0] = "4.5"
     exact = sorted(
         (int(r["vehicles"]), int(r["cells"]), fnum(r["mean_speed"]), fnum(r["flow"]), fnum(r["mean_speed_std"]))
         for r in rows(os.path.join(out, "exact", "fundamental.csv"))
@@ -221,13 +224,14 @@ def main():
     )
     for region, law, f, lo, hi in laws:
         dev = max((abs(q - f(n / K)) for n, _, _, q, _ in exact if lo - eps <= n / K <= hi + eps), default=math.nan)
-        check(f"flow law of region {region}, largest |q - law| over every N on K = {K}", law, dev,
+        check(f"flow law of region {region}, largest deviation of q from the law over every N on K = {K}", law, dev,
               dev <= 1e-6, "<= 1e-6 (exact)", "{:.2e}")
     std1 = max((s for n, _, _, _, s in exact if n / K <= 1 / 3 + eps), default=math.nan)
     check(f"standard deviation of the speed in region (I), largest over every N <= K/3 on K = {K}", "0", std1,
           std1 == 0.0, "exact")
 
-    # --- Effects of the initial conditions (section 4.2) ---
+    # --- Effects of the initial conditions (sections 4.3, 4.4.1) ---
+    section[0] = "4.3, 4.4.1"
     hom = sorted((int(r["vehicles"]), int(r["cells"]), fnum(r["mean_speed"]), fnum(r["flow"]))
                  for r in rows(os.path.join(out, "initial", "sweep", "fundamental.csv")))
     Kh = hom[0][1]
@@ -262,7 +266,8 @@ def main():
     check(f"speed after a random start at k >= 0.02, p = 1, {len(dense)} runs: the slowest vehicle sets it",
           "1 cell/s (region I)", worst, worst <= eps, "exact", "{:.2e}")
 
-    # --- The four regions' plateaus (sections 4.3, 4.4) ---
+    # --- The four regions' plateaus and vmax - p (section 4.4) ---
+    section[0] = "4.4"
     reg1 = [v for k, v, _ in one if 0.05 <= k <= 0.30]
     reg3 = [v for k, v, _ in one if 0.42 <= k <= 0.64]
     m1 = sum(reg1) / len(reg1) if reg1 else math.nan
@@ -286,6 +291,7 @@ def main():
     check("jammed branch independent of p (largest difference of q from the p = 1 curve, k >= 0.7)", "0", spread, spread <= 1e-3, "<= 0.001")
 
     # --- Normal conditions (section 3.2) ---
+    section[0] = "3.2"
     normal = rows(os.path.join(out, "normal", "fundamental.csv"))
     # The optimal time gap is the one at the critical density k_c, where the
     # free-flow branch carries its largest flow.
@@ -307,7 +313,7 @@ def main():
     notes["branches"] = branches
     hb, jb = branches["homogeneous"], branches["jam"]
     worst = max((abs(m / k - vf) for k, (m, _, _) in hb.items() if k <= 0.14), default=math.nan)
-    check("free-flow branch (homogeneous start at vmax), k <= 0.14: largest |v_s - (vmax - p)| of the seed means",
+    check("free-flow branch (homogeneous start at vmax), k <= 0.14: largest deviation of v_s from vmax - p over the seed means",
           "vmax - p = 4.99", worst, worst <= 0.02, "<= 0.02 cell/s")
     det = rows(os.path.join(out, "outflow", "analysis", "detectors.csv"))
     per = {}
@@ -346,7 +352,7 @@ def main():
     law = lambda k: j_out * (1 - k) / (1 - k_out)
     devs = [abs(m - law(k)) / law(k) for k, (m, _, _) in jb.items() if k >= 0.10]
     dev = max(devs, default=math.nan)
-    check("jam branch (compact-jam start), k >= 0.10: largest relative |q - J_out (1 - k) / (1 - J_out / (vmax - p))|",
+    check("jam branch (compact-jam start), k >= 0.10: largest relative deviation of q from J_out (1 - k) / (1 - J_out / (vmax - p))",
           "phase separation: a jam at k = 1 beside free flow at J_out", dev, dev <= 0.03, "<= 3 %", "{:.4f}")
     # Below k_out the jam dissolves, but a large one takes long to (its
     # remnant costs about 1 % of the flow at k = 0.08 after 1.1 10^4 s): a
@@ -359,6 +365,7 @@ def main():
           f"k_out = J_out / (vmax - p) = {k_out:.4f}", k_lo, abs(k_lo - k_out) <= 0.01 + 0.005,
           "+-0.015 (the sweep's step 0.01, plus half a step)")
 
+    section[0] = "3.2 (issue item 6)"
     # --- Error bars: the reported standard error against the spread of
     # independent seeds (issue item 6) ---
     er = rows(os.path.join(out, "errors", "fundamental.csv"))
@@ -384,6 +391,7 @@ def main():
           f"ratio below {lo}")
 
     # --- Space gaps of 1-4 cells at k = 0.4 (section 3.2) ---
+    section[0] = "3.2"
     frac = {}
     for Kg in (300, 3000):
         h = rows(os.path.join(out, "gaps", f"jam-K{Kg}", "hist_space_gap.csv"))
@@ -392,7 +400,8 @@ def main():
     check("fraction of space gaps of 1-4 cells at k = 0.4, one compact jam, K = 3000 against K = 300",
           "none in the bulk (a boundary effect of the jam falls as 1/K)",
           f"{frac[3000]:.4f} vs {frac[300]:.4f}", frac[3000] <= frac[300] / 4, "at most a quarter (1/K: a tenth)")
-    # --- Space-time features of the four regions (section 4.4), from the
+    section[0] = "4.5"
+    # --- Space-time features of the four regions (section 4.5), from the
     # states of the runs drawn as space-time diagrams (300 cells, 580 s) ---
     st = {n: spacetime_features(os.path.join(out, "spacetime", f"region-N{n}.jsonl"), 300, 1000)
           for n in (60, 101, 121, 201)}
@@ -427,6 +436,7 @@ def main():
           "a block of five", ", ".join(map(str, sorted(sizes))), sizes == {5} and nb == {1}, "exact, every step")
     check("speed of the block in region (IV) (its head)", "backward: -1 cell/s", c4, abs(c4 + 1) <= 0.01, "+-0.01")
 
+    section[0] = "4.4.2"
     for k, region, expected in (("0.25", "I", "2"), ("0.5", "III", "1"), ("0.8", "IV", "0")):
         path = os.path.join(out, "limiting", f"k{k}", "hist_space_gap.csv")
         mode = modal_class(path) if os.path.exists(path) else "missing"
@@ -448,9 +458,9 @@ def main():
         + f"`, {a.elapsed} s on this machine).\n"
     )
     md.append(f"**{len(checks) - len(failed)} of {len(checks)} checks pass.**\n")
-    md.append("| quantity | paper | ours | tolerance | verdict |\n|---|---|---|---|---|")
-    for name, paper, ours, tol, ok in checks:
-        md.append(f"| {name} | {paper} | {ours} | {tol} | {'pass' if ok else 'FAIL'} |")
+    md.append("| quantity | paper's section | paper (or exact law) | ours | tolerance | verdict |\n|---|---|---|---|---|---|")
+    for name, paper, ours, tol, ok, sec in checks:
+        md.append(f"| {name} | {sec} | {paper} | {ours} | {tol} | {'pass' if ok else 'FAIL'} |")
     md.append("\n## Why the tolerances are what they are\n")
     md.append(
         "- *exact*: rule outcomes with p0 = 0, p = 1 are deterministic once settled; the sweeps hold every vehicle "
@@ -470,7 +480,7 @@ def main():
         "such branch at all.\n"
     )
 
-    md.append("\n## Effects of the initial conditions at p0 = 0, p = 1 (paper, section 4.2)\n")
+    md.append("\n## Effects of the initial conditions at p0 = 0, p = 1 (paper, section 4.3)\n")
     k4, q4, k3, q3 = notes["drop16"]
     md.append(
         "With p = 1 a moving vehicle never accelerates, so the start decides the free-flow speed. Started "
@@ -545,7 +555,7 @@ def main():
         "for the recording as a whole; our histograms count every vehicle-step, so the measurement shows them.\n"
     )
 
-    md.append("\n## Space-time features of the four regions (paper, section 4.4)\n")
+    md.append("\n## Space-time features of the four regions (paper, section 4.5)\n")
     md.append(
         "Measured on the states of the four runs drawn below (K = 300, p0 = 0, p = 1, 580 s after 1000 s; "
         "`tca run --dump-states` writes them from the simulator beside the recording). One vehicle beyond each "
@@ -585,8 +595,9 @@ def main():
     with open(os.path.join(out, "report.md"), "w") as f:
         f.write("\n".join(md) + "\n")
     with open(os.path.join(out, "checks.json"), "w") as f:
-        json.dump([dict(zip(("quantity", "paper", "ours", "tolerance", "pass"), c)) for c in checks], f, indent=1)
-    for name, paper, ours, tol, ok in checks:
+        json.dump([dict(zip(("quantity", "paper", "ours", "tolerance", "pass", "section"), c)) for c in checks], f,
+                  indent=1)
+    for name, paper, ours, tol, ok, _ in checks:
         print(f"{'pass' if ok else 'FAIL'}  {name}: paper {paper}, ours {ours} ({tol})")
     print(f"report: {os.path.join(out, 'report.md')}")
     return 1 if failed else 0
