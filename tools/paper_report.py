@@ -366,6 +366,38 @@ def main():
           "+-0.015 (the sweep's step 0.01, plus half a step)")
 
     section[0] = "3.2 (issue item 6)"
+    # --- Hysteresis: the density walked up, then down, each run starting
+    # from the last state of the previous one ---
+    walk = {}
+    for d in ("up", "down"):
+        folder = os.path.join(out, "hysteresis", d)
+        if not os.path.isdir(folder):
+            continue
+        for name in sorted(os.listdir(folder)):
+            if name.endswith(".json"):
+                with open(os.path.join(folder, name)) as f:
+                    sm = json.load(f)
+                walk.setdefault(d, []).append((fnum(sm.get("density")), fnum(sm.get("flow")), fnum(sm.get("flow_se"))))
+    notes["walk"] = walk
+    if walk.get("up") and walk.get("down"):
+        up = {round(k, 4): (q, se) for k, q, se in walk["up"]}
+        down = {round(k, 4): (q, se) for k, q, se in walk["down"]}
+        both = sorted(set(up) & set(down))
+        # The walk up keeps the free-flow branch, the walk down the jam
+        # branch: where they differ by more than 2 % and 3 standard errors
+        # the state depends on the history.
+        loop = [k for k in both if up[k][0] - down[k][0] > max(0.02 * up[k][0], 3 * math.hypot(
+            up[k][1] if up[k][1] == up[k][1] else 0, down[k][1] if down[k][1] == down[k][1] else 0))]
+        lo_h, hi_h = (min(loop), max(loop)) if loop else (math.nan, math.nan)
+        notes["loop"] = (lo_h, hi_h)
+        check("hysteresis: lowest density where the walk up carries more flow than the walk down",
+              f"k_out = J_out / (vmax - p) = {k_out:.4f}", lo_h, abs(lo_h - k_out) <= 0.015,
+              "+-0.015 (the walk's step 0.01, plus half a step)")
+        check("hysteresis: the walk down at k = 0.12 against the jam branch (compact-jam starts)",
+              f"{jb[0.12][0]:.4f} +- {jb[0.12][1]:.4f}" if 0.12 in jb else "?",
+              down.get(0.12, (math.nan,))[0],
+              0.12 in jb and abs(down.get(0.12, (math.nan,))[0] - jb[0.12][0]) <= 0.03 * jb[0.12][0], "+-3 %")
+
     # --- Error bars: the reported standard error against the spread of
     # independent seeds (issue item 6) ---
     er = rows(os.path.join(out, "errors", "fundamental.csv"))
@@ -517,6 +549,26 @@ def main():
         f"k_out = J_out / (vmax - p) = {k_out:.4f} a jam dissolves, above the upper end the homogeneous state broke "
         "down within the run on this ring (the upper end depends on ring size and duration, the lower one does not).\n"
     )
+    if notes["walk"].get("up") and notes["walk"].get("down"):
+        md.append(
+            "The hysteresis loop: the density walked up from 0.06 to 0.20 and back in steps of 0.01, each run "
+            "starting from the last state of the previous one (`tca run --init-from`, vehicles added at rest in the "
+            "largest gaps or removed evenly). Up, the homogeneous state survives into the metastable range and "
+            "breaks down; down, the jam survives to "
+            f"k = {notes['loop'][0]:.2f}, the lower end of the loop (k_out = {k_out:.4f}).\n"
+        )
+        md.append("| k | walk up q | walk down q |\n|---|---|---|")
+        upd = {round(k, 4): q for k, q, _ in notes["walk"]["up"]}
+        dnd = {round(k, 4): q for k, q, _ in notes["walk"]["down"]}
+        for k in sorted(set(upd) | set(dnd)):
+            md.append(f"| {k:.2f} | {upd.get(k, math.nan):.4f} | {dnd.get(k, math.nan):.4f} |")
+        md.append("")
+    else:
+        md.append(
+            "The hysteresis loop is drawn here from the two branches, each point started afresh: a density walk "
+            "that carries the state from one density to the next needs `tca run --init-from`, which this build "
+            "of `tca` lacks; the script walks the density as soon as it has it.\n"
+        )
     md.append("| k | free-flow branch q | jam branch q | J_out (1 - k) / (1 - k_out) |\n|---|---|---|---|")
     hb, jb = notes["branches"]["homogeneous"], notes["branches"]["jam"]
     for k in sorted(hb):
@@ -574,6 +626,8 @@ def main():
         ("Time gaps under normal conditions", "normal/heatmap_time_gap.png"),
         ("Normal conditions on a large ring: free-flow branch (homogeneous start, set 1) and jam branch (set 2)",
          "branches/fundamental_kq.png"),
+        ("Hysteresis: the density walked up (set 1) and down (set 2), each run from the previous state",
+         "hysteresis/fundamental_kq.png"),
         ("Space-time diagram, p ramped from 0 to 1 over 580 s (p0 = 0, k = 0.1667)", "spacetime/ramp/spacetime.png"),
         ("(k, q) fundamental diagrams, p0 = 0, p = 0 .. 1", "fundamental/fundamental_kq.png"),
         ("p0 = 0, p = 1: homogeneous start at vmax (set 1) against random start at rest (set 2)",
@@ -589,6 +643,8 @@ def main():
     md.append("\n## Figures\n")
     for title, path in figures:
         present = os.path.exists(os.path.join(out, path))
+        if not present and path.startswith("hysteresis/"):
+            continue
         md.append(f"### {title}\n\n" + (f"![{title}]({path})\n" if present else f"*missing: {path}*\n"))
         if not present:
             failed.append((title, "", "", "", False))
