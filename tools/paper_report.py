@@ -312,6 +312,25 @@ def main():
         branches[b] = {k: mean_ci(v) for k, v in sorted(pts.items())}
     notes["branches"] = branches
     hb, jb = branches["homogeneous"], branches["jam"]
+    # tca sweep --seeds writes pooled.csv (mean and Student's t interval over
+    # seeds): it must agree with the same computed here from the rows.
+    worst_pool, n_pool = 0.0, 0
+    for b in ("homogeneous", "jam"):
+        path = os.path.join(out, "branches", b, "pooled.csv")
+        if not os.path.exists(path):
+            continue
+        for r in rows(path):
+            k = round(fnum(r["density"]), 6)
+            if k in branches[b]:
+                m, ci, _ = branches[b][k]
+                worst_pool = max(worst_pool, abs(fnum(r["flow_mean"]) - m) / max(abs(m), 1e-12),
+                                 abs(fnum(r["flow_ci95"]) - ci) / max(ci, 1e-12) if ci > 1e-9 else 0.0)
+                n_pool += 1
+    if n_pool:
+        check(f"tca sweep's pooled.csv (flow_mean, flow_ci95 over 4 seeds, {n_pool} points) against the same "
+              "computed from its per-seed rows", "equal", worst_pool, worst_pool <= 1e-3,
+              "relative 1e-3 (t quantiles to 4 digits)", "{:.2e}")
+
     worst = max((abs(m / k - vf) for k, (m, _, _) in hb.items() if k <= 0.14), default=math.nan)
     check("free-flow branch (homogeneous start at vmax), k <= 0.14: largest deviation of v_s from vmax - p over the seed means",
           "vmax - p = 4.99", worst, worst <= 0.02, "<= 0.02 cell/s")
