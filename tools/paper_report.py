@@ -226,6 +226,12 @@ def main():
         dev = max((abs(q - f(n / K)) for n, _, _, q, _ in exact if lo - eps <= n / K <= hi + eps), default=math.nan)
         check(f"flow law of region {region}, largest deviation of q from the law over every N on K = {K}", law, dev,
               dev <= 1e-6, "<= 1e-6 (exact)", "{:.2e}")
+    # Each vehicle beyond K/3 brings a mini-jam of 3 stopped vehicles.
+    stop = {int(r["vehicles"]): fnum(r["stopped_fraction"]) for r in rows(os.path.join(out, "exact", "fundamental.csv"))}
+    dev = max((abs(stop[n] - 3 * (n - K / 3) / n) for n in stop if K / 3 <= n <= 0.4 * K), default=math.nan)
+    check(f"stopped fraction in region (II), largest deviation from 3 (N - K/3) / N over every N on K = {K}",
+          "3 stopped vehicles per extra vehicle: 0 at k = 1/3, 1/2 at k = 0.4", dev, dev <= 1e-6,
+          "<= 1e-6 (exact)", "{:.2e}")
     std1 = max((s for n, _, _, _, s in exact if n / K <= 1 / 3 + eps), default=math.nan)
     check(f"standard deviation of the speed in region (I), largest over every N <= K/3 on K = {K}", "0", std1,
           std1 == 0.0, "exact")
@@ -488,6 +494,12 @@ def main():
     check("speed of the block in region (IV) (its head)", "backward: -1 cell/s", c4, abs(c4 + 1) <= 0.01, "+-0.01")
 
     section[0] = "4.4.2"
+    lim = [(fnum(r["density"]), r["median_time_gap"].strip()) for r in rows(os.path.join(out, "limiting", "fundamental.csv"))]
+    in2 = sorted({g for k, g in lim if 1 / 3 + eps < k < 0.4 - eps})
+    at4 = sorted({g for k, g in lim if 0.4 - eps <= k <= 2 / 3 + eps})
+    check("median time gap through region (II), and in region (III), p0 = 0, p = 1",
+          "finite (2 s) below k = 0.4, +inf from it (half the vehicles stopped)",
+          f"{', '.join(in2)}; {', '.join(at4)}", in2 == ["2"] and at4 == ["+inf"], "exact")
     for k, region, expected in (("0.25", "I", "2"), ("0.5", "III", "1"), ("0.8", "IV", "0")):
         path = os.path.join(out, "limiting", f"k{k}", "hist_space_gap.csv")
         mode = modal_class(path) if os.path.exists(path) else "missing"
@@ -626,6 +638,13 @@ def main():
         "for the recording as a whole; our histograms count every vehicle-step, so the measurement shows them.\n"
     )
 
+    md.append("\n## The median time gap in region (II) (paper, section 4.4.2)\n")
+    md.append(
+        "The paper: once the first phase transition occurs, the median time gap goes to +inf. Ours stays at 2 s "
+        "through region (II) and jumps to +inf at k = 0.4: each vehicle beyond K/3 adds a mini-jam of 3 stopped "
+        "vehicles (infinite time gaps), so the stopped fraction is exactly 3 (N - K/3) / N (checked above), which "
+        "reaches one half, and the median +inf, only at the second transition k = 0.4.\n"
+    )
     md.append("\n## Space-time features of the four regions (paper, section 4.5)\n")
     md.append(
         "Measured on the states of the four runs drawn below (K = 300, p0 = 0, p = 1, 580 s after 1000 s; "
