@@ -91,6 +91,32 @@ def gap_classes(path, warmup):
 K_GAPS = 300
 
 
+def load_jams(path):
+    """The `jams` object of an analysis summary, or None if the analyser
+    that wrote it has no jam estimator."""
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        jams = json.load(f).get("jams")
+    return jams if isinstance(jams, dict) else None
+
+
+def jam_value(jams, *words):
+    """The first number in the `jams` object (one level of nesting) whose
+    key path contains every word."""
+    flat = {}
+    for k, v in jams.items():
+        if isinstance(v, dict):
+            for k2, v2 in v.items():
+                flat[f"{k}.{k2}"] = v2
+        else:
+            flat[k] = v
+    for k, v in sorted(flat.items()):
+        if all(w in k for w in words) and isinstance(v, (int, float)):
+            return float(v)
+    return math.nan
+
+
 def unwrap_speed(positions, cells):
     """Mean speed in cells/s of one object from its position at consecutive
     steps on a ring (each step's move taken as the shortest way round)."""
@@ -365,6 +391,15 @@ def main():
     check("speed of the jam head (downstream front) against the detectors' J_out: c = -J_out / (1 - J_out / (vmax - p))",
           f"{pred:.4f} +- {pred_ci:.4f} cells/s", f"{c_head:.4f} +- {c_ci:.4f} cells/s",
           abs(c_head - pred) <= 1.5 * math.hypot(c_ci, pred_ci), "1.5 combined 95 % intervals (3 standard errors)")
+    # tca analyse's jam estimator (clusters of stopped vehicles bumper to
+    # bumper, tracked by overlap) on the same run, where the tool has it.
+    jams = load_jams(os.path.join(out, "outflow", "frame", "summary.json"))
+    if jams:
+        rate = jam_value(jams, "outflow")
+        notes["jams_frame"] = jams
+        check("jam outflow in the jam's own frame by tca analyse's jam estimator (vehicles leaving the head per step)",
+              f"-c_head from the states: {-c_head:.4f} +- {c_ci:.4f}", rate,
+              abs(rate + c_head) <= 1.5 * c_ci + 0.01, "1.5 times the 95 % interval, plus 0.01")
     k_max = max(hb, key=lambda k: hb[k][0])
     q_max, q_ci, _ = hb[k_max]
     drop = (q_max - j_out) * 3600
@@ -492,6 +527,14 @@ def main():
     check("vehicles bumper to bumper in the block of region (IV), k = 2/3 + 1/K (one block, every step)",
           "a block of five", ", ".join(map(str, sorted(sizes))), sizes == {5} and nb == {1}, "exact, every step")
     check("speed of the block in region (IV) (its head)", "backward: -1 cell/s", c4, abs(c4 + 1) <= 0.01, "+-0.01")
+    jams4 = load_jams(os.path.join(out, "spacetime", "region-N201", "summary.json"))
+    if jams4:
+        size4 = jam_value(jams4, "mean", "size")
+        down4 = jam_value(jams4, "median", "downstream")
+        check("tca analyse's jam estimator on region (IV), k = 2/3 + 1/K: mean jam size (stopped, bumper to bumper)",
+              "4 (the block of five less the arriving vehicle)", size4, abs(size4 - 4) <= 0.05, "+-0.05")
+        check("tca analyse's jam estimator on region (IV): median speed of the downstream front", "-1 cell/s", down4,
+              abs(down4 + 1) <= 0.05, "+-0.05")
 
     section[0] = "4.4.2"
     lim = [(fnum(r["density"]), r["median_time_gap"].strip()) for r in rows(os.path.join(out, "limiting", "fundamental.csv"))]
