@@ -28,6 +28,20 @@ from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
 from common import check, fail, positions, read_dump
 
+POINT_FIELDS = [("x", 0, 7), ("y", 4, 7), ("z", 8, 7), ("speed", 12, 7), ("id", 16, 5),
+                ("red", 20, 1), ("green", 21, 1), ("blue", 22, 1), ("alpha", 23, 1)]
+VIRIDIS = [(68, 1, 84), (71, 44, 122), (59, 82, 139), (44, 114, 142), (33, 145, 140),
+           (39, 173, 129), (92, 200, 99), (170, 220, 50), (253, 231, 37)]
+
+
+def speed_colour(v, vmax):
+    """Red when stopped, else viridis at v / vmax (crates/tca-record)."""
+    if v == 0:
+        return (230, 25, 25)
+    f = min(v / max(vmax, 1), 1.0) * 8
+    i = min(int(f), 7)
+    return tuple(round(a + (f - i) * (b - a)) for a, b in zip(VIRIDIS[i], VIRIDIS[i + 1]))
+
 NS = 1_000_000_000
 
 
@@ -74,6 +88,7 @@ def main():
         check(json.loads(run["command_line"])[0].endswith("tca"), "command line")
         check(end["interrupted"] == ("true" if interrupted else "false"), f"interrupted = {end['interrupted']}")
         cells = config["cells"]
+        vmax = config["vmax"]
 
         # States, decoded by an independent decoder.
         states = {}
@@ -148,16 +163,28 @@ def main():
             check(sec * NS + nsec == message.log_time, "point cloud timestamp differs from log time")
             step = (message.log_time - offset) // NS
             check(step % ring_every == 0, f"ring message at step {step}")
-            check(("x", 0, 7) in fields and ("y", 4, 7) in fields, f"fields {fields}")
-            x, v, _, _ = states[step]
+            # Types of foxglove.PackedElementField: 7 float32, 5 uint32, 1 uint8.
+            check(fields == POINT_FIELDS and stride == 24, f"fields {fields}, stride {stride}")
+            check(run["ring_fields"] == ",".join(f[0] for f in fields), "ring_fields metadata")
+            radius = float(run["ring_radius"])
+            x, v, road = states[step][0], states[step][1], states[step][3]
             check(len(data) == stride * len(v), "point count")
-            speed_at = [f[1] for f in fields if f[0] == "speed"][0]
-            speeds = [struct.unpack_from("<f", data, i * stride + speed_at)[0] for i in range(len(v))]
-            check(speeds == [float(s) for s in v], f"point speeds differ at step {step}")
+            pts = [struct.unpack_from("<ffffI4B", data, i * stride) for i in range(len(v))]
+            check([p[3] for p in pts] == [float(s) for s in v], f"point speeds differ at step {step}")
+            check([p[5:8] for p in pts] == [speed_colour(s, vmax) for s in v], f"point colours at step {step}")
+            check(all(p[8] == 255 for p in pts), "alpha")
             if is_open:
-                # An open road is drawn as a line: x is the cell, y is 0.
-                xs = [struct.unpack_from("<ff", data, i * stride)[0:2] for i in range(len(v))]
-                check(xs == [(float(c), 0.0) for c in x], f"open-road points differ at step {step}")
+                # An open road is drawn as a line of length 2 R centred on
+                # the origin; identities count down from next_id - 1.
+                ids = [(road[0] - 1 - i) % 2**32 for i in range(len(v))]
+                want = [(radius * (2 * c / cells - 1), 0.0) for c in x]
+            else:
+                ids = list(range(len(v)))
+                want = [(radius * math.cos(2 * math.pi * c / cells), radius * math.sin(2 * math.pi * c / cells))
+                        for c in x]
+            check([p[4] for p in pts] == ids, f"point identities differ at step {step}")
+            check(all(abs(p[0] - a) < 1e-3 and abs(p[1] - b) < 1e-3 and p[2] == 0 for p, (a, b) in zip(pts, want)),
+                  f"points off the drawn road at step {step}")
             rings += 1
         check(rings == counts.get("/tca/ring", 0) and (ring_every == 0 or rings > 0), "ring messages")
 

@@ -39,7 +39,8 @@ use tca_schema::{Metrics, State, encoding, metadata, schema_name, topic};
 use tca_sim::{Averages, Config, Measurement, Ring, RuleSet, Vdr, View};
 
 use output::{Batch, Output};
-use views::{POINT_STRIDE, RingPoints, Spacetime};
+use views::{ALPHA_FIELD, POINT_FIELDS, POINT_STRIDE, RingPoints, Spacetime};
+pub use views::{RING_RADIUS, STOPPED_RGB, speed_rgb};
 
 /// Encoded bytes gathered before they go to the writer.
 const HANDOVER_BYTES: usize = 256 << 10;
@@ -174,9 +175,9 @@ impl Default for Options {
             background: true,
             chunk_size: 4 << 20,
             time_offset_ns: 0,
-            ring_every: 10,
-            spacetime_every: 50,
-            spacetime_rows: 300,
+            ring_every: 20,
+            spacetime_every: 400,
+            spacetime_rows: 200,
             spacetime_width: 1000,
         }
     }
@@ -307,10 +308,10 @@ pub fn create_output(path: &Path, force: bool) -> Result<BufWriter<File>, Record
 /// The point cloud header: everything but the data, which is appended as a
 /// raw field so it never has to be moved into a `Bytes`.
 fn point_cloud_header() -> PointCloud {
-    let field = |name: &str, offset: u32| PackedElementField {
+    let field = |&(name, offset, kind): &(&str, u32, views::Field)| PackedElementField {
         name: name.to_string(),
         offset,
-        r#type: NumericType::Float32 as i32,
+        r#type: numeric_type(kind) as i32,
     };
     PointCloud {
         timestamp: None,
@@ -329,13 +330,20 @@ fn point_cloud_header() -> PointCloud {
             }),
         }),
         point_stride: POINT_STRIDE,
-        fields: vec![
-            field("x", 0),
-            field("y", 4),
-            field("z", 8),
-            field("speed", 12),
-        ],
+        fields: POINT_FIELDS
+            .iter()
+            .chain([&ALPHA_FIELD])
+            .map(field)
+            .collect(),
         data: Default::default(),
+    }
+}
+
+fn numeric_type(kind: views::Field) -> NumericType {
+    match kind {
+        views::Field::F32 => NumericType::Float32,
+        views::Field::U32 => NumericType::Uint32,
+        views::Field::U8 => NumericType::Uint8,
     }
 }
 
@@ -367,12 +375,19 @@ fn json_point_cloud(buf: &mut Vec<u8>, ts: &Timestamp, data: &[u8]) {
         buf,
         concat!(
             r#","frame_id":"ring","pose":{{"position":{{"x":0,"y":0,"z":0}},"#,
-            r#""orientation":{{"x":0,"y":0,"z":0,"w":1}}}},"point_stride":{},"fields":["#,
-            r#"{{"name":"x","offset":0,"type":7}},{{"name":"y","offset":4,"type":7}},"#,
-            r#"{{"name":"z","offset":8,"type":7}},{{"name":"speed","offset":12,"type":7}}],"data":""#
+            r#""orientation":{{"x":0,"y":0,"z":0,"w":1}}}},"point_stride":{},"fields":["#
         ),
         POINT_STRIDE
     );
+    for (i, &(name, offset, kind)) in POINT_FIELDS.iter().chain([&ALPHA_FIELD]).enumerate() {
+        let sep = if i == 0 { "" } else { "," };
+        let _ = write!(
+            buf,
+            r#"{sep}{{"name":"{name}","offset":{offset},"type":{}}}"#,
+            numeric_type(kind) as i32
+        );
+    }
+    buf.extend_from_slice(br#"],"data":""#);
     tca_schema::encode_base64(data, buf);
     buf.extend_from_slice(br#""}"#);
 }
@@ -423,6 +438,15 @@ fn write_run_metadata<W: Write + Seek>(
     put(key::ENCODING, opts.encoding.name().to_string());
     put(key::TIME_OFFSET_NS, opts.time_offset_ns.to_string());
     put(key::RING_EVERY, opts.ring_every.to_string());
+    if opts.ring_every > 0 {
+        let fields: Vec<&str> = POINT_FIELDS
+            .iter()
+            .chain([&ALPHA_FIELD])
+            .map(|f| f.0)
+            .collect();
+        put(key::RING_FIELDS, fields.join(","));
+        put(key::RING_RADIUS, RING_RADIUS.to_string());
+    }
     put(key::SPACETIME_EVERY, opts.spacetime_every.to_string());
     if let Some(st) = spacetime {
         put(key::SPACETIME_ROWS, opts.spacetime_rows.to_string());
@@ -506,8 +530,9 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         };
 
         let open = info.config.extra.open.is_some();
-        let ring =
-            (opts.ring_every > 0).then(|| (RingPoints::new(cells, open), point_cloud_header()));
+        let vmax = u8::try_from(info.config.vmax).unwrap_or(u8::MAX);
+        let ring = (opts.ring_every > 0)
+            .then(|| (RingPoints::new(cells, open, vmax), point_cloud_header()));
         let spacetime = (opts.spacetime_every > 0).then(|| {
             let st = Spacetime::new(
                 cells,
@@ -621,7 +646,14 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         if let (Some(id), Some((points, header))) = (self.channels.ring, &mut self.ring)
             && step.is_multiple_of(self.opts.ring_every)
         {
-            points.fill(view.positions, view.speeds);
+            // Ring order is identity order; on an open road the front
+            // vehicle entered first and has the lowest identity.
+            match road {
+                Some(r) => {
+                    points.fill(view.positions, view.speeds, r.next_id.wrapping_sub(1), true)
+                }
+                None => points.fill(view.positions, view.speeds, 0, false),
+            }
             let buf = &mut self.batch.data;
             if json {
                 json_point_cloud(buf, &ts, &points.data);

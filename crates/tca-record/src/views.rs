@@ -2,63 +2,148 @@
 //! and the rolling space-time diagram (`foxglove.RawImage`). Both fill
 //! buffers that live as long as the recorder.
 
-use std::f64::consts::TAU;
-
-/// Bytes per point: x, y, z and speed as little-endian `f32`. Four-byte
-/// fields keep every value aligned for readers that view the data as typed
-/// arrays; z is always 0 and costs almost nothing after compression.
-pub(crate) const POINT_STRIDE: u32 = 16;
+/// Bytes per point: x, y, z and speed as little-endian `f32`, the vehicle's
+/// identity as `u32`, then red, green, blue and alpha bytes. Four-byte
+/// fields come first and keep every value aligned for readers that view the
+/// data as typed arrays; z is always 0 and costs almost nothing after
+/// compression. rerun takes point colours only from fields named `red`,
+/// `green`, `blue` (and `alpha`), so the colour is stored, not left to the
+/// viewer's colormap.
+pub(crate) const POINT_STRIDE: u32 = 24;
+/// The fields of a point: name, offset and whether it is a float (else an
+/// unsigned integer of the field's width).
+pub(crate) const POINT_FIELDS: [(&str, u32, Field); 8] = [
+    ("x", 0, Field::F32),
+    ("y", 4, Field::F32),
+    ("z", 8, Field::F32),
+    ("speed", 12, Field::F32),
+    ("id", 16, Field::U32),
+    ("red", 20, Field::U8),
+    ("green", 21, Field::U8),
+    ("blue", 22, Field::U8),
+];
+/// Alpha follows blue; kept apart so that [`POINT_FIELDS`] reads as the
+/// fields a user cares about.
+pub(crate) const ALPHA_FIELD: (&str, u32, Field) = ("alpha", 23, Field::U8);
+/// Radius of the drawn ring in scene units, whatever K: a fixed size lets
+/// the viewers' cameras be framed once for every recording. An open road is
+/// a line of the same diameter, centred on the origin.
+pub const RING_RADIUS: f64 = 100.0;
 /// Rings up to this size get a precomputed table of cell coordinates.
 const TABLE_CELLS: u32 = 1 << 20;
+/// Colour of stopped vehicles: a saturated red that lies outside the
+/// speed colormap, so that jams stand out against slow vehicles.
+pub const STOPPED_RGB: [u8; 3] = [230, 25, 25];
+/// Viridis sampled at 0, 1/8, ..., 1 (a perceptually uniform colormap
+/// that stays readable in grey and for colour-blind readers); speeds in
+/// between are interpolated linearly.
+const VIRIDIS: [[u8; 3]; 9] = [
+    [68, 1, 84],
+    [71, 44, 122],
+    [59, 82, 139],
+    [44, 114, 142],
+    [33, 145, 140],
+    [39, 173, 129],
+    [92, 200, 99],
+    [170, 220, 50],
+    [253, 231, 37],
+];
 
-/// Places vehicles on a circle whose circumference is K units, so that
-/// neighbouring cells are one unit apart; on an open road, on a straight
-/// line from the entry at the origin along x.
+/// Numeric type of a point field.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Field {
+    F32,
+    U32,
+    U8,
+}
+
+/// The colour of a vehicle at speed `v` on a road with maximum speed
+/// `vmax`: [`STOPPED_RGB`] when stopped, else viridis at v / vmax.
+pub fn speed_rgb(v: u8, vmax: u8) -> [u8; 3] {
+    if v == 0 {
+        return STOPPED_RGB;
+    }
+    let f = (f64::from(v) / f64::from(vmax.max(1))).min(1.0) * 8.0;
+    let i = (f as usize).min(7);
+    let t = f - i as f64;
+    let (a, b) = (VIRIDIS[i], VIRIDIS[i + 1]);
+    std::array::from_fn(|c| {
+        (f64::from(a[c]) + t * (f64::from(b[c]) - f64::from(a[c]))).round() as u8
+    })
+}
+
+/// Places vehicles on a circle of radius [`RING_RADIUS`], cell x at angle
+/// 2 pi x / K; on an open road, on a straight line along x from the entry
+/// at -[`RING_RADIUS`] to the end at +[`RING_RADIUS`].
 pub(crate) struct RingPoints {
     cells: u32,
     open: bool,
-    radius: f64,
     table: Vec<[f32; 2]>,
+    /// Colour of each speed 0..=vmax.
+    colours: Vec<[u8; 3]>,
     /// Point data of the latest message.
     pub(crate) data: Vec<u8>,
 }
 
 impl RingPoints {
-    pub(crate) fn new(cells: u32, open: bool) -> Self {
+    pub(crate) fn new(cells: u32, open: bool, vmax: u8) -> Self {
         Self {
             cells,
             open,
-            radius: f64::from(cells) / TAU,
             table: Vec::new(),
+            colours: (0..=vmax).map(|v| speed_rgb(v, vmax)).collect(),
             data: Vec::new(),
         }
     }
 
     fn coords(&self, x: u32) -> [f32; 2] {
+        let u = f64::from(x) / f64::from(self.cells);
         if self.open {
-            return [x as f32, 0.0];
+            return [(RING_RADIUS * (2.0 * u - 1.0)) as f32, 0.0];
         }
-        let (s, c) = (TAU * f64::from(x) / f64::from(self.cells)).sin_cos();
-        [(self.radius * c) as f32, (self.radius * s) as f32]
+        let (s, c) = (std::f64::consts::TAU * u).sin_cos();
+        [(RING_RADIUS * c) as f32, (RING_RADIUS * s) as f32]
     }
 
-    /// Fills [`RingPoints::data`] from positions and speeds.
-    pub(crate) fn fill(&mut self, positions: &[u32], speeds: &[u8]) {
+    /// Fills [`RingPoints::data`] from positions and speeds; `first_id` is
+    /// the identity of vehicle 0, and identities count down along the
+    /// vehicles when `descending` (an open road, whose front vehicle
+    /// entered first) and up otherwise. Identities are stored modulo 2^32.
+    pub(crate) fn fill(
+        &mut self,
+        positions: &[u32],
+        speeds: &[u8],
+        first_id: u64,
+        descending: bool,
+    ) {
         if self.table.is_empty() && !self.open && self.cells <= TABLE_CELLS {
             self.table = (0..self.cells).map(|x| self.coords(x)).collect();
         }
         self.data.clear();
         self.data.reserve(positions.len() * POINT_STRIDE as usize);
+        let mut id = first_id as u32;
         for (&x, &v) in positions.iter().zip(speeds) {
             let [px, py] = if self.table.is_empty() {
                 self.coords(x)
             } else {
                 self.table[x as usize]
             };
+            let [r, g, b] = self
+                .colours
+                .get(usize::from(v))
+                .copied()
+                .unwrap_or(VIRIDIS[8]);
             self.data.extend_from_slice(&px.to_le_bytes());
             self.data.extend_from_slice(&py.to_le_bytes());
             self.data.extend_from_slice(&0f32.to_le_bytes());
             self.data.extend_from_slice(&f32::from(v).to_le_bytes());
+            self.data.extend_from_slice(&id.to_le_bytes());
+            self.data.extend_from_slice(&[r, g, b, 255]);
+            id = if descending {
+                id.wrapping_sub(1)
+            } else {
+                id.wrapping_add(1)
+            };
         }
     }
 }
@@ -159,27 +244,66 @@ impl Spacetime {
 mod tests {
     use super::*;
 
-    #[test]
-    fn points_lie_on_the_circle_with_speeds() {
-        let mut r = RingPoints::new(400, false);
-        r.fill(&[0, 100], &[3, 0]);
-        let f = |i: usize| f32::from_le_bytes(r.data[i * 4..i * 4 + 4].try_into().unwrap());
-        let radius = (400.0 / TAU) as f32;
-        assert!((f(0) - radius).abs() < 1e-3 && f(1).abs() < 1e-3);
-        assert_eq!(f(3), 3.0);
-        assert!(f(4).abs() < 1e-3 && (f(5) - radius).abs() < 1e-3);
-        assert_eq!(f(7), 0.0);
+    fn f32_at(data: &[u8], point: usize, offset: usize) -> f32 {
+        let i = point * POINT_STRIDE as usize + offset;
+        f32::from_le_bytes(data[i..i + 4].try_into().unwrap())
+    }
+
+    fn u32_at(data: &[u8], point: usize, offset: usize) -> u32 {
+        let i = point * POINT_STRIDE as usize + offset;
+        u32::from_le_bytes(data[i..i + 4].try_into().unwrap())
     }
 
     #[test]
-    fn open_road_points_lie_on_a_line() {
-        let mut r = RingPoints::new(400, true);
-        r.fill(&[0, 399], &[0, 5]);
-        let f = |i: usize| f32::from_le_bytes(r.data[i * 4..i * 4 + 4].try_into().unwrap());
+    fn points_lie_on_the_circle_with_speeds_identities_and_colours() {
+        let mut r = RingPoints::new(400, false, 5);
+        r.fill(&[0, 100], &[3, 0], 0, false);
+        assert_eq!(r.data.len(), 2 * POINT_STRIDE as usize);
+        let radius = RING_RADIUS as f32;
+        assert!((f32_at(&r.data, 0, 0) - radius).abs() < 1e-3);
+        assert!(f32_at(&r.data, 0, 4).abs() < 1e-3);
+        assert_eq!(f32_at(&r.data, 0, 12), 3.0);
+        assert!(f32_at(&r.data, 1, 0).abs() < 1e-3);
+        assert!((f32_at(&r.data, 1, 4) - radius).abs() < 1e-3);
+        assert_eq!(f32_at(&r.data, 1, 12), 0.0);
+        assert_eq!((u32_at(&r.data, 0, 16), u32_at(&r.data, 1, 16)), (0, 1));
+        assert_eq!(r.data[20..24], [38, 167, 131, 255]);
+        assert_eq!(r.data[44..48], [230, 25, 25, 255]);
+    }
+
+    #[test]
+    fn open_road_points_lie_on_a_line_front_vehicle_first_in() {
+        let mut r = RingPoints::new(400, true, 5);
+        r.fill(&[0, 200], &[0, 5], 7, true);
         assert_eq!(
-            (0..8).map(f).collect::<Vec<_>>(),
-            [0.0, 0.0, 0.0, 0.0, 399.0, 0.0, 0.0, 5.0]
+            (0..4)
+                .map(|o| f32_at(&r.data, 0, o * 4))
+                .collect::<Vec<_>>(),
+            [-100.0, 0.0, 0.0, 0.0]
         );
+        assert_eq!(
+            (0..4)
+                .map(|o| f32_at(&r.data, 1, o * 4))
+                .collect::<Vec<_>>(),
+            [0.0, 0.0, 0.0, 5.0]
+        );
+        assert_eq!((u32_at(&r.data, 0, 16), u32_at(&r.data, 1, 16)), (7, 6));
+        assert_eq!(r.data[44..47], [253, 231, 37]);
+    }
+
+    #[test]
+    fn colours_follow_viridis_and_stopped_vehicles_stand_apart() {
+        assert_eq!(speed_rgb(0, 5), STOPPED_RGB);
+        assert_eq!(speed_rgb(5, 5), VIRIDIS[8]);
+        assert_eq!(speed_rgb(1, 2), VIRIDIS[4]);
+        assert_eq!(speed_rgb(1, 1), VIRIDIS[8]);
+        // Brightness rises with speed, and red never occurs in the map.
+        let lum = |c: [u8; 3]| 2 * u32::from(c[0]) + 7 * u32::from(c[1]) + u32::from(c[2]);
+        for v in 1..5 {
+            assert!(lum(speed_rgb(v, 5)) < lum(speed_rgb(v + 1, 5)));
+            let c = speed_rgb(v, 5);
+            assert!(c[0] < 200 || c[1] > 200);
+        }
     }
 
     #[test]

@@ -177,11 +177,25 @@ fn protobuf_recording_is_lossless_and_complete() {
             u64::from(ts.sec()) * 1_000_000_000 + u64::from(ts.nsec()),
             *time
         );
-        assert_eq!(pc.point_stride, 16);
-        assert_eq!(pc.data.len(), 120 * 16);
+        assert_eq!(pc.point_stride, 24);
+        assert_eq!(pc.data.len(), 120 * 24);
+        let names: Vec<&str> = pc.fields.iter().map(|f| f.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "x", "y", "z", "speed", "id", "red", "green", "blue", "alpha"
+            ]
+        );
         let step = (*time / 1_000_000_000) as usize;
-        let speed0 = f32::from_le_bytes(pc.data[12..16].try_into().unwrap());
-        assert_eq!(speed0, f32::from(r.states[step].1.speed[0]));
+        let st = &r.states[step].1;
+        for (i, p) in pc.data.chunks_exact(24).enumerate() {
+            let speed = f32::from_le_bytes(p[12..16].try_into().unwrap());
+            let id = u32::from_le_bytes(p[16..20].try_into().unwrap());
+            assert_eq!(speed, f32::from(st.speed[i]));
+            assert_eq!(id as usize, i);
+            assert_eq!(p[20..23], tca_record::speed_rgb(st.speed[i], 5));
+            assert_eq!(p[23], 255);
+        }
     }
     assert_eq!(r.spacetime.len(), 13);
     for (i, (time, data)) in r.spacetime.iter().enumerate() {
@@ -251,7 +265,19 @@ fn json_recording_is_lossless_too() {
     );
     let mut raw = Vec::new();
     tca_schema::decode_base64(v["data"].as_str().unwrap().as_bytes(), &mut raw).unwrap();
-    assert_eq!(raw.len(), 120 * 16);
+    assert_eq!(raw.len(), 120 * 24);
+    let fields: Vec<&str> = v["fields"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        fields,
+        [
+            "x", "y", "z", "speed", "id", "red", "green", "blue", "alpha"
+        ]
+    );
     let v: serde_json::Value = serde_json::from_slice(&r.spacetime[0].1).unwrap();
     assert_eq!(v["encoding"], "mono8");
 }
@@ -334,9 +360,12 @@ impl std::io::Seek for Full {
 #[test]
 fn a_failing_writer_is_an_error_not_a_panic() {
     for background in [false, true] {
+        // Dense viewer channels, so the batches handed to the writer
+        // during the run exceed what the writer has room for.
         let opts = Options {
             chunk_size: 1024,
             background,
+            ring_every: 1,
             ..Options::default()
         };
         let config = config();

@@ -127,6 +127,11 @@ pub mod metadata {
         pub const TIME_OFFSET_NS: &str = "time_offset_ns";
         /// Steps between two `/tca/ring` messages.
         pub const RING_EVERY: &str = "ring_every";
+        /// The fields of each `/tca/ring` point, comma-separated, in order.
+        pub const RING_FIELDS: &str = "ring_fields";
+        /// Radius of the drawn ring (half the length of a drawn open road)
+        /// in scene units, whatever K.
+        pub const RING_RADIUS: &str = "ring_radius";
         /// Steps between two `/tca/spacetime` messages.
         pub const SPACETIME_EVERY: &str = "spacetime_every";
         /// Rows of the rolling space-time window.
