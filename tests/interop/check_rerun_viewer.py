@@ -1,0 +1,138 @@
+"""Opens a recording in rerun's real viewer (headless, software renderer)
+exactly as the README says, and checks what a user would see.
+
+usage: check_rerun_viewer.py RECORDING.rrd BLUEPRINT.rbl SHOT_DIR VMAX
+
+The .rrd is what `rerun mcap convert --timeline-type duration
+--application-id tca` made of a default `tca run --out` recording; the
+viewer is started as `rerun RECORDING.rrd BLUEPRINT.rbl` (plus the flags
+that make it headless). Checks:
+* no view reports an error, and the step axis is a duration timeline;
+* a 3D view shows /tca/ring, a 2D view /tca/spacetime, time-series views
+  /tca/metrics (two: density and flow, and the mean speed on its own axis);
+* the screenshot of the ring view holds points in several speed colours
+  (the recorder's colours: red for stopped, viridis by v / vmax), spread
+  around the ring; the space-time view shows both road and vehicles.
+Screenshots of the whole viewer and of each view are kept in SHOT_DIR.
+"""
+
+import io
+import os
+import sys
+import time
+
+import rerun as rr
+from PIL import Image
+
+from common import check, fail
+
+STOPPED = (230, 25, 25)
+VIRIDIS = [(68, 1, 84), (71, 44, 122), (59, 82, 139), (44, 114, 142), (33, 145, 140),
+           (39, 173, 129), (92, 200, 99), (170, 220, 50), (253, 231, 37)]
+PORT = 9877
+
+
+def speed_colour(v, vmax):
+    """The colour the recorder gives speed v (see crates/tca-record)."""
+    if v == 0:
+        return STOPPED
+    f = min(v / max(vmax, 1), 1.0) * 8
+    i = min(int(f), 7)
+    t = f - i
+    return tuple(round(a + t * (b - a)) for a, b in zip(VIRIDIS[i], VIRIDIS[i + 1]))
+
+
+def wait_loaded(viewer, seconds=60):
+    deadline = time.monotonic() + seconds
+    s = None
+    while time.monotonic() < deadline:
+        try:
+            s = viewer.get_state()
+        except Exception:  # the viewer's control server is still starting
+            time.sleep(0.5)
+            continue
+        recs = [r for r in s.recordings if r.timelines]
+        # The default layout shows up first; the blueprint replaces it
+        # once loaded (a 3D view on / is the default's, not ours).
+        ours = s.views and all(v.origin != "/" for v in s.views)
+        if recs and not s.loading and ours:
+            return s
+        time.sleep(0.5)
+    fail(f"the viewer did not load the recording with the blueprint: views {[(v.view_class, v.origin) for v in s.views] if s else 'none'}")
+
+
+def shot(viewer, view_id, path):
+    png = viewer.take_screenshot(view_id)
+    with open(path, "wb") as f:
+        f.write(png)
+    return Image.open(io.BytesIO(png)).convert("RGB")
+
+
+def near(p, c, tol=14):
+    return all(abs(a - b) <= tol for a, b in zip(p, c))
+
+
+def main():
+    rrd, rbl, shots, vmax = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+    os.makedirs(shots, exist_ok=True)
+    viewer = rr.Viewer.spawn(headless=True, port=PORT, hide_welcome_screen=True,
+                             extra_args=[os.path.abspath(rrd), os.path.abspath(rbl)])
+    try:
+        s = wait_loaded(viewer)
+        rec = next(r for r in s.recordings if r.store_id == s.active_recording)
+        log_time = next(t for t in rec.timelines if t.name == "message_log_time")
+        check(log_time.time_type == "duration", f"message_log_time is {log_time.time_type}, not a duration")
+        # Step t is t seconds after step 0.
+        check(log_time.start == 0 and log_time.end % 10**9 == 0 and log_time.end > 0,
+              f"message_log_time spans {log_time.start}..{log_time.end} ns, not whole steps from 0")
+        # Pause at the last step, so every view shows the same moment.
+        viewer.set_time("message_log_time", duration=log_time.end / 1e9, play_state="paused")
+        time.sleep(3)
+        s = viewer.get_state()
+
+        for v in s.views:
+            errors = [r for r in v.reports if r.severity == "error"]
+            check(not errors, f"view {v.name!r} ({v.view_class} on {v.origin}) reports {errors}")
+        by = {}
+        for v in s.views:
+            by.setdefault((v.view_class, v.origin), []).append(v)
+        summary = sorted(f"{c} {o}" for c, o in by)
+        ring = by.get(("3D", "/tca/ring"), [None])[0]
+        spacetime = by.get(("2D", "/tca/spacetime"), [None])[0]
+        series = by.get(("TimeSeries", "/tca/metrics"), [])
+        check(ring is not None, f"no 3D view of /tca/ring: {summary}")
+        check(spacetime is not None, f"no 2D view of /tca/spacetime: {summary}")
+        check(len(series) == 2, f"not two time-series views of /tca/metrics: {summary}")
+
+        shot(viewer, None, os.path.join(shots, "viewer.png"))
+        img = shot(viewer, ring.view_id, os.path.join(shots, "ring.png"))
+        w, h = img.size
+        colours = {v: speed_colour(v, vmax) for v in range(vmax + 1)}
+        counts = {v: 0 for v in colours}
+        quadrants = set()
+        for y in range(h):
+            for x in range(w):
+                p = img.getpixel((x, y))
+                for v, c in colours.items():
+                    if near(p, c):
+                        counts[v] += 1
+                        quadrants.add((2 * x // w, 2 * y // h))
+                        break
+        seen = [v for v, n in counts.items() if n >= 6]
+        check(len(seen) >= 3, f"ring view shows speed colours of speeds {seen} only (pixel counts {counts})")
+        check(len(quadrants) == 4, f"coloured points only in quadrants {sorted(quadrants)}")
+
+        st = shot(viewer, spacetime.view_id, os.path.join(shots, "spacetime.png")).convert("L")
+        hist = st.histogram()
+        dark, white = sum(hist[:40]), sum(hist[235:])
+        check(dark > 100 and white > 1000, f"space-time view: {dark} dark and {white} white pixels")
+        for i, v in enumerate(series):
+            shot(viewer, v.view_id, os.path.join(shots, f"series-{i}.png"))
+        print(f"ok: rerun {s.viewer_version}: views {summary}, no errors; "
+              f"ring pixels per speed {counts}; screenshots in {shots}")
+    finally:
+        viewer.quit()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# What a user sees when replaying a recording: opens a fresh default
+# recording in rerun's real viewer (headless, Mesa's software renderer)
+# exactly as the README says, and checks the views, their errors and a
+# screenshot (tests/interop/check_rerun_viewer.py); checks the Foxglove
+# layout against the config keys its panels read
+# (tests/interop/check_foxglove_layout.py). Screenshots are kept in
+# target/rerun-viewer/. Takes about two minutes on a fresh machine, most
+# of it installing.
+# Usage: bash tools/ci-rerun.sh
+set -euo pipefail
+root="$(cd "$(dirname "$0")/.." && pwd)"
+cd "$root"
+say() { printf -- '-- %s\n' "$*"; }
+
+say "Foxglove layout against the panels' config keys"
+python3 tests/interop/check_foxglove_layout.py tools/foxglove-layout.json
+
+if ! dpkg -s mesa-vulkan-drivers >/dev/null 2>&1; then
+    say "installing mesa-vulkan-drivers (software Vulkan for the headless viewer)"
+    apt-get update -qq >/dev/null
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mesa-vulkan-drivers >/dev/null
+fi
+env_dir="$root/target/rerun-env"
+if [ ! -x "$env_dir/venv/bin/python" ]; then
+    python3 -m venv "$env_dir/venv"
+fi
+"$env_dir/venv/bin/pip" install --quiet --disable-pip-version-check \
+    -r tests/interop/requirements-viewer.txt
+export PATH="$env_dir/venv/bin:$PATH"
+# Keep rerun's settings (analytics off) and runtime files inside target/.
+export XDG_CONFIG_HOME="$env_dir/config" XDG_RUNTIME_DIR="$env_dir/runtime"
+mkdir -p "$XDG_RUNTIME_DIR" && chmod 700 "$XDG_RUNTIME_DIR"
+rerun analytics disable >/dev/null 2>&1 || true
+
+cargo build --release --quiet --bin tca
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+shots="$root/target/rerun-viewer"
+rm -rf "$shots"
+
+say "a default recording, converted and opened as the README says"
+(
+    cd "$work"
+    "$root/target/release/tca" run --quiet --out run.mcap >/dev/null
+    rerun mcap convert run.mcap --timeline-type duration --application-id tca -o run.rrd 2>/dev/null
+)
+(cd tests/interop && python check_rerun_viewer.py "$work/run.rrd" "$root/tools/tca.rbl" "$shots" 5)
+say "rerun viewer: all checks passed"
