@@ -6,6 +6,7 @@ use crate::detector::{DetectorRow, DetectorSpec, Detectors};
 use crate::frame::{Frame, Positions};
 use crate::hist::{HotCounts, JointHistogram};
 use crate::order::{OrderOptions, OrderRow, OrderState};
+use crate::se::{BatchMeans, StandardErrors};
 use crate::spacetime::{Image, SpaceTime, SpaceTimeOptions};
 
 /// What to measure over which window.
@@ -211,6 +212,9 @@ pub struct GlobalAverages {
     pub flow_std: f64,
     /// Stopped vehicle-steps / vehicle-steps.
     pub stopped_fraction: f64,
+    /// Standard errors of `flow` and `mean_speed` from batch means.
+    #[serde(default)]
+    pub se: StandardErrors,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -224,6 +228,7 @@ struct Sums {
     total_stopped: u128,
     cells: u64,
     density: f64,
+    batches: BatchMeans,
 }
 
 impl Sums {
@@ -236,6 +241,7 @@ impl Sums {
         self.total_speed += u128::from(r.sum_speed);
         self.total_vehicles += u128::from(r.vehicles);
         self.total_stopped += u128::from(r.stopped);
+        self.batches.push(r.sum_speed, r.vehicles);
         self.cells = r.cells;
         self.density = r.density();
     }
@@ -266,6 +272,7 @@ impl Sums {
             flow,
             flow_std: std(flow * n, self.q2),
             stopped_fraction: per_vehicle_step(self.total_stopped),
+            se: self.batches.standard_errors(self.cells),
         }
     }
 }

@@ -301,11 +301,16 @@ pub fn write_batch(
     Ok(sets)
 }
 
+/// A standard error for CSV: empty when there is none.
+fn se_cell(se: Option<f64>) -> String {
+    se.map(|x| x.to_string()).unwrap_or_default()
+}
+
 fn write_fundamental(path: &Path, runs: &[RecordingResult], run_set: &[usize]) -> io::Result<()> {
     let mut f = AtomicFile::create(path)?;
     writeln!(
         f,
-        "recording,set,model,cells,vehicles,vmax,p0,p,seed,steps,density,flow,flow_std,mean_speed,mean_speed_std,flow_vph,density_vpkm,stopped_fraction,mean_space_gap,median_time_gap"
+        "recording,set,model,cells,vehicles,vmax,p0,p,seed,steps,density,flow,flow_std,mean_speed,mean_speed_std,flow_vph,density_vpkm,stopped_fraction,mean_space_gap,median_time_gap,flow_se,mean_speed_se"
     )?;
     for (r, s) in runs.iter().zip(run_set) {
         let cfg = r.config.as_ref();
@@ -318,7 +323,7 @@ fn write_fundamental(path: &Path, runs: &[RecordingResult], run_set: &[usize]) -
         let median = r.hist.time_stats(0).median;
         writeln!(
             f,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             csv_text(&r.name),
             s + 1,
             field("model"),
@@ -342,7 +347,9 @@ fn write_fundamental(path: &Path, runs: &[RecordingResult], run_set: &[usize]) -
                 None => String::new(),
                 Some(m) if m.is_infinite() => "+inf".into(),
                 Some(m) => m.to_string(),
-            }
+            },
+            se_cell(g.se.flow_se),
+            se_cell(g.se.mean_speed_se),
         )?;
     }
     f.commit()
@@ -523,6 +530,12 @@ mod tests {
                 flow: 2.225_073_858_507_201e-308,
                 flow_std: 1.0 / 3.0,
                 stopped_fraction: 0.999_999_999_999_999_9,
+                se: crate::se::StandardErrors {
+                    flow_se: Some(0.1 + 0.7),
+                    mean_speed_se: None,
+                    batches: 31,
+                    batch_len: 32,
+                },
             },
             hist,
         };

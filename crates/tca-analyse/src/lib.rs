@@ -31,6 +31,7 @@ pub mod order;
 pub mod output;
 pub mod plot;
 pub mod report;
+pub mod se;
 pub mod source;
 pub mod spacetime;
 
@@ -47,4 +48,5 @@ pub use frame::{Frame, Positions};
 pub use hist::{JointHistogram, Stats};
 pub use order::{OrderOptions, OrderRow};
 pub use report::{AnalyseError, RunOptions, RunReport, analyse};
+pub use se::{BatchMeans, StandardErrors};
 pub use spacetime::{Colouring, Image, SpaceTimeOptions};

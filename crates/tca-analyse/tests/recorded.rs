@@ -85,6 +85,8 @@ fn summary_agrees_with_the_recorders_in_process_averages() {
             ("flow", avg.flow),
             ("flow_std", avg.flow_std),
             ("stopped_fraction", avg.stopped_fraction),
+            ("flow_se", avg.flow_se.unwrap()),
+            ("mean_speed_se", avg.mean_speed_se.unwrap()),
         ] {
             let got = s[key].as_f64().unwrap();
             assert!(close(got, want), "{key}: analysed {got}, recorded {want}");
@@ -92,6 +94,13 @@ fn summary_agrees_with_the_recorders_in_process_averages() {
             let rec = s["recorded_summary"]["averages"][key].as_f64().unwrap();
             assert!(close(got, rec), "{key}: analysed {got}, tca.summary {rec}");
         }
+        // Two independent implementations of the same batch means: 300
+        // steps are 18 batches of 16 and an open batch of 12.
+        assert_eq!(s["se_method"], avg.se_method());
+        assert_eq!(
+            s["se_method"],
+            "batch means: 18 non-overlapping batches of 16 steps"
+        );
         // The histograms cover N x T vehicle-steps; speed mean equals v_s.
         assert_eq!(s["vehicle_steps"], 40 * 300);
         assert!(close(s["speed"]["mean"].as_f64().unwrap(), avg.mean_speed));

@@ -429,6 +429,12 @@ pub struct Summary {
     pub flow_per_hour: f64,
     /// Time-averaged fraction of stopped vehicles.
     pub stopped_fraction: f64,
+    /// Standard error of `flow` (null with fewer than two batches).
+    pub flow_se: Option<f64>,
+    /// Standard error of `mean_speed`.
+    pub mean_speed_se: Option<f64>,
+    /// How the standard errors were estimated.
+    pub se_method: String,
 }
 
 impl Summary {
@@ -472,6 +478,9 @@ impl Summary {
             flow_std: averages.flow_std,
             flow_per_hour: averages.flow * 3600.0,
             stopped_fraction: averages.stopped_fraction,
+            flow_se: averages.flow_se,
+            mean_speed_se: averages.mean_speed_se,
+            se_method: averages.se_method(),
         }
     }
 }

@@ -572,7 +572,7 @@ pub fn run_point(
 }
 
 /// The header of `fundamental.csv`.
-pub const CSV_HEADER: &str = "model,cells,vehicles,density,vmax,p0,p,init,init_speed,seed,warmup,steps,mean_speed,mean_speed_std,flow,flow_std,stopped_fraction,ps,pac,pdc,h";
+pub const CSV_HEADER: &str = "model,cells,vehicles,density,vmax,p0,p,init,init_speed,seed,warmup,steps,mean_speed,mean_speed_std,flow,flow_std,stopped_fraction,ps,pac,pdc,h,flow_se,mean_speed_se";
 
 /// One row of `fundamental.csv`.
 pub fn csv_row(r: &PointResult, warmup: u64, out: &mut String) {
@@ -580,7 +580,7 @@ pub fn csv_row(r: &PointResult, warmup: u64, out: &mut String) {
     let a = &r.averages;
     let _ = writeln!(
         out,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         c.model.name(),
         c.cells,
         c.vehicles,
@@ -602,6 +602,8 @@ pub fn csv_row(r: &PointResult, warmup: u64, out: &mut String) {
         own(c.model.has_headway(), c.extra.pac),
         own(c.model.has_headway(), c.extra.pdc),
         own(c.model.has_headway(), c.extra.h),
+        a.flow_se.map(|x| x.to_string()).unwrap_or_default(),
+        a.mean_speed_se.map(|x| x.to_string()).unwrap_or_default(),
     );
 }
 

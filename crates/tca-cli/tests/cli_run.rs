@@ -30,6 +30,20 @@ fn default_run_prints_a_summary_with_every_contract_key() {
     assert_eq!(s["cells"], 300);
     assert_eq!(s["p0"], 0.5);
     assert_eq!(s["p"], 0.01);
+    // 10^4 measured steps: 19 batches of 512 (the last 272 steps are in
+    // no complete batch).
+    assert_eq!(
+        s["se_method"],
+        "batch means: 19 non-overlapping batches of 512 steps"
+    );
+    let (se, std) = (
+        s["flow_se"].as_f64().unwrap(),
+        s["flow_std"].as_f64().unwrap(),
+    );
+    assert!(se > 0.0 && se < std, "flow_se {se}, flow_std {std}");
+    assert!(s["mean_speed_se"].as_f64().unwrap() > 0.0);
+    let short = summary(&["--warmup", "0", "--steps", "1"]);
+    assert!(short["flow_se"].is_null() && short["mean_speed_se"].is_null());
 }
 
 #[test]

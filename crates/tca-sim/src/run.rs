@@ -20,6 +20,105 @@ pub struct Accumulator {
     v: Welford,
     q: Welford,
     density: f64,
+    batches: BatchMeans,
+}
+
+/// The most complete batches kept; when full, neighbours merge in pairs and
+/// the batch length doubles, so a run of any length ends with between
+/// `MAX_BATCHES / 2` and `MAX_BATCHES - 1` batches in fixed memory.
+pub const MAX_BATCHES: usize = 32;
+
+/// Non-overlapping batch means of the flow and the space-mean speed, for the
+/// standard error of their time averages. Per-step values near the critical
+/// density are correlated over hundreds of steps, so std/sqrt(T) understates
+/// the error; the spread of means over long batches does not. Batches hold
+/// exact integer totals, so merging them is exact.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct BatchMeans {
+    /// Steps per complete batch (a power of two).
+    len: u64,
+    /// Complete batches held.
+    full: usize,
+    /// Steps in the batch being filled.
+    open_steps: u64,
+    open_speed: u128,
+    open_vehicles: u128,
+    speed: [u128; MAX_BATCHES],
+    vehicles: [u128; MAX_BATCHES],
+}
+
+impl Default for BatchMeans {
+    fn default() -> Self {
+        Self {
+            len: 1,
+            full: 0,
+            open_steps: 0,
+            open_speed: 0,
+            open_vehicles: 0,
+            speed: [0; MAX_BATCHES],
+            vehicles: [0; MAX_BATCHES],
+        }
+    }
+}
+
+impl BatchMeans {
+    fn push(&mut self, sum_speed: u64, vehicles: u64) {
+        self.open_steps += 1;
+        self.open_speed += u128::from(sum_speed);
+        self.open_vehicles += u128::from(vehicles);
+        if self.open_steps < self.len {
+            return;
+        }
+        self.speed[self.full] = self.open_speed;
+        self.vehicles[self.full] = self.open_vehicles;
+        self.full += 1;
+        (self.open_steps, self.open_speed, self.open_vehicles) = (0, 0, 0);
+        if self.full == MAX_BATCHES {
+            for i in 0..MAX_BATCHES / 2 {
+                self.speed[i] = self.speed[2 * i] + self.speed[2 * i + 1];
+                self.vehicles[i] = self.vehicles[2 * i] + self.vehicles[2 * i + 1];
+            }
+            self.full = MAX_BATCHES / 2;
+            self.len *= 2;
+        }
+    }
+
+    /// Standard errors of the mean flow and mean speed, or `None` with
+    /// fewer than two complete batches.
+    fn standard_errors(&self, cells: u64) -> Option<(f64, f64)> {
+        let n = self.full;
+        if n < 2 {
+            return None;
+        }
+        let cell_steps = cells as f64 * self.len as f64;
+        // Deviations from the first batch, so equal batches give exactly 0.
+        let se = |mean_of: &dyn Fn(usize) -> f64| {
+            let d = |i: usize| mean_of(i) - mean_of(0);
+            let mean = (0..n).map(d).sum::<f64>() / n as f64;
+            let ss: f64 = (0..n).map(|i| (d(i) - mean).powi(2)).sum();
+            (ss / (n as f64 * (n as f64 - 1.0))).sqrt()
+        };
+        let flow = se(&|i| self.speed[i] as f64 / cell_steps);
+        let speed = se(&|i| {
+            if self.vehicles[i] == 0 {
+                0.0
+            } else {
+                self.speed[i] as f64 / self.vehicles[i] as f64
+            }
+        });
+        Some((flow, speed))
+    }
+
+    /// The method, as reported next to the standard errors.
+    fn method(&self) -> String {
+        if self.full < 2 {
+            return "batch means: fewer than 2 complete batches, no standard error".into();
+        }
+        format!(
+            "batch means: {} non-overlapping batches of {} steps",
+            self.full, self.len
+        )
+    }
 }
 
 /// Welford's running mean and variance: exact enough that a stationary
@@ -60,6 +159,28 @@ pub struct Averages {
     pub flow_std: f64,
     /// Time average of the fraction of stopped vehicles.
     pub stopped_fraction: f64,
+    /// Standard error of `flow` from non-overlapping batch means (`None`
+    /// with fewer than two complete batches).
+    pub flow_se: Option<f64>,
+    /// Standard error of `mean_speed`, from the same batches.
+    pub mean_speed_se: Option<f64>,
+    /// Batches used for the standard errors.
+    pub se_batches: u64,
+    /// Steps per batch.
+    pub se_batch_len: u64,
+}
+
+impl Averages {
+    /// The standard errors' method and parameters, e.g. "batch means: 20
+    /// non-overlapping batches of 512 steps".
+    pub fn se_method(&self) -> String {
+        BatchMeans {
+            full: self.se_batches as usize,
+            len: self.se_batch_len,
+            ..BatchMeans::default()
+        }
+        .method()
+    }
 }
 
 impl Accumulator {
@@ -69,6 +190,7 @@ impl Accumulator {
         self.steps += 1;
         self.v.push(self.steps, v);
         self.q.push(self.steps, q);
+        self.batches.push(m.sum_speed, m.vehicles);
         self.total_speed += u128::from(m.sum_speed);
         self.total_stopped += u128::from(m.stopped);
         self.total_vehicles += u128::from(m.vehicles);
@@ -95,7 +217,12 @@ impl Accumulator {
                 total as f64 / self.total_vehicles as f64
             }
         };
+        let se = self.batches.standard_errors(self.cells);
         Averages {
+            flow_se: se.map(|s| s.0),
+            mean_speed_se: se.map(|s| s.1),
+            se_batches: self.batches.full as u64,
+            se_batch_len: self.batches.len,
             steps: n,
             density: self.total_vehicles as f64 / (self.cells as f64 * n as f64),
             mean_speed: per_vehicle_step(self.total_speed),
