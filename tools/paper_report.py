@@ -473,6 +473,13 @@ def main():
     if er and "flow_se" in er[0] and er[0]["flow_se"] != "":
         se_rms = math.sqrt(sum(fnum(r["flow_se"]) ** 2 for r in er) / n_e)
         notes["errors"]["se"] = se_rms
+        method = "?"
+        try:
+            with open(os.path.join(out, "outflow", "analysis", "summary.json")) as f:
+                method = json.load(f).get("se_method", "?")
+        except OSError:
+            pass
+        notes["errors"]["method"] = f"the analyser names its method as e.g. \"{method}\""
         check(f"reported flow_se (rms over {n_e} seeds) against the spread of their flows, k = 0.14, K = 1000, "
               "normal conditions", f"spread {spread:.5f}", f"{se_rms:.5f} (ratio {se_rms / spread:.2f})",
               lo <= se_rms / spread <= hi, f"ratio {lo} .. {hi} (chi-square, {n_e - 1} degrees of freedom)")
@@ -656,7 +663,7 @@ def main():
         f"with standard deviation {e['spread']:.5f} veh/s (mean {e['mean']:.4f} +- {e['ci']:.4f}). The per-step "
         f"standard deviation over sqrt(T) gives {e['naive']:.5f}, about {e['spread'] / e['naive']:.0f} times too "
         "small, because the per-step flows are strongly correlated near the critical density. "
-        + (f"The analyser's and sweep's `flow_se` (batch means) gives {e['se']:.5f}. " if e["se"] == e["se"] else "")
+        + (f"The sweep's `flow_se` gives {e['se']:.5f} (rms over the seeds; {e['method']}). " if e["se"] == e["se"] else "")
         + "Every interval in this report comes from independent replicates or batch means.\n"
     )
 
