@@ -6,6 +6,7 @@
 # the gallery is stale. About three minutes on two cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+python3 -B tools/test_paper_report.py
 cargo build --release --quiet --bin tca
 out=target/paper-full
 rm -rf "$out"

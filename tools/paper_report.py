@@ -58,26 +58,24 @@ def mean_ci(values):
     return m, (t[n - 2] if n - 1 <= len(t) else 1.96) * sd / math.sqrt(n), n
 
 
-def gap_classes(path, warmup):
+def gap_classes(path, cells, warmup):
     """Who has a space gap of 1-4 cells: counts of vehicle-steps by speed and
-    by the leader's speed, from a --dump-states file of a ring."""
+    by the leader's speed, from a --dump-states file of a ring, and the
+    number of vehicle-steps counted."""
     counts = {"stopped (slow to start at a jam head)": 0, "moving, leader stopped (braking at a jam tail)": 0,
               "moving, leader moving (accelerating out of a jam)": 0}
     total = 0
-    cells = None
     with open(path) as f:
         for line in f:
             d = json.loads(line)
             if d["step"] <= warmup:
-                if cells is None:
-                    cells = d.get("cells")
                 continue
             pairs = sorted(zip(d["x"], d["v"]))
             n = len(pairs)
             total += n
             for i, (x, v) in enumerate(pairs):
                 xl, vl = pairs[(i + 1) % n]
-                g = (xl - x - 1) % K_GAPS
+                g = (xl - x - 1) % cells
                 if 1 <= g <= 4:
                     if v == 0:
                         counts["stopped (slow to start at a jam head)"] += 1
@@ -86,9 +84,6 @@ def gap_classes(path, warmup):
                     else:
                         counts["moving, leader moving (accelerating out of a jam)"] += 1
     return counts, total
-
-
-K_GAPS = 300
 
 
 def load_jams(path):
@@ -495,7 +490,7 @@ def main():
     for Kg in (300, 3000):
         h = rows(os.path.join(out, "gaps", f"jam-K{Kg}", "hist_space_gap.csv"))
         frac[Kg] = sum(fnum(r["probability"]) for r in h if 1 <= int(r["g_s"]) <= 4)
-    notes["gaps"] = (frac, gap_classes(os.path.join(out, "gaps", "K300.jsonl"), 500))
+    notes["gaps"] = (frac, gap_classes(os.path.join(out, "gaps", "K300.jsonl"), 300, 500))
     check("fraction of space gaps of 1-4 cells at k = 0.4, one compact jam, K = 3000 against K = 300",
           "none in the bulk (a boundary effect of the jam falls as 1/K)",
           f"{frac[3000]:.4f} vs {frac[300]:.4f}", frac[3000] <= frac[300] / 4, "at most a quarter (1/K: a tenth)")
