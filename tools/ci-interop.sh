@@ -111,6 +111,9 @@ pid=$!
 sleep 1
 kill -KILL "$pid"
 wait "$pid" 2>/dev/null || true
+# A killed run leaves its partial file, never a file under the final name.
+if [ -e "$work/kill.mcap" ]; then echo "FAIL: a killed run left kill.mcap" >&2; exit 1; fi
+mv "$work/.kill.mcap.partial-$pid" "$work/kill.mcap"
 "$py" "$checks/check_truncated.py" "$work/kill.mcap" 10
 "$rerun" mcap info --recover "$work/kill.mcap" >/dev/null 2>&1 \
     || { echo "FAIL: rerun mcap info --recover cannot read the killed file" >&2; exit 1; }

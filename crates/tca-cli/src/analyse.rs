@@ -11,6 +11,7 @@ use tca_analyse::{
 };
 
 use crate::error::{CliError, CliResult, usage};
+use crate::output::OutputSet;
 
 /// Colourings of the space-time diagram.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -112,7 +113,9 @@ pub struct AnalyseArgs {
     /// dependent merge job.
     #[arg(long, value_enum, default_value = "local")]
     pub engine: crate::slurm::Engine,
-    /// Batch with --shard: analyse the shard again even if it is complete.
+    /// Replace the outputs of an earlier analysis in --out (as a set: files
+    /// the new analysis does not write are removed); with --shard: analyse
+    /// the shard again even if it is complete.
     #[arg(long)]
     pub force: bool,
     #[command(flatten)]
@@ -202,6 +205,25 @@ pub fn cli_error(e: AnalyseError) -> CliError {
     }
 }
 
+/// The file every analysis of one recording writes.
+pub const OUTPUTS: [&str; 1] = ["summary.json"];
+
+/// The file every batch analysis writes.
+pub const BATCH_OUTPUTS: [&str; 1] = ["fundamental.csv"];
+
+/// An analysis error, naming the final folder instead of the staging one.
+pub fn staged_error(e: AnalyseError, set: &OutputSet, out: &Path) -> CliError {
+    let stage = set.stage().display().to_string();
+    let shown = out.display().to_string();
+    match cli_error(e) {
+        CliError::Usage(m) => usage(m.replace(&stage, &shown)),
+        CliError::Runtime(e) => CliError::Runtime(anyhow::anyhow!(
+            "{}",
+            format!("{e:#}").replace(&stage, &shown)
+        )),
+    }
+}
+
 /// Runs `tca analyse`.
 pub fn run(args: &AnalyseArgs) -> CliResult {
     if args.max_offset > 63 {
@@ -237,13 +259,13 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
         if sharded {
             let b = crate::analyse_batch::Batch::new(inputs, out, bopts)?;
             if args.engine == crate::slurm::Engine::Slurm {
-                return crate::analyse_batch::submit(&b, &args.slurm);
+                return crate::analyse_batch::submit(&b, &args.slurm, args.force);
             }
             if let Some(shard) = args.shard {
                 return crate::analyse_batch::run_shard(&b, shard, args.force);
             }
             let n = args.merge.unwrap_or_default();
-            let sets = crate::analyse_batch::merge(&b, n)?;
+            let sets = crate::analyse_batch::merge(&b, n, args.force)?;
             eprintln!(
                 "merged {n} shards: {} recordings in {} parameter sets into {}",
                 b.files.len(),
@@ -252,7 +274,10 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
             );
             return Ok(());
         }
-        let rep = tca_analyse::batch(inputs, out, &bopts).map_err(cli_error)?;
+        let set = OutputSet::begin(out, args.force, "analyse", &BATCH_OUTPUTS)?;
+        let rep = tca_analyse::batch(inputs, set.stage(), &bopts)
+            .map_err(|e| staged_error(e, &set, out))?;
+        set.commit()?;
         eprintln!(
             "analysed {} recordings in {} parameter sets into {}",
             rep.recordings.len(),
@@ -265,7 +290,10 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
         .input
         .as_deref()
         .ok_or_else(|| usage("a recording or --batch is required"))?;
-    let rep = tca_analyse::analyse(input, &opts, Some(out)).map_err(cli_error)?;
+    let set = OutputSet::begin(out, args.force, "analyse", &OUTPUTS)?;
+    let rep = tca_analyse::analyse(input, &opts, Some(set.stage()))
+        .map_err(|e| staged_error(e, &set, out))?;
+    set.commit()?;
     let g = &rep.result.global;
     let r = &rep.result;
     let vehicles = if r.open {

@@ -117,8 +117,11 @@ pub fn run_shard(batch: &Batch, (i, n): (usize, usize), force: bool) -> CliResul
         );
         return Ok(());
     }
-    std::fs::create_dir_all(path.parent().expect("partials folder"))
-        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", batch.out.display()))?;
+    let partials = path.parent().expect("partials folder");
+    std::fs::create_dir_all(partials)
+        .map_err(|e| output::io_error("cannot create folder", partials, &e))?;
+    // Claimed before the work: a second run of this shard fails at once.
+    let (target, file) = output::Output::create(&path, true)?;
     let mine: Vec<usize> = (i..batch.files.len()).step_by(n).collect();
     let files: Vec<PathBuf> = mine.iter().map(|&k| batch.files[k].clone()).collect();
     let results =
@@ -136,7 +139,7 @@ pub fn run_shard(batch: &Batch, (i, n): (usize, usize), force: bool) -> CliResul
             .collect(),
     };
     let text = serde_json::to_vec(&partial).map_err(anyhow::Error::from)?;
-    output::write_atomic(&path, &text)?;
+    target.write_and_commit(file, &text)?;
     eprintln!(
         "shard {i}/{n}: {} recordings into {}",
         partial.results.len(),
@@ -147,7 +150,7 @@ pub fn run_shard(batch: &Batch, (i, n): (usize, usize), force: bool) -> CliResul
 
 /// Merges N shards into the outputs of a local batch, or lists what is
 /// missing.
-pub fn merge(batch: &Batch, n: usize) -> CliResult<Vec<String>> {
+pub fn merge(batch: &Batch, n: usize, force: bool) -> CliResult<Vec<String>> {
     if n == 0 {
         return Err(usage("--merge needs at least 1 shard"));
     }
@@ -200,7 +203,12 @@ pub fn merge(batch: &Batch, n: usize) -> CliResult<Vec<String>> {
         )));
     }
     let results: Vec<RecordingResult> = slots.into_iter().flatten().collect();
-    tca_analyse::write_batch(&batch.out, &results, &batch.opts).map_err(crate::analyse::cli_error)
+    let set =
+        output::OutputSet::begin(&batch.out, force, "analyse", &crate::analyse::BATCH_OUTPUTS)?;
+    let sets = tca_analyse::write_batch(set.stage(), &results, &batch.opts)
+        .map_err(|e| crate::analyse::staged_error(e, &set, &batch.out))?;
+    set.commit()?;
+    Ok(sets)
 }
 
 /// A hint when partials of another fingerprint lie in the folder: the
@@ -224,19 +232,20 @@ fn other_partials(batch: &Batch, fp: &str) -> String {
 }
 
 /// Submits the batch as a Slurm array of shards and a dependent merge.
-pub fn submit(batch: &Batch, a: &SlurmArgs) -> CliResult {
+pub fn submit(batch: &Batch, a: &SlurmArgs, force: bool) -> CliResult {
     let shards = slurm::shard_count(a, batch.files.len())?;
     let abs = |p: &Path| {
-        std::path::absolute(p)
-            .map(|p| sh(&p.to_string_lossy()))
-            .map_err(|e| CliError::Runtime(anyhow::anyhow!("{}: {e}", p.display())))
+        let a = std::path::absolute(p)
+            .map_err(|e| CliError::Runtime(anyhow::anyhow!("{}: {e}", p.display())))?;
+        slurm::script_safe(&format!("the recording path {p:?}"), &a.to_string_lossy())?;
+        Ok::<_, CliError>(sh(&a.to_string_lossy()))
     };
     let out = std::path::absolute(&batch.out)
         .map_err(|e| anyhow::anyhow!("{}: {e}", batch.out.display()))?;
-    let mut command = format!(
-        "{} analyse --batch",
-        sh(&slurm::tca_bin(a)?.to_string_lossy())
-    );
+    slurm::script_safe("--out", &out.to_string_lossy())?;
+    let bin = slurm::tca_bin(a)?;
+    slurm::script_safe("--tca-bin", &bin.to_string_lossy())?;
+    let mut command = format!("{} analyse --batch", sh(&bin.to_string_lossy()));
     for input in &batch.inputs {
         let _ = write!(command, " {}", abs(input)?);
     }
@@ -257,6 +266,15 @@ pub fn submit(batch: &Batch, a: &SlurmArgs) -> CliResult {
         " --time-class {} --gap-rows {} --time-max {}",
         r.time_class, batch.opts.gap_rows, batch.opts.time_max
     );
+    if !a.dry_run {
+        // Refused now, not by the merge job hours later.
+        drop(output::OutputSet::begin(
+            &batch.out,
+            force,
+            "analyse",
+            &crate::analyse::BATCH_OUTPUTS,
+        )?);
+    }
     slurm::submit_array(
         a,
         &ArrayJob {
@@ -264,7 +282,11 @@ pub fn submit(batch: &Batch, a: &SlurmArgs) -> CliResult {
             dir: out.join("slurm"),
             shards,
             command,
-            merge_extra: String::new(),
+            merge_extra: if force {
+                " --force".into()
+            } else {
+                String::new()
+            },
             work: format!("{} recordings", batch.files.len()),
             result: out.join("fundamental.csv"),
             files: Vec::new(),

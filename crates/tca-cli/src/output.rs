@@ -1,67 +1,487 @@
-//! Writing result files safely: never over an existing file unless asked,
-//! and always through a temporary name so a crash leaves no half file.
+//! The one way every command writes a file (README, "Output files"):
+//!
+//! - A file is written under `.NAME.partial-PID` in the folder of `NAME` and
+//!   appears under `NAME` only once complete (synced, then renamed).
+//! - An existing `NAME` is refused unless `--force`, and then replaced only
+//!   by a complete file; a failure or kill leaves it untouched. A killed
+//!   run leaves its partial file (a recording there is readable by
+//!   `tca recover`).
+//! - Symlinks: the link is a name like any other. It counts as existing
+//!   (dangling or not), and `--force` replaces the link itself by the new
+//!   file; its target is never opened or written. A name that resolves to
+//!   a device, pipe or socket (`/dev/null`, `/dev/stdout`) is written in
+//!   place instead, since it cannot be replaced.
+//! - Writers of one name take an exclusive lock on `.NAME.lock` for the
+//!   whole write, so of two writers at once the second fails at start;
+//!   without `--force` the final rename never replaces a file that
+//!   appeared meanwhile (a hard link, which fails if the name exists).
+//! - The files of one analysis (or sweep) in a folder form a set, listed in
+//!   `.tca-KIND.outputs`: a new set is written in a staging folder and moved
+//!   in whole, and files of the old set that the new one lacks are removed.
 
-use std::fs;
-use std::io::Write;
+use std::collections::BTreeSet;
+use std::fs::{self, File, OpenOptions, TryLockError};
+use std::io::{self, Write};
+use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+use anyhow::anyhow;
 
-use crate::error::{CliResult, usage};
+use crate::error::{CliError, CliResult, usage};
 
-/// Refuses `path` if it exists and `force` is off.
+/// A one-line error about `path`, with the system's reason once.
+pub fn io_error(what: &str, path: &Path, e: &io::Error) -> CliError {
+    CliError::Runtime(anyhow!("{what} {}: {e}", path.display()))
+}
+
+/// Refuses `path` if it exists (a symlink counts, dangling or not) and
+/// `force` is off.
 pub fn check_new(path: &Path, force: bool) -> CliResult {
-    if !force && path.exists() {
+    if !force && fs::symlink_metadata(path).is_ok() {
         return Err(usage(format!(
-            "{} already exists; pass --force to overwrite it",
+            "{} already exists; pass --force to replace it",
             path.display()
         )));
     }
     Ok(())
 }
 
-/// The temporary sibling a file is written under before its rename.
-pub fn temp_path(path: &Path) -> PathBuf {
+/// Whether `path` resolves to something that is neither a regular file
+/// nor a folder (a device such as `/dev/null`, a pipe): such a target is
+/// written in place, since renaming a file over it would replace it.
+pub fn is_special(path: &Path) -> bool {
+    fs::metadata(path).is_ok_and(|m| !m.is_file() && !m.is_dir())
+}
+
+/// The folder and file name of an output, the folder checked to exist.
+fn split(path: &Path) -> CliResult<(PathBuf, String)> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .ok_or_else(|| usage(format!("{}: not a file name", path.display())))?;
+    let parent = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    match fs::metadata(&parent) {
+        Ok(m) if m.is_dir() => Ok((parent, name)),
+        Ok(_) => Err(CliError::Runtime(anyhow!(
+            "cannot write {}: {} is not a folder",
+            path.display(),
+            parent.display()
+        ))),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Err(CliError::Runtime(anyhow!(
+            "cannot write {}: folder {} does not exist",
+            path.display(),
+            parent.display()
+        ))),
+        Err(e) => Err(io_error("cannot write", path, &e)),
+    }
+}
+
+/// `.NAME.TAG` beside `path`.
+pub fn sibling(path: &Path, tag: &str) -> PathBuf {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
+    path.with_file_name(format!(".{name}.{tag}"))
 }
 
-/// Whether `path` exists and is not a regular file (a device such as
-/// `/dev/stdout` or `/dev/full`, a pipe): such a target is written in
-/// place, since renaming a temporary file over it would replace it.
-pub fn is_special(path: &Path) -> bool {
-    fs::metadata(path).is_ok_and(|m| !m.is_file())
+/// Where process `pid` writes `path` before it is complete:
+/// `.NAME.partial-PID` in the same folder.
+pub fn partial_path(path: &Path, pid: u32) -> PathBuf {
+    sibling(path, &format!("partial-{pid}"))
 }
 
-/// Writes `bytes` to `path` atomically (temporary file, then rename).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> CliResult {
-    if is_special(path) {
-        let mut f = fs::OpenOptions::new()
+/// Whether process `pid` is alive (on systems without `/proc`, always).
+pub fn pid_alive(pid: u32) -> bool {
+    !Path::new("/proc/self").exists() || Path::new(&format!("/proc/{pid}")).exists()
+}
+
+/// An exclusive lock on `.NAME.lock`, removed when released.
+#[derive(Debug)]
+pub struct Lock {
+    path: PathBuf,
+    _file: File,
+}
+
+impl Lock {
+    /// Takes the lock of `path`, or fails at once if another process holds it.
+    pub fn take(path: &Path) -> CliResult<Self> {
+        let lock = sibling(path, "lock");
+        let busy = || {
+            CliError::Runtime(anyhow!(
+                "{} is being written by another tca process (it holds {}); try again when it ends",
+                path.display(),
+                lock.display()
+            ))
+        };
+        // A holder that just finished removes the file: a lock taken on
+        // the removed file would guard nothing, so open the name again.
+        for _ in 0..16 {
+            let file = OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&lock)
+                .map_err(|e| io_error("cannot create", &lock, &e))?;
+            match file.try_lock() {
+                Ok(()) => {}
+                Err(TryLockError::WouldBlock) => return Err(busy()),
+                Err(TryLockError::Error(e)) => return Err(io_error("cannot lock", &lock, &e)),
+            }
+            let held = file
+                .metadata()
+                .map_err(|e| io_error("cannot lock", &lock, &e))?;
+            if fs::metadata(&lock).is_ok_and(|m| m.dev() == held.dev() && m.ino() == held.ino()) {
+                return Ok(Self {
+                    path: lock,
+                    _file: file,
+                });
+            }
+        }
+        Err(busy())
+    }
+}
+
+impl Drop for Lock {
+    fn drop(&mut self) {
+        // Removed while still held (the file closes after this), so a
+        // waiting writer either sees the lock held or the name gone.
+        let _ = fs::remove_file(&self.path);
+    }
+}
+
+/// Renames `from` to `to` unless `to` exists: a hard link fails if the
+/// name is taken, so of two writers only one can succeed.
+fn rename_noreplace(from: &Path, to: &Path) -> io::Result<()> {
+    match fs::hard_link(from, to) {
+        Ok(()) => fs::remove_file(from),
+        Err(e) if e.kind() == io::ErrorKind::AlreadyExists => Err(e),
+        // A file system without hard links: the lock still keeps tca's
+        // own writers apart.
+        Err(_) if fs::symlink_metadata(to).is_err() => fs::rename(from, to),
+        Err(e) => Err(e),
+    }
+}
+
+/// Flushes a folder's entries (the rename) to disk, where the system allows.
+fn sync_dir(dir: &Path) {
+    if let Ok(d) = File::open(dir) {
+        let _ = d.sync_all();
+    }
+}
+
+/// One output file being written under its partial name.
+#[derive(Debug)]
+pub struct Output {
+    path: PathBuf,
+    /// The partial file; `None` when a device is written in place.
+    tmp: Option<PathBuf>,
+    force: bool,
+    done: bool,
+    lock: Option<Lock>,
+}
+
+impl Output {
+    /// Claims `path` and opens its partial file (or the device it names).
+    pub fn create(path: &Path, force: bool) -> CliResult<(Self, File)> {
+        check_new(path, force)?;
+        if is_special(path) {
+            let file = OpenOptions::new()
+                .write(true)
+                .open(path)
+                .map_err(|e| io_error("cannot open", path, &e))?;
+            let out = Self {
+                path: path.to_path_buf(),
+                tmp: None,
+                force,
+                done: false,
+                lock: None,
+            };
+            return Ok((out, file));
+        }
+        if fs::metadata(path).is_ok_and(|m| m.is_dir()) {
+            return Err(usage(format!(
+                "{} is a folder; name a file to write",
+                path.display()
+            )));
+        }
+        split(path)?;
+        let lock = Lock::take(path)?;
+        // Another writer may have finished between the check and the lock.
+        check_new(path, force)?;
+        let tmp = partial_path(path, std::process::id());
+        let file = OpenOptions::new()
             .write(true)
-            .open(path)
-            .with_context(|| format!("cannot open {}", path.display()))?;
-        f.write_all(bytes)
-            .and_then(|()| f.flush())
-            .with_context(|| format!("cannot write {}", path.display()))?;
-        return Ok(());
+            .create_new(true)
+            .open(&tmp)
+            .map_err(|e| {
+                if e.kind() == io::ErrorKind::AlreadyExists {
+                    CliError::Runtime(anyhow!(
+                        "{} exists (left by an earlier run); recover or remove it",
+                        tmp.display()
+                    ))
+                } else {
+                    io_error("cannot create", path, &e)
+                }
+            })?;
+        let out = Self {
+            path: path.to_path_buf(),
+            tmp: Some(tmp),
+            force,
+            done: false,
+            lock: Some(lock),
+        };
+        Ok((out, file))
     }
-    let tmp = temp_path(path);
-    let result = (|| -> anyhow::Result<()> {
-        let mut f =
-            fs::File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
-        f.write_all(bytes)
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
-        f.sync_all()
-            .with_context(|| format!("cannot flush {}", tmp.display()))?;
-        fs::rename(&tmp, path)
-            .with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))?;
+
+    /// Where the bytes go until the commit.
+    pub fn partial(&self) -> &Path {
+        self.tmp.as_deref().unwrap_or(&self.path)
+    }
+
+    /// Moves the complete (already synced) file to its final name.
+    pub fn commit(mut self) -> CliResult {
+        let Some(tmp) = self.tmp.clone() else {
+            self.done = true;
+            return Ok(());
+        };
+        let moved = if self.force {
+            fs::rename(&tmp, &self.path)
+        } else {
+            rename_noreplace(&tmp, &self.path)
+        };
+        match moved {
+            Ok(()) => {
+                self.done = true;
+                sync_dir(&split(&self.path)?.0);
+                Ok(())
+            }
+            Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {
+                // Keep the work: it is complete, only its name is taken.
+                self.done = true;
+                Err(CliError::Runtime(anyhow!(
+                    "{} appeared while this run was writing; the new file is kept as {}",
+                    self.path.display(),
+                    tmp.display()
+                )))
+            }
+            Err(e) => Err(io_error("cannot write", &self.path, &e)),
+        }
+    }
+
+    /// For a finished but incomplete file (an interrupted run): moves it
+    /// to its final name only if that name is free, else leaves it under
+    /// its partial name and the old file untouched. Returns where it is.
+    pub fn commit_if_free(mut self) -> PathBuf {
+        self.done = true;
+        let Some(tmp) = self.tmp.clone() else {
+            return self.path.clone();
+        };
+        if fs::symlink_metadata(&self.path).is_err() && rename_noreplace(&tmp, &self.path).is_ok() {
+            return self.path.clone();
+        }
+        tmp
+    }
+}
+
+impl Drop for Output {
+    fn drop(&mut self) {
+        // Not committed: a failure. Nothing of it is worth keeping.
+        if !self.done
+            && let Some(tmp) = &self.tmp
+        {
+            let _ = fs::remove_file(tmp);
+        }
+        drop(self.lock.take());
+    }
+}
+
+/// Writes a whole file by the rules above.
+pub fn write_file(path: &Path, bytes: &[u8], force: bool) -> CliResult {
+    let (out, file) = Output::create(path, force)?;
+    out.write_and_commit(file, bytes)
+}
+
+impl Output {
+    /// Writes `bytes` into the file [`Output::create`] opened, then commits.
+    pub fn write_and_commit(self, mut file: File, bytes: &[u8]) -> CliResult {
+        let path = self.path.clone();
+        file.write_all(bytes)
+            .and_then(|()| file.flush())
+            .map_err(|e| io_error("cannot write", &path, &e))?;
+        if self.tmp.is_some() {
+            file.sync_all()
+                .map_err(|e| io_error("cannot write", &path, &e))?;
+        }
+        drop(file);
+        self.commit()
+    }
+}
+
+/// The outputs of one command in one folder, replaced as a set.
+#[derive(Debug)]
+pub struct OutputSet {
+    dir: PathBuf,
+    stage: PathBuf,
+    manifest: PathBuf,
+    force: bool,
+    done: bool,
+    _lock: Lock,
+}
+
+impl OutputSet {
+    /// Starts a set of `kind` (`analyse`, `sweep`) in `dir`. Without
+    /// `force`, refuses a folder holding an earlier set, or any of the
+    /// `always` files every set has.
+    pub fn begin(dir: &Path, force: bool, kind: &str, always: &[&str]) -> CliResult<Self> {
+        if fs::metadata(dir).is_ok_and(|m| !m.is_dir()) {
+            return Err(CliError::Runtime(anyhow!(
+                "{} exists and is not a folder",
+                dir.display()
+            )));
+        }
+        fs::create_dir_all(dir).map_err(|e| io_error("cannot create folder", dir, &e))?;
+        let key = dir.join(format!("tca-{kind}"));
+        let lock = Lock::take(&key)?;
+        let manifest = sibling(&key, "outputs");
+        if !force {
+            let mut old: BTreeSet<String> = read_manifest(&manifest);
+            old.extend(always.iter().map(|s| s.to_string()));
+            let present: Vec<String> = old
+                .into_iter()
+                .filter(|n| fs::symlink_metadata(dir.join(n)).is_ok())
+                .collect();
+            if !present.is_empty() {
+                return Err(usage(format!(
+                    "{} already holds the outputs of an earlier tca {kind} ({}); pass --force to replace them",
+                    dir.display(),
+                    present.join(", ")
+                )));
+            }
+        }
+        let stage = partial_path(&key, std::process::id());
+        // Under the lock nobody else uses this name: it is a dead run's.
+        let _ = fs::remove_dir_all(&stage);
+        fs::create_dir(&stage).map_err(|e| io_error("cannot create folder", &stage, &e))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            stage,
+            manifest,
+            force,
+            done: false,
+            _lock: lock,
+        })
+    }
+
+    /// The folder the set is written into before the commit.
+    pub fn stage(&self) -> &Path {
+        &self.stage
+    }
+
+    /// Moves the set into its folder, removes the old set's other files
+    /// and records the new list.
+    pub fn commit(mut self) -> CliResult {
+        let read = |e: io::Error| io_error("cannot read", &self.stage, &e);
+        let mut names = Vec::new();
+        for entry in fs::read_dir(&self.stage).map_err(read)? {
+            let entry = entry.map_err(read)?;
+            names.push(entry.file_name().to_string_lossy().into_owned());
+        }
+        names.sort();
+        if !self.force
+            && let Some(n) = names
+                .iter()
+                .find(|n| fs::symlink_metadata(self.dir.join(n)).is_ok())
+        {
+            return Err(usage(format!(
+                "{} appeared while this command ran; pass --force to replace it",
+                self.dir.join(n).display()
+            )));
+        }
+        let old = read_manifest(&self.manifest);
+        for n in &names {
+            let (from, to) = (self.stage.join(n), self.dir.join(n));
+            let moved = if self.force {
+                fs::rename(&from, &to)
+            } else {
+                rename_noreplace(&from, &to)
+            };
+            moved.map_err(|e| io_error("cannot write", &to, &e))?;
+        }
+        for stale in old.iter().filter(|o| !names.contains(o)) {
+            let p = self.dir.join(stale);
+            if fs::symlink_metadata(&p).is_ok_and(|m| !m.is_dir()) {
+                fs::remove_file(&p).map_err(|e| io_error("cannot remove", &p, &e))?;
+            }
+        }
+        let mut list = names.join("\n");
+        list.push('\n');
+        let tmp = sibling(&self.manifest, "new");
+        fs::write(&tmp, list)
+            .and_then(|()| fs::rename(&tmp, &self.manifest))
+            .map_err(|e| io_error("cannot write", &self.manifest, &e))?;
+        self.done = true;
+        let _ = fs::remove_dir_all(&self.stage);
+        sync_dir(&self.dir);
         Ok(())
-    })();
-    if result.is_err() {
-        let _ = fs::remove_file(&tmp);
     }
-    Ok(result?)
+}
+
+impl Drop for OutputSet {
+    fn drop(&mut self) {
+        if !self.done {
+            let _ = fs::remove_dir_all(&self.stage);
+        }
+    }
+}
+
+/// The file names a set's list holds (only plain names: a list edited to
+/// name `../x` removes nothing outside the folder).
+fn read_manifest(path: &Path) -> BTreeSet<String> {
+    fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .filter(|l| !l.is_empty() && !l.contains('/') && *l != "." && *l != "..")
+        .map(str::to_string)
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partial_names_sit_beside_the_final_name() {
+        let p = partial_path(Path::new("d/run.mcap"), 42);
+        assert_eq!(p, Path::new("d/.run.mcap.partial-42"));
+    }
+
+    #[test]
+    fn a_second_lock_of_one_name_fails_until_the_first_is_released() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.csv");
+        let first = Lock::take(&path).unwrap();
+        let err = Lock::take(&path).unwrap_err().to_string();
+        assert!(err.contains("another tca process"), "{err}");
+        drop(first);
+        assert!(!sibling(&path, "lock").exists());
+        Lock::take(&path).unwrap();
+    }
+
+    #[test]
+    fn commit_without_force_never_replaces() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.csv");
+        let (out, mut f) = Output::create(&path, false).unwrap();
+        f.write_all(b"new").unwrap();
+        fs::write(&path, b"old").unwrap();
+        let tmp = out.partial().to_path_buf();
+        assert!(out.commit().is_err());
+        assert_eq!(fs::read(&path).unwrap(), b"old");
+        assert_eq!(fs::read(&tmp).unwrap(), b"new");
+    }
 }

@@ -12,8 +12,7 @@ use anyhow::{Context, anyhow};
 use clap::{ArgGroup, Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use tca_record::{
-    Compression, Encoding, Options, Outcome, Recorder, RunInfo, create_output, record_run,
-    record_run_with,
+    Compression, Encoding, Options, Outcome, Recorder, RunInfo, record_run, record_run_with,
 };
 use tca_sim::{Config, Ring, RingVisitor, RuleSet};
 
@@ -302,31 +301,20 @@ impl<W: Write + Seek + Send + 'static> RingVisitor for RecordAny<'_, W> {
 /// Writes the JSON-lines reference dump: one line per step, straight from
 /// the simulator, with no recorder involved.
 fn dump_states(path: &Path, force: bool, config: &Config, warmup: u64, steps: u64) -> CliResult {
-    output::check_new(path, force)?;
-    let tmp = output::temp_path(path);
-    let result = (|| -> anyhow::Result<()> {
-        let mut w = BufWriter::new(
-            File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?,
-        );
-        config
-            .with_ring(Dump {
-                w: &mut w,
-                steps: warmup + steps,
-            })
-            .map_err(|e| anyhow!("{e}"))?
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
-        w.into_inner()
-            .map_err(|e| e.into_error())?
-            .sync_all()
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
-        std::fs::rename(&tmp, path)
-            .with_context(|| format!("cannot move {} to {}", tmp.display(), path.display()))?;
-        Ok(())
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    Ok(result?)
+    let (out, file) = output::Output::create(path, force)?;
+    let mut w = BufWriter::new(file);
+    config
+        .with_ring(Dump {
+            w: &mut w,
+            steps: warmup + steps,
+        })
+        .map_err(|e| usage(e.to_string()))?
+        .map_err(|e| output::io_error("cannot write", path, &e))?;
+    w.into_inner()
+        .map_err(|e| e.into_error())
+        .and_then(|f| f.sync_all())
+        .map_err(|e| output::io_error("cannot write", path, &e))?;
+    out.commit()
 }
 
 /// Runs `tca run` with `--out` and/or `--dump-states`.
@@ -361,20 +349,13 @@ pub fn run(args: &RunArgs, config: Config) -> CliResult {
         e => CliError::Runtime(e.into()),
     };
     opts.validate(&info).map_err(start_error)?;
-    // A device given with --force (/dev/full, /dev/null) is written to,
-    // never removed.
-    let special = output::is_special(out);
-    let file = create_output(out, args.force).map_err(start_error)?;
-    let mut recorder = match Recorder::new(file, &opts, &info) {
-        Ok(r) => r,
-        Err(e) => {
-            // Nothing of the run is in it yet.
-            if !special {
-                let _ = std::fs::remove_file(out);
-            }
-            return Err(start_error(e));
-        }
-    };
+    // Written under .NAME.partial-PID and renamed once finished; a device
+    // given with --force (/dev/full, /dev/null) is written in place.
+    let (target, file) = output::Output::create(out, args.force)?;
+    let file = BufWriter::with_capacity(1 << 16, file);
+    // Nothing of the run is in the partial file yet: dropping `target`
+    // on this error removes it.
+    let mut recorder = Recorder::new(file, &opts, &info).map_err(start_error)?;
     install_signal_handlers()?;
 
     let started = Instant::now();
@@ -409,14 +390,24 @@ pub fn run(args: &RunArgs, config: Config) -> CliResult {
     file.into_inner()
         .map_err(|e| e.into_error())
         .and_then(|f| f.sync_all())
-        .with_context(|| format!("cannot write {}", out.display()))?;
-    let bytes = std::fs::metadata(out).map(|m| m.len()).unwrap_or(0);
+        .map_err(|e| output::io_error("cannot write", out, &e))?;
+    let bytes = std::fs::metadata(target.partial())
+        .map(|m| m.len())
+        .unwrap_or(0);
+    // A finished file marked interrupted takes a free name, but never
+    // replaces a complete recording.
+    let interrupted_at = if outcome.interrupted {
+        Some(target.commit_if_free())
+    } else {
+        target.commit()?;
+        None
+    };
 
     let summary = Summary::new(&config, warmup, &outcome.averages);
     let mut json = serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)?;
     json.push('\n');
     match &args.summary {
-        Some(path) => output::write_atomic(path, json.as_bytes())?,
+        Some(path) => output::write_file(path, json.as_bytes(), args.force)?,
         None => print!("{json}"),
     }
     let vehicles = if config.extra.open.is_some() {
@@ -426,14 +417,19 @@ pub fn run(args: &RunArgs, config: Config) -> CliResult {
     };
     eprintln!(
         "recorded steps 0..={last_step} of {vehicles} into {} ({:.1} MB, {:.2} s)",
-        out.display(),
+        interrupted_at.as_deref().unwrap_or(out).display(),
         bytes as f64 / 1e6,
         started.elapsed().as_secs_f64()
     );
-    if outcome.interrupted {
+    if let Some(at) = interrupted_at {
         return Err(CliError::Runtime(anyhow!(
-            "interrupted at step {last_step}; {} is complete up to there and marked interrupted",
-            out.display()
+            "interrupted at step {last_step}; {} is complete up to there and marked interrupted{}",
+            at.display(),
+            if at == *out {
+                String::new()
+            } else {
+                format!(" ({} is left as it was)", out.display())
+            }
         )));
     }
     Ok(())

@@ -2,17 +2,16 @@
 //! of the complete steps that survived a kill or damage (library:
 //! `tca-check`).
 
-use std::fs;
 use std::io::{BufWriter, Write};
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 
-use anyhow::{Context, anyhow};
+use anyhow::anyhow;
 use clap::Args;
 use tca_check::{ReadOptions, Recovery, read_records};
 
 use crate::check::open;
-use crate::error::CliResult;
+use crate::error::{CliResult, usage};
 use crate::output;
 
 /// Chunk size of the copy: the recorder's default.
@@ -35,68 +34,41 @@ pub struct RecoverArgs {
 /// Runs `tca recover`.
 pub fn run(args: &RecoverArgs) -> CliResult {
     let (src, len) = open(&args.file)?;
-    output::check_new(&args.out, args.force)?;
-    // Written under a temporary name: a failure (a full disk) leaves no
-    // file that looks finished. An existing device or pipe (`--force`) is
-    // written in place: renaming over it would replace the device.
-    let in_place = output::is_special(&args.out);
-    let tmp = if in_place {
-        args.out.clone()
-    } else {
-        output::temp_path(&args.out)
-    };
-    let result = (|| -> anyhow::Result<tca_check::RecoverReport> {
-        let file = fs::OpenOptions::new()
-            .write(true)
-            .create(true)
-            .truncate(!in_place)
-            .open(&tmp)
-            .with_context(|| format!("cannot create {}", tmp.display()))?;
-        let library = format!("tca {} (recover)", env!("CARGO_PKG_VERSION"));
-        let mut rec = Recovery::new(
-            BufWriter::with_capacity(1 << 16, file),
-            CHUNK_SIZE,
-            &library,
-        )?;
-        let pass = read_records(src, &ReadOptions::for_len(len), |r| {
-            rec.record(&r);
-            if rec.failed() {
-                ControlFlow::Break(())
-            } else {
-                ControlFlow::Continue(())
-            }
-        });
-        let (mut w, report) = rec.finish(&pass)?;
-        w.flush()
-            .with_context(|| format!("cannot write {}", tmp.display()))?;
-        if !in_place {
-            w.get_ref()
-                .sync_all()
-                .with_context(|| format!("cannot flush {}", tmp.display()))?;
+    if std::path::absolute(&args.file).ok() == std::path::absolute(&args.out).ok() {
+        return Err(usage("--out must name another file than the damaged one"));
+    }
+    let (target, file) = output::Output::create(&args.out, args.force)?;
+    let library = format!("tca {} (recover)", env!("CARGO_PKG_VERSION"));
+    let mut rec = Recovery::new(
+        BufWriter::with_capacity(1 << 16, file),
+        CHUNK_SIZE,
+        &library,
+    )
+    .map_err(|e| anyhow!("{e}"))?;
+    let pass = read_records(src, &ReadOptions::for_len(len), |r| {
+        rec.record(&r);
+        if rec.failed() {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
         }
-        if report.steps == 0 {
-            return Err(anyhow!(
-                "{}: no complete step to recover ({})",
-                args.file.display(),
-                report.source_ending
-            ));
-        }
-        if !in_place {
-            fs::rename(&tmp, &args.out).with_context(|| {
-                format!("cannot move {} to {}", tmp.display(), args.out.display())
-            })?;
-        }
-        Ok(report)
-    })();
-    let report = match result {
-        Ok(r) => r,
-        Err(e) => {
-            if !in_place {
-                let _ = fs::remove_file(&tmp);
-            }
-            return Err(e.into());
-        }
-    };
+    });
+    let (mut w, report) = rec.finish(&pass).map_err(|e| anyhow!("{e}"))?;
+    let write_err = |e: std::io::Error| output::io_error("cannot write", &args.out, &e);
+    w.flush().map_err(write_err)?;
+    if !output::is_special(&args.out) {
+        w.get_ref().sync_all().map_err(write_err)?;
+    }
+    drop(w);
+    if report.steps == 0 {
+        return Err(anyhow!(
+            "{}: no complete step to recover ({})",
+            args.file.display(),
+            report.source_ending
+        )
+        .into());
+    }
+    target.commit()?;
     println!(
         "recovered {} complete steps (last step {}) of {} into {}; {} messages of incomplete steps left out; source: {}",
         report.steps,

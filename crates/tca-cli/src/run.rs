@@ -525,7 +525,7 @@ pub fn run(args: &RunArgs) -> CliResult {
     json.push('\n');
     match &args.summary {
         Some(path) => {
-            output::write_atomic(path, json.as_bytes())?;
+            output::write_file(path, json.as_bytes(), args.force)?;
             eprintln!(
                 "{} steps of {} vehicles in {:.2} s; summary in {}",
                 args.sim.warmup + args.sim.steps,

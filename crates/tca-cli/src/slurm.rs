@@ -140,8 +140,11 @@ pub fn run_shard(
         );
         return Ok(());
     }
-    std::fs::create_dir_all(path.parent().expect("partials folder"))
-        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", args.out.display()))?;
+    let partials = path.parent().expect("partials folder");
+    std::fs::create_dir_all(partials)
+        .map_err(|e| output::io_error("cannot create folder", partials, &e))?;
+    // Claimed before the work: a second run of this shard fails at once.
+    let (target, file) = output::Output::create(&path, true)?;
     let mine: Vec<Point> = points
         .iter()
         .filter(|p| p.index % n == i)
@@ -159,7 +162,7 @@ pub fn run_shard(
         let _ = write!(text, "{},", r.point.index);
         sweep::csv_row(r, study.warmup, &mut text);
     }
-    output::write_atomic(&path, text.as_bytes())?;
+    target.write_and_commit(file, text.as_bytes())?;
     eprintln!(
         "shard {i}/{n}: {} points into {}",
         results.len(),
@@ -173,7 +176,7 @@ pub fn merge(args: &SweepArgs, study: &Study, points: usize, n: usize) -> CliRes
     if n == 0 {
         return Err(usage("--merge needs at least 1 shard"));
     }
-    output::check_new(&args.out.join("fundamental.csv"), args.force)?;
+    let set = output::OutputSet::begin(&args.out, args.force, "sweep", &sweep::OUTPUTS)?;
     let fp = fingerprint(study)?;
     let missing: Vec<usize> = (0..n)
         .filter(|&i| !partial_path(&args.out, &fp, i, n).exists())
@@ -217,12 +220,47 @@ pub fn merge(args: &SweepArgs, study: &Study, points: usize, n: usize) -> CliRes
         )));
     }
     let rows: Vec<String> = rows.into_iter().map(Option::unwrap_or_default).collect();
-    sweep::write_outputs(&args.out, study, &rows)?;
+    sweep::write_outputs(set, study, &rows)?;
     eprintln!(
         "merged {n} shards, {points} points into {}",
         args.out.join("fundamental.csv").display()
     );
     Ok(())
+}
+
+/// Refuses a value with a control character before it reaches a generated
+/// script: a newline would end an `#SBATCH` line (or the command) and the
+/// rest would run as a command of its own; quoting cannot help there.
+pub fn script_safe(what: &str, value: &str) -> CliResult {
+    match value.chars().find(|c| c.is_control()) {
+        Some(c) => Err(usage(format!(
+            "{what} contains the control character {c:?}, which is refused in anything written into a Slurm script"
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// Every flag and path of `job` that reaches its scripts, checked by
+/// [`script_safe`].
+fn check_job(a: &SlurmArgs, job: &ArrayJob) -> CliResult {
+    for (flag, value) in [
+        ("--partition", &a.partition),
+        ("--time", &a.time),
+        ("--mem", &a.mem),
+        ("--account", &a.account),
+    ] {
+        if let Some(v) = value {
+            script_safe(flag, v)?;
+        }
+    }
+    for extra in &a.sbatch_args {
+        script_safe("--sbatch-arg", extra)?;
+    }
+    script_safe("the scripts' folder", &job.dir.to_string_lossy())?;
+    // The command's words were checked where they were built; this is the
+    // guard for any word added later without a check.
+    script_safe("the job's command line", &job.command)?;
+    script_safe("the merge command", &job.merge_extra)
 }
 
 /// Quotes a word for a POSIX shell.
@@ -307,6 +345,7 @@ pub fn tca_bin(a: &SlurmArgs) -> CliResult<PathBuf> {
 /// Writes the two scripts (and the job's files), then submits them, or
 /// prints them with `--dry-run`.
 pub fn submit_array(a: &SlurmArgs, job: &ArrayJob) -> CliResult {
+    check_job(a, job)?;
     let (kind, shards) = (job.kind, job.shards);
     let logs = job.dir.join("logs");
     let array = format!(
@@ -347,10 +386,10 @@ pub fn submit_array(a: &SlurmArgs, job: &ArrayJob) -> CliResult {
     std::fs::create_dir_all(&logs)
         .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", logs.display()))?;
     for (path, bytes) in &job.files {
-        output::write_atomic(path, bytes)?;
+        output::write_file(path, bytes, true)?;
     }
-    output::write_atomic(&array_path, array.as_bytes())?;
-    output::write_atomic(&merge_path, reduce.as_bytes())?;
+    output::write_file(&array_path, array.as_bytes(), true)?;
+    output::write_file(&merge_path, reduce.as_bytes(), true)?;
     let array_job = sbatch(&[
         "--parsable".into(),
         format!("--array=0-{}%{}", shards - 1, a.array_limit),
@@ -377,6 +416,8 @@ pub fn submit(args: &SweepArgs, study: &Study, points: usize) -> CliResult {
     let out = std::path::absolute(&args.out)
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
     let bin = tca_bin(a)?;
+    script_safe("--out", &out.to_string_lossy())?;
+    script_safe("--tca-bin", &bin.to_string_lossy())?;
     let spec = out.join("slurm").join("study.toml");
     let command = format!(
         "{} sweep --spec {} --out {} --threads 0 --quiet",

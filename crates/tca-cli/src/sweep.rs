@@ -144,7 +144,9 @@ pub struct SweepArgs {
     #[arg(long)]
     pub quiet: bool,
     /// Also record every point into DIR as one .mcap per point, named from its
-    /// parameters (for `tca analyse --batch`). Existing recordings are kept.
+    /// parameters (for `tca analyse --batch`). An existing recording is kept
+    /// if it is complete and of the same point, steps, warm-up and options;
+    /// others are refused, or recorded again with --force.
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
     /// With --record: steps between /tca/ring point clouds (0 = none).
@@ -285,6 +287,7 @@ impl SweepArgs {
                 spacetime_every: self.spacetime_every,
                 ..tca_record::Options::default()
             },
+            redo: self.force,
         })
     }
 }
@@ -442,6 +445,8 @@ pub struct RecordTo {
     pub dir: PathBuf,
     /// Recorder options.
     pub options: tca_record::Options,
+    /// Record again the points whose existing files do not match (--force).
+    pub redo: bool,
 }
 
 /// The file name of a point's recording: every parameter that varies in a
@@ -510,18 +515,23 @@ impl RingVisitor for Simulate<'_> {
 }
 
 /// Runs one point on the current thread, recording it when asked. A
-/// recording is written under a temporary name and renamed once finished,
-/// so a file under its final name is always complete; such a file is kept
-/// and the point only re-simulated (it is deterministic) for its averages.
+/// recording is written under its partial name and renamed once finished
+/// (see `output`), so a file under its final name is complete; one that
+/// [`verify_recordings`] found to match is kept (`keep`), and the point
+/// only re-simulated (it is deterministic) for its averages.
 pub fn run_point(
     point: &Point,
     warmup: u64,
     steps: u64,
     record: Option<&RecordTo>,
+    keep: bool,
 ) -> CliResult<PointResult> {
     let config = &point.config;
-    let path = record.map(|r| r.dir.join(recording_name(config)));
-    let (Some(rec), Some(path)) = (record, path.filter(|p| !p.exists())) else {
+    let target = match record {
+        Some(rec) if !keep => Some((rec, rec.dir.join(recording_name(config)))),
+        _ => None,
+    };
+    let Some((rec, path)) = target else {
         let visit = Simulate {
             config,
             warmup,
@@ -537,9 +547,10 @@ pub fn run_point(
             averages,
         });
     };
-    let tmp = output::temp_path(&path);
+    // Only a file verify_recordings found wrong is there, and only with --force.
+    let (out, file) = output::Output::create(&path, rec.redo)?;
     let result = (|| -> anyhow::Result<Averages> {
-        let file = tca_record::create_output(&tmp, true)?;
+        let file = std::io::BufWriter::with_capacity(1 << 16, file);
         let info = crate::record::run_info(config, warmup, steps);
         let mut recorder = tca_record::Recorder::new(file, &rec.options, &info)?;
         let visit = Simulate {
@@ -556,18 +567,189 @@ pub fn run_point(
         let mut file = recorder.finish(&summary)?;
         std::io::Write::flush(&mut file)?;
         file.get_ref().sync_all()?;
-        std::fs::rename(&tmp, &path)?;
         Ok(averages)
     })();
     match result {
-        Ok(averages) => Ok(PointResult {
-            point: point.clone(),
-            averages,
-        }),
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(anyhow::anyhow!("recording {}: {e:#}", path.display()).into())
+        Ok(averages) => {
+            out.commit()?;
+            Ok(PointResult {
+                point: point.clone(),
+                averages,
+            })
         }
+        Err(e) => Err(anyhow::anyhow!("recording {}: {e:#}", path.display()).into()),
+    }
+}
+
+/// Why the recording at `path` cannot stand for this point, if it cannot:
+/// it must be finished, not interrupted, and carry in `tca.run` the same
+/// configuration (model, K, N, seed, every parameter), warm-up, steps,
+/// recorder options, generator and schema version a new one would.
+pub fn verify_recording(
+    path: &Path,
+    config: &Config,
+    warmup: u64,
+    steps: u64,
+    options: &tca_record::Options,
+) -> Result<(), String> {
+    use tca_schema::metadata::{self, key};
+    let meta = std::fs::metadata(path).map_err(|e| e.to_string())?;
+    if !meta.is_file() {
+        return Err("not a regular file".into());
+    }
+    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let (mut run, mut summary) = (None, None);
+    let pass = tca_check::read_records(
+        std::io::BufReader::new(file),
+        &tca_check::ReadOptions::for_len(meta.len()),
+        |r| {
+            if let mcap::records::Record::Metadata(m) = r {
+                if m.name == metadata::RUN {
+                    run = Some(m.metadata);
+                } else if m.name == metadata::SUMMARY {
+                    summary = Some(m.metadata);
+                }
+            }
+            std::ops::ControlFlow::Continue(())
+        },
+    );
+    match pass.ending {
+        tca_check::Ending::Complete => {}
+        tca_check::Ending::Truncated => return Err("cut short (not a finished recording)".into()),
+        tca_check::Ending::Broken(why) | tca_check::Ending::Io(why) => {
+            return Err(format!("unreadable ({why})"));
+        }
+        tca_check::Ending::Stopped => return Err("unreadable".into()),
+    }
+    let run = run.ok_or("no tca.run metadata")?;
+    let summary = summary.ok_or("no tca.summary metadata")?;
+    if summary.get(key::INTERRUPTED).map(String::as_str) != Some("false") {
+        return Err("marked interrupted".into());
+    }
+    let config_json = serde_json::to_string(config).map_err(|e| e.to_string())?;
+    let expected = [
+        (key::SCHEMA_VERSION, tca_schema::SCHEMA_VERSION.to_string()),
+        (key::CONFIG, config_json),
+        (key::RNG_ALGORITHM, tca_sim::RNG_ALGORITHM.to_string()),
+        (key::WARMUP, warmup.to_string()),
+        (key::STEPS, steps.to_string()),
+        (key::ENCODING, options.encoding.name().to_string()),
+        (key::TIME_OFFSET_NS, options.time_offset_ns.to_string()),
+        (key::RING_EVERY, options.ring_every.to_string()),
+        (key::SPACETIME_EVERY, options.spacetime_every.to_string()),
+    ];
+    for (k, want) in expected {
+        let have = run.get(k).map(String::as_str).unwrap_or("(none)");
+        if have != want {
+            let shown = |v: &str| {
+                if v.len() > 60 {
+                    format!("{}...", &v[..v.floor_char_boundary(60)])
+                } else {
+                    v.to_string()
+                }
+            };
+            return Err(format!(
+                "made with {k} = {}, this sweep has {}",
+                shown(have),
+                shown(&want)
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Prepares `--record DIR` for a (resumed) sweep: removes partial files of
+/// writers that are gone, and verifies every recording already under a
+/// point's name. Returns, per point, whether its file is kept. A file that
+/// does not match is refused, naming it and why, unless `rec.redo`; then it
+/// is recorded again.
+pub fn verify_recordings(points: &[Point], study: &Study, rec: &RecordTo) -> CliResult<Vec<bool>> {
+    std::fs::create_dir_all(&rec.dir)
+        .map_err(|e| output::io_error("cannot create folder", &rec.dir, &e))?;
+    remove_dead_partials(&rec.dir, points);
+    let checks: Vec<Option<Result<(), String>>> = points
+        .par_iter()
+        .map(|p| {
+            let path = rec.dir.join(recording_name(&p.config));
+            std::fs::symlink_metadata(&path).ok().map(|_| {
+                verify_recording(&path, &p.config, study.warmup, study.steps, &rec.options)
+            })
+        })
+        .collect();
+    let bad: Vec<String> = points
+        .iter()
+        .zip(&checks)
+        .filter_map(|(p, c)| match c {
+            Some(Err(why)) => Some(format!("{}: {why}", recording_name(&p.config))),
+            _ => None,
+        })
+        .collect();
+    if !bad.is_empty() {
+        let list = bad[..bad.len().min(5)].join("; ");
+        let more = if bad.len() > 5 {
+            format!("; and {} more", bad.len() - 5)
+        } else {
+            String::new()
+        };
+        if !rec.redo {
+            return Err(usage(format!(
+                "{} recordings in {} cannot be resumed from: {list}{more}; pass --force to record them again",
+                bad.len(),
+                rec.dir.display()
+            )));
+        }
+        eprintln!(
+            "recording again {} points whose files in {} do not match: {list}{more}",
+            bad.len(),
+            rec.dir.display()
+        );
+    }
+    let kept = checks.iter().filter(|c| matches!(c, Some(Ok(())))).count();
+    if kept > 0 {
+        eprintln!(
+            "keeping {kept} complete recordings of this sweep in {}",
+            rec.dir.display()
+        );
+    }
+    Ok(checks.iter().map(|c| matches!(c, Some(Ok(())))).collect())
+}
+
+/// Removes `.NAME.partial-PID` files of the points' names whose writer is
+/// gone: its process is not running here and nobody holds the name's lock
+/// (a writer on another machine sharing the folder holds it).
+fn remove_dead_partials(dir: &Path, points: &[Point]) {
+    let names: std::collections::HashSet<String> =
+        points.iter().map(|p| recording_name(&p.config)).collect();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        let file_name = entry.file_name().to_string_lossy().into_owned();
+        let Some(rest) = file_name.strip_prefix('.') else {
+            continue;
+        };
+        let Some((name, pid)) = rest.rsplit_once(".partial-") else {
+            continue;
+        };
+        let Ok(pid) = pid.parse::<u32>() else {
+            continue;
+        };
+        if !names.contains(name) || pid == std::process::id() || output::pid_alive(pid) {
+            continue;
+        }
+        let Ok(_lock) = output::Lock::take(&dir.join(name)) else {
+            continue;
+        };
+        if std::fs::remove_file(entry.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    if removed > 0 {
+        eprintln!(
+            "removed {removed} partial recordings left in {} by sweeps that were killed",
+            dir.display()
+        );
     }
 }
 
@@ -657,16 +839,17 @@ pub fn run_points(
         .num_threads(threads)
         .build()
         .map_err(|e| anyhow::anyhow!("cannot start threads: {e}"))?;
+    let keep = match record {
+        Some(r) => pool.install(|| verify_recordings(points, study, r))?,
+        None => vec![false; points.len()],
+    };
     let bar = progress(points.len() as u64, quiet, "points");
-    if let Some(r) = record {
-        std::fs::create_dir_all(&r.dir)
-            .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", r.dir.display()))?;
-    }
     let results = pool.install(|| {
         points
             .par_iter()
-            .map(|p| {
-                let r = run_point(p, study.warmup, study.steps, record);
+            .zip(&keep)
+            .map(|(p, &keep)| {
+                let r = run_point(p, study.warmup, study.steps, record, keep);
                 bar.inc(1);
                 r
             })
@@ -676,19 +859,30 @@ pub fn run_points(
     results
 }
 
-/// Writes the final outputs of a sweep: `fundamental.csv` from rows already
-/// in point order, and `study.toml`.
-pub fn write_outputs(out: &Path, study: &Study, rows: &[String]) -> CliResult {
+/// Writes the final outputs of a sweep as one set (see `output`):
+/// `fundamental.csv` from rows already in point order, `study.toml` and
+/// the diagrams.
+pub fn write_outputs(set: output::OutputSet, study: &Study, rows: &[String]) -> CliResult {
     let mut csv = String::with_capacity(128 * (rows.len() + 1));
     csv.push_str(CSV_HEADER);
     csv.push('\n');
     for r in rows {
         csv.push_str(r);
     }
-    output::write_atomic(&out.join("fundamental.csv"), csv.as_bytes())?;
-    output::write_atomic(&out.join("study.toml"), study_toml(study)?.as_bytes())?;
-    plot_fundamental(out, rows)
+    let stage = set.stage();
+    for (name, bytes) in [
+        ("fundamental.csv", csv.into_bytes()),
+        ("study.toml", study_toml(study)?.into_bytes()),
+    ] {
+        std::fs::write(stage.join(name), bytes)
+            .map_err(|e| output::io_error("cannot write", &stage.join(name), &e))?;
+    }
+    plot_fundamental(stage, rows)?;
+    set.commit()
 }
+
+/// The files every sweep writes into --out.
+pub const OUTPUTS: [&str; 2] = ["fundamental.csv", "study.toml"];
 
 /// The (k, q) and (k, v_s) fundamental diagrams of `fundamental.csv` rows,
 /// one curve per parameter set (everything but N), as PNG and SVG. Built
@@ -767,9 +961,7 @@ pub fn run(args: &SweepArgs) -> CliResult {
         return crate::slurm::merge(args, &study, points.len(), shards);
     }
     let csv_path = args.out.join("fundamental.csv");
-    output::check_new(&csv_path, args.force)?;
-    std::fs::create_dir_all(&args.out)
-        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", args.out.display()))?;
+    let set = output::OutputSet::begin(&args.out, args.force, "sweep", &OUTPUTS)?;
     let results = run_points(
         &points,
         &study,
@@ -785,7 +977,7 @@ pub fn run(args: &SweepArgs) -> CliResult {
             row
         })
         .collect();
-    write_outputs(&args.out, &study, &rows)?;
+    write_outputs(set, &study, &rows)?;
     eprintln!(
         "{} points; results in {}",
         results.len(),

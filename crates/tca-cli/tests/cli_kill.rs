@@ -9,9 +9,11 @@ fn tca() -> Command {
     Command::new(assert_cmd::cargo::cargo_bin!("tca"))
 }
 
-/// Starts a run that would take hours, SIGKILLs it once 2 MB are on disk.
+/// Starts a run that would take hours, SIGKILLs it once 2 MB are on disk,
+/// and returns the partial file it leaves (`.NAME.partial-PID`; nothing
+/// appears under the final name).
 fn killed_recording(dir: &Path) -> PathBuf {
-    let run = dir.join("killed.mcap");
+    let fin = dir.join("killed.mcap");
     let mut child = tca()
         .args([
             "run",
@@ -30,11 +32,12 @@ fn killed_recording(dir: &Path) -> PathBuf {
             "64K",
             "--out",
         ])
-        .arg(&run)
+        .arg(&fin)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
+    let run = dir.join(format!(".killed.mcap.partial-{}", child.id()));
     // Wait for several finished chunks by watching the file grow, not the
     // clock; the run would take hours to end by itself.
     loop {
@@ -49,6 +52,10 @@ fn killed_recording(dir: &Path) -> PathBuf {
     }
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
+    assert!(
+        !fin.exists(),
+        "a killed run leaves nothing under the final name"
+    );
     let bytes = std::fs::read(&run).unwrap();
     assert_ne!(
         &bytes[bytes.len() - 8..],

@@ -190,7 +190,14 @@ fn an_unwritable_summary_path_fails_with_status_1() {
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot create"));
+    // The final name, not the temporary one, and the reason once.
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(
+            "cannot write /nonexistent-dir/x/summary.json: folder /nonexistent-dir/x does not exist"
+        ),
+        "{err}"
+    );
 }
 
 #[test]
