@@ -318,7 +318,11 @@ fn dump_states(path: &Path, force: bool, config: &Config, warmup: u64, steps: u6
 }
 
 /// Runs `tca run` with `--out` and/or `--dump-states`.
-pub fn run(args: &RunArgs, config: Config) -> CliResult {
+pub fn run(
+    args: &RunArgs,
+    config: Config,
+    summary_out: Option<(output::Output, File)>,
+) -> CliResult {
     let rec = &args.record;
     let (warmup, steps) = (args.sim.warmup, args.sim.steps);
     if let Some(path) = &rec.dump_states {
@@ -406,8 +410,8 @@ pub fn run(args: &RunArgs, config: Config) -> CliResult {
     let summary = Summary::new(&config, warmup, &outcome.averages);
     let mut json = serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)?;
     json.push('\n');
-    match &args.summary {
-        Some(path) => output::write_file(path, json.as_bytes(), args.force)?,
+    match summary_out {
+        Some((target, file)) => target.write_and_commit(file, json.as_bytes())?,
         None => print!("{json}"),
     }
     let vehicles = if config.extra.open.is_some() {

@@ -505,11 +505,19 @@ impl RingVisitor for Simulate<'_> {
 /// Runs `tca run`.
 pub fn run(args: &RunArgs) -> CliResult {
     let config = args.sim.config()?;
-    if let Some(path) = &args.summary {
-        output::check_new(path, args.force)?;
+    if let Some(path) = &args.summary
+        && args.record.out.as_ref() == Some(path)
+    {
+        return Err(usage("--summary and --out must name different files"));
     }
+    // Claimed (locked, partial file open) before the run, so a second
+    // writer of the name fails at once rather than after the work.
+    let summary_out = match &args.summary {
+        Some(path) => Some(output::Output::create(path, args.force)?),
+        None => None,
+    };
     if args.record.active() {
-        return crate::record::run(args, config);
+        return crate::record::run(args, config, summary_out);
     }
     let pool = args.sim.pool()?;
     let started = Instant::now();
@@ -523,9 +531,9 @@ pub fn run(args: &RunArgs) -> CliResult {
     let summary = Summary::new(&config, args.sim.warmup, &averages);
     let mut json = serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)?;
     json.push('\n');
-    match &args.summary {
-        Some(path) => {
-            output::write_file(path, json.as_bytes(), args.force)?;
+    match (&args.summary, summary_out) {
+        (Some(path), Some((out, file))) => {
+            out.write_and_commit(file, json.as_bytes())?;
             eprintln!(
                 "{} steps of {} vehicles in {:.2} s; summary in {}",
                 args.sim.warmup + args.sim.steps,
@@ -534,7 +542,7 @@ pub fn run(args: &RunArgs) -> CliResult {
                 path.display()
             );
         }
-        None => print!("{json}"),
+        _ => print!("{json}"),
     }
     Ok(())
 }

@@ -426,7 +426,13 @@ pub fn submit(args: &SweepArgs, study: &Study, points: usize) -> CliResult {
         sh(&out.to_string_lossy())
     );
     if !a.dry_run {
-        output::check_new(&out.join("fundamental.csv"), args.force)?;
+        // Refused now, not by the merge job hours later.
+        drop(output::OutputSet::begin(
+            &args.out,
+            args.force,
+            "sweep",
+            &sweep::OUTPUTS,
+        )?);
     }
     submit_array(
         a,
