@@ -39,11 +39,19 @@ trap 'rm -rf "$work"' EXIT
 shots="$root/target/rerun-viewer"
 rm -rf "$shots"
 
+say "the blueprint script runs with this rerun-sdk"
+python tools/rerun-blueprint.py "$work/generated.rbl" >/dev/null
+
+# As the README says: record, convert with a duration axis, open blueprint first.
+convert() {
+    rerun mcap convert "$1.mcap" --timeline-type duration --application-id tca -o "$1.rrd" 2>/dev/null
+}
 say "a default recording, converted and opened as the README says"
-(
-    cd "$work"
-    "$root/target/release/tca" run --quiet --out run.mcap >/dev/null
-    rerun mcap convert run.mcap --timeline-type duration --application-id tca -o run.rrd 2>/dev/null
-)
-(cd tests/interop && python check_rerun_viewer.py "$work/run.rrd" "$root/tools/tca.rbl" "$shots" 5)
+(cd "$work" && "$root/target/release/tca" run --quiet --out run.mcap >/dev/null && convert run)
+(cd tests/interop && python check_rerun_viewer.py "$work/run.rrd" "$root/tools/tca.rbl" "$shots/ring" 5)
+
+say "an open road with a light, the same way"
+(cd "$work" && "$root/target/release/tca" run --cells 600 --open 0.5:0.6 --light 300:20:10 \
+    --steps 2000 --quiet --out open.mcap >/dev/null && convert open)
+(cd tests/interop && python check_rerun_viewer.py "$work/open.rrd" "$root/tools/tca.rbl" "$shots/open" 5 --open)
 say "rerun viewer: all checks passed"

@@ -1,18 +1,19 @@
 """Opens a recording in rerun's real viewer (headless, software renderer)
 exactly as the README says, and checks what a user would see.
 
-usage: check_rerun_viewer.py RECORDING.rrd BLUEPRINT.rbl SHOT_DIR VMAX
+usage: check_rerun_viewer.py RECORDING.rrd BLUEPRINT.rbl SHOT_DIR VMAX [--open]
 
 The .rrd is what `rerun mcap convert --timeline-type duration
 --application-id tca` made of a default `tca run --out` recording; the
-viewer is started as `rerun RECORDING.rrd BLUEPRINT.rbl` (plus the flags
-that make it headless). Checks:
+viewer is started as `rerun BLUEPRINT.rbl RECORDING.rrd` (plus the flags
+that make it headless), blueprint first as the README says. Checks:
 * no view reports an error, and the step axis is a duration timeline;
 * a 3D view shows /tca/ring, a 2D view /tca/spacetime, time-series views
   /tca/metrics (two: density and flow, and the mean speed on its own axis);
 * the screenshot of the ring view holds points in several speed colours
   (the recorder's colours: red for stopped, viridis by v / vmax), spread
-  around the ring; the space-time view shows both road and vehicles.
+  around the ring (with --open: along the road, left and right of its
+  middle); the space-time view shows both road and vehicles.
 Screenshots of the whole viewer and of each view are kept in SHOT_DIR.
 """
 
@@ -74,9 +75,10 @@ def near(p, c, tol=14):
 
 def main():
     rrd, rbl, shots, vmax = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+    open_road = "--open" in sys.argv[5:]
     os.makedirs(shots, exist_ok=True)
     viewer = rr.Viewer.spawn(headless=True, port=PORT, hide_welcome_screen=True,
-                             extra_args=[os.path.abspath(rrd), os.path.abspath(rbl)])
+                             extra_args=[os.path.abspath(rbl), os.path.abspath(rrd)])
     try:
         s = wait_loaded(viewer)
         rec = next(r for r in s.recordings if r.store_id == s.active_recording)
@@ -120,7 +122,11 @@ def main():
                         break
         seen = [v for v, n in counts.items() if n >= 6]
         check(len(seen) >= 3, f"ring view shows speed colours of speeds {seen} only (pixel counts {counts})")
-        check(len(quadrants) == 4, f"coloured points only in quadrants {sorted(quadrants)}")
+        if open_road:
+            halves = {q[0] for q in quadrants}
+            check(halves == {0, 1}, f"coloured points only in halves {sorted(halves)} of the road")
+        else:
+            check(len(quadrants) == 4, f"coloured points only in quadrants {sorted(quadrants)}")
 
         st = shot(viewer, spacetime.view_id, os.path.join(shots, "spacetime.png")).convert("L")
         hist = st.histogram()
