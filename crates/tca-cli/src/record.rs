@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, anyhow};
+use anyhow::anyhow;
 use clap::{ArgGroup, Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use tca_record::{
@@ -350,7 +350,8 @@ pub fn run(
         tca_record::RecordError::Time { .. } | tca_record::RecordError::Exists(_) => {
             usage(e.to_string())
         }
-        e => CliError::Runtime(e.into()),
+        // The message already holds its cause: a chain would repeat it.
+        e => CliError::Runtime(anyhow!("{}: {e}", out.display())),
     };
     opts.validate(&info).map_err(start_error)?;
     // Written under .NAME.partial-PID and renamed once finished; a device
@@ -386,11 +387,11 @@ pub fn run(
             .map_err(|e| usage(e.to_string()))?
     };
     progress.finish();
-    let outcome = outcome.with_context(|| format!("recording into {}", out.display()))?;
+    let outcome = outcome.map_err(|e| anyhow!("recording into {}: {e}", out.display()))?;
     let last_step = recorder.last_step().unwrap_or(0);
     let file = recorder
         .finish(&outcome.summary())
-        .with_context(|| format!("finishing {}", out.display()))?;
+        .map_err(|e| anyhow!("finishing {}: {e}", out.display()))?;
     file.into_inner()
         .map_err(|e| e.into_error())
         .and_then(|f| f.sync_all())

@@ -577,7 +577,8 @@ pub fn run_point(
                 averages,
             })
         }
-        Err(e) => Err(anyhow::anyhow!("recording {}: {e:#}", path.display()).into()),
+        // Each error's message holds its cause: a chain would repeat it.
+        Err(e) => Err(anyhow::anyhow!("recording {}: {e}", path.display()).into()),
     }
 }
 
@@ -716,7 +717,8 @@ pub fn verify_recordings(points: &[Point], study: &Study, rec: &RecordTo) -> Cli
 
 /// Removes `.NAME.partial-PID` files of the points' names whose writer is
 /// gone: its process is not running here and nobody holds the name's lock
-/// (a writer on another machine sharing the folder holds it).
+/// (a writer on another machine sharing the folder holds it); and the
+/// `.NAME.lock` files such writers left.
 fn remove_dead_partials(dir: &Path, points: &[Point]) {
     let names: std::collections::HashSet<String> =
         points.iter().map(|p| recording_name(&p.config)).collect();
@@ -729,6 +731,14 @@ fn remove_dead_partials(dir: &Path, points: &[Point]) {
         let Some(rest) = file_name.strip_prefix('.') else {
             continue;
         };
+        // A lock file a killed writer left: taking and releasing the lock
+        // removes it (a live writer's lock cannot be taken).
+        if let Some(name) = rest.strip_suffix(".lock")
+            && names.contains(name)
+        {
+            drop(output::Lock::take(&dir.join(name)));
+            continue;
+        }
         let Some((name, pid)) = rest.rsplit_once(".partial-") else {
             continue;
         };

@@ -375,6 +375,8 @@ fn a_resumed_sweep_keeps_only_recordings_of_the_same_point() {
     // the mismatching points again, and they then match.
     let dead = runs.join(format!(".{}.partial-4294967294", names[1]));
     std::fs::write(&dead, b"half").unwrap();
+    let stale_lock = runs.join(format!(".{}.lock", names[0]));
+    std::fs::write(&stale_lock, b"").unwrap();
     let redo = sweep("12", &[]);
     assert!(
         redo.status.success(),
@@ -387,7 +389,13 @@ fn a_resumed_sweep_keeps_only_recordings_of_the_same_point() {
     assert!(!dead.exists());
     let again = sweep("12", &[]);
     assert!(String::from_utf8_lossy(&again.stderr).contains("keeping 2 complete recordings"));
-    assert_eq!(partials(&runs), Vec::<String>::new());
+    assert!(!stale_lock.exists());
+    let hidden: Vec<String> = std::fs::read_dir(&runs)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(hidden.is_empty(), "{hidden:?}");
 }
 
 #[test]
@@ -483,6 +491,23 @@ fn io_errors_name_the_final_file_once() {
         1,
     );
     assert!(err.contains("does not exist"), "{err}");
+    // A full disk: the file and the reason, once.
+    for flag in ["--out", "--summary"] {
+        let err = fails(
+            tca()
+                .arg("run")
+                .args(SMALL)
+                .args(["--quiet", "--force", flag, "/dev/full"]),
+            1,
+        );
+        assert!(err.contains("/dev/full"), "{flag}: {err}");
+        assert_eq!(err.matches("No space left").count(), 1, "{flag}: {err}");
+    }
+    let err = fails(
+        tca().args(["recover", s(&src), "--force", "--out", "/dev/full"]),
+        1,
+    );
+    assert_eq!(err.matches("No space left").count(), 1, "{err}");
     // A folder where a file is wanted.
     let err = fails(
         tca()
@@ -492,4 +517,37 @@ fn io_errors_name_the_final_file_once() {
         2,
     );
     assert!(err.contains("is a folder"), "{err}");
+}
+
+#[test]
+fn a_run_that_dies_of_memory_leaves_the_old_file_and_no_final_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let big = dir.path().join("big.mcap");
+    std::fs::write(&big, b"precious").unwrap();
+    // 2^31 cells need more memory than the cap allows, however the run
+    // fails (an abort or an error); the old file is kept either way.
+    let tca_bin = assert_cmd::cargo::cargo_bin!("tca");
+    let status = StdCommand::new("sh")
+        .arg("-c")
+        .arg(r#"ulimit -v 1000000; exec "$0" run --cells 2147483648 --density 0.5 --quiet --force --out "$1""#)
+        .arg(tca_bin)
+        .arg(&big)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(!status.success());
+    assert_eq!(std::fs::read(&big).unwrap(), b"precious");
+    let fresh = dir.path().join("fresh.mcap");
+    let status = StdCommand::new("sh")
+        .arg("-c")
+        .arg(r#"ulimit -v 1000000; exec "$0" run --cells 2147483648 --density 0.5 --quiet --out "$1""#)
+        .arg(tca_bin)
+        .arg(&fresh)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(!status.success());
+    assert!(!fresh.exists(), "nothing under the final name");
 }
