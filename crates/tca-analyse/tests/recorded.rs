@@ -25,6 +25,7 @@ fn record(path: &Path, config: &Config, warmup: u64, steps: u64, encoding: Encod
         command_line: vec!["test".into()],
         tool: "tca".into(),
         tool_version: "test".into(),
+        init_from: None,
     };
     let w = BufWriter::new(File::create(path).unwrap());
     let mut rec = Recorder::new(w, &opts, &info).unwrap();

@@ -38,6 +38,7 @@ fn open_run(encoding: Encoding) -> Vec<u8> {
         command_line: vec!["tca".into()],
         tool: "tca".into(),
         tool_version: "test".into(),
+        init_from: None,
     };
     let opts = Options {
         encoding,

@@ -10,6 +10,7 @@ mod analyse_batch;
 mod bench;
 mod check;
 mod error;
+mod init_from;
 mod output;
 mod record;
 mod recover;

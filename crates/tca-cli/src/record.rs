@@ -17,6 +17,7 @@ use tca_record::{
 use tca_sim::{Config, Ring, RingVisitor, RuleSet};
 
 use crate::error::{CliError, CliResult, usage};
+use crate::init_from::Start;
 use crate::output;
 use crate::run::{RunArgs, Summary};
 
@@ -136,6 +137,7 @@ pub fn run_info(config: &Config, warmup: u64, steps: u64) -> RunInfo {
         command_line: std::env::args().collect(),
         tool: "tca".into(),
         tool_version: env!("CARGO_PKG_VERSION").into(),
+        init_from: None,
     }
 }
 
@@ -233,12 +235,14 @@ impl Progress {
 struct Dump<'a> {
     w: &'a mut BufWriter<File>,
     steps: u64,
+    start: Option<(&'a Start, &'a Config)>,
 }
 
 impl RingVisitor for Dump<'_> {
     type Output = std::io::Result<()>;
 
-    fn visit<R: RuleSet>(self, mut ring: Ring<R>) -> std::io::Result<()> {
+    fn visit<R: RuleSet>(self, ring: Ring<R>) -> std::io::Result<()> {
+        let mut ring = from_start(ring, self.start);
         let w = self.w;
         let mut line = |ring: &Ring<R>| -> std::io::Result<()> {
             let v = ring.view();
@@ -271,12 +275,22 @@ struct RecordAny<'a, W: Write + Seek + Send + 'static> {
     steps: u64,
     pool: &'a rayon::ThreadPool,
     progress: &'a mut Progress,
+    start: Option<&'a Start>,
+}
+
+/// `ring` moved to the recorded start, if there is one.
+pub fn from_start<R: RuleSet>(ring: Ring<R>, start: Option<(&Start, &Config)>) -> Ring<R> {
+    match start {
+        Some((s, c)) => s.apply(ring, c.seed, c.extra.light),
+        None => ring,
+    }
 }
 
 impl<W: Write + Seek + Send + 'static> RingVisitor for RecordAny<'_, W> {
     type Output = Result<Outcome, tca_record::RecordError>;
 
-    fn visit<R: RuleSet>(self, mut ring: Ring<R>) -> Self::Output {
+    fn visit<R: RuleSet>(self, ring: Ring<R>) -> Self::Output {
+        let mut ring = from_start(ring, self.start.map(|s| (s, self.config)));
         ring.set_parallel(self.pool.current_num_threads() > 1);
         let (p, p0) = (self.config.p, self.config.effective_p0());
         let progress = self.progress;
@@ -300,13 +314,20 @@ impl<W: Write + Seek + Send + 'static> RingVisitor for RecordAny<'_, W> {
 
 /// Writes the JSON-lines reference dump: one line per step, straight from
 /// the simulator, with no recorder involved.
-fn dump_states(path: &Path, force: bool, config: &Config, warmup: u64, steps: u64) -> CliResult {
+fn dump_states(
+    path: &Path,
+    force: bool,
+    config: &Config,
+    start: Option<&Start>,
+    (warmup, steps): (u64, u64),
+) -> CliResult {
     let (out, file) = output::Output::create(path, force)?;
     let mut w = BufWriter::new(file);
     config
         .with_ring(Dump {
             w: &mut w,
             steps: warmup + steps,
+            start: start.map(|s| (s, config)),
         })
         .map_err(|e| usage(e.to_string()))?
         .map_err(|e| output::io_error("cannot write", path, &e))?;
@@ -321,12 +342,13 @@ fn dump_states(path: &Path, force: bool, config: &Config, warmup: u64, steps: u6
 pub fn run(
     args: &RunArgs,
     config: Config,
+    start: Option<&Start>,
     summary_out: Option<(output::Output, File)>,
 ) -> CliResult {
     let rec = &args.record;
     let (warmup, steps) = (args.sim.warmup, args.sim.steps);
     if let Some(path) = &rec.dump_states {
-        dump_states(path, args.force, &config, warmup, steps)?;
+        dump_states(path, args.force, &config, start, (warmup, steps))?;
     }
     let Some(out) = &rec.out else {
         return Ok(());
@@ -339,7 +361,8 @@ pub fn run(
     {
         return Err(usage("--summary and --out must name different files"));
     }
-    let info = run_info(&config, warmup, steps);
+    let mut info = run_info(&config, warmup, steps);
+    info.init_from = start.map(|s| serde_json::to_string(&s.source).unwrap_or_default());
     let opts = rec.options();
     let pool = args.sim.pool()?;
     // Validates the model's parameters before any file is created.
@@ -367,7 +390,8 @@ pub fn run(
     let mut progress = Progress::new(rec.quiet, warmup + steps);
     let outcome = if config.model.is_vdr_family() {
         // The VDR rules report the probabilities exactly as they apply them.
-        let mut ring = config.build().map_err(|e| usage(e.to_string()))?;
+        let ring = config.build().map_err(|e| usage(e.to_string()))?;
+        let mut ring = from_start(ring, start.map(|s| (s, &config)));
         ring.set_parallel(pool.current_num_threads() > 1);
         pool.install(|| {
             record_run(&mut recorder, &mut ring, warmup, steps, &STOP, |s| {
@@ -383,6 +407,7 @@ pub fn run(
                 steps,
                 pool: &pool,
                 progress: &mut progress,
+                start,
             })
             .map_err(|e| usage(e.to_string()))?
     };
@@ -408,7 +433,8 @@ pub fn run(
         None
     };
 
-    let summary = Summary::new(&config, warmup, &outcome.averages);
+    let mut summary = Summary::new(&config, warmup, &outcome.averages);
+    summary.init_from = start.map(|s| s.source.clone());
     let mut json = serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)?;
     json.push('\n');
     match summary_out {

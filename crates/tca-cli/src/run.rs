@@ -11,6 +11,7 @@ use tca_sim::{
 };
 
 use crate::error::{CliResult, usage};
+use crate::init_from::Start;
 use crate::output;
 
 /// Model names on the command line.
@@ -352,6 +353,12 @@ pub struct RunArgs {
     /// Overwrite existing output files.
     #[arg(long)]
     pub force: bool,
+    /// Start from the configuration (positions and speeds) recorded at STEP of FILE (default:
+    /// its last step). With --vehicles/--density different from its N, vehicles are added at
+    /// rest in the middle of the largest gaps or removed evenly; without them N is the
+    /// recording's. --cells must match its ring; every other parameter comes from the flags.
+    #[arg(long, value_name = "FILE[@STEP]")]
+    pub init_from: Option<String>,
     #[command(flatten)]
     pub record: crate::record::RecordArgs,
 }
@@ -429,6 +436,9 @@ pub struct Summary {
     pub flow_per_hour: f64,
     /// Time-averaged fraction of stopped vehicles.
     pub stopped_fraction: f64,
+    /// The recorded configuration the run started from (`--init-from`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<crate::init_from::Source>,
     /// Standard error of `flow` (null with fewer than two batches).
     pub flow_se: Option<f64>,
     /// Standard error of `mean_speed`.
@@ -478,6 +488,7 @@ impl Summary {
             flow_std: averages.flow_std,
             flow_per_hour: averages.flow * 3600.0,
             stopped_fraction: averages.stopped_fraction,
+            init_from: None,
             flow_se: averages.flow_se,
             mean_speed_se: averages.mean_speed_se,
             se_method: averages.se_method(),
@@ -490,12 +501,14 @@ struct Simulate<'a> {
     pool: &'a rayon::ThreadPool,
     warmup: u64,
     steps: u64,
+    start: Option<(&'a Start, &'a Config)>,
 }
 
 impl RingVisitor for Simulate<'_> {
     type Output = Averages;
 
-    fn visit<R: RuleSet>(self, mut ring: Ring<R>) -> Averages {
+    fn visit<R: RuleSet>(self, ring: Ring<R>) -> Averages {
+        let mut ring = crate::record::from_start(ring, self.start);
         ring.set_parallel(self.pool.current_num_threads() > 1);
         self.pool
             .install(|| tca_sim::run(&mut ring, self.warmup, self.steps, |_, _| true))
@@ -504,12 +517,27 @@ impl RingVisitor for Simulate<'_> {
 
 /// Runs `tca run`.
 pub fn run(args: &RunArgs) -> CliResult {
-    let config = args.sim.config()?;
+    let mut config = args.sim.config()?;
     if let Some(path) = &args.summary
         && args.record.out.as_ref() == Some(path)
     {
         return Err(usage("--summary and --out must name different files"));
     }
+    let start = match &args.init_from {
+        None => None,
+        Some(text) => {
+            if config.extra.open.is_some() {
+                return Err(usage(
+                    "--init-from starts a ring; it does not combine with --open",
+                ));
+            }
+            let start = crate::init_from::load(text)?;
+            if args.sim.vehicles.is_none() && args.sim.density.is_none() {
+                config.vehicles = start.x.len() as u64;
+            }
+            Some(start.fit(config.cells, config.vmax, config.vehicles)?)
+        }
+    };
     // Claimed (locked, partial file open) before the run, so a second
     // writer of the name fails at once rather than after the work.
     let summary_out = match &args.summary {
@@ -517,7 +545,7 @@ pub fn run(args: &RunArgs) -> CliResult {
         None => None,
     };
     if args.record.active() {
-        return crate::record::run(args, config, summary_out);
+        return crate::record::run(args, config, start.as_ref(), summary_out);
     }
     let pool = args.sim.pool()?;
     let started = Instant::now();
@@ -526,9 +554,11 @@ pub fn run(args: &RunArgs) -> CliResult {
             pool: &pool,
             warmup: args.sim.warmup,
             steps: args.sim.steps,
+            start: start.as_ref().map(|s| (s, &config)),
         })
         .map_err(|e| usage(e.to_string()))?;
-    let summary = Summary::new(&config, args.sim.warmup, &averages);
+    let mut summary = Summary::new(&config, args.sim.warmup, &averages);
+    summary.init_from = start.map(|s| s.source);
     let mut json = serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)?;
     json.push('\n');
     match (&args.summary, summary_out) {

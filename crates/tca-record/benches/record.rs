@@ -65,6 +65,7 @@ fn info(steps: u64) -> RunInfo {
         command_line: vec!["bench".into()],
         tool: "tca".into(),
         tool_version: env!("CARGO_PKG_VERSION").into(),
+        init_from: None,
     }
 }
 

@@ -198,6 +198,9 @@ pub struct RunInfo {
     pub tool: String,
     /// Version of the tool.
     pub tool_version: String,
+    /// The recorded configuration the run started from, as JSON (`tca run
+    /// --init-from`); written as the `init_from` entry when present.
+    pub init_from: Option<String>,
 }
 
 /// How the run ended, for the `tca.summary` metadata.
@@ -428,6 +431,9 @@ fn write_run_metadata<W: Write + Seek>(
     );
     put(key::CONFIG, serde_json::to_string(c).unwrap_or_default());
     put(key::RNG_ALGORITHM, tca_sim::RNG_ALGORITHM.to_string());
+    if let Some(from) = &info.init_from {
+        put(key::INIT_FROM, from.clone());
+    }
     put(key::WARMUP, info.warmup.to_string());
     put(key::STEPS, info.steps.to_string());
     put(key::MODEL, c.model.name().to_string());

@@ -39,6 +39,7 @@ fn info(config: &Config, warmup: u64, steps: u64) -> RunInfo {
         command_line: vec!["tca".into(), "run".into()],
         tool: "tca".into(),
         tool_version: "test".into(),
+        init_from: None,
     }
 }
 

@@ -106,6 +106,9 @@ pub mod metadata {
         pub const CONFIG: &str = "config";
         /// The random-number algorithm (`tca_sim::RNG_ALGORITHM`).
         pub const RNG_ALGORITHM: &str = "rng_algorithm";
+        /// The recorded configuration a run started from (`tca run
+        /// --init-from`): JSON `{"file", "step", "vehicles"}`; absent otherwise.
+        pub const INIT_FROM: &str = "init_from";
         /// Warm-up steps W in decimal.
         pub const WARMUP: &str = "warmup";
         /// Measured steps T in decimal (as requested).

@@ -45,6 +45,93 @@ pub fn speeds(init: InitSpeed, vmax: u32, n: u32, rng: &mut impl RngCore) -> Vec
     }
 }
 
+/// A recorded configuration brought to `n` vehicles, for walking the
+/// density up or down from a previous state: `x` in ring order (at most one
+/// wrap), `v` their speeds. Added vehicles start at rest, each in the middle
+/// of the currently largest gap (the first such gap from vehicle 0 on a
+/// tie); removed ones are spread evenly, vehicles `(2 j + 1) N / (2 m)` for
+/// j < m. The result is in ring order starting from the same place; an
+/// empty ring is filled homogeneously. `n` must not exceed `cells`.
+pub fn resize(x: &[u32], v: &[u8], cells: u32, n: usize) -> (Vec<u32>, Vec<u8>) {
+    let have = x.len();
+    if have == 0 {
+        let x = (0..n as u64)
+            .map(|i| (i * u64::from(cells) / n as u64) as u32)
+            .collect();
+        return (x, vec![0; n]);
+    }
+    if n <= have {
+        let m = have - n;
+        let mut drop = (0..m).map(|j| (2 * j + 1) * have / (2 * m)).peekable();
+        let mut out = (Vec::with_capacity(n), Vec::with_capacity(n));
+        for i in 0..have {
+            if drop.peek() == Some(&i) {
+                drop.next();
+            } else {
+                out.0.push(x[i]);
+                out.1.push(v[i]);
+            }
+        }
+        return out;
+    }
+    // Unwrapped cells u[i] increase strictly from u[0] = x[0]; each gap is
+    // a run of free cells (start, length) after a vehicle.
+    let cells64 = u64::from(cells);
+    let mut u: Vec<u64> = Vec::with_capacity(have);
+    for &c in x {
+        let mut c = u64::from(c);
+        while let Some(&last) = u.last() {
+            if c > last {
+                break;
+            }
+            c += cells64;
+        }
+        u.push(c);
+    }
+    let mut heap: std::collections::BinaryHeap<(u64, std::cmp::Reverse<u64>)> = u
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| {
+            let next = if i + 1 < have {
+                u[i + 1]
+            } else {
+                u[0] + cells64
+            };
+            (next - c - 1, std::cmp::Reverse(c + 1))
+        })
+        .collect();
+    let mut added = Vec::with_capacity(n - have);
+    for _ in have..n {
+        let (len, std::cmp::Reverse(start)) = heap.pop().expect("a gap remains while n <= K");
+        let at = start + (len - 1) / 2;
+        added.push(at);
+        heap.push((at - start, std::cmp::Reverse(start)));
+        heap.push((start + len - at - 1, std::cmp::Reverse(at + 1)));
+    }
+    added.sort_unstable();
+    // Merge in ring order; new vehicles lie after u[0], never before it.
+    let (mut xs, mut vs) = (Vec::with_capacity(n), Vec::with_capacity(n));
+    let mut a = added.into_iter().peekable();
+    for i in 0..have {
+        xs.push((u[i] % cells64) as u32);
+        vs.push(v[i]);
+        let end = if i + 1 < have {
+            u[i + 1]
+        } else {
+            u[0] + cells64
+        };
+        while let Some(&c) = a.peek() {
+            if c >= end {
+                break;
+            }
+            xs.push((c % cells64) as u32);
+            vs.push(0);
+            a.next();
+        }
+    }
+    (xs, vs)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -58,6 +145,29 @@ mod tests {
             vec![0, 2, 5, 7]
         );
         assert_eq!(positions(Init::Jam, 10, 3, &mut rng), vec![0, 1, 2]);
+    }
+
+    #[test]
+    fn resize_adds_in_the_largest_gaps_and_removes_evenly() {
+        // Vehicles at 0 and 3 on 10 cells: gaps of 2 (cells 1, 2) and 6
+        // (cells 4..=9). The first goes to the middle of the 6: cell 6;
+        // then gaps 2, 1, 3 (7..=9): cell 8; then the first gap of 2 (1, 2): cell 1.
+        let (x, v) = resize(&[0, 3], &[4, 5], 10, 5);
+        assert_eq!(x, vec![0, 1, 3, 6, 8]);
+        assert_eq!(v, vec![4, 0, 5, 0, 0]);
+        // Wrapped ring order: vehicle 0 at cell 8, vehicle 1 at 2.
+        let (x, v) = resize(&[8, 2], &[1, 2], 10, 3);
+        // Gaps: 9, 0, 1 (3 cells) after 8; 3..=7 (5 cells) after 2: cell 5.
+        assert_eq!((x, v), (vec![8, 2, 5], vec![1, 2, 0]));
+        // Removing 2 of 6: vehicles (2j + 1) 6 / 4 = 1 and 4.
+        let (x, v) = resize(&[0, 1, 2, 3, 4, 5], &[0, 1, 2, 3, 4, 5], 10, 4);
+        assert_eq!((x, v), (vec![0, 2, 3, 5], vec![0, 2, 3, 5]));
+        // Filling the ring completely.
+        let (x, _) = resize(&[7], &[0], 8, 8);
+        assert_eq!(x, vec![7, 0, 1, 2, 3, 4, 5, 6]);
+        assert_eq!(resize(&[], &[], 10, 4), (vec![0, 2, 5, 7], vec![0; 4]));
+        // The same size is the identity.
+        assert_eq!(resize(&[3, 1], &[2, 2], 5, 2), (vec![3, 1], vec![2, 2]));
     }
 
     #[test]

@@ -44,7 +44,7 @@ pub enum StateError {
         /// Ring size K.
         cells: u32,
     },
-    /// Positions not strictly increasing (shared cell or wrong order).
+    /// Positions not in ring order (shared cell, or more than one wrap).
     #[error("vehicle {index} at cell {x} does not lie ahead of vehicle {prev} at cell {prev_x}")]
     Order {
         /// Vehicle index.
@@ -243,8 +243,9 @@ pub struct Ring<R: RuleSet> {
 }
 
 impl<R: RuleSet> Ring<R> {
-    /// A ring of `cells` cells with vehicles at `positions` (strictly
-    /// increasing, ring order) and speeds `speeds` (their `v(t - 1)`), at
+    /// A ring of `cells` cells with vehicles at `positions` (ring order:
+    /// strictly increasing, or increasing with one wrap past the last cell
+    /// as in a running ring) and speeds `speeds` (their `v(t - 1)`), at
     /// step 0. Random streams derive from `seed`.
     pub fn new(
         cells: u64,
@@ -263,11 +264,19 @@ impl<R: RuleSet> Ring<R> {
                 speeds: speeds.len(),
             });
         }
+        let mut wrapped = 0;
         for (i, &x) in positions.iter().enumerate() {
             if x >= cells {
                 return Err(StateError::OutOfRing { index: i, x, cells });
             }
-            if i > 0 && x <= positions[i - 1] {
+            // Ring order: increasing, with at most one wrap past cell K - 1
+            // (where a running ring's vehicle 0 has passed the end), and the
+            // last vehicle then behind the first.
+            let wraps = i > 0 && x < positions[i - 1];
+            if wraps {
+                wrapped += 1;
+            }
+            if i > 0 && (x == positions[i - 1] || wrapped > 1 || (wraps && x >= positions[0])) {
                 return Err(StateError::Order {
                     index: i,
                     x,

@@ -65,6 +65,7 @@ fn recording_of(
         command_line: vec!["tca".into(), "run".into()],
         tool: "tca".into(),
         tool_version: "test".into(),
+        init_from: None,
     };
     let opts = Options {
         compression,

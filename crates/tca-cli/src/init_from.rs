@@ -1,0 +1,186 @@
+//! `tca run --init-from FILE[@STEP]`: a run that starts from the
+//! configuration recorded at a step of an earlier run, with vehicles added
+//! or removed to reach the requested N, so a script can walk the density up
+//! and down a hysteresis loop.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use tca_analyse::source::{self, Flow};
+use tca_schema::metadata;
+use tca_sim::{Ring, RuleSet, init};
+
+use crate::error::{CliError, CliResult, usage};
+
+/// Where a run started, as named in its summary and recording.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Source {
+    /// The recording.
+    pub file: String,
+    /// Its step whose configuration is the run's step 0.
+    pub step: u64,
+    /// Vehicles in that configuration (before adding or removing).
+    pub vehicles: u64,
+}
+
+/// A recorded configuration: positions in ring order and speeds.
+#[derive(Debug, Clone)]
+pub struct Start {
+    /// Where it came from.
+    pub source: Source,
+    /// Ring size K of the recording.
+    pub cells: u32,
+    /// Positions, ring order (at most one wrap).
+    pub x: Vec<u32>,
+    /// Speeds.
+    pub v: Vec<u8>,
+}
+
+/// Step, K, open road, first position, gaps and speeds of a recorded state.
+type Recorded = (u64, u32, bool, u32, Vec<u32>, Vec<u8>);
+
+/// Splits `FILE[@STEP]`; an `@` followed by anything but a step number
+/// belongs to the file name.
+fn parse(text: &str) -> (PathBuf, Option<u64>) {
+    match text.rsplit_once('@') {
+        Some((file, step)) if !file.is_empty() => match step.parse() {
+            Ok(s) => (PathBuf::from(file), Some(s)),
+            Err(_) => (PathBuf::from(text), None),
+        },
+        _ => (PathBuf::from(text), None),
+    }
+}
+
+/// The last step a finished recording's summary names, if any.
+fn last_step(path: &Path) -> Option<u64> {
+    let records = source::read_metadata(path).ok()?;
+    records
+        .get(metadata::SUMMARY)?
+        .get(metadata::key::LAST_STEP)?
+        .parse()
+        .ok()
+}
+
+/// Reads the configuration at `STEP` of `FILE` (default: its last step).
+pub fn load(text: &str) -> CliResult<Start> {
+    let (path, step) = parse(text);
+    if !path.is_file() {
+        return Err(usage(format!(
+            "--init-from: {} is not a recording",
+            path.display()
+        )));
+    }
+    // A finished recording names its last step; otherwise (cut short) every
+    // step is read and the last one kept.
+    let from = step.or_else(|| last_step(&path)).unwrap_or(0);
+    let mut found: Option<Recorded> = None;
+    source::stream_states_inline(&path, from, step, |s| {
+        if step.is_none_or(|t| t == s.step) {
+            let f = found.get_or_insert_default();
+            f.0 = s.step;
+            f.1 = s.cells;
+            f.2 = s.open;
+            f.3 = s.first_position;
+            f.4.clone_from(&s.gap);
+            f.5.clone_from(&s.speed);
+        }
+        Ok::<_, std::convert::Infallible>(Flow::Continue)
+    })
+    .map_err(|e| anyhow::anyhow!("--init-from: {e}"))?
+    .map_err(|e| -> CliError { match e {} })?;
+    let Some((step, cells, open, first, gaps, v)) = found else {
+        return Err(usage(match step {
+            Some(t) => format!("--init-from: {} has no step {t}", path.display()),
+            None => format!("--init-from: {} holds no configuration", path.display()),
+        }));
+    };
+    if open {
+        return Err(usage(format!(
+            "--init-from: step {step} of {} is an open road; only ring configurations can start a run",
+            path.display()
+        )));
+    }
+    // Cells from the gaps, checked to close the ring exactly.
+    let mut x = Vec::with_capacity(v.len());
+    let mut at = u64::from(first);
+    let mut total = 0u64;
+    for &g in &gaps {
+        x.push((at % u64::from(cells.max(1))) as u32);
+        at += u64::from(g) + 1;
+        total += u64::from(g) + 1;
+    }
+    if gaps.len() != v.len() || (!v.is_empty() && total != u64::from(cells)) || first >= cells {
+        return Err(usage(format!(
+            "--init-from: step {step} of {} is not a valid ring configuration",
+            path.display()
+        )));
+    }
+    Ok(Start {
+        source: Source {
+            file: path.display().to_string(),
+            step,
+            vehicles: v.len() as u64,
+        },
+        cells,
+        x,
+        v,
+    })
+}
+
+impl Start {
+    /// Checks the start against the run's K and vmax and brings it to `n`
+    /// vehicles.
+    pub fn fit(mut self, cells: u64, vmax: u32, n: u64) -> CliResult<Self> {
+        if u64::from(self.cells) != cells {
+            return Err(usage(format!(
+                "--init-from: the recording's ring has K = {} cells, the run {cells} (pass --cells {})",
+                self.cells, self.cells
+            )));
+        }
+        if let Some(v) = self.v.iter().find(|&&v| u32::from(v) > vmax) {
+            return Err(usage(format!(
+                "--init-from: a recorded speed {v} exceeds --vmax {vmax}"
+            )));
+        }
+        if n != self.x.len() as u64 {
+            (self.x, self.v) = init::resize(&self.x, &self.v, self.cells, n as usize);
+        }
+        Ok(self)
+    }
+
+    /// `ring` (fresh from its configuration) moved to this configuration,
+    /// with the same rule, seed and traffic light.
+    pub fn apply<R: RuleSet>(
+        &self,
+        ring: Ring<R>,
+        seed: u64,
+        light: Option<tca_sim::TrafficLight>,
+    ) -> Ring<R> {
+        let mut out = Ring::new(
+            u64::from(self.cells),
+            self.x.clone(),
+            self.v.clone(),
+            ring.rule().clone(),
+            seed,
+        )
+        .expect("a checked recorded configuration is a valid state");
+        if let Some(l) = light {
+            out.set_light(l);
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse;
+    use std::path::PathBuf;
+
+    #[test]
+    fn file_and_step() {
+        assert_eq!(parse("a.mcap@12"), (PathBuf::from("a.mcap"), Some(12)));
+        assert_eq!(parse("a.mcap"), (PathBuf::from("a.mcap"), None));
+        assert_eq!(parse("me@host.mcap"), (PathBuf::from("me@host.mcap"), None));
+        assert_eq!(parse("@5"), (PathBuf::from("@5"), None));
+    }
+}
