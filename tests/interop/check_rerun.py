@@ -3,8 +3,8 @@ own chunk reader.
 
 usage: check_rerun.py RECORDING.rrd
 
-The .rrd must hold an image entity for /tca/spacetime, a points entity for
-/tca/ring, and /tca/metrics decoded into its fields.
+The .rrd must hold an image entity for /tca/spacetime, a points entity
+with colours for /tca/ring, and /tca/metrics decoded into its fields.
 """
 
 import sys
@@ -38,6 +38,8 @@ def main():
     check("Image:buffer" in columns.get("/tca/spacetime", ()), f"no image on /tca/spacetime: {columns.get('/tca/spacetime')}")
     check("Image:format" in columns["/tca/spacetime"], "image without format")
     check("Points3D:positions" in columns.get("/tca/ring", ()), f"no points on /tca/ring: {columns.get('/tca/ring')}")
+    # Colours come from the red/green/blue fields of the point cloud.
+    check("Points3D:colors" in columns["/tca/ring"], f"no point colours on /tca/ring: {columns['/tca/ring']}")
     check(METRIC_FIELDS <= metric_fields, f"metrics fields {sorted(metric_fields)}")
     check(rows.get("/tca/metrics", 0) == rows.get("/tca/state", -1), f"rows {rows}")
     check(last_metrics is not None and 0 < last_metrics["density"] <= 1, f"last metrics {last_metrics}")
