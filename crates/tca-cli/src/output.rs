@@ -79,6 +79,28 @@ fn split(path: &Path) -> CliResult<(PathBuf, String)> {
     }
 }
 
+/// Refuses a pipe nobody reads: opening it to write would wait forever.
+/// A non-blocking open fails at once then (and succeeds if a reader is
+/// there, which the blocking open after it then finds).
+fn no_reader_refused(path: &Path) -> CliResult {
+    use std::os::unix::fs::{FileTypeExt, OpenOptionsExt};
+    if !fs::metadata(path).is_ok_and(|m| m.file_type().is_fifo()) {
+        return Ok(());
+    }
+    match OpenOptions::new()
+        .write(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+    {
+        Ok(_) => Ok(()),
+        Err(e) if e.raw_os_error() == Some(libc::ENXIO) => Err(CliError::Runtime(anyhow!(
+            "cannot write {}: a pipe with no reader",
+            path.display()
+        ))),
+        Err(e) => Err(io_error("cannot open", path, &e)),
+    }
+}
+
 /// `.NAME.TAG` beside `path`.
 pub fn sibling(path: &Path, tag: &str) -> PathBuf {
     let name = path
@@ -190,6 +212,7 @@ impl Output {
     pub fn create(path: &Path, force: bool) -> CliResult<(Self, File)> {
         check_new(path, force)?;
         if is_special(path) {
+            no_reader_refused(path)?;
             let file = OpenOptions::new()
                 .write(true)
                 .open(path)

@@ -508,6 +508,25 @@ fn io_errors_name_the_final_file_once() {
         1,
     );
     assert_eq!(err.matches("No space left").count(), 1, "{err}");
+    // A pipe nobody reads: an error, not a wait for ever.
+    let fifo = dir.path().join("fifo");
+    assert!(
+        StdCommand::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    for flag in ["--out", "--summary"] {
+        let err = fails(
+            tca()
+                .arg("run")
+                .args(SMALL)
+                .args(["--quiet", "--force", flag, s(&fifo)]),
+            1,
+        );
+        assert!(err.contains("a pipe with no reader"), "{flag}: {err}");
+    }
     // A folder where a file is wanted.
     let err = fails(
         tca()
