@@ -356,10 +356,10 @@ fn bench_part(input: &Path, opts: &RunOptions, part: BenchPart) -> CliResult {
         }
     };
     let s = t.elapsed().as_secs_f64();
-    println!(
+    crate::stdout::outln!(
         "{part:?}: {vehicle_steps} vehicle-steps in {s:.3} s = {:.3e} vehicle-steps/s",
         vehicle_steps as f64 / s
-    );
+    )?;
     Ok(())
 }
 
@@ -418,6 +418,6 @@ fn bench(input: &Path, opts: &RunOptions, repeat: u32) -> CliResult {
         "peak_rss_kib_after_decode": rss_decode,
         "peak_rss_kib": peak_rss_kib(),
     });
-    println!("{}", serde_json::to_string_pretty(&doc).expect("JSON"));
+    crate::stdout::outln!("{}", serde_json::to_string_pretty(&doc).expect("JSON"))?;
     Ok(())
 }

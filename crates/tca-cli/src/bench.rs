@@ -162,10 +162,10 @@ pub fn run(args: &BenchArgs) -> CliResult {
         vec![Isa::detect()]
     };
     if !args.json {
-        println!(
+        crate::stdout::outln!(
             "{:<13} {:>7} {:>9} {:>10} {:>12} {:>14}",
             "model", "threads", "isa", "vehicles", "median [ms]", "updates/s"
-        );
+        )?;
     }
     for &(model, p0, p) in &cases {
         let config = Config {
@@ -214,12 +214,12 @@ pub fn run(args: &BenchArgs) -> CliResult {
                     vehicle_updates_per_s: (vehicles * args.steps) as f64 / median,
                 };
                 if args.json {
-                    println!(
+                    crate::stdout::outln!(
                         "{}",
                         serde_json::to_string(&case).map_err(anyhow::Error::from)?
-                    );
+                    )?;
                 } else {
-                    println!(
+                    crate::stdout::outln!(
                         "{:<13} {:>7} {:>9} {:>10} {:>12.3} {:>14.3e}",
                         case.model,
                         t,
@@ -227,7 +227,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
                         vehicles,
                         median * 1e3,
                         case.vehicle_updates_per_s
-                    );
+                    )?;
                 }
             }
         }

@@ -44,9 +44,9 @@ pub fn run(args: &CheckArgs) -> CliResult {
     let (src, len) = open(&args.file)?;
     let report = tca_check::check(src, len, args.max_problems);
     if args.json {
-        println!("{}", json(&args.file, &report));
+        crate::stdout::outln!("{}", json(&args.file, &report))?;
     } else {
-        print!("{}", text(&args.file, &report));
+        crate::stdout::out!("{}", text(&args.file, &report))?;
     }
     if report.is_clean() {
         Ok(())

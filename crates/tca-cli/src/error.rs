@@ -10,6 +10,9 @@ pub enum CliError {
     Usage(String),
     /// Something went wrong while working (exit status 1).
     Runtime(anyhow::Error),
+    /// Standard output was closed by its reader: end quietly with status
+    /// 141, as a process killed by SIGPIPE would.
+    ClosedPipe,
 }
 
 impl CliError {
@@ -18,6 +21,7 @@ impl CliError {
         match self {
             Self::Usage(_) => 2,
             Self::Runtime(_) => 1,
+            Self::ClosedPipe => 141,
         }
     }
 }
@@ -28,6 +32,7 @@ impl fmt::Display for CliError {
             Self::Usage(m) => f.write_str(m),
             // One line: the chain of causes joined, outermost first.
             Self::Runtime(e) => write!(f, "{e:#}"),
+            Self::ClosedPipe => f.write_str("standard output closed"),
         }
     }
 }

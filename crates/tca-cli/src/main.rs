@@ -16,6 +16,7 @@ mod record;
 mod recover;
 mod run;
 mod slurm;
+mod stdout;
 mod sweep;
 
 /// Traffic cellular automata: simulate the VDR-TCA family exactly, record runs
@@ -55,6 +56,7 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(error::CliError::ClosedPipe) => ExitCode::from(141),
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::from(e.exit_code())

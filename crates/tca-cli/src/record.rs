@@ -439,7 +439,7 @@ pub fn run(
     json.push('\n');
     match summary_out {
         Some((target, file)) => target.write_and_commit(file, json.as_bytes())?,
-        None => print!("{json}"),
+        None => crate::stdout::out!("{json}")?,
     }
     let vehicles = if config.extra.open.is_some() {
         format!("an open road starting with {} vehicles", config.vehicles)

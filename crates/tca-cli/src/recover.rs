@@ -69,7 +69,7 @@ pub fn run(args: &RecoverArgs) -> CliResult {
         .into());
     }
     target.commit()?;
-    println!(
+    crate::stdout::outln!(
         "recovered {} complete steps (last step {}) of {} into {}; {} messages of incomplete steps left out; source: {}",
         report.steps,
         report.last_step.map(|s| s.to_string()).unwrap_or_default(),
@@ -77,6 +77,6 @@ pub fn run(args: &RecoverArgs) -> CliResult {
         args.out.display(),
         report.dropped,
         report.source_ending
-    );
+    )?;
     Ok(())
 }

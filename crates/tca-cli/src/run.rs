@@ -572,7 +572,7 @@ pub fn run(args: &RunArgs) -> CliResult {
                 path.display()
             );
         }
-        _ => print!("{json}"),
+        _ => crate::stdout::out!("{json}")?,
     }
     Ok(())
 }

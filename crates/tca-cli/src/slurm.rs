@@ -372,15 +372,15 @@ pub fn submit_array(a: &SlurmArgs, job: &ArrayJob) -> CliResult {
         sh(&merge_path.to_string_lossy())
     );
     if a.dry_run {
-        println!(
+        crate::stdout::outln!(
             "# {} -- {} in {shards} shards",
             array_path.display(),
             job.work
-        );
-        print!("{array}");
-        println!("\n# {}", merge_path.display());
-        print!("{reduce}");
-        println!("\n# submit with:\nARRAY_JOB=$({array_cmd})\n{merge_cmd}");
+        )?;
+        crate::stdout::out!("{array}")?;
+        crate::stdout::outln!("\n# {}", merge_path.display())?;
+        crate::stdout::out!("{reduce}")?;
+        crate::stdout::outln!("\n# submit with:\nARRAY_JOB=$({array_cmd})\n{merge_cmd}")?;
         return Ok(());
     }
     std::fs::create_dir_all(&logs)
@@ -400,7 +400,7 @@ pub fn submit_array(a: &SlurmArgs, job: &ArrayJob) -> CliResult {
         format!("--dependency=afterok:{array_job}"),
         merge_path.to_string_lossy().into_owned(),
     ])?;
-    println!("{array_job} {merge_job}");
+    crate::stdout::outln!("{array_job} {merge_job}")?;
     eprintln!(
         "submitted array job {array_job} ({shards} tasks, at most {} at once) and merge job {merge_job}; results in {}",
         a.array_limit,
