@@ -451,7 +451,7 @@ fn heatmaps(
         columns: cols
             .iter()
             .map(|(k, h)| {
-                let (classes, inf) = h.time_counts(0, w);
+                let (classes, inf) = h.time_counts_upto(0, w, finite_rows + 1);
                 let mut c = vec![0u64; rows];
                 for (j, &x) in classes.iter().enumerate() {
                     c[j.min(finite_rows)] += x;

@@ -15,6 +15,10 @@ use serde::{Deserialize, Serialize};
 /// the memory on huge, sparse rings; below it everything is exact.
 pub const GAP_CAP: u32 = 1 << 16;
 
+/// Most classes of a time gap or time headway histogram: with `--time-class`
+/// w and time values up to t, t / w classes must stay below this.
+pub const MAX_TIME_CLASSES: usize = 1 << 20;
+
 /// Counts of (v, g_s) pairs over a window.
 ///
 /// It serializes sparsely (the non-zero classes only, overflow sums as
@@ -168,6 +172,9 @@ impl JointHistogram {
 
     /// The speed distribution: counts per class v = 0..=vmax.
     pub fn speed_counts(&self) -> Vec<u64> {
+        if self.rows == 0 {
+            return Vec::new();
+        }
         (0..=usize::from(self.max_speed()))
             .map(|v| self.row(v).iter().sum())
             .collect()
@@ -280,9 +287,32 @@ impl JointHistogram {
         Some(median_from_ranks(total, at))
     }
 
+    /// How many classes of width `width` the time gaps (`offset` 0) or
+    /// time headways (`offset` 1) span: the class of the largest finite
+    /// value plus one (saturating; 0 if there is none).
+    pub fn time_classes_needed(&self, offset: u32, width: f64) -> usize {
+        let mut need = 0usize;
+        for v in 1..self.rows {
+            if let Some(g) = self.row(v).iter().rposition(|&c| c > 0) {
+                let t = (g as f64 + f64::from(offset)) / v as f64;
+                need = need.max(class_of(t, width).saturating_add(1));
+            }
+        }
+        need
+    }
+
     /// Counts of the time gap (`offset` 0) or time headway (`offset` 1) in
     /// classes `[j w, (j + 1) w)` for j = 0.., then the +infinity count.
+    /// Classes from [`MAX_TIME_CLASSES`] on are summed into the last one;
+    /// callers that must be exact check [`Self::time_classes_needed`] first.
     pub fn time_counts(&self, offset: u32, width: f64) -> (Vec<u64>, u64) {
+        self.time_counts_upto(offset, width, MAX_TIME_CLASSES)
+    }
+
+    /// [`Self::time_counts`] with classes from `limit - 1` on summed into
+    /// class `limit - 1`, so a tiny `width` cannot size the vector.
+    pub fn time_counts_upto(&self, offset: u32, width: f64, limit: usize) -> (Vec<u64>, u64) {
+        let last = limit.max(1) - 1;
         let mut classes: Vec<u64> = Vec::new();
         for v in 1..self.rows {
             for (g, &c) in self.row(v).iter().enumerate() {
@@ -290,7 +320,7 @@ impl JointHistogram {
                     continue;
                 }
                 let t = (g as f64 + f64::from(offset)) / v as f64;
-                let j = class_of(t, width);
+                let j = class_of(t, width).min(last);
                 if j >= classes.len() {
                     classes.resize(j + 1, 0);
                 }

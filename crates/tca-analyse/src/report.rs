@@ -10,7 +10,7 @@ use tca_schema::metadata;
 use crate::analysis::{Analysis, AnalysisOptions, AnalysisResult, Discard, Observer, StepRow};
 use crate::detector::{DetectorRow, DetectorSpec};
 use crate::frame::Frame;
-use crate::hist::{JointHistogram, Stats};
+use crate::hist::{JointHistogram, MAX_TIME_CLASSES, Stats};
 use crate::order::{OrderOptions, OrderRow};
 use crate::output::{AtomicFile, write_atomic, write_png};
 use crate::plot::{self, Bars};
@@ -53,6 +53,20 @@ pub enum AnalyseError {
     NoStates {
         /// The recording.
         path: PathBuf,
+    },
+    /// Every state of the recording lies before the window.
+    #[error("{path}: the recording {ends} at step {last}, before the window {from}..{to} begins", ends = if *.truncated { "was cut short" } else { "ends" }, to = to.map(|t| format!("={t}")).unwrap_or_default())]
+    WindowNotReached {
+        /// The recording.
+        path: PathBuf,
+        /// First step of the window.
+        from: u64,
+        /// Last step of the window, if bounded.
+        to: Option<u64>,
+        /// Last step the recording holds.
+        last: u64,
+        /// Whether the file was cut short (a killed recorder).
+        truncated: bool,
     },
 }
 
@@ -360,6 +374,15 @@ fn run_stream(
             path: path.to_path_buf(),
         });
     }
+    if stats.decoded == 0 {
+        return Err(AnalyseError::WindowNotReached {
+            path: path.to_path_buf(),
+            from,
+            to,
+            last: stats.last_step.unwrap_or(0),
+            truncated: stats.truncated,
+        });
+    }
     Ok(stats)
 }
 
@@ -558,6 +581,13 @@ fn write_outputs(dir: &Path, rep: &RunReport, opts: &RunOptions) -> Result<(), A
     let speed = h.speed_counts();
     let gaps = h.gap_counts();
     let over = h.overflowed();
+    let need = h.time_classes_needed(1, w);
+    if need > MAX_TIME_CLASSES {
+        return Err(AnalyseError::Usage(format!(
+            "--time-class {w:?}: the time headways of {} need {need} classes, more than the limit of {MAX_TIME_CLASSES}",
+            rep.path.display()
+        )));
+    }
     let (gt, gt_inf) = h.time_counts(0, w);
     let (ht, ht_inf) = h.time_counts(1, w);
     let files: [(&str, io::Result<()>); 5] = [

@@ -282,6 +282,8 @@ pub struct StreamStats {
     pub bytes_read: u64,
     /// Whether the file ended before its end magic (a cut-short recording).
     pub truncated: bool,
+    /// The last step read, decoded or skipped.
+    pub last_step: Option<u64>,
 }
 
 /// Whether the consumer wants more frames.
@@ -473,7 +475,7 @@ fn decode_file(
                 | mcap::McapError::UnexpectedEoc
                 | mcap::McapError::RecordTooLarge { .. }
                 | mcap::McapError::BadChunkLength { .. },
-            ) if stats.decoded > 0 => {
+            ) if stats.decoded > 0 || stats.skipped > 0 => {
                 stats.truncated = true;
                 break;
             }
@@ -555,6 +557,7 @@ fn decode_file(
                 if !kind.json
                     && let Some(step) = peek_step(payload)
                 {
+                    stats.last_step = Some(step);
                     if step < from {
                         stats.skipped += 1;
                         continue;
@@ -586,6 +589,7 @@ fn decode_file(
                     );
                     break;
                 }
+                stats.last_step = Some(state.step);
                 if state.step < from {
                     stats.skipped += 1;
                     held = Some(state);

@@ -162,6 +162,16 @@ fn run_options(args: &AnalyseArgs) -> CliResult<RunOptions> {
             "--st-max-width and --st-max-height must be at least 1",
         ));
     }
+    if !(args.time_max.is_finite() && args.time_max > 0.0) {
+        return Err(usage("--time-max must be a positive number of seconds"));
+    }
+    let max_rows = crate::limits::MAX_GAP_ROWS;
+    if args.gap_rows > max_rows {
+        return Err(usage(format!(
+            "--gap-rows must be at most {max_rows}, got {}",
+            args.gap_rows
+        )));
+    }
     if args.order_every == 0 || args.segment == 0 {
         return Err(usage("--order-every and --segment must be at least 1"));
     }
@@ -230,6 +240,7 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
         return Err(usage("--max-offset must be at most 63 cells"));
     }
     let opts = run_options(args)?;
+    crate::limits::slurm_values(&args.slurm)?;
     if args.engine == crate::slurm::Engine::Slurm && args.batch.is_none() {
         return Err(usage("--engine slurm needs --batch"));
     }

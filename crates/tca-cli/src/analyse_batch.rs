@@ -154,6 +154,12 @@ pub fn merge(batch: &Batch, n: usize, force: bool) -> CliResult<Vec<String>> {
     if n == 0 {
         return Err(usage("--merge needs at least 1 shard"));
     }
+    if n > batch.files.len() {
+        return Err(usage(format!(
+            "--merge {n}: more shards than the batch's {} recordings",
+            batch.files.len()
+        )));
+    }
     let fp = batch.fingerprint()?;
     let missing: Vec<usize> = (0..n)
         .filter(|&i| !batch.partial_path(&fp, i, n).exists())

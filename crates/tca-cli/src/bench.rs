@@ -135,8 +135,12 @@ pub fn run(args: &BenchArgs) -> CliResult {
         }
     }
     threads.dedup();
+    for &t in &threads {
+        crate::limits::threads("--threads", t)?;
+    }
     let vehicles = tca_sim::vehicles_for_density(args.density, args.cells)
         .map_err(|e| usage(e.to_string()))?;
+    crate::limits::vehicles(args.cells, vehicles, crate::limits::SIM_BYTES_PER_VEHICLE)?;
     let mut models: Vec<Model> = Vec::new();
     for choice in &args.models {
         let add: &[Model] = match choice {
@@ -164,7 +168,12 @@ pub fn run(args: &BenchArgs) -> CliResult {
     if !args.json {
         crate::stdout::outln!(
             "{:<13} {:>7} {:>9} {:>10} {:>12} {:>14}",
-            "model", "threads", "isa", "vehicles", "median [ms]", "updates/s"
+            "model",
+            "threads",
+            "isa",
+            "vehicles",
+            "median [ms]",
+            "updates/s"
         )?;
     }
     for &(model, p0, p) in &cases {

@@ -11,6 +11,7 @@ mod bench;
 mod check;
 mod error;
 mod init_from;
+mod limits;
 mod output;
 mod record;
 mod recover;

@@ -54,7 +54,7 @@ pub struct RecordArgs {
     /// Chunk compression of the recording.
     #[arg(long, value_enum, default_value = "zstd", requires = "recording")]
     pub compression: CompressionArg,
-    /// Compression level (0 = the compressor's default; zstd 1..=22).
+    /// Compression level (0 = the compressor's default; zstd 1..=22, lz4 1..=16, none 0).
     #[arg(long, default_value_t = 0, requires = "recording")]
     pub compression_level: u32,
     /// Target uncompressed chunk size, e.g. 1M, 256K or 65536. A hard kill
@@ -100,6 +100,43 @@ impl RecordArgs {
     /// Whether `tca run` has to go through this module.
     pub fn active(&self) -> bool {
         self.out.is_some() || self.dump_states.is_some()
+    }
+
+    /// Refuses a compression level the compressor does not have and
+    /// buffers beyond the caps of [`crate::limits`].
+    fn check_limits(&self, cells: u64) -> CliResult {
+        let max_level = match self.compression {
+            CompressionArg::Zstd => 22,
+            CompressionArg::Lz4 => 16,
+            CompressionArg::None => 0,
+        };
+        if self.compression_level > max_level {
+            return Err(usage(format!(
+                "--compression-level must be within 0..={max_level} for --compression {}, got {}",
+                format!("{:?}", self.compression).to_lowercase(),
+                self.compression_level
+            )));
+        }
+        let max_chunk = crate::limits::MAX_CHUNK_SIZE;
+        if self.chunk_size > max_chunk {
+            return Err(usage(format!(
+                "--chunk-size must be at most {} MiB, got {} bytes",
+                max_chunk >> 20,
+                self.chunk_size
+            )));
+        }
+        if self.spacetime_every > 0 {
+            let width = u64::from(self.spacetime_width).min(cells.max(1));
+            let pixels = u64::from(self.spacetime_rows).saturating_mul(width);
+            let max = crate::limits::MAX_SPACETIME_PIXELS;
+            if pixels > max {
+                return Err(usage(format!(
+                    "--spacetime-rows {} times an image width of {width} is {pixels} pixels, more than the limit of {max}",
+                    self.spacetime_rows
+                )));
+            }
+        }
+        Ok(())
     }
 
     fn options(&self) -> Options {
@@ -376,6 +413,12 @@ pub fn run(
         // The message already holds its cause: a chain would repeat it.
         e => CliError::Runtime(anyhow!("{}: {e}", out.display())),
     };
+    rec.check_limits(config.cells)?;
+    crate::limits::vehicles(
+        config.cells,
+        config.vehicles,
+        crate::limits::RECORD_BYTES_PER_VEHICLE,
+    )?;
     opts.validate(&info).map_err(start_error)?;
     // Written under .NAME.partial-PID and renamed once finished; a device
     // given with --force (/dev/full, /dev/null) is written in place.

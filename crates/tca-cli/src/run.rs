@@ -275,7 +275,15 @@ impl SimArgs {
             (None, Some(n)) => n,
             (None, None) => ((40.0 / 300.0) * self.cells as f64).round() as u64,
         };
-        let total = self.warmup + self.steps;
+        let total = self.warmup.checked_add(self.steps).ok_or_else(|| {
+            usage(format!(
+                "--warmup {} plus --steps {} exceeds {} steps",
+                self.warmup,
+                self.steps,
+                u64::MAX
+            ))
+        })?;
+        crate::limits::threads("--threads", self.threads)?;
         let p = match &self.p_ramp {
             Some(r) => parse_ramp("p", r, total)?,
             // Models without p get 0, so a recorded configuration does not
@@ -319,6 +327,11 @@ impl SimArgs {
             extra,
         };
         config.validate().map_err(|e| usage(e.to_string()))?;
+        crate::limits::vehicles(
+            config.cells,
+            config.vehicles,
+            crate::limits::SIM_BYTES_PER_VEHICLE,
+        )?;
         if let Some(k) = self.density {
             let used = vehicles as f64 / self.cells as f64;
             if (used - k).abs() > 1e-12 {

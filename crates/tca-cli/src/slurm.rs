@@ -176,6 +176,11 @@ pub fn merge(args: &SweepArgs, study: &Study, points: usize, n: usize) -> CliRes
     if n == 0 {
         return Err(usage("--merge needs at least 1 shard"));
     }
+    if n > points {
+        return Err(usage(format!(
+            "--merge {n}: more shards than the study's {points} points"
+        )));
+    }
     let set = output::OutputSet::begin(&args.out, args.force, "sweep", &sweep::OUTPUTS)?;
     let fp = fingerprint(study)?;
     let missing: Vec<usize> = (0..n)

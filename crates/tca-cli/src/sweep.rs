@@ -215,7 +215,16 @@ fn parse_init_speed(s: &str) -> Result<InitSpeed, String> {
 pub fn vehicle_counts(expr: &str, cells: u64) -> CliResult<Vec<u64>> {
     let bad = |why: String| usage(format!("densities '{expr}': {why}"));
     let expr = expr.trim();
+    let max = crate::limits::MAX_GRID_POINTS;
+    let too_many = |n: u64| {
+        bad(format!(
+            "{n} densities, more than the limit of {max} points"
+        ))
+    };
     let mut counts: Vec<u64> = if expr == "all" {
+        if cells > max {
+            return Err(too_many(cells));
+        }
         (1..=cells).collect()
     } else if expr.contains(':') {
         let parts: Vec<f64> = expr
@@ -236,6 +245,9 @@ pub fn vehicle_counts(expr: &str, cells: u64) -> CliResult<Vec<u64>> {
             return Err(bad(format!("the range is inverted ({from} > {to})")));
         }
         let n = ((to - from) / step + 1e-9).floor() as u64;
+        if n >= max {
+            return Err(too_many(n.saturating_add(1)));
+        }
         (0..=n)
             .map(|i| from + i as f64 * step)
             .map(|k| tca_sim::vehicles_for_density(k, cells).map_err(|e| bad(e.to_string())))
@@ -294,8 +306,7 @@ impl SweepArgs {
 
 /// Reads a study spec; errors name the file and the offending field.
 pub fn read_spec(path: &Path) -> CliResult<Study> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| usage(format!("cannot read spec {}: {e}", path.display())))?;
+    let text = crate::limits::read_small_file(path, "--spec", crate::limits::MAX_SPEC_BYTES)?;
     let json = path.extension().is_some_and(|e| e == "json");
     let parsed = if json {
         serde_json::from_str(&text).map_err(|e| e.to_string())
@@ -354,6 +365,17 @@ impl Study {
             )));
         }
         let counts = vehicle_counts(&self.densities, self.cells)?;
+        // Unused parameters collapse to one value per model, so this bounds
+        // the grid from above.
+        let grid = lists.iter().fold(counts.len() as u64, |n, (_, len)| {
+            n.saturating_mul(*len as u64)
+        });
+        if grid > crate::limits::MAX_GRID_POINTS {
+            return Err(usage(format!(
+                "sweep: the grid has up to {grid} points, more than the limit of {}",
+                crate::limits::MAX_GRID_POINTS
+            )));
+        }
         // A parameter a model does not use takes one placeholder value, so
         // the grid has no duplicate points.
         let or_one = |used: bool, list: &[f64], unused: f64| -> Vec<f64> {
@@ -959,6 +981,8 @@ fn plot_fundamental(out: &Path, rows: &[String]) -> CliResult {
 
 /// Runs `tca sweep`.
 pub fn run(args: &SweepArgs) -> CliResult {
+    crate::limits::threads("--threads", args.threads)?;
+    crate::limits::slurm_values(&args.slurm)?;
     let study = args.study()?;
     let points = study.points()?;
     if args.engine == crate::slurm::Engine::Slurm {

@@ -239,7 +239,12 @@ impl Config {
             Schedule::constant(road.beta).validate("beta")?;
         }
         if let Some(l) = e.light
-            && (u64::from(l.cell) >= self.cells || l.green == 0 || l.red == 0)
+            && (u64::from(l.cell) >= self.cells
+                || l.green == 0
+                || l.red == 0
+                // The cycle length must be a u64, or `is_red` divides by
+                // a wrapped sum.
+                || l.green.checked_add(l.red).is_none())
         {
             return Err(ParamError::Light {
                 light: format!("{}:{}:{}", l.cell, l.green, l.red),

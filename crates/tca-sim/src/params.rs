@@ -47,7 +47,9 @@ pub enum ParamError {
     )]
     NotVdr(&'static str),
     /// A traffic light off the road or with an empty phase.
-    #[error("--light must be CELL:GREEN:RED with CELL < {cells} and GREEN, RED >= 1, got {light}")]
+    #[error(
+        "--light must be CELL:GREEN:RED with CELL < {cells}, GREEN, RED >= 1 and GREEN + RED < 2^64, got {light}"
+    )]
     Light {
         /// The rejected light, as CELL:GREEN:RED.
         light: String,
