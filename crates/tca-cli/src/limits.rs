@@ -69,21 +69,21 @@ pub fn gib(bytes: u64) -> String {
     format!("{:.2} GiB", bytes as f64 / f64::from(1u32 << 30))
 }
 
-/// Reads a small text file given by `flag`: a regular file (a FIFO or a
+/// Reads a small text file (`what`: what it is, for errors): a regular file (a FIFO or a
 /// device would block or never end) of at most `max` bytes.
-pub fn read_small_file(path: &std::path::Path, flag: &str, max: u64) -> CliResult<String> {
+pub fn read_small_file(path: &std::path::Path, what: &str, max: u64) -> CliResult<String> {
     use std::io::Read;
-    let cannot = |e: std::io::Error| usage(format!("cannot read {flag} {}: {e}", path.display()));
+    let cannot = |e: std::io::Error| usage(format!("cannot read {what} {}: {e}", path.display()));
     let meta = std::fs::metadata(path).map_err(cannot)?;
     if !meta.is_file() {
         return Err(usage(format!(
-            "cannot read {flag} {}: not a regular file",
+            "cannot read {what} {}: not a regular file",
             path.display()
         )));
     }
     if meta.len() > max {
         return Err(usage(format!(
-            "{flag} {} has {} bytes, more than the limit of {max}",
+            "{what} {} has {} bytes, more than the limit of {max}",
             path.display(),
             meta.len()
         )));
@@ -97,7 +97,7 @@ pub fn read_small_file(path: &std::path::Path, flag: &str, max: u64) -> CliResul
         .map_err(cannot)?;
     if text.len() as u64 > max {
         return Err(usage(format!(
-            "{flag} {} has more than the limit of {max} bytes",
+            "{what} {} has more than the limit of {max} bytes",
             path.display()
         )));
     }

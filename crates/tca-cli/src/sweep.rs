@@ -306,7 +306,7 @@ impl SweepArgs {
 
 /// Reads a study spec; errors name the file and the offending field.
 pub fn read_spec(path: &Path) -> CliResult<Study> {
-    let text = crate::limits::read_small_file(path, "--spec", crate::limits::MAX_SPEC_BYTES)?;
+    let text = crate::limits::read_small_file(path, "spec", crate::limits::MAX_SPEC_BYTES)?;
     let json = path.extension().is_some_and(|e| e == "json");
     let parsed = if json {
         serde_json::from_str(&text).map_err(|e| e.to_string())
