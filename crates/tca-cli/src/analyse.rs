@@ -231,6 +231,7 @@ pub fn staged_error(e: AnalyseError, set: &OutputSet, out: &Path) -> CliError {
             "{}",
             format!("{e:#}").replace(&stage, &shown)
         )),
+        CliError::ClosedPipe => CliError::ClosedPipe,
     }
 }
 
