@@ -531,10 +531,15 @@ impl RingVisitor for Simulate<'_> {
 /// Runs `tca run`.
 pub fn run(args: &RunArgs) -> CliResult {
     let mut config = args.sim.config()?;
-    if let Some(path) = &args.summary
-        && args.record.out.as_ref() == Some(path)
-    {
-        return Err(usage("--summary and --out must name different files"));
+    if let Some(path) = &args.summary {
+        if args.record.out.as_ref() == Some(path) {
+            return Err(usage("--summary and --out must name different files"));
+        }
+        if args.record.dump_states.as_ref() == Some(path) {
+            return Err(usage(
+                "--summary and --dump-states must name different files",
+            ));
+        }
     }
     let start = match &args.init_from {
         None => None,

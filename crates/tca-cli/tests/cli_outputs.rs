@@ -527,6 +527,16 @@ fn io_errors_name_the_final_file_once() {
         );
         assert!(err.contains("a pipe with no reader"), "{flag}: {err}");
     }
+    // Two outputs of one run under one name.
+    let one = dir.path().join("one");
+    let err = fails(
+        tca()
+            .arg("run")
+            .args(SMALL)
+            .args(["--summary", s(&one), "--dump-states", s(&one)]),
+        2,
+    );
+    assert!(err.contains("different files"), "{err}");
     // A folder where a file is wanted.
     let err = fails(
         tca()
