@@ -435,23 +435,26 @@ def main():
                 walk.setdefault(d, []).append((fnum(sm.get("density")), fnum(sm.get("flow")), fnum(sm.get("flow_se"))))
     notes["walk"] = walk
     if walk.get("up") and walk.get("down"):
-        up = {round(k, 4): (q, se) for k, q, se in walk["up"]}
-        down = {round(k, 4): (q, se) for k, q, se in walk["down"]}
-        both = sorted(set(up) & set(down))
-        # The walk up keeps the free-flow branch, the walk down the jam
-        # branch: where they differ by more than 2 % and 3 standard errors
-        # the state depends on the history.
-        loop = [k for k in both if up[k][0] - down[k][0] > max(0.02 * up[k][0], 3 * math.hypot(
-            up[k][1] if up[k][1] == up[k][1] else 0, down[k][1] if down[k][1] == down[k][1] else 0))]
-        lo_h, hi_h = (min(loop), max(loop)) if loop else (math.nan, math.nan)
-        notes["loop"] = (lo_h, hi_h)
-        check("hysteresis: lowest density where the walk up carries more flow than the walk down",
-              f"k_out = J_out / (vmax - p) = {k_out:.4f}", lo_h, abs(lo_h - k_out) <= 0.015,
-              "+-0.015 (the walk's step 0.01, plus half a step)")
-        check("hysteresis: the walk down at k = 0.12 against the jam branch (compact-jam starts)",
-              f"{jb[0.12][0]:.4f} +- {jb[0.12][1]:.4f}" if 0.12 in jb else "?",
-              down.get(0.12, (math.nan,))[0],
-              0.12 in jb and abs(down.get(0.12, (math.nan,))[0] - jb[0.12][0]) <= 0.03 * jb[0.12][0], "+-3 %")
+        up = {round(k, 4): q for k, q, _ in walk["up"]}
+        down = {round(k, 4): q for k, q, _ in walk["down"]}
+        free = {round(k, 4): m for k, (m, _, _) in hb.items()}
+        # Jammed: more than 2 % below the free-flow branch of fresh
+        # homogeneous starts (its seeds agree to 1e-4 up to k = 0.15).
+        jammed = lambda walk_q: sorted(k for k in walk_q if k in free and walk_q[k] < 0.98 * free[k])
+        j_down, j_up = jammed(down), jammed(up)
+        lo_down = min(j_down, default=math.nan)
+        lo_up = min(j_up, default=math.nan)
+        notes["loop"] = (lo_down, lo_up)
+        # Just above k_out the surviving jam holds (k - k_out) K / (1 - k_out)
+        # vehicles: about 100 on 10^4 cells, 20 on the quick run's 2000, which
+        # fluctuations dissolve within the run: one more step there.
+        tol_h = 0.025 if a.quick else 0.015
+        check("hysteresis: lowest density at which the jam survives the walk down (vehicles removed, state kept)",
+              f"k_out = J_out / (vmax - p) = {k_out:.4f}", lo_down, abs(lo_down - k_out) <= tol_h,
+              f"+-{tol_h} (the walk's step 0.01, plus half a step" + (", plus a step on the quick run's small ring)" if a.quick else ")"))
+        check("metastability: lowest density at which the walk up breaks down (vehicles inserted at rest)",
+              f"the first step above k_out = {k_out:.4f}", lo_up, k_out < lo_up <= k_out + 0.015,
+              "in (k_out, k_out + 0.015]")
 
     # --- Error bars: the reported standard error against the spread of
     # independent seeds (issue item 6) ---
@@ -627,11 +630,14 @@ def main():
     )
     if notes["walk"].get("up") and notes["walk"].get("down"):
         md.append(
-            "The hysteresis loop: the density walked up from 0.06 to 0.20 and back in steps of 0.01, each run "
-            "starting from the last state of the previous one (`tca run --init-from`, vehicles added at rest in the "
-            "largest gaps or removed evenly). Up, the homogeneous state survives into the metastable range and "
-            "breaks down; down, the jam survives to "
-            f"k = {notes['loop'][0]:.2f}, the lower end of the loop (k_out = {k_out:.4f}).\n"
+            "Hysteresis, walking the density (`tca run --init-from`: each run starts from the last state of the "
+            "previous one, vehicles added at rest in the middle of the largest gaps or removed evenly; steps of "
+            "0.01 from 0.06 up to 0.20 and back, each 1000 + 10 000 s on the same ring). Walking up, every inserted "
+            "vehicle at rest is a large disturbance: the homogeneous state breaks down at the first step above "
+            f"k_out (k = {notes['loop'][1]:.2f}), the metastability the paper describes. Walking down from the "
+            f"jammed state, the jam persists down to k = {notes['loop'][0]:.2f}, next to k_out = {k_out:.4f}, far "
+            "below the densities where the homogeneous state carries 2000-2700 veh/h. The loop in the figure: "
+            "up, the free-flow branch of fresh homogeneous starts (set 1, blue); down, the walk (set 2, red).\n"
         )
         md.append("| k | walk up q | walk down q |\n|---|---|---|")
         upd = {round(k, 4): q for k, q, _ in notes["walk"]["up"]}
@@ -709,7 +715,7 @@ def main():
         ("Time gaps under normal conditions", "normal/heatmap_time_gap.png"),
         ("Normal conditions on a large ring: free-flow branch (homogeneous start, set 1) and jam branch (set 2)",
          "branches/fundamental_kq.png"),
-        ("Hysteresis: the density walked up (set 1) and down (set 2), each run from the previous state",
+        ("Hysteresis: up, the free-flow branch (set 1); down, the density walked down from the jam (set 2)",
          "hysteresis/fundamental_kq.png"),
         ("Space-time diagram, p ramped from 0 to 1 over 580 s (p0 = 0, k = 0.1667)", "spacetime/ramp/spacetime.png"),
         ("(k, q) fundamental diagrams, p0 = 0, p = 0 .. 1", "fundamental/fundamental_kq.png"),
