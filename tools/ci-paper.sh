@@ -3,7 +3,7 @@
 # check of the report must pass), and the committed gallery docs/gallery
 # compared byte for byte with the figures of this fresh run: runs are
 # bit-reproducible and plots use an embedded font, so any difference means
-# the gallery is stale. About three minutes on two cores.
+# the gallery is stale. About four minutes on two cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -B tools/test_paper_report.py
