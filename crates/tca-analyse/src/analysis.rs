@@ -5,6 +5,7 @@
 use crate::detector::{DetectorRow, DetectorSpec, Detectors};
 use crate::frame::{Frame, Positions};
 use crate::hist::{HotCounts, JointHistogram};
+use crate::jam::{JamOptions, JamResult, JamTracker};
 use crate::order::{OrderOptions, OrderRow, OrderState};
 use crate::se::{BatchMeans, StandardErrors};
 use crate::spacetime::{Image, SpaceTime, SpaceTimeOptions};
@@ -30,6 +31,8 @@ pub struct AnalysisOptions {
     pub order: Option<OrderOptions>,
     /// Maximum speed, for colour scales when the recording does not say.
     pub vmax: u8,
+    /// Jam detection and tracking, if wanted.
+    pub jams: Option<JamOptions>,
 }
 
 impl Default for AnalysisOptions {
@@ -43,6 +46,7 @@ impl Default for AnalysisOptions {
             spacetime: Some(SpaceTimeOptions::default()),
             order: Some(OrderOptions::default()),
             vmax: 5,
+            jams: Some(JamOptions::default()),
         }
     }
 }
@@ -318,6 +322,8 @@ pub struct AnalysisResult {
     pub spacetime: Option<Image>,
     /// Cells per pixel column and steps per pixel row of the diagram.
     pub spacetime_bins: (u32, u64),
+    /// The jams of the window.
+    pub jams: Option<JamResult>,
 }
 
 /// The running analysis of one recording.
@@ -345,11 +351,13 @@ pub struct Analysis {
     detectors: Detectors,
     spacetime: Option<SpaceTime>,
     spacetime_bins: (u32, u64),
+    jams: Option<JamTracker>,
 }
 
 impl Analysis {
     /// A new analysis.
     pub fn new(opts: AnalysisOptions) -> Self {
+        let jams = opts.jams.map(JamTracker::new);
         let detectors = Detectors::new(opts.detectors.clone(), opts.period, opts.from);
         let order = opts.order.map(OrderState::new);
         Self {
@@ -373,6 +381,7 @@ impl Analysis {
             detectors,
             spacetime: None,
             spacetime_bins: (1, 1),
+            jams,
         }
     }
 
@@ -544,6 +553,14 @@ impl Analysis {
             });
         }
 
+        if let Some(jams) = &mut self.jams {
+            jams.push(
+                step,
+                (k, f.first_position, f.open, f.next_id),
+                f.gaps,
+                f.speeds,
+            );
+        }
         let row = StepRow {
             step,
             vehicles: n as u64,
@@ -645,6 +662,7 @@ impl Analysis {
             order,
             spacetime: self.spacetime.map(SpaceTime::finish),
             spacetime_bins: self.spacetime_bins,
+            jams: self.jams.map(JamTracker::finish),
         }
     }
 }

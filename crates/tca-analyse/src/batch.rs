@@ -165,6 +165,7 @@ pub fn analyse_recording(
     let run_opts = RunOptions {
         spacetime: None,
         order: None,
+        jams: None,
         detectors: Vec::new(),
         plots: false,
         // Recordings already run in parallel.

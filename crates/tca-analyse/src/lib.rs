@@ -27,6 +27,7 @@ pub mod batch;
 pub mod detector;
 pub mod frame;
 pub mod hist;
+pub mod jam;
 pub mod order;
 pub mod output;
 pub mod plot;

@@ -94,6 +94,8 @@ pub struct RunOptions {
     /// Decode on a second thread while analysing (off: one thread, as in
     /// batch mode where recordings run in parallel).
     pub pipeline: bool,
+    /// Jam detection (`None`: not done).
+    pub jams: Option<crate::jam::JamOptions>,
 }
 
 impl Default for RunOptions {
@@ -109,6 +111,7 @@ impl Default for RunOptions {
             time_class: 0.5,
             plots: true,
             pipeline: true,
+            jams: Some(crate::jam::JamOptions::default()),
         }
     }
 }
@@ -254,6 +257,7 @@ pub fn analyse(
         spacetime: opts.spacetime,
         order: opts.order,
         vmax: run.vmax.unwrap_or(5),
+        jams: opts.jams,
     };
     let mut analysis = Analysis::new(aopts);
 
@@ -456,6 +460,9 @@ fn summary_json(
             }),
         );
     }
+    if let Some(j) = &r.jams {
+        obj.insert("jams".into(), jams_json(j));
+    }
     if let Some(o) = &r.order {
         obj.insert(
             "order".into(),
@@ -528,6 +535,75 @@ fn probabilities(counts: &[u64], extra: u64) -> Vec<f64> {
 }
 
 /// Writes an integer-class histogram CSV.
+/// Writes `jams.csv`, `jam-sizes.csv` and `jam-lifetimes.csv`.
+fn write_jams(dir: &Path, jams: &crate::jam::JamResult) -> Result<(), AnalyseError> {
+    let opt = |x: Option<f64>| x.map(|v| v.to_string()).unwrap_or_default();
+    let path = dir.join("jams.csv");
+    let write = || -> io::Result<()> {
+        let mut f = AtomicFile::create(&path)?;
+        writeln!(
+            f,
+            "id,first_step,last_step,lifetime,max_size,mean_size,upstream_front_speed,downstream_front_speed,vehicles_out"
+        )?;
+        for j in &jams.jams {
+            writeln!(
+                f,
+                "{},{},{},{},{},{},{},{},{}",
+                j.id,
+                j.first_step,
+                j.last_step,
+                j.lifetime(),
+                j.max_size,
+                j.mean_size(),
+                opt(j.upstream_front_speed()),
+                opt(j.downstream_front_speed()),
+                j.vehicles_out
+            )?;
+        }
+        f.commit()
+    };
+    write().map_err(out_err(&path))?;
+    let path = dir.join("jam-sizes.csv");
+    let total: u64 = jams.sizes.iter().sum();
+    let write = || -> io::Result<()> {
+        let mut f = AtomicFile::create(&path)?;
+        writeln!(f, "size,jam_steps,probability")?;
+        for (size, &c) in jams.sizes.iter().enumerate().filter(|(_, c)| **c > 0) {
+            writeln!(f, "{size},{c},{}", c as f64 / total as f64)?;
+        }
+        f.commit()
+    };
+    write().map_err(out_err(&path))?;
+    let path = dir.join("jam-lifetimes.csv");
+    let count = jams.jams.len() as f64;
+    let write = || -> io::Result<()> {
+        let mut f = AtomicFile::create(&path)?;
+        writeln!(f, "lifetime,jams,probability")?;
+        for (life, c) in jams.lifetimes() {
+            writeln!(f, "{life},{c},{}", c as f64 / count)?;
+        }
+        f.commit()
+    };
+    write().map_err(out_err(&path))
+}
+
+/// The `jams` object of `summary.json`.
+fn jams_json(jams: &crate::jam::JamResult) -> Value {
+    let s = jams.summary();
+    json!({
+        "jam_min": jams.min_size,
+        "min_lifetime": jams.min_lifetime,
+        "count": s.count,
+        "mean_size": s.mean_size,
+        "mean_lifetime": s.mean_lifetime,
+        "long_lived": s.long_lived,
+        "upstream_front_speed": {"median": s.upstream_front_speed.0, "mean": s.upstream_front_speed.1},
+        "downstream_front_speed": {"median": s.downstream_front_speed.0, "mean": s.downstream_front_speed.1},
+        "outflow": s.outflow,
+        "outflow_vph": s.outflow.map(|q| q * SECONDS_PER_HOUR),
+    })
+}
+
 fn int_hist_csv(
     path: &Path,
     head: &str,
@@ -703,6 +779,9 @@ fn write_outputs(dir: &Path, rep: &RunReport, opts: &RunOptions) -> Result<(), A
             )
             .map_err(out_err(&p("spacetime_axes.png")))?;
         }
+    }
+    if let Some(jams) = &rep.result.jams {
+        write_jams(dir, jams)?;
     }
     let text = serde_json::to_string_pretty(&rep.summary).expect("JSON values serialise");
     write_atomic(&p("summary.json"), format!("{text}\n").as_bytes())

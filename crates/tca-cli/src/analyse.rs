@@ -83,6 +83,15 @@ pub struct AnalyseArgs {
     /// Write CSV and JSON only, no PNG plots.
     #[arg(long)]
     pub no_plots: bool,
+    /// Fewest stopped vehicles bumper to bumper that make a jam (jams.csv).
+    #[arg(long, default_value_t = 2)]
+    pub jam_min: u32,
+    /// Fewest steps a jam must live for its front speeds and outflow to enter summary.json.
+    #[arg(long, default_value_t = 20)]
+    pub jam_min_lifetime: u64,
+    /// Skip jam detection (no jams.csv, jam-sizes.csv, jam-lifetimes.csv).
+    #[arg(long)]
+    pub no_jams: bool,
     /// Batch: space-gap classes in the heat map (the last one open, ">=").
     #[arg(long, default_value_t = 11)]
     pub gap_rows: u32,
@@ -157,6 +166,9 @@ fn run_options(args: &AnalyseArgs) -> CliResult<RunOptions> {
     if args.period == 0 {
         return Err(usage("--period must be at least 1 step"));
     }
+    if args.jam_min == 0 {
+        return Err(usage("--jam-min must be at least 1 vehicle"));
+    }
     if args.st_max_width == 0 || args.st_max_height == 0 {
         return Err(usage(
             "--st-max-width and --st-max-height must be at least 1",
@@ -204,6 +216,10 @@ fn run_options(args: &AnalyseArgs) -> CliResult<RunOptions> {
         time_class: args.time_class,
         plots: !args.no_plots,
         pipeline: true,
+        jams: (!args.no_jams).then_some(tca_analyse::jam::JamOptions {
+            min_size: args.jam_min,
+            min_lifetime: args.jam_min_lifetime,
+        }),
     })
 }
 
