@@ -96,20 +96,12 @@ def load_jams(path):
     return jams if isinstance(jams, dict) else None
 
 
-def jam_value(jams, *words):
-    """The first number in the `jams` object (one level of nesting) whose
-    key path contains every word."""
-    flat = {}
-    for k, v in jams.items():
-        if isinstance(v, dict):
-            for k2, v2 in v.items():
-                flat[f"{k}.{k2}"] = v2
-        else:
-            flat[k] = v
-    for k, v in sorted(flat.items()):
-        if all(w in k for w in words) and isinstance(v, (int, float)):
-            return float(v)
-    return math.nan
+def jam_value(jams, key, sub=None):
+    """A number of the `jams` object of an analysis summary (NaN if absent)."""
+    v = jams.get(key)
+    if sub is not None:
+        v = v.get(sub) if isinstance(v, dict) else None
+    return float(v) if isinstance(v, (int, float)) else math.nan
 
 
 def unwrap_speed(positions, cells):
@@ -534,8 +526,8 @@ def main():
     check("speed of the block in region (IV) (its head)", "backward: -1 cell/s", c4, abs(c4 + 1) <= 0.01, "+-0.01")
     jams4 = load_jams(os.path.join(out, "spacetime", "region-N201", "summary.json"))
     if jams4:
-        size4 = jam_value(jams4, "mean", "size")
-        down4 = jam_value(jams4, "median", "downstream")
+        size4 = jam_value(jams4, "mean_size")
+        down4 = jam_value(jams4, "downstream_front_speed", "median")
         check("tca analyse's jam estimator on region (IV), k = 2/3 + 1/K: mean jam size (stopped, bumper to bumper)",
               "4 (the block of five less the arriving vehicle)", size4, abs(size4 - 4) <= 0.05, "+-0.05")
         check("tca analyse's jam estimator on region (IV): median speed of the downstream front", "-1 cell/s", down4,
