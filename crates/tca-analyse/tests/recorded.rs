@@ -14,8 +14,11 @@ use tca_sim::{Averages, Config, Schedule};
 /// Records `config` for `warmup` + `steps` steps into `path`; returns the
 /// recorder's in-process averages.
 fn record(path: &Path, config: &Config, warmup: u64, steps: u64, encoding: Encoding) -> Averages {
+    // Small chunks, so that even a short recording spans several and a
+    // cut one keeps whole chunks before the cut.
     let opts = Options {
         encoding,
+        chunk_size: 64 << 10,
         ..Options::default()
     };
     let info = RunInfo {
