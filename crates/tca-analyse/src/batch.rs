@@ -398,6 +398,7 @@ fn heatmaps(
         centre: cols.iter().map(|c| c.1.speed_stats().mean).collect(),
         centre_label: "space-mean speed".into(),
         spread: Some(cols.iter().map(|c| c.1.speed_stats().std).collect()),
+        edge_labels: false,
     };
 
     // Space gap: rows 0..n-1 and ">= n-1".
@@ -430,15 +431,16 @@ fn heatmaps(
         centre: cols.iter().map(|c| c.1.gap_stats(0).mean).collect(),
         centre_label: "mean space gap".into(),
         spread: Some(cols.iter().map(|c| c.1.gap_stats(0).std).collect()),
+        edge_labels: false,
     };
 
-    // Time gap: classes of the run's width (or time_max / 40 if wider) up
-    // to time_max, one ">= max"
-    // class, then +infinity on top. Row j is centred on y = j, so a value t
-    // sits at t / w - 0.5.
-    // At most 40 finite rows, so each (and the +infinity row) stays tall
-    // enough to see.
-    let w = opts.run.time_class.max(opts.time_max / 40.0);
+    // Time gap: classes of `--time-class` up to time_max, one ">= max"
+    // class, then +infinity on top. Row j covers [j w, (j + 1) w) and spans
+    // y in [j - 0.5, j + 0.5), so a value t sits at t / w - 0.5, where the
+    // label of t (a lower edge) is drawn. At most MAX_TIME_ROWS finite rows
+    // bound the image; the PNG grows with the rows so each stays visible.
+    const MAX_TIME_ROWS: f64 = 400.0;
+    let w = opts.run.time_class.max(opts.time_max / MAX_TIME_ROWS);
     let finite_rows = class_of(opts.time_max, w).max(1);
     let rows = finite_rows + 2;
     let mut labels: Vec<String> = (0..finite_rows).map(|j| short(j as f64 * w)).collect();
@@ -471,6 +473,7 @@ fn heatmaps(
             .collect(),
         centre_label: "median time gap".into(),
         spread: None,
+        edge_labels: true,
     };
     vec![("speed", speed), ("space_gap", gap), ("time_gap", time)]
 }

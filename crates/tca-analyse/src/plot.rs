@@ -181,6 +181,22 @@ fn draw_histogram<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, b: &Bars) -
             Rectangle::new([(x - 0.4, 0.0), (x + 0.4, p)], c.filled())
         }))
         .map_err(err)?;
+    if has_inf {
+        // The key sits in the bottom margin, never over a bar.
+        let (w, h) = root.dim_in_pixel();
+        let (x, y) = (w as i32 - 250, h as i32 - 14);
+        root.draw(&Rectangle::new(
+            [(x, y - 6), (x + 14, y + 6)],
+            RGBColor(180, 40, 40).filled(),
+        ))
+        .map_err(err)?;
+        root.draw(&Text::new(
+            "+inf: stopped vehicles (v = 0)",
+            (x + 20, y - 7),
+            (FONT, 13),
+        ))
+        .map_err(err)?;
+    }
     Ok(())
 }
 
@@ -203,12 +219,14 @@ pub fn spacetime_png(
     cells: (u32, u32),
     steps: (u64, u64),
     title: &str,
+    key: &[(String, [u8; 3])],
 ) -> io::Result<()> {
     let (w, h) = (img.width.max(1), img.height.max(1));
     // Small diagrams (the paper's 300 x 580) are enlarged for reading.
     let scale = (900 / w).clamp(1, 4).min((1600 / h).max(1));
     let (pw, ph) = (w * scale, h * scale);
-    let (left, bottom, top, right) = (80u32, 60u32, 40u32, 20u32);
+    // The right margin holds the colour key.
+    let (left, bottom, top, right) = (80u32, 60u32, 40u32, 190u32);
     let size_extra = 12;
     let size = (pw + left + right + size_extra, ph + top + bottom);
     register_font();
@@ -241,6 +259,20 @@ pub fn spacetime_png(
             .draw()
             .map_err(err)?;
         area = chart.plotting_area().get_pixel_range();
+        let x = area.0.end + 16;
+        let mut y = area.1.start + 8;
+        for (label, rgb) in key {
+            root.draw(&Rectangle::new(
+                [(x, y - 6), (x + 14, y + 6)],
+                RGBColor(rgb[0], rgb[1], rgb[2]).filled(),
+            ))
+            .map_err(err)?;
+            root.draw(&Rectangle::new([(x, y - 6), (x + 14, y + 6)], BLACK))
+                .map_err(err)?;
+            root.draw(&Text::new(label.clone(), (x + 20, y - 7), (FONT, 13)))
+                .map_err(err)?;
+            y += 20;
+        }
         root.present().map_err(err)?;
     }
     // Blit the diagram into the plotting area, block by block.
@@ -385,11 +417,24 @@ pub struct HeatMap {
     pub centre_label: String,
     /// The thin line (standard deviation), in row units, per column.
     pub spread: Option<Vec<f64>>,
+    /// Rows are intervals of a continuous value (time gaps): the labels of
+    /// all rows but the two on top mark their lower edges, y = j - 0.5, where
+    /// the centre line puts that value; otherwise labels mark row centres.
+    pub edge_labels: bool,
 }
 
 /// Writes a heat map PNG.
 pub fn heatmap_png(path: &Path, hm: &HeatMap) -> io::Result<()> {
-    png_chart(path, (900, 600), |r| draw_heatmap(r, hm))
+    // Taller with many rows (0.1 s time-gap classes), so each stays visible.
+    let height = (300 + 5 * hm.rows as u32).clamp(600, 2400);
+    png_chart(path, (960, height), |r| draw_heatmap(r, hm))
+}
+
+/// The grey level of class probability `p`: darker is more probable; the
+/// square root keeps small probabilities visible, like the paper's grey
+/// regions.
+fn grey(p: f64) -> u8 {
+    (255.0 * (1.0 - p.clamp(0.0, 1.0).sqrt())).round() as u8
 }
 
 fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hm: &HeatMap) -> io::Result<()> {
@@ -398,7 +443,10 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hm: &HeatMap)
     let mut chart = ChartBuilder::on(root)
         .caption(&hm.title, (FONT, 20))
         .margin(14)
-        .x_label_area_size(50)
+        // Right: the grey-scale key; bottom: the axis and the line legend,
+        // so neither ever covers a row.
+        .margin_right(110)
+        .x_label_area_size(74)
         .y_label_area_size(80)
         .build_cartesian_2d(0f64..1f64, -0.5f64..top)
         .map_err(err)?;
@@ -435,7 +483,12 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hm: &HeatMap)
         if j % step != 0 && !top_two {
             continue;
         }
-        let (px, py) = chart.backend_coord(&(0.0, j as f64));
+        let y = if hm.edge_labels && !top_two {
+            j as f64 - 0.5
+        } else {
+            j as f64
+        };
+        let (px, py) = chart.backend_coord(&(0.0, y));
         if drawn.iter().any(|&d| (d - py).abs() < 14) {
             continue;
         }
@@ -474,9 +527,7 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hm: &HeatMap)
             if p <= 0.0 {
                 continue;
             }
-            // Darker is more probable; the square root keeps small
-            // probabilities visible, like the paper's grey regions.
-            let g = (255.0 * (1.0 - p.clamp(0.0, 1.0).sqrt())).round() as u8;
+            let g = grey(p);
             let y = j as f64;
             cells.push(Rectangle::new(
                 [(x0, y - 0.5), (x1, y + 0.5)],
@@ -492,13 +543,12 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hm: &HeatMap)
         .map(|(&k, &y)| (k, clamp(y)))
         .collect();
     let red = RGBColor(210, 30, 30);
+    let blue = RGBColor(30, 80, 220);
     chart
         .draw_series(LineSeries::new(centre, red.stroke_width(3)))
-        .map_err(err)?
-        .label(&hm.centre_label)
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(3)));
+        .map_err(err)?;
+    let mut legend = vec![(hm.centre_label.clone(), red, 3)];
     if let Some(spread) = &hm.spread {
-        let blue = RGBColor(30, 80, 220);
         let pts: Vec<(f64, f64)> = ks
             .iter()
             .zip(spread)
@@ -506,20 +556,54 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hm: &HeatMap)
             .collect();
         chart
             .draw_series(LineSeries::new(pts, blue.stroke_width(1)))
-            .map_err(err)?
-            .label("standard deviation")
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], blue.stroke_width(1))
-            });
+            .map_err(err)?;
+        legend.push(("standard deviation".into(), blue, 1));
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 13))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
+    let (x_px, y_px) = chart.plotting_area().get_pixel_range();
+    // Line legend under the axis description.
+    let (w, h) = root.dim_in_pixel();
+    let mut lx = x_px.start;
+    for (label, colour, width) in legend {
+        let y = h as i32 - 14;
+        root.draw(&PathElement::new(
+            vec![(lx, y), (lx + 24, y)],
+            colour.stroke_width(width),
+        ))
         .map_err(err)?;
+        root.draw(&Text::new(label.clone(), (lx + 30, y - 7), (FONT, 13)))
+            .map_err(err)?;
+        lx += 60 + 8 * label.len() as i32;
+    }
+    // Grey-scale key: class probability, on the same square-root scale.
+    let (bx, bw) = (x_px.end + 24, 18);
+    let (b0, b1) = (y_px.start + 20, y_px.end);
+    let span = (b1 - b0).max(1);
+    for py in b0..b1 {
+        // Top is probability 1; position is linear in the grey level.
+        let r = f64::from(py - b0) / f64::from(span);
+        let p = (1.0 - r).powi(2);
+        let g = grey(p);
+        root.draw(&PathElement::new(
+            vec![(bx, py), (bx + bw, py)],
+            RGBColor(g, g, g),
+        ))
+        .map_err(err)?;
+    }
+    root.draw(&Rectangle::new([(bx, b0), (bx + bw, b1)], BLACK))
+        .map_err(err)?;
+    root.draw(&Text::new("probability", (bx - 20, b0 - 18), (FONT, 13)))
+        .map_err(err)?;
+    for p in [1.0, 0.5, 0.2, 0.1, 0.05, 0.01, 0.0] {
+        let py = b0 + ((1.0 - f64::sqrt(p)) * f64::from(span)).round() as i32;
+        root.draw(&PathElement::new(
+            vec![(bx + bw, py), (bx + bw + 4, py)],
+            BLACK,
+        ))
+        .map_err(err)?;
+        root.draw(&Text::new(trim(p), (bx + bw + 7, py - 7), (FONT, 12)))
+            .map_err(err)?;
+    }
+    let _ = w;
     Ok(())
 }
 
@@ -557,7 +641,15 @@ mod tests {
             height: 2,
             rgb: vec![0; 18],
         };
-        spacetime_png(&dir.path().join("st.png"), &img, (0, 3), (0, 1), "x").unwrap();
+        spacetime_png(
+            &dir.path().join("st.png"),
+            &img,
+            (0, 3),
+            (0, 1),
+            "x",
+            &[("a".into(), [1, 2, 3])],
+        )
+        .unwrap();
         for f in ["h.png", "fd.png", "st.png"] {
             let bytes = std::fs::read(dir.path().join(f)).unwrap();
             assert_eq!(&bytes[1..4], b"PNG", "{f}");

@@ -535,6 +535,36 @@ fn probabilities(counts: &[u64], extra: u64) -> Vec<f64> {
 }
 
 /// Writes an integer-class histogram CSV.
+/// The colour key of the space-time diagram: one swatch per colour used.
+fn spacetime_key(
+    colouring: Option<crate::spacetime::Colouring>,
+    vmax: u64,
+    binned: bool,
+) -> Vec<(String, [u8; 3])> {
+    use crate::spacetime::{Colouring, speed_colour};
+    let mut key = match colouring.unwrap_or(Colouring::Stopped) {
+        Colouring::Plain => vec![("vehicle".to_string(), [0, 0, 0])],
+        Colouring::Stopped => vec![
+            ("moving vehicle".to_string(), [0, 0, 0]),
+            ("stopped (v = 0)".to_string(), [200, 0, 0]),
+        ],
+        Colouring::Speed => (0..=vmax.min(12))
+            .map(|v| {
+                let c = speed_colour(v as f64 / vmax.max(1) as f64);
+                (
+                    format!("v = {v} cells/s"),
+                    [c[0].round() as u8, c[1].round() as u8, c[2].round() as u8],
+                )
+            })
+            .collect(),
+    };
+    key.push(("empty cell".to_string(), [255, 255, 255]));
+    if binned {
+        key.push(("paler: part-filled pixel".to_string(), [200, 200, 200]));
+    }
+    key
+}
+
 /// Writes `jams.csv`, `jam-sizes.csv` and `jam-lifetimes.csv`.
 fn write_jams(dir: &Path, jams: &crate::jam::JamResult) -> Result<(), AnalyseError> {
     let opt = |x: Option<f64>| x.map(|v| v.to_string()).unwrap_or_default();
@@ -770,12 +800,18 @@ fn write_outputs(dir: &Path, rep: &RunReport, opts: &RunOptions) -> Result<(), A
                 "Space-time diagram: K = {} cells, k = {:.4}, steps {first}..{last}",
                 rep.result.cells, rep.result.global.density
             );
+            let key = spacetime_key(
+                opts.spacetime.map(|o| o.colouring),
+                rep.summary.get("vmax").and_then(Value::as_u64).unwrap_or(5),
+                rep.result.spacetime_bins != (1, 1),
+            );
             plot::spacetime_png(
                 &p("spacetime_axes.png"),
                 img,
                 (c0, len),
                 (first, last),
                 &title,
+                &key,
             )
             .map_err(out_err(&p("spacetime_axes.png")))?;
         }
