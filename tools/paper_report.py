@@ -709,17 +709,17 @@ def main():
          "branches/fundamental_kq.png"),
         ("Hysteresis: up, the free-flow branch (set 1); down, the density walked down from the jam (set 2)",
          "hysteresis/fundamental_kq.png"),
-        ("Space-time diagram, p ramped from 0 to 1 over 580 s (p0 = 0, k = 0.1667)", "spacetime/ramp/spacetime.png"),
+        ("Space-time diagram, p ramped from 0 to 1 over 580 s (p0 = 0, k = 0.1667)", "spacetime/ramp/spacetime_axes.png"),
         ("(k, q) fundamental diagrams, p0 = 0, p = 0 .. 1", "fundamental/fundamental_kq.png"),
         ("p0 = 0, p = 1: homogeneous start at vmax (set 1) against random start at rest (set 2)",
          "initial/fundamental_kq.png"),
         ("Speeds for p0 = 0, p = 1", "limiting/heatmap_speed.png"),
         ("Space gaps for p0 = 0, p = 1", "limiting/heatmap_space_gap.png"),
         ("Time gaps for p0 = 0, p = 1", "limiting/heatmap_time_gap.png"),
-        ("Region (I), k = 0.2", "spacetime/region-N60/spacetime.png"),
-        ("Region (II), k = 1/3 + 1/K", "spacetime/region-N101/spacetime.png"),
-        ("Region (III), k = 0.4 + 1/K", "spacetime/region-N121/spacetime.png"),
-        ("Region (IV), k = 2/3 + 1/K", "spacetime/region-N201/spacetime.png"),
+        ("Region (I), k = 0.2", "spacetime/region-N60/spacetime_axes.png"),
+        ("Region (II), k = 1/3 + 1/K", "spacetime/region-N101/spacetime_axes.png"),
+        ("Region (III), k = 0.4 + 1/K", "spacetime/region-N121/spacetime_axes.png"),
+        ("Region (IV), k = 2/3 + 1/K", "spacetime/region-N201/spacetime_axes.png"),
     ]
     md.append("\n## Figures\n")
     for title, path in figures:
