@@ -242,20 +242,26 @@ pub fn write_batch(
         cause: source,
     })?;
 
-    let curves = |y: &dyn Fn(&RecordingResult) -> f64| -> Vec<Curve> {
+    // Error bars: 95 % intervals, 1.96 standard errors of the time average.
+    type Measure<'a> = &'a dyn Fn(&RecordingResult) -> (f64, Option<f64>);
+    let curves = |y: Measure| -> Vec<Curve> {
         sets.iter()
             .enumerate()
             .map(|(s, label)| {
-                let mut pts: Vec<(f64, f64)> = runs
+                let mut pts: Vec<(f64, f64, f64)> = runs
                     .iter()
                     .zip(&run_set)
                     .filter(|(_, i)| **i == s)
-                    .map(|(r, _)| (r.global.density, y(r)))
+                    .map(|(r, _)| {
+                        let (v, se) = y(r);
+                        (r.global.density, v, se.map_or(f64::NAN, |e| 1.96 * e))
+                    })
                     .collect();
                 pts.sort_by(|a, b| a.0.total_cmp(&b.0));
                 Curve {
                     label: label.clone(),
-                    points: pts,
+                    points: pts.iter().map(|p| (p.0, p.1)).collect(),
+                    errors: pts.iter().map(|p| p.2).collect(),
                 }
             })
             .collect()
@@ -264,13 +270,18 @@ pub fn write_batch(
         title: "Fundamental diagram (k, q)".into(),
         x_label: "Global density k [vehicles/cell]".into(),
         y_label: "Flow q [vehicles/h]".into(),
-        curves: curves(&|r| r.global.flow * SECONDS_PER_HOUR),
+        curves: curves(&|r| {
+            (
+                r.global.flow * SECONDS_PER_HOUR,
+                r.global.se.flow_se.map(|e| e * SECONDS_PER_HOUR),
+            )
+        }),
     };
     let kv = Lines {
         title: "Fundamental diagram (k, v_s)".into(),
         x_label: "Global density k [vehicles/cell]".into(),
         y_label: "Space-mean speed v_s [cells/s]".into(),
-        curves: curves(&|r| r.global.mean_speed),
+        curves: curves(&|r| (r.global.mean_speed, r.global.se.mean_speed_se)),
     };
     let io_out = |name: &str| {
         let path = out.join(name);

@@ -300,6 +300,9 @@ pub struct Curve {
     pub label: String,
     /// Points, drawn in the given order.
     pub points: Vec<(f64, f64)>,
+    /// Half-widths of the error bars of the points (empty: none; NaN or 0:
+    /// none at that point).
+    pub errors: Vec<f64>,
 }
 
 /// A line chart with markers and a legend.
@@ -382,6 +385,15 @@ fn draw_lines<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, l: &Lines) -> i
         chart
             .draw_series(c.points.iter().map(|&p| Circle::new(p, 3, colour.filled())))
             .map_err(err)?;
+        let bars = c
+            .points
+            .iter()
+            .zip(&c.errors)
+            .filter(|(_, e)| e.is_finite() && **e > 0.0)
+            .map(|(&(x, y), &e)| {
+                ErrorBar::new_vertical(x, (y - e).max(0.0), y, y + e, colour.stroke_width(1), 6)
+            });
+        chart.draw_series(bars).map_err(err)?;
     }
     if !l.curves.is_empty() {
         chart
@@ -631,6 +643,7 @@ mod tests {
             curves: vec![Curve {
                 label: "a".into(),
                 points: vec![(0.1, 0.2), (0.2, 0.3)],
+                errors: vec![0.01, f64::NAN],
             }],
         };
         lines_png_svg(dir.path(), "fd", &lines).unwrap();

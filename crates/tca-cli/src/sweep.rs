@@ -122,7 +122,7 @@ pub struct SweepArgs {
     /// TOCA time headways H in steps, comma separated.
     #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub h: Option<Vec<f64>>,
-    /// Seeds, comma separated.
+    /// Seeds, comma separated; two or more also write pooled.csv (mean and 95 % interval over seeds).
     #[arg(long, value_delimiter = ',')]
     pub seeds: Option<Vec<u64>>,
     /// Warm-up steps W.
@@ -909,8 +909,103 @@ pub fn write_outputs(set: output::OutputSet, study: &Study, rows: &[String]) -> 
         std::fs::write(stage.join(name), bytes)
             .map_err(|e| output::io_error("cannot write", &stage.join(name), &e))?;
     }
-    plot_fundamental(stage, rows)?;
+    let pooled = (study.seeds.len() >= 2).then(|| pool(rows));
+    if let Some(p) = &pooled {
+        let path = stage.join("pooled.csv");
+        std::fs::write(&path, pooled_csv(p))
+            .map_err(|e| output::io_error("cannot write", &path, &e))?;
+    }
+    plot_fundamental(stage, rows, pooled.as_deref())?;
     set.commit()
+}
+
+/// Columns of `fundamental.csv` that name a point apart from its seed.
+const POINT_COLUMNS: [usize; 15] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 10, 11, 17, 18, 19, 20];
+
+/// The header of `pooled.csv`.
+pub const POOLED_HEADER: &str = "model,cells,vehicles,density,vmax,p0,p,init,init_speed,warmup,steps,ps,pac,pdc,h,seeds,flow_mean,flow_ci95,mean_speed_mean,mean_speed_ci95";
+
+/// One point pooled over seeds: its columns, flows and speeds per seed.
+pub struct Pooled {
+    key: Vec<String>,
+    flows: Vec<f64>,
+    speeds: Vec<f64>,
+}
+
+impl Pooled {
+    /// Mean and half-width of the 95 % interval (Student's t, n - 1
+    /// degrees of freedom) of the per-seed values.
+    fn mean_ci(x: &[f64]) -> (f64, f64) {
+        let n = x.len() as f64;
+        let mean = x.iter().sum::<f64>() / n;
+        if x.len() < 2 {
+            return (mean, f64::NAN);
+        }
+        let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+        (mean, t975(x.len() - 1) * (var / n).sqrt())
+    }
+}
+
+/// The 0.975 quantile of Student's t with `dof` degrees of freedom: exact
+/// to 3 decimals from the table up to 30, then the Cornish-Fisher series
+/// around the normal quantile (error below 1e-4 there).
+fn t975(dof: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
+        2.052, 2.048, 2.045, 2.042,
+    ];
+    if (1..=30).contains(&dof) {
+        return T[dof - 1];
+    }
+    let (z, v) = (1.959_964f64, dof as f64);
+    z + (z.powi(3) + z) / (4.0 * v)
+        + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * v * v)
+}
+
+/// Groups `fundamental.csv` rows (point order) by point, in order of first
+/// appearance: a function of the rows alone, so merged sweeps pool alike.
+pub fn pool(rows: &[String]) -> Vec<Pooled> {
+    let mut out: Vec<Pooled> = Vec::new();
+    let mut index: std::collections::HashMap<Vec<String>, usize> = Default::default();
+    for row in rows {
+        let f: Vec<&str> = row.trim_end().split(',').collect();
+        let key: Vec<String> = POINT_COLUMNS
+            .iter()
+            .map(|&i| f.get(i).copied().unwrap_or("").to_string())
+            .collect();
+        let num = |i: usize| {
+            f.get(i)
+                .and_then(|x| x.parse::<f64>().ok())
+                .unwrap_or(f64::NAN)
+        };
+        let i = *index.entry(key.clone()).or_insert_with(|| {
+            out.push(Pooled {
+                key,
+                flows: Vec::new(),
+                speeds: Vec::new(),
+            });
+            out.len() - 1
+        });
+        out[i].flows.push(num(14));
+        out[i].speeds.push(num(12));
+    }
+    out
+}
+
+fn pooled_csv(points: &[Pooled]) -> String {
+    let mut csv = format!("{POOLED_HEADER}\n");
+    for p in points {
+        let (q, qci) = Pooled::mean_ci(&p.flows);
+        let (v, vci) = Pooled::mean_ci(&p.speeds);
+        let _ = writeln!(
+            csv,
+            "{},{},{q},{qci},{v},{vci}",
+            p.key.join(","),
+            p.flows.len()
+        );
+    }
+    csv
 }
 
 /// The files every sweep writes into --out.
@@ -919,11 +1014,51 @@ pub const OUTPUTS: [&str; 2] = ["fundamental.csv", "study.toml"];
 /// The (k, q) and (k, v_s) fundamental diagrams of `fundamental.csv` rows,
 /// one curve per parameter set (everything but N), as PNG and SVG. Built
 /// from the rows alone, so a merged sweep draws exactly the local plots.
-fn plot_fundamental(out: &Path, rows: &[String]) -> CliResult {
+fn plot_fundamental(out: &Path, rows: &[String], pooled: Option<&[Pooled]>) -> CliResult {
     use tca_analyse::plot::{Curve, Lines, lines_png_svg};
     let mut kq: Vec<Curve> = Vec::new();
     let mut kv: Vec<Curve> = Vec::new();
-    for row in rows {
+    // With replicates: one curve per parameter set through the means over
+    // seeds, with their 95 % intervals; otherwise one curve per seed with
+    // 1.96 standard errors of each time average.
+    if let Some(points) = pooled {
+        for p in points {
+            let k = &p.key;
+            let mut label = format!("{} K={} vmax={} p0={} p={}", k[0], k[1], k[4], k[5], k[6]);
+            for (name, i) in [("ps", 11), ("pac", 12), ("pdc", 13), ("H", 14)] {
+                if !k[i].is_empty() {
+                    label.push_str(&format!(" {name}={}", k[i]));
+                }
+            }
+            label.push_str(&format!(
+                " {}/{}, mean of {} seeds",
+                k[7],
+                k[8],
+                p.flows.len()
+            ));
+            let i = match kq.iter().position(|c| c.label == label) {
+                Some(i) => i,
+                None => {
+                    for c in [&mut kq, &mut kv] {
+                        c.push(Curve {
+                            label: label.clone(),
+                            points: Vec::new(),
+                            errors: Vec::new(),
+                        });
+                    }
+                    kq.len() - 1
+                }
+            };
+            let density = k[3].parse::<f64>().unwrap_or(f64::NAN);
+            let (q, qci) = Pooled::mean_ci(&p.flows);
+            let (v, vci) = Pooled::mean_ci(&p.speeds);
+            kq[i].points.push((density, q * 3600.0));
+            kq[i].errors.push(qci * 3600.0);
+            kv[i].points.push((density, v));
+            kv[i].errors.push(vci);
+        }
+    }
+    for row in rows.iter().filter(|_| pooled.is_none()) {
         let f: Vec<&str> = row.trim_end().split(',').collect();
         let num = |i: usize| {
             f.get(i)
@@ -943,16 +1078,20 @@ fn plot_fundamental(out: &Path, rows: &[String]) -> CliResult {
                 kq.push(Curve {
                     label: label.clone(),
                     points: Vec::new(),
+                    errors: Vec::new(),
                 });
                 kv.push(Curve {
                     label,
                     points: Vec::new(),
+                    errors: Vec::new(),
                 });
                 kq.len() - 1
             }
         };
         kq[i].points.push((num(3), num(14) * 3600.0));
+        kq[i].errors.push(1.96 * num(21) * 3600.0);
         kv[i].points.push((num(3), num(12)));
+        kv[i].errors.push(1.96 * num(22));
     }
     let chart = |title: &str, y_label: &str, curves: Vec<Curve>| Lines {
         title: title.into(),

@@ -387,3 +387,70 @@ fn every_model_sweeps_and_unused_parameters_do_not_multiply_points() {
     let toca = rows.iter().find(|r| r[0] == "toca").unwrap();
     assert_eq!((toca[17], toca[18], toca[20]), ("", "0.9", "1.12"));
 }
+
+/// `--seeds` with two or more seeds pools each point over them into
+/// `pooled.csv`: mean and Student's t 95 % interval of the per-seed values.
+#[test]
+fn replicates_pool_into_means_and_intervals() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = sweep(
+        dir.path(),
+        &[
+            "--cells",
+            "200",
+            "--densities",
+            "0.1,0.3",
+            "--seeds",
+            "1,2,3",
+            "--warmup",
+            "100",
+            "--steps",
+            "400",
+        ],
+    );
+    let rows: Vec<Vec<String>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    let pooled = std::fs::read_to_string(dir.path().join("pooled.csv")).unwrap();
+    let mut lines = pooled.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "model,cells,vehicles,density,vmax,p0,p,init,init_speed,warmup,steps,ps,pac,pdc,h,seeds,flow_mean,flow_ci95,mean_speed_mean,mean_speed_ci95"
+    );
+    let pooled: Vec<Vec<String>> = lines
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    assert_eq!(pooled.len(), 2);
+    for (p, n) in pooled.iter().zip(["20", "60"]) {
+        assert_eq!(p[2], n);
+        assert_eq!(p[15], "3");
+        for (col, mean_at) in [(14, 16), (12, 18)] {
+            let x: Vec<f64> = rows
+                .iter()
+                .filter(|r| r[2] == n)
+                .map(|r| r[col].parse().unwrap())
+                .collect();
+            assert_eq!(x.len(), 3);
+            let m = x.iter().sum::<f64>() / 3.0;
+            let sd = (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / 2.0).sqrt();
+            // t(0.975, 2 degrees of freedom) = 4.303.
+            let ci = 4.303 * sd / 3f64.sqrt();
+            let (got_m, got_ci): (f64, f64) =
+                (p[mean_at].parse().unwrap(), p[mean_at + 1].parse().unwrap());
+            assert!(
+                (got_m - m).abs() < 1e-12 && (got_ci - ci).abs() < 1e-9 * ci.max(1.0),
+                "{p:?}"
+            );
+            assert!(ci > 0.0);
+        }
+    }
+    // One seed: no pooled.csv.
+    let single = tempfile::tempdir().unwrap();
+    sweep(
+        single.path(),
+        &["--cells", "200", "--densities", "0.1", "--steps", "100"],
+    );
+    assert!(!single.path().join("pooled.csv").exists());
+}
