@@ -33,6 +33,13 @@ pub struct AnalysisOptions {
     pub vmax: u8,
     /// Jam detection and tracking, if wanted.
     pub jams: Option<JamOptions>,
+    /// Speeds as the flux, cells moved per vehicle and step between
+    /// consecutive frames, instead of the recorded speeds: for
+    /// random-sequential update (TASEP), where a vehicle may hop several
+    /// times in a step and the recording keeps its last hop. Used on a ring
+    /// when the frame before is the step before; needs the frame before the
+    /// window, which [`Analysis::window_start`] includes.
+    pub flux: bool,
 }
 
 impl Default for AnalysisOptions {
@@ -47,6 +54,7 @@ impl Default for AnalysisOptions {
             order: Some(OrderOptions::default()),
             vmax: 5,
             jams: Some(JamOptions::default()),
+            flux: false,
         }
     }
 }
@@ -352,6 +360,8 @@ pub struct Analysis {
     spacetime: Option<SpaceTime>,
     spacetime_bins: (u32, u64),
     jams: Option<JamTracker>,
+    /// Flux mode: the step and cells of the vehicles of the frame before.
+    prev_cells: Option<(u64, Vec<u32>)>,
 }
 
 impl Analysis {
@@ -382,7 +392,51 @@ impl Analysis {
             spacetime: None,
             spacetime_bins: (1, 1),
             jams,
+            prev_cells: None,
         }
+    }
+
+    /// The first step to stream: the window's, or the one before it when
+    /// speeds come from the flux.
+    pub fn window_start(&self) -> u64 {
+        if self.opts.flux {
+            self.opts.from.saturating_sub(1)
+        } else {
+            self.opts.from
+        }
+    }
+
+    /// Flux mode: remembers the cells of `f`'s vehicles and returns the
+    /// cells moved and the vehicles that did not move since the frame
+    /// before, if that is the step before on the same ring.
+    fn flux(&mut self, f: &Frame) -> Option<(u64, u64)> {
+        if !self.opts.flux || f.open || f.cells == 0 || f.gaps.len() != f.speeds.len() {
+            self.prev_cells = None;
+            return None;
+        }
+        let k = u64::from(f.cells);
+        let (prev_step, mut prev) = self.prev_cells.take().unwrap_or((u64::MAX, Vec::new()));
+        let consecutive = prev_step.checked_add(1) == Some(f.step) && prev.len() == f.gaps.len();
+        let (mut moved, mut still) = (0u64, 0u64);
+        let mut x = u64::from(f.first_position);
+        for (i, &g) in f.gaps.iter().enumerate() {
+            let c = (x % k) as u32;
+            if consecutive {
+                // A vehicle never laps its leader, so it moved less than K.
+                let d = (u64::from(c) + k - u64::from(prev[i])) % k;
+                moved += d;
+                still += u64::from(d == 0);
+                prev[i] = c;
+            } else if i < prev.len() {
+                prev[i] = c;
+            } else {
+                prev.push(c);
+            }
+            x += u64::from(g) + 1;
+        }
+        prev.truncate(f.gaps.len());
+        self.prev_cells = Some((f.step, prev));
+        consecutive.then_some((moved, still))
     }
 
     /// The window: first step and last step (inclusive, `None` = to the end).
@@ -434,6 +488,7 @@ impl Analysis {
     pub fn push(&mut self, f: &Frame, obs: &mut impl Observer) -> Result<(), FrameError> {
         if !self.in_window(f.step) {
             self.remember_front(f);
+            self.flux(f);
             return Ok(());
         }
         let (step, k, n) = (f.step, f.cells, f.vehicles());
@@ -560,6 +615,10 @@ impl Analysis {
                 f.gaps,
                 f.speeds,
             );
+        }
+        if let Some((moved, still)) = self.flux(f) {
+            sum_v = moved;
+            stopped = still;
         }
         let row = StepRow {
             step,

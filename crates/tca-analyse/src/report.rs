@@ -258,6 +258,9 @@ pub fn analyse(
         order: opts.order,
         vmax: run.vmax.unwrap_or(5),
         jams: opts.jams,
+        // TASEP moves a vehicle several hops in a step and records the
+        // last: its speeds are the flux, as `tca run` counts them.
+        flux: run.raw.get("model").map(String::as_str) == Some("tasep"),
     };
     let mut analysis = Analysis::new(aopts);
 
@@ -355,7 +358,8 @@ fn run_stream(
     obs: &mut impl Observer,
     pipeline: bool,
 ) -> Result<StreamStats, AnalyseError> {
-    let (from, to) = analysis.window();
+    let (_, to) = analysis.window();
+    let from = analysis.window_start();
     let consume = |state: &tca_schema::State| {
         if analysis.past_window(state.step) {
             return Ok(Flow::Stop);

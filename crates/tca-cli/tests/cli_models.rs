@@ -323,3 +323,49 @@ fn an_open_road_records_checks_and_analyses() {
         assert!(an["open_road"]["left"].as_u64().unwrap() > 0, "{an}");
     }
 }
+
+/// TASEP on a ring: the analysis takes the speeds as the flux (cells moved
+/// per vehicle and step between frames), as `tca run` counts them, so the
+/// two agree to the last bit although a vehicle may hop several times in a
+/// step and the recording keeps only its last hop.
+#[test]
+fn tasep_speeds_are_the_flux_in_run_and_analysis() {
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("tasep.mcap");
+    let s = summary(&[
+        "--model",
+        "tasep",
+        "--cells",
+        "300",
+        "--vehicles",
+        "90",
+        "--vmax",
+        "3",
+        "--warmup",
+        "50",
+        "--steps",
+        "400",
+        "--out",
+        mcap.to_str().unwrap(),
+    ]);
+    let out = dir.path().join("a");
+    tca()
+        .args(["analyse", "--no-plots", "--out"])
+        .arg(&out)
+        .arg(&mcap)
+        .assert()
+        .success();
+    let an: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for key in [
+        "density",
+        "mean_speed",
+        "flow",
+        "stopped_fraction",
+        "flow_se",
+    ] {
+        assert_eq!(an[key], s[key], "{key}");
+    }
+    // The recorded speeds (last hops) differ: their mean is the histogram's.
+    assert_ne!(an["speed"]["mean"], s["mean_speed"]);
+}
