@@ -353,7 +353,9 @@ pub struct OutputSet {
     manifest: PathBuf,
     force: bool,
     done: bool,
-    _lock: Lock,
+    lock: Option<Lock>,
+    /// Whether `begin` made the folder (removed again if nothing lands in it).
+    created: bool,
 }
 
 impl OutputSet {
@@ -367,6 +369,7 @@ impl OutputSet {
                 dir.display()
             )));
         }
+        let created = fs::symlink_metadata(dir).is_err();
         fs::create_dir_all(dir).map_err(|e| io_error("cannot create folder", dir, &e))?;
         let key = dir.join(format!("tca-{kind}"));
         let lock = Lock::take(&key)?;
@@ -396,7 +399,8 @@ impl OutputSet {
             manifest,
             force,
             done: false,
-            _lock: lock,
+            lock: Some(lock),
+            created,
         })
     }
 
@@ -458,6 +462,11 @@ impl Drop for OutputSet {
     fn drop(&mut self) {
         if !self.done {
             let _ = fs::remove_dir_all(&self.stage);
+        }
+        drop(self.lock.take());
+        if !self.done && self.created {
+            // Only if empty: a failed first analysis leaves no folder behind.
+            let _ = fs::remove_dir(&self.dir);
         }
     }
 }

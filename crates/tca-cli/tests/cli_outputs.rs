@@ -274,6 +274,10 @@ fn an_analysis_replaces_its_outputs_as_a_set() {
     );
     assert_eq!(std::fs::read(out.join("summary.json")).unwrap(), summary);
     assert!(out.join("detectors.csv").exists());
+    // ... and a failing first analysis leaves no folder.
+    let never = dir.path().join("never");
+    fails(tca().args(["analyse", s(&bad), "--out", s(&never)]), 1);
+    assert!(!never.exists());
     // Replaced: the earlier analysis's detectors.csv goes, the user's file stays.
     tca()
         .args(["analyse", s(&run), "--force", "--out", s(&out)])
