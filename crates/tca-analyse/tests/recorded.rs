@@ -386,3 +386,41 @@ fn open_road_analysis_averages_over_vehicle_steps() {
         assert_eq!(counts, crossings, "{det}");
     }
 }
+
+/// Jams of a real recording: at p0 = 0, p = 1 and k = 0.8 (the paper's
+/// region IV) the ring holds compact blocks of stopped vehicles that move
+/// upstream at 1 cell/s, each losing one vehicle per step at its head.
+#[test]
+fn region_iv_jams_move_upstream_at_one_cell_per_second() {
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("region-iv.mcap");
+    let config = Config {
+        cells: 1000,
+        vehicles: 800,
+        p0: Schedule::constant(0.0),
+        p: Schedule::constant(1.0),
+        seed: 3,
+        ..Config::normal_conditions()
+    };
+    record(&mcap, &config, 500, 300, Encoding::Protobuf);
+    let opts = RunOptions {
+        plots: false,
+        spacetime: None,
+        order: None,
+        ..Default::default()
+    };
+    let out = dir.path().join("out");
+    analyse(&mcap, &opts, Some(&out)).unwrap();
+    let s = read_json(out.join("summary.json"));
+    let j = &s["jams"];
+    assert!(j["count"].as_u64().unwrap() > 10, "{j}");
+    for front in ["upstream_front_speed", "downstream_front_speed"] {
+        assert_eq!(j[front]["median"], -1.0, "{front}: {j}");
+    }
+    assert_eq!(j["outflow"], 1.0, "{j}");
+    let jams = std::fs::read_to_string(out.join("jams.csv")).unwrap();
+    assert!(jams.starts_with(
+        "id,first_step,last_step,lifetime,max_size,mean_size,upstream_front_speed,downstream_front_speed,vehicles_out\n"
+    ));
+    assert!(out.join("jam-sizes.csv").exists() && out.join("jam-lifetimes.csv").exists());
+}
