@@ -15,6 +15,7 @@ fuzz_target!(|data: &[u8]| {
     // Far below the command line's limit, so the bound is tight here.
     let opts = ReadOptions {
         record_limit: 16 * data.len() + (64 << 10),
+        total_limit: 16 * data.len() as u64 + (64 << 10),
     };
     let mut v = Verifier::new(8);
     let pass = read_records(data, &opts, |r| {

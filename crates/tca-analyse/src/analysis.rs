@@ -10,6 +10,12 @@ use crate::order::{OrderOptions, OrderRow, OrderState};
 use crate::se::{BatchMeans, StandardErrors};
 use crate::spacetime::{Image, SpaceTime, SpaceTimeOptions};
 
+/// Cells the order parameters accept whatever N (their bitmap is then at
+/// most 8 MiB)...
+pub const ORDER_CELLS_BASE: u64 = 1 << 26;
+/// ...plus this many per vehicle, so their work per step stays O(N).
+pub const ORDER_CELLS_PER_VEHICLE: u64 = 1024;
+
 /// What to measure over which window.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AnalysisOptions {
@@ -456,6 +462,16 @@ impl Analysis {
 
     fn first_frame(&mut self, f: &Frame) -> Result<(), FrameError> {
         let k = f.cells;
+        // The order parameters walk an occupancy bitmap of K cells each
+        // step: on a huge ring of few vehicles (a declared K of 4e9 with 60
+        // vehicles) that is gigabytes and seconds per step for nothing.
+        let max_cells = ORDER_CELLS_BASE + ORDER_CELLS_PER_VEHICLE * f.vehicles() as u64;
+        if self.order.is_some() && u64::from(k) > max_cells {
+            return Err(FrameError::Options(format!(
+                "a ring of {k} cells with {} vehicles: the order parameters need a {k}-cell bitmap per step, more than the limit of {ORDER_CELLS_BASE} + {ORDER_CELLS_PER_VEHICLE} N = {max_cells} cells; use --no-order",
+                f.vehicles()
+            )));
+        }
         self.hist = JointHistogram::new(k);
         self.detectors
             .check(k, f.open)

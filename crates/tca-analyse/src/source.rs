@@ -52,6 +52,14 @@ pub enum SourceError {
         /// Why.
         reason: String,
     },
+    /// A chunk or record beyond the limits derived from the file's size.
+    #[error("{path}: {reason}")]
+    Limit {
+        /// The file.
+        path: PathBuf,
+        /// Which limit, and the sizes.
+        reason: String,
+    },
     /// A channel whose encoding the analyser does not read.
     #[error("{path}: channel {topic} has message encoding `{encoding}` (expected protobuf or json)", topic = topic::STATE)]
     Encoding {
@@ -74,6 +82,22 @@ pub enum SourceError {
     },
 }
 
+/// Opens a recording for reading, refusing anything but a regular file:
+/// opening a FIFO without a writer blocks forever, and a device never ends.
+/// The type is checked by path first (that never blocks) and again on the
+/// open file.
+fn open_regular(path: &Path) -> io::Result<File> {
+    let not_regular = || io::Error::new(io::ErrorKind::InvalidInput, "not a regular file");
+    if !std::fs::metadata(path)?.is_file() {
+        return Err(not_regular());
+    }
+    let file = File::open(path)?;
+    if !file.metadata()?.is_file() {
+        return Err(not_regular());
+    }
+    Ok(file)
+}
+
 /// The metadata records of a recording, by name.
 pub type MetadataRecords = BTreeMap<String, BTreeMap<String, String>>;
 
@@ -89,7 +113,7 @@ pub fn read_metadata(path: &Path) -> Result<MetadataRecords, SourceError> {
         path: path.to_path_buf(),
         cause: source,
     };
-    let mut file = File::open(path).map_err(io_err)?;
+    let mut file = open_regular(path).map_err(io_err)?;
     if let Ok(Some(summary)) = read_summary(&mut file)
         && !summary.metadata_indexes.is_empty()
     {
@@ -149,15 +173,18 @@ fn read_summary(file: &mut File) -> Result<Option<mcap::Summary>, SourceError> {
     Ok(reader.finish())
 }
 
-/// The longest record the reader accepts. Chunks decompress, so a record
-/// may outgrow the file, but not by more than zstd's best ratio allows; a
-/// declared length beyond that is damage (or a killed writer's placeholder
-/// of all ones), which without a limit the reader would trust (overflowing
-/// or allocating it).
-fn record_limit(file: &File) -> usize {
+/// The limits of `tca check`'s reader for this file: a record or chunk at
+/// most `EXPANSION` times the file (and an absolute cap), all chunks
+/// together at most that. A declared length beyond them is damage (or a
+/// killed writer's placeholder of all ones), which without a limit the
+/// reader would trust (overflowing or allocating it).
+fn limits(file: &File) -> tca_check::ReadOptions {
     let len = file.metadata().map_or(u64::MAX, |m| m.len());
-    let limit = len.saturating_mul(1024).max(64 << 20);
-    usize::try_from(limit).unwrap_or(usize::MAX)
+    tca_check::ReadOptions::for_len(len)
+}
+
+fn record_limit(file: &File) -> usize {
+    limits(file).record_limit
 }
 
 /// A linear pass over the top-level records only: chunks are skipped
@@ -311,7 +338,7 @@ pub fn stream_states<E>(
     to: Option<u64>,
     mut consume: impl FnMut(&State) -> Result<Flow, E>,
 ) -> Result<Result<StreamStats, E>, SourceError> {
-    let file = File::open(path).map_err(|source| SourceError::Io {
+    let file = open_regular(path).map_err(|source| SourceError::Io {
         path: path.to_path_buf(),
         cause: source,
     })?;
@@ -363,7 +390,7 @@ pub fn stream_states_inline<E>(
     to: Option<u64>,
     mut consume: impl FnMut(&State) -> Result<Flow, E>,
 ) -> Result<Result<StreamStats, E>, SourceError> {
-    let file = File::open(path).map_err(|source| SourceError::Io {
+    let file = open_regular(path).map_err(|source| SourceError::Io {
         path: path.to_path_buf(),
         cause: source,
     })?;
@@ -405,7 +432,7 @@ pub fn stream_states_inline<E>(
 /// nothing else: the baseline cost of decompressing and decoding, for the
 /// benchmark.
 pub fn decode_only(path: &Path) -> Result<StreamStats, SourceError> {
-    let file = File::open(path).map_err(|source| SourceError::Io {
+    let file = open_regular(path).map_err(|source| SourceError::Io {
         path: path.to_path_buf(),
         cause: source,
     })?;
@@ -454,6 +481,7 @@ fn decode_file(
     send: &mut dyn FnMut(Item) -> bool,
 ) -> StreamStats {
     let mut stats = StreamStats::default();
+    let mut framer = tca_check::Framer::new(limits(&file));
     let opts = LinearReaderOptions::default().with_record_length_limit(record_limit(&file));
     let mut reader = LinearReader::new_with_options(opts);
     let mut channels: Vec<ChannelKind> = Vec::new();
@@ -491,22 +519,39 @@ fn decode_file(
             }
         };
         match event {
-            LinearReadEvent::ReadRequest(need) => match file.read(reader.insert(need)) {
-                Ok(n) => {
-                    stats.bytes_read += n as u64;
-                    reader.notify_read(n);
+            LinearReadEvent::ReadRequest(need) => {
+                let buf = reader.insert(need);
+                match file.read(buf) {
+                    Ok(n) => {
+                        stats.bytes_read += n as u64;
+                        // Declared chunk sizes are checked before the reader
+                        // decompresses them: this bounds the work per file.
+                        framer.feed(&buf[..n]);
+                        if let Some(why) = framer.refusal() {
+                            let reason = why.to_string();
+                            fail(
+                                send,
+                                SourceError::Limit {
+                                    path: path.to_path_buf(),
+                                    reason,
+                                },
+                            );
+                            break;
+                        }
+                        reader.notify_read(n);
+                    }
+                    Err(source) => {
+                        fail(
+                            send,
+                            SourceError::Io {
+                                path: path.to_path_buf(),
+                                cause: source,
+                            },
+                        );
+                        break;
+                    }
                 }
-                Err(source) => {
-                    fail(
-                        send,
-                        SourceError::Io {
-                            path: path.to_path_buf(),
-                            cause: source,
-                        },
-                    );
-                    break;
-                }
-            },
+            }
             LinearReadEvent::Record {
                 opcode: op::CHANNEL,
                 data,

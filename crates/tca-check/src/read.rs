@@ -22,24 +22,36 @@ pub struct ReadOptions {
     /// length before they are decompressed, so this is what bounds memory
     /// on a hostile file.
     pub record_limit: usize,
+    /// Most bytes all chunks of the file may declare uncompressed together:
+    /// what bounds the work of a pass (a file of many small chunks, each
+    /// declaring a large size, would otherwise take minutes).
+    pub total_limit: u64,
 }
 
 impl ReadOptions {
-    /// Smallest [`ReadOptions::record_limit`] of [`ReadOptions::for_len`].
+    /// Smallest limits of [`ReadOptions::for_len`], so small files of
+    /// large, repetitive rings still read.
     pub const MIN_RECORD_LIMIT: usize = 64 << 20;
-    /// How much larger than the file a decompressed chunk may be: zstd
-    /// shrinks the recorder's chunks (mostly space-time images and small
-    /// gaps) by up to a few hundred times.
-    pub const EXPANSION: u64 = 1024;
+    /// How much larger than the file its decompressed chunks may be,
+    /// together. The recorder's files decompress to at most 93 times their
+    /// size (a deterministic free flow, the most repetitive content; 5 to
+    /// 35 times for ordinary runs); 256 leaves room for higher levels.
+    pub const EXPANSION: u64 = 256;
+    /// Largest record or decompressed chunk whatever the file's size: the
+    /// recorder's chunks are at most 256 MiB (`--chunk-size`) plus one
+    /// message, which is under 1 GiB for every ring the tool can run.
+    pub const MAX_RECORD: u64 = 1 << 30;
 
-    /// Limits for a file of `len` bytes: `EXPANSION` times its size, and
-    /// at least `MIN_RECORD_LIMIT`.
+    /// Limits for a file of `len` bytes: chunks together at most
+    /// `EXPANSION` times its size (at least `MIN_RECORD_LIMIT`), one record
+    /// or chunk at most that and `MAX_RECORD`.
     pub fn for_len(len: u64) -> Self {
-        let limit = len
+        let total = len
             .saturating_mul(Self::EXPANSION)
             .max(Self::MIN_RECORD_LIMIT as u64);
         Self {
-            record_limit: usize::try_from(limit).unwrap_or(usize::MAX),
+            record_limit: usize::try_from(total.min(Self::MAX_RECORD)).unwrap_or(usize::MAX),
+            total_limit: total,
         }
     }
 }
@@ -94,7 +106,10 @@ pub fn read_records<R: Read>(
         ending: Ending::Complete,
     };
     let mut footer = false;
-    let mut framer = Framer::default();
+    let mut framer = Framer {
+        limits: Some(*opts),
+        ..Framer::default()
+    };
     while let Some(event) = reader.next_event() {
         let event = match event {
             Ok(event) => event,
@@ -118,6 +133,12 @@ pub fn read_records<R: Read>(
                 };
                 pass.bytes += n as u64;
                 framer.feed(&buf[..n]);
+                // Checked before the reader sees the chunk, so a bomb is
+                // refused before it is decompressed.
+                if let Some(why) = framer.refused.take() {
+                    pass.ending = Ending::Broken(why);
+                    return pass;
+                }
                 reader.notify_read(n);
             }
             LinearReadEvent::Record { opcode, data } => {
@@ -146,6 +167,24 @@ pub fn read_records<R: Read>(
                     return pass;
                 }
             }
+        }
+    }
+    // The reader stops at the first footer and closing magic; bytes after
+    // them (a second copy of the tail appended) are damage, not a file.
+    if pass.ending == Ending::Complete {
+        let mut probe = [0u8; 1];
+        let more = loop {
+            match src.read(&mut probe) {
+                Ok(n) => break n > 0,
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(_) => break false,
+            }
+        };
+        if more || framer.pos > framer.closed_at.unwrap_or(u64::MAX) {
+            pass.ending = Ending::Broken(format!(
+                "bytes follow the closing magic at offset {}",
+                framer.closed_at.unwrap_or(pass.bytes)
+            ));
         }
     }
     pass
@@ -255,11 +294,16 @@ mod tests {
 }
 
 /// Follows the top-level record framing of the bytes fed to the reader
-/// (opcode, u64 length, body), only to spot the chunk a killed writer left
+/// (opcode, u64 length, body), to spot the chunk a killed writer left
 /// unfinished: the mcap writer starts each chunk with placeholder lengths
 /// of all ones and fills them in when the chunk is done.
+///
+/// It also reads each chunk's declared uncompressed size (the third u64 of
+/// its body) and refuses one above the record limit or one that would take
+/// the file's chunks together beyond the total limit, and remembers where
+/// the closing magic after the footer ends.
 #[derive(Debug, Default)]
-struct Framer {
+pub struct Framer {
     pos: u64,
     /// Bytes of the current top-level record header gathered so far.
     header: Vec<u8>,
@@ -267,18 +311,56 @@ struct Framer {
     skip: u64,
     /// Offset of an unfinished chunk, once seen.
     unfinished_chunk: Option<u64>,
+    /// The limits to enforce on chunks (`None`: none).
+    limits: Option<ReadOptions>,
+    /// Start of the chunk whose head is being gathered, and the bytes so far.
+    chunk_head: Option<(u64, Vec<u8>)>,
+    /// Uncompressed bytes the chunks so far declare.
+    declared: u64,
+    /// Why the input is refused, once it is.
+    refused: Option<String>,
+    /// Offset just past the magic that follows the footer.
+    closed_at: Option<u64>,
 }
 
 impl Framer {
     const MAGIC: u64 = 8;
+    /// Bytes of a chunk body up to and including its uncompressed size.
+    const CHUNK_HEAD: usize = 24;
 
-    fn feed(&mut self, mut bytes: &[u8]) {
+    /// A framer that refuses chunks beyond `limits`.
+    pub fn new(limits: ReadOptions) -> Self {
+        Self {
+            limits: Some(limits),
+            ..Self::default()
+        }
+    }
+
+    /// Why the bytes fed so far are refused, if they are: a chunk that
+    /// declares more than the limits allow.
+    pub fn refusal(&self) -> Option<&str> {
+        self.refused.as_deref()
+    }
+
+    /// Follows `bytes`, the next bytes of the file.
+    pub fn feed(&mut self, mut bytes: &[u8]) {
         while !bytes.is_empty() {
             if self.pos < Self::MAGIC {
                 let n = (Self::MAGIC - self.pos).min(bytes.len() as u64) as usize;
                 self.advance(&mut bytes, n);
             } else if self.skip > 0 {
                 let n = self.skip.min(bytes.len() as u64) as usize;
+                if let Some((start, head)) = &mut self.chunk_head {
+                    let take = (Self::CHUNK_HEAD - head.len()).min(n);
+                    head.extend_from_slice(&bytes[..take]);
+                    if head.len() == Self::CHUNK_HEAD {
+                        let mut size = [0u8; 8];
+                        size.copy_from_slice(&head[16..24]);
+                        let start = *start;
+                        self.chunk_head = None;
+                        self.check_chunk(start, u64::from_le_bytes(size));
+                    }
+                }
                 self.skip -= n as u64;
                 self.advance(&mut bytes, n);
             } else {
@@ -289,13 +371,41 @@ impl Framer {
                     let mut len = [0u8; 8];
                     len.copy_from_slice(&self.header[1..]);
                     let len = u64::from_le_bytes(len);
-                    if self.header[0] == mcap::records::op::CHUNK && len == u64::MAX {
+                    let opcode = self.header[0];
+                    if opcode == mcap::records::op::CHUNK && len == u64::MAX {
                         self.unfinished_chunk.get_or_insert(self.pos - 9);
+                    } else if opcode == mcap::records::op::CHUNK && self.limits.is_some() {
+                        self.chunk_head = Some((self.pos - 9, Vec::new()));
+                    }
+                    if opcode == mcap::records::op::FOOTER {
+                        self.closed_at = Some(self.pos.saturating_add(len).saturating_add(8));
                     }
                     self.skip = len;
                     self.header.clear();
                 }
             }
+        }
+    }
+
+    fn check_chunk(&mut self, start: u64, size: u64) {
+        let Some(limits) = self.limits else { return };
+        if self.refused.is_some() {
+            return;
+        }
+        self.declared = self.declared.saturating_add(size);
+        if size > limits.record_limit as u64 {
+            self.refused = Some(format!(
+                "the chunk at offset {start} declares {size} bytes uncompressed, more than the limit of {} for this file",
+                limits.record_limit
+            ));
+        } else if self.declared > limits.total_limit {
+            self.refused = Some(format!(
+                "the chunks up to offset {start} declare {} bytes uncompressed, more than the limit of {} for this file ({} times its size, at least {})",
+                self.declared,
+                limits.total_limit,
+                ReadOptions::EXPANSION,
+                ReadOptions::MIN_RECORD_LIMIT
+            ));
         }
     }
 

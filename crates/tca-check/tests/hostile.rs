@@ -86,6 +86,7 @@ static BASES: LazyLock<Vec<Vec<u8>>> = LazyLock::new(|| {
 fn options(len: usize) -> ReadOptions {
     ReadOptions {
         record_limit: 16 * len + (64 << 10),
+        total_limit: 16 * len as u64 + (64 << 10),
     }
 }
 

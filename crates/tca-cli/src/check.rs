@@ -26,8 +26,14 @@ pub struct CheckArgs {
 }
 
 /// Opens a recording for reading, with its size; a missing or unreadable
-/// file is a usage error.
+/// file is a usage error. Anything but a regular file is refused before it
+/// is opened: opening a FIFO without a writer would block forever.
 pub fn open(path: &Path) -> CliResult<(BufReader<File>, u64)> {
+    let meta = std::fs::metadata(path)
+        .map_err(|e| usage(format!("cannot open {}: {e}", path.display())))?;
+    if !meta.is_file() {
+        return Err(usage(format!("{} is not a regular file", path.display())));
+    }
     let file =
         File::open(path).map_err(|e| usage(format!("cannot open {}: {e}", path.display())))?;
     let meta = file
