@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Fuzzes the recording reader of `tca check` and `tca recover` (libFuzzer
-# through cargo-fuzz, on stable Rust with RUSTC_BOOTSTRAP=1), seeded with
-# real recordings. Usage: bash tools/ci-fuzz.sh [SECONDS]   (default 60)
+# Fuzzes the recording readers (libFuzzer through cargo-fuzz, on stable
+# Rust with RUSTC_BOOTSTRAP=1), seeded with real recordings: read_recording
+# (`tca check` and `tca recover`) and analyse_recording (`tca analyse`),
+# each for half the time. Usage: bash tools/ci-fuzz.sh [SECONDS]   (default 60)
 # A long run: bash tools/ci-fuzz.sh 3600  (or -fork=N jobs, see README).
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
@@ -29,10 +30,21 @@ seed json.mcap --encoding json
 seed tasep.mcap --model tasep
 seed open.mcap --open 0.5:0.5
 head -c 2000 "$corpus/zstd.mcap" > "$corpus/cut.mcap"
+# The analyser's corpus starts from the same recordings.
+acorpus="$root/target/fuzz-corpus/analyse_recording"
+mkdir -p "$acorpus"
+cp -n "$corpus"/*.mcap "$acorpus"/
+half=$(( (seconds + 1) / 2 ))
 cd fuzz
 cargo fuzz build -O read_recording
+cargo fuzz build -O analyse_recording
 # -malloc_limit_mb: any single allocation above 256 MB is a bug here (the
-# harness reads with a record limit of 16 times the input plus 64 KiB).
+# read_recording harness reads with a record limit of 16 times the input
+# plus 64 KiB; the analyser, with the command line's limits, at least
+# 64 MiB per record).
 cargo fuzz run -O read_recording "$corpus" -- \
-    -max_total_time="$seconds" -rss_limit_mb=2048 -malloc_limit_mb=256 -max_len=65536 \
+    -max_total_time="$half" -rss_limit_mb=2048 -malloc_limit_mb=256 -max_len=65536 \
+    -print_final_stats=1 2>&1 | tail -n 25
+cargo fuzz run -O analyse_recording "$acorpus" -- \
+    -max_total_time="$half" -rss_limit_mb=2048 -malloc_limit_mb=256 -max_len=65536 \
     -print_final_stats=1 2>&1 | tail -n 25

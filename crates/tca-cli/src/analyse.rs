@@ -92,7 +92,7 @@ pub struct AnalyseArgs {
     /// Skip jam detection (no jams.csv, jam-sizes.csv, jam-lifetimes.csv).
     #[arg(long)]
     pub no_jams: bool,
-    /// Batch: space-gap classes in the heat map (the last one open, ">=").
+    /// Batch: space-gap classes in the heat map (the last one open, ">="), at most 4096.
     #[arg(long, default_value_t = 11)]
     pub gap_rows: u32,
     /// Batch: largest finite time gap in the heat map, in s.

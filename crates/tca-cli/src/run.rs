@@ -146,7 +146,7 @@ pub struct SimArgs {
     /// Measured steps T.
     #[arg(long, allow_negative_numbers = true, default_value_t = 10_000)]
     pub steps: u64,
-    /// Worker threads for large rings (0 = all cores). Results do not depend on it.
+    /// Worker threads for large rings (0 = all cores, at most 1024). Results do not depend on it.
     #[arg(long, allow_negative_numbers = true, default_value_t = 0)]
     pub threads: usize,
 }
