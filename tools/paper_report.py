@@ -87,13 +87,13 @@ def gap_classes(path, cells, warmup):
 
 
 def load_jams(path):
-    """The `jams` object of an analysis summary, or None if the analyser
-    that wrote it has no jam estimator."""
+    """The `jams` object of an analysis summary; empty when the summary or
+    the object is missing, so that every check built on it fails (NaN)."""
     if not os.path.exists(path):
-        return None
+        return {}
     with open(path) as f:
         jams = json.load(f).get("jams")
-    return jams if isinstance(jams, dict) else None
+    return jams if isinstance(jams, dict) else {}
 
 
 def jam_value(jams, key, sub=None):
@@ -345,10 +345,9 @@ def main():
                 worst_pool = max(worst_pool, abs(fnum(r["flow_mean"]) - m) / max(abs(m), 1e-12),
                                  abs(fnum(r["flow_ci95"]) - ci) / max(ci, 1e-12) if ci > 1e-9 else 0.0)
                 n_pool += 1
-    if n_pool:
-        check(f"tca sweep's pooled.csv (flow_mean, flow_ci95 over 4 seeds, {n_pool} points) against the same "
-              "computed from its per-seed rows", "equal", worst_pool, worst_pool <= 1e-3,
-              "relative 1e-3 (t quantiles to 4 digits)", "{:.2e}")
+    check(f"tca sweep's pooled.csv (flow_mean, flow_ci95 over 4 seeds, {n_pool} points) against the same "
+          "computed from its per-seed rows", "equal", worst_pool, n_pool > 0 and worst_pool <= 1e-3,
+          "relative 1e-3 (t quantiles to 4 digits)", "{:.2e}")
 
     worst = max((abs(m / k - vf) for k, (m, _, _) in hb.items() if k <= 0.14), default=math.nan)
     check("free-flow branch (homogeneous start at vmax), k <= 0.14: largest deviation of v_s from vmax - p over the seed means",
@@ -381,12 +380,11 @@ def main():
     # tca analyse's jam estimator (clusters of stopped vehicles bumper to
     # bumper, tracked by overlap) on the same run, where the tool has it.
     jams = load_jams(os.path.join(out, "outflow", "frame", "summary.json"))
-    if jams:
-        rate = jam_value(jams, "outflow")
-        notes["jams_frame"] = jams
-        check("jam outflow in the jam's own frame by tca analyse's jam estimator (vehicles leaving the head per step)",
-              f"-c_head from the states: {-c_head:.4f} +- {c_ci:.4f}", rate,
-              abs(rate + c_head) <= 1.5 * c_ci + 0.01, "1.5 times the 95 % interval, plus 0.01")
+    rate = jam_value(jams, "outflow")
+    notes["jams_frame"] = jams
+    check("jam outflow in the jam's own frame by tca analyse's jam estimator (vehicles leaving the head per step)",
+          f"-c_head from the states: {-c_head:.4f} +- {c_ci:.4f}", rate,
+          abs(rate + c_head) <= 1.5 * c_ci + 0.01, "1.5 times the 95 % interval, plus 0.01")
     k_max = max(hb, key=lambda k: hb[k][0])
     q_max, q_ci, _ = hb[k_max]
     drop = (q_max - j_out) * 3600
@@ -447,6 +445,9 @@ def main():
         check("metastability: lowest density at which the walk up breaks down (vehicles inserted at rest)",
               f"the first step above k_out = {k_out:.4f}", lo_up, k_out < lo_up <= k_out + 0.015,
               "in (k_out, k_out + 0.015]")
+    else:
+        check("hysteresis: the density walk up and down (tca run --init-from)", "both walks run",
+              "missing", False, "present")
 
     # --- Error bars: the reported standard error against the spread of
     # independent seeds (issue item 6) ---
@@ -525,13 +526,12 @@ def main():
           "a block of five", ", ".join(map(str, sorted(sizes))), sizes == {5} and nb == {1}, "exact, every step")
     check("speed of the block in region (IV) (its head)", "backward: -1 cell/s", c4, abs(c4 + 1) <= 0.01, "+-0.01")
     jams4 = load_jams(os.path.join(out, "spacetime", "region-N201", "summary.json"))
-    if jams4:
-        size4 = jam_value(jams4, "mean_size")
-        down4 = jam_value(jams4, "downstream_front_speed", "median")
-        check("tca analyse's jam estimator on region (IV), k = 2/3 + 1/K: mean jam size (stopped, bumper to bumper)",
-              "4 (the block of five less the arriving vehicle)", size4, abs(size4 - 4) <= 0.05, "+-0.05")
-        check("tca analyse's jam estimator on region (IV): median speed of the downstream front", "-1 cell/s", down4,
-              abs(down4 + 1) <= 0.05, "+-0.05")
+    size4 = jam_value(jams4, "mean_size")
+    down4 = jam_value(jams4, "downstream_front_speed", "median")
+    check("tca analyse's jam estimator on region (IV), k = 2/3 + 1/K: mean jam size (stopped, bumper to bumper)",
+          "4 (the block of five less the arriving vehicle)", size4, abs(size4 - 4) <= 0.05, "+-0.05")
+    check("tca analyse's jam estimator on region (IV): median speed of the downstream front", "-1 cell/s", down4,
+          abs(down4 + 1) <= 0.05, "+-0.05")
 
     section[0] = "4.4.2"
     lim = [(fnum(r["density"]), r["median_time_gap"].strip()) for r in rows(os.path.join(out, "limiting", "fundamental.csv"))]
@@ -639,9 +639,8 @@ def main():
         md.append("")
     else:
         md.append(
-            "The hysteresis loop is drawn here from the two branches, each point started afresh: a density walk "
-            "that carries the state from one density to the next needs `tca run --init-from`, which this build "
-            "of `tca` lacks; the script walks the density as soon as it has it.\n"
+            "The density walk (`tca run --init-from`) is missing from this run, so the hysteresis checks "
+            "failed.\n"
         )
     md.append("| k | free-flow branch q | jam branch q | J_out (1 - k) / (1 - k_out) |\n|---|---|---|---|")
     hb, jb = notes["branches"]["homogeneous"], notes["branches"]["jam"]
@@ -724,8 +723,6 @@ def main():
     md.append("\n## Figures\n")
     for title, path in figures:
         present = os.path.exists(os.path.join(out, path))
-        if not present and path.startswith("hysteresis/"):
-            continue
         md.append(f"### {title}\n\n" + (f"![{title}]({path})\n" if present else f"*missing: {path}*\n"))
         if not present:
             failed.append((title, "", "", "", False))

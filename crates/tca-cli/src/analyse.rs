@@ -174,6 +174,20 @@ fn run_options(args: &AnalyseArgs) -> CliResult<RunOptions> {
             "--st-max-width and --st-max-height must be at least 1",
         ));
     }
+    let pixels = u64::from(args.st_max_width) * u64::from(args.st_max_height);
+    if pixels > crate::limits::MAX_ANALYSE_SPACETIME_PIXELS {
+        return Err(usage(format!(
+            "--st-max-width times --st-max-height is {pixels} pixels, more than the limit of {}",
+            crate::limits::MAX_ANALYSE_SPACETIME_PIXELS
+        )));
+    }
+    if args.detectors.len() > crate::limits::MAX_DETECTORS {
+        return Err(usage(format!(
+            "{} --detector flags, more than the limit of {}",
+            args.detectors.len(),
+            crate::limits::MAX_DETECTORS
+        )));
+    }
     if !(args.time_max.is_finite() && args.time_max > 0.0) {
         return Err(usage("--time-max must be a positive number of seconds"));
     }

@@ -17,6 +17,12 @@ pub const MAX_CHUNK_SIZE: u64 = 256 << 20;
 pub const MAX_GRID_POINTS: u64 = 1 << 20;
 /// Largest study spec file (`--spec`) in bytes.
 pub const MAX_SPEC_BYTES: u64 = 1 << 20;
+/// Largest space-time diagram `tca analyse` draws, in pixels
+/// (`--st-max-width` times `--st-max-height`): it is held in memory whole.
+pub const MAX_ANALYSE_SPACETIME_PIXELS: u64 = 1 << 26;
+/// Most virtual loop detectors of one analysis (`--detector`): each one
+/// is visited for every vehicle of every step.
+pub const MAX_DETECTORS: usize = 1024;
 /// Most rows of the batch space-gap heat map (`--gap-rows`).
 pub const MAX_GAP_ROWS: u32 = 4096;
 /// Bytes of memory per vehicle a simulation needs at most: the ring's

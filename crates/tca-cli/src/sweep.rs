@@ -149,11 +149,13 @@ pub struct SweepArgs {
     /// others are refused, or recorded again with --force.
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
-    /// With --record: steps between /tca/ring point clouds (0 = none).
-    #[arg(long, default_value_t = 10, requires = "record")]
+    /// With --record: steps between /tca/ring point clouds (0 = none); the
+    /// same default as `tca run --out`.
+    #[arg(long, default_value_t = tca_record::Options::default().ring_every, requires = "record")]
     pub ring_every: u64,
-    /// With --record: steps between /tca/spacetime images (0 = none).
-    #[arg(long, default_value_t = 10, requires = "record")]
+    /// With --record: steps between /tca/spacetime images (0 = none); the
+    /// same default as `tca run --out`, so each row is sent once.
+    #[arg(long, default_value_t = tca_record::Options::default().spacetime_every, requires = "record")]
     pub spacetime_every: u64,
     /// Run only shard I of N (points I, I+N, I+2N, ...) into DIR/partials/.
     #[arg(long, value_name = "I/N", value_parser = crate::slurm::parse_shard, conflicts_with = "merge")]

@@ -463,6 +463,26 @@ fn flags_that_size_memory_or_work_have_limits() {
         &[
             "analyse",
             s(&rec),
+            "--st-max-width",
+            "4000000000",
+            "--st-max-height",
+            "4000000000",
+            "--out",
+            &out("a"),
+        ],
+        2,
+        &["--st-max-width times --st-max-height", "limit of 67108864"],
+    );
+    let many: Vec<String> = (0..1025).map(|c| format!("--detector={c}")).collect();
+    let mut args = vec!["analyse", s(&rec), "--out"];
+    let detector_out = out("d");
+    args.push(&detector_out);
+    args.extend(many.iter().map(String::as_str));
+    refused(&args, 2, &["1025 --detector flags", "limit of 1024"]);
+    refused(
+        &[
+            "analyse",
+            s(&rec),
             "--time-class",
             "1e-300",
             "--out",
