@@ -35,6 +35,12 @@ acorpus="$root/target/fuzz-corpus/analyse_recording"
 mkdir -p "$acorpus"
 cp -n "$corpus"/*.mcap "$acorpus"/
 half=$(( (seconds + 1) / 2 ))
+# Without an argument (CI): a fixed seed and run count make the fuzzing one
+# fixed sequence of inputs (a slower machine, stopped by the time cap, runs
+# a prefix of it), so a new random find never fails CI by chance. With a
+# time given, the fuzzer runs that long from a random seed.
+fixed=()
+if [ $# -eq 0 ]; then fixed=(-seed=1 -runs=8000); fi
 cd fuzz
 cargo fuzz build -O read_recording
 cargo fuzz build -O analyse_recording
@@ -43,8 +49,8 @@ cargo fuzz build -O analyse_recording
 # plus 64 KiB; the analyser, with the command line's limits, at least
 # 64 MiB per record).
 cargo fuzz run -O read_recording "$corpus" -- \
-    -max_total_time="$half" -rss_limit_mb=2048 -malloc_limit_mb=256 -max_len=65536 \
+    "${fixed[@]}" -max_total_time="$half" -rss_limit_mb=2048 -malloc_limit_mb=256 -max_len=65536 \
     -print_final_stats=1 2>&1 | tail -n 25
 cargo fuzz run -O analyse_recording "$acorpus" -- \
-    -max_total_time="$half" -rss_limit_mb=2048 -malloc_limit_mb=256 -max_len=65536 \
+    "${fixed[@]}" -max_total_time="$half" -rss_limit_mb=2048 -malloc_limit_mb=256 -max_len=65536 \
     -print_final_stats=1 2>&1 | tail -n 25

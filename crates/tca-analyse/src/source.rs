@@ -18,6 +18,7 @@ use mcap::records::{Record, op};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
 use prost::Message;
+use tca_check::strings_fit;
 use tca_schema::{State, encoding, metadata, topic};
 
 /// Frames in flight between the decoding thread and the analysis.
@@ -133,7 +134,7 @@ pub fn read_metadata(path: &Path) -> Result<MetadataRecords, SourceError> {
             buf.resize(index.length as usize, 0);
             file.read_exact(&mut buf).map_err(io_err)?;
             // The index points at the whole record: opcode, u64 length, body.
-            if buf.len() < 9 || buf[0] != op::METADATA {
+            if buf.len() < 9 || buf[0] != op::METADATA || !strings_fit(op::METADATA, &buf[9..]) {
                 return Err(mcap_err(mcap::McapError::BadIndex));
             }
             if let Record::Metadata(m) =
@@ -149,6 +150,9 @@ pub fn read_metadata(path: &Path) -> Result<MetadataRecords, SourceError> {
 }
 
 fn read_summary(file: &mut File) -> Result<Option<mcap::Summary>, SourceError> {
+    if !summary_strings_fit(file) {
+        return Ok(None);
+    }
     let mut reader = SummaryReader::new();
     while let Some(event) = reader.next_event() {
         let event = event.map_err(|source| SourceError::Mcap {
@@ -171,6 +175,60 @@ fn read_summary(file: &mut File) -> Result<Option<mcap::Summary>, SourceError> {
         }
     }
     Ok(reader.finish())
+}
+
+/// Whether the summary section, if the file has one, is a sequence of
+/// whole records each of whose declared strings fits in its record. The
+/// mcap crate's summary reader reserves a string's declared length before
+/// reading it, so a damaged summary must not reach it; without a usable
+/// summary the metadata comes from a linear scan instead.
+fn summary_strings_fit(file: &mut File) -> bool {
+    // The footer record: opcode, u64 length 20, summary_start,
+    // summary_offset_start, CRC; then the 8-byte magic.
+    const FOOTER: u64 = 1 + 8 + 20;
+    let check = |file: &mut File| -> io::Result<bool> {
+        let len = file.metadata()?.len();
+        let Some(footer_at) = len.checked_sub(FOOTER + 8) else {
+            return Ok(true);
+        };
+        let mut footer = [0u8; FOOTER as usize];
+        file.seek(SeekFrom::Start(footer_at))?;
+        file.read_exact(&mut footer)?;
+        if footer[0] != op::FOOTER {
+            return Ok(true);
+        }
+        let start = u64::from_le_bytes(footer[9..17].try_into().expect("8 bytes"));
+        if start == 0 {
+            return Ok(true);
+        }
+        if start > footer_at {
+            return Ok(false);
+        }
+        let mut section = vec![0u8; (footer_at - start) as usize];
+        file.seek(SeekFrom::Start(start))?;
+        file.read_exact(&mut section)?;
+        let mut rest = &section[..];
+        while !rest.is_empty() {
+            if rest.len() < 9 {
+                return Ok(false);
+            }
+            let body_len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes"));
+            let Some(body) = usize::try_from(body_len)
+                .ok()
+                .and_then(|n| rest.get(9..9usize.checked_add(n)?))
+            else {
+                return Ok(false);
+            };
+            if !strings_fit(rest[0], body) {
+                return Ok(false);
+            }
+            rest = &rest[9 + body.len()..];
+        }
+        Ok(true)
+    };
+    let fits = check(file).unwrap_or(false);
+    let _ = file.seek(SeekFrom::Start(0));
+    fits
 }
 
 /// The limits of `tca check`'s reader for this file: a record or chunk at
@@ -212,6 +270,9 @@ fn scan_metadata(mut file: File, path: &Path) -> Result<MetadataRecords, SourceE
                 opcode: op::METADATA,
                 data,
             } => {
+                if !strings_fit(op::METADATA, data) {
+                    continue;
+                }
                 if let Ok(Record::Metadata(m)) = mcap::parse_record(op::METADATA, data) {
                     out.insert(m.name, m.metadata);
                 }
@@ -556,6 +617,9 @@ fn decode_file(
                 opcode: op::CHANNEL,
                 data,
             } => {
+                if !strings_fit(op::CHANNEL, data) {
+                    continue;
+                }
                 let Ok(Record::Channel(c)) = mcap::parse_record(op::CHANNEL, data) else {
                     continue;
                 };

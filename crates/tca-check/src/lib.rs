@@ -24,7 +24,7 @@ mod read;
 mod recover;
 mod verify;
 
-pub use read::{Ending, Framer, Pass, ReadOptions, read_records};
+pub use read::{Ending, Framer, Pass, ReadOptions, read_records, strings_fit};
 pub use recover::{RecoverError, RecoverReport, Recovery};
 pub use verify::{Kind, Problem, Report, Scheme, Verifier};
 

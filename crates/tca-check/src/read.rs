@@ -192,8 +192,9 @@ pub fn read_records<R: Read>(
 
 /// Whether every string a record declares fits in the record. The mcap
 /// crate reserves a string's declared length (up to 4 GiB) before reading
-/// it, so a short hostile record could otherwise allocate gigabytes.
-fn strings_fit(opcode: u8, body: &[u8]) -> bool {
+/// it, so a short hostile record could otherwise allocate gigabytes: every
+/// reader calls this before `mcap::parse_record`.
+pub fn strings_fit(opcode: u8, body: &[u8]) -> bool {
     use mcap::records::op;
     let mut c = Walk(body);
     let ok = match opcode {
