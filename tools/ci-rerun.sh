@@ -22,7 +22,10 @@ if ! dpkg -s mesa-vulkan-drivers >/dev/null 2>&1; then
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq mesa-vulkan-drivers >/dev/null
 fi
 env_dir="$root/target/rerun-env"
-if [ ! -x "$env_dir/venv/bin/python" ]; then
+# A venv without pip is one whose creation was cut short (a full disk):
+# make it again rather than fail on it.
+if [ ! -x "$env_dir/venv/bin/pip" ]; then
+    rm -rf "$env_dir/venv"
     python3 -m venv "$env_dir/venv"
 fi
 "$env_dir/venv/bin/pip" install --quiet --disable-pip-version-check \

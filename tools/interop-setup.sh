@@ -7,7 +7,10 @@ set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 dir="${1:-$root/target/interop-env}"
 mkdir -p "$dir"
-if [ ! -x "$dir/venv/bin/python" ]; then
+# A venv without pip is one whose creation was cut short (a full disk):
+# make it again rather than fail on it.
+if [ ! -x "$dir/venv/bin/pip" ]; then
+    rm -rf "$dir/venv"
     python3 -m venv "$dir/venv"
 fi
 "$dir/venv/bin/pip" install --quiet --disable-pip-version-check \
