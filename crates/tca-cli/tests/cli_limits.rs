@@ -45,16 +45,9 @@ fn s(p: &Path) -> &str {
 }
 
 fn record(args: &[&str], out: &Path) {
-    let st = tca()
-        .args(["run", "--quiet", "--out", s(out)])
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    let mut all = vec!["run", "--quiet", "--out", s(out)];
+    all.extend_from_slice(args);
+    common::succeeds(&all);
 }
 
 // --- MCAP records by hand -------------------------------------------------

@@ -30,18 +30,11 @@ fn s(p: &Path) -> &str {
 
 /// A small finished recording at `path`.
 fn record(path: &Path, extra: &[&str]) {
-    let out = tca()
-        .arg("run")
-        .args(SMALL)
-        .args(["--quiet", "--out", s(path)])
-        .args(extra)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let mut args = vec!["run"];
+    args.extend_from_slice(&SMALL);
+    args.extend_from_slice(&["--quiet", "--out", s(path)]);
+    args.extend_from_slice(extra);
+    common::succeeds(&args);
 }
 
 /// The one-line error of a command expected to fail with `code`.
@@ -559,28 +552,21 @@ fn a_run_that_dies_of_memory_leaves_the_old_file_and_no_final_name() {
     std::fs::write(&big, b"precious").unwrap();
     // 2^31 cells need more memory than the cap allows, however the run
     // fails (an abort or an error); the old file is kept either way.
-    let tca_bin = assert_cmd::cargo::cargo_bin!("tca");
-    let status = StdCommand::new("sh")
-        .arg("-c")
-        .arg(r#"ulimit -v 1000000; exec "$0" run --cells 2147483648 --density 0.5 --quiet --force --out "$1""#)
-        .arg(tca_bin)
-        .arg(&big)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(!status.success());
+    let starved = |force: &str, out: &Path| {
+        StdCommand::new("sh")
+            .arg("-c")
+            .arg(r#"ulimit -v 1000000; exec "$0" run --cells 2147483648 --density 0.5 --quiet $1 --out "$2""#)
+            .arg(assert_cmd::cargo::cargo_bin!("tca"))
+            .arg(force)
+            .arg(out)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .unwrap()
+    };
+    assert!(!starved("--force", &big).success());
     assert_eq!(std::fs::read(&big).unwrap(), b"precious");
     let fresh = dir.path().join("fresh.mcap");
-    let status = StdCommand::new("sh")
-        .arg("-c")
-        .arg(r#"ulimit -v 1000000; exec "$0" run --cells 2147483648 --density 0.5 --quiet --out "$1""#)
-        .arg(tca_bin)
-        .arg(&fresh)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(!status.success());
+    assert!(!starved("", &fresh).success());
     assert!(!fresh.exists(), "nothing under the final name");
 }
