@@ -21,6 +21,9 @@
 //! g_t = g_s / v, headways h_s = 1 + g_s and h_t = (g_s + 1) / v.
 
 #![warn(missing_docs)]
+// Every `unsafe` block says why it is sound (ARCHITECTURE.md, tested by
+// tca-cli's tests/architecture.rs).
+#![deny(clippy::undocumented_unsafe_blocks)]
 
 pub mod analysis;
 pub mod batch;

@@ -19,6 +19,9 @@
 //! file's size, and always ends.
 
 #![warn(missing_docs)]
+// Every `unsafe` block says why it is sound (ARCHITECTURE.md, tested by
+// tca-cli's tests/architecture.rs).
+#![deny(clippy::undocumented_unsafe_blocks)]
 
 mod read;
 mod recover;

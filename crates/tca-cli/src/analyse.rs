@@ -275,6 +275,12 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
     if args.engine == crate::slurm::Engine::Slurm && args.batch.is_none() {
         return Err(usage("--engine slurm needs --batch"));
     }
+    if let Some(input) = &args.input {
+        crate::error::input_path(input, false)?;
+    }
+    for input in args.batch.iter().flatten() {
+        crate::error::input_path(input, true)?;
+    }
     if args.bench {
         let input = args
             .input
@@ -309,9 +315,10 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
             let n = args.merge.unwrap_or_default();
             let sets = crate::analyse_batch::merge(&b, n, args.force)?;
             eprintln!(
-                "merged {n} shards: {} recordings in {} parameter sets into {}",
-                b.files.len(),
-                sets.len(),
+                "merged {}: {} in {} into {}",
+                crate::words::count(n as u64, "shard"),
+                crate::words::count(b.files.len() as u64, "recording"),
+                crate::words::count(sets.len() as u64, "parameter set"),
                 out.display()
             );
             return Ok(());
@@ -321,9 +328,9 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
             .map_err(|e| staged_error(e, &set, out))?;
         set.commit()?;
         eprintln!(
-            "analysed {} recordings in {} parameter sets into {}",
-            rep.recordings.len(),
-            rep.sets.len(),
+            "analysed {} in {} into {}",
+            crate::words::count(rep.recordings.len() as u64, "recording"),
+            crate::words::count(rep.sets.len() as u64, "parameter set"),
             out.display()
         );
         return Ok(());
@@ -347,10 +354,10 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
         format!("N = {}", r.vehicles)
     };
     eprintln!(
-        "analysed steps {}..{} ({} steps, {vehicles}, K = {}): k = {:.4}, v_s = {:.4} cells/s, q = {:.4} vehicles/s{}",
+        "analysed steps {}..{} ({}, {vehicles}, K = {}): k = {:.4}, v_s = {:.4} cells/s, q = {:.4} vehicles/s{}",
         rep.window.0,
         rep.result.steps_seen.map_or(rep.window.0, |s| s.1),
-        g.steps,
+        crate::words::count(g.steps, "step"),
         rep.result.cells,
         g.density,
         g.mean_speed,

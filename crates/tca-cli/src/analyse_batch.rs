@@ -141,8 +141,8 @@ pub fn run_shard(batch: &Batch, (i, n): (usize, usize), force: bool) -> CliResul
     let text = serde_json::to_vec(&partial).map_err(anyhow::Error::from)?;
     target.write_and_commit(file, &text)?;
     eprintln!(
-        "shard {i}/{n}: {} recordings into {}",
-        partial.results.len(),
+        "shard {i}/{n}: {} into {}",
+        crate::words::count(partial.results.len() as u64, "recording"),
         path.display()
     );
     Ok(())

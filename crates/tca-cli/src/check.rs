@@ -79,16 +79,22 @@ fn counts(r: &Report) -> String {
 /// What the file holds, in one line.
 pub fn describe(r: &Report) -> String {
     let steps = match r.last_step {
-        Some(last) => format!("{} steps (last step {last})", r.states),
+        Some(last) => format!(
+            "{} (last step {last})",
+            crate::words::count(r.states, "step")
+        ),
         None => "no steps".to_string(),
     };
     let mut parts = vec![steps];
     if let Some(k) = r.cells {
-        parts.push(format!("{k} cells"));
+        parts.push(crate::words::count(u64::from(k), "cell"));
     }
     match r.vehicles {
-        Some(n) if r.open => parts.push(format!("open road, {n} vehicles at the first step")),
-        Some(n) => parts.push(format!("{n} vehicles")),
+        Some(n) if r.open => parts.push(format!(
+            "open road, {} at the first step",
+            crate::words::count(n as u64, "vehicle")
+        )),
+        Some(n) => parts.push(crate::words::count(n as u64, "vehicle")),
         None => {}
     }
     if let Some(m) = &r.model {

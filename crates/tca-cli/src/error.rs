@@ -56,3 +56,17 @@ pub fn usage(msg: impl Into<String>) -> CliError {
 
 /// Result of a subcommand.
 pub type CliResult<T = ()> = Result<T, CliError>;
+
+/// Refuses, as bad usage, an input path that names nothing or, unless
+/// `dirs`, anything but a regular file: the same status (2) in every
+/// command, before any work starts. What a file holds is judged later,
+/// while working (status 1).
+pub fn input_path(path: &std::path::Path, dirs: bool) -> CliResult {
+    let meta = std::fs::metadata(path)
+        .map_err(|e| usage(format!("cannot open {}: {e}", path.display())))?;
+    if meta.is_file() || (dirs && meta.is_dir()) {
+        Ok(())
+    } else {
+        Err(usage(format!("{} is not a regular file", path.display())))
+    }
+}

@@ -485,9 +485,12 @@ pub fn run(
         None => crate::stdout::out!("{json}")?,
     }
     let vehicles = if config.extra.open.is_some() {
-        format!("an open road starting with {} vehicles", config.vehicles)
+        format!(
+            "an open road starting with {}",
+            crate::words::count(config.vehicles, "vehicle")
+        )
     } else {
-        format!("{} vehicles", config.vehicles)
+        crate::words::count(config.vehicles, "vehicle")
     };
     eprintln!(
         "recorded steps 0..={last_step} of {vehicles} into {} ({:.1} MB, {:.2} s)",

@@ -70,12 +70,12 @@ pub fn run(args: &RecoverArgs) -> CliResult {
     }
     target.commit()?;
     crate::stdout::outln!(
-        "recovered {} complete steps (last step {}) of {} into {}; {} messages of incomplete steps left out; source: {}",
-        report.steps,
+        "recovered {} (last step {}) of {} into {}; {} of incomplete steps left out; source: {}",
+        crate::words::count(report.steps, "complete step"),
         report.last_step.map(|s| s.to_string()).unwrap_or_default(),
         args.file.display(),
         args.out.display(),
-        report.dropped,
+        crate::words::count(report.dropped, "message"),
         report.source_ending
     )?;
     Ok(())

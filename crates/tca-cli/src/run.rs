@@ -93,28 +93,28 @@ pub struct SimArgs {
     /// Global density k = N/K in [0, 1]; rounded to the nearest vehicle count.
     #[arg(long, allow_negative_numbers = true, conflicts_with = "vehicles")]
     pub density: Option<f64>,
-    /// Vehicle count N (instead of --density). Default: 40 (k = 0.1333 on 300 cells).
+    /// Vehicle count N (instead of --density) [default: 40, k = 0.1333 on 300 cells]
     #[arg(long, allow_negative_numbers = true)]
     pub vehicles: Option<u64>,
     /// Maximum speed vmax in cells/s (1..=255).
     #[arg(long, allow_negative_numbers = true, default_value_t = 5)]
     pub vmax: u64,
-    /// Slow-to-start probability p0 of stopped vehicles (VDR models only). Default 0.5.
+    /// Slow-to-start probability p0 of stopped vehicles (vdr, vdr-cc only) [default: 0.5]
     #[arg(long, allow_negative_numbers = true)]
     pub p0: Option<f64>,
-    /// Slowdown probability p of moving vehicles (not for t2, toca, tasep). Default 0.01.
+    /// Slowdown probability p of moving vehicles (not for t2, toca, tasep) [default: 0.01]
     #[arg(long, allow_negative_numbers = true)]
     pub p: Option<f64>,
-    /// Slow-to-start probability p_s (t2-modified, bjh). Default 0.5.
+    /// Slow-to-start probability p_s (t2-modified, bjh) [default: 0.5]
     #[arg(long, allow_negative_numbers = true)]
     pub ps: Option<f64>,
-    /// TOCA's acceleration probability p_ac. Default 0.9.
+    /// TOCA's acceleration probability p_ac [default: 0.9]
     #[arg(long, allow_negative_numbers = true)]
     pub pac: Option<f64>,
-    /// TOCA's deceleration probability p_dc. Default 0.9.
+    /// TOCA's deceleration probability p_dc [default: 0.9]
     #[arg(long, allow_negative_numbers = true)]
     pub pdc: Option<f64>,
-    /// TOCA's time headway H in steps, within [0, 64] (resolved to 2^-16). Default 1.12.
+    /// TOCA's time headway H in steps, within [0, 64] (resolved to 2^-16) [default: 1.12]
     #[arg(long, allow_negative_numbers = true)]
     pub h: Option<f64>,
     /// Ramp p linearly: FROM:TO over the whole run, or FROM:TO:START:END over steps START..END
@@ -125,7 +125,7 @@ pub struct SimArgs {
     #[arg(long, value_name = "FROM:TO[:START:END]")]
     pub p0_ramp: Option<String>,
     /// Open road instead of a ring: vehicles enter cell 0 with probability ALPHA per step when
-    /// it is free and may leave past the last cell with probability BETA (parallel-update models).
+    /// it is free and may leave past the last cell with probability BETA (every model).
     #[arg(long, value_name = "ALPHA:BETA")]
     pub open: Option<String>,
     /// Traffic light at CELL: green for GREEN steps, then red for RED steps, starting green.
@@ -336,8 +336,9 @@ impl SimArgs {
             let used = vehicles as f64 / self.cells as f64;
             if (used - k).abs() > 1e-12 {
                 eprintln!(
-                    "note: density {k} on {} cells rounds to {vehicles} vehicles (k = {used:.6})",
-                    self.cells
+                    "note: density {k} on {} rounds to {} (k = {used:.6})",
+                    crate::words::count(self.cells, "cell"),
+                    crate::words::count(vehicles, "vehicle")
                 );
             }
         }
@@ -583,9 +584,9 @@ pub fn run(args: &RunArgs) -> CliResult {
         (Some(path), Some((out, file))) => {
             out.write_and_commit(file, json.as_bytes())?;
             eprintln!(
-                "{} steps of {} vehicles in {:.2} s; summary in {}",
-                args.sim.warmup + args.sim.steps,
-                config.vehicles,
+                "{} of {} in {:.2} s; summary in {}",
+                crate::words::count(args.sim.warmup + args.sim.steps, "step"),
+                crate::words::count(config.vehicles, "vehicle"),
                 started.elapsed().as_secs_f64(),
                 path.display()
             );

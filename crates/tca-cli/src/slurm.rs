@@ -164,8 +164,8 @@ pub fn run_shard(
     }
     target.write_and_commit(file, text.as_bytes())?;
     eprintln!(
-        "shard {i}/{n}: {} points into {}",
-        results.len(),
+        "shard {i}/{n}: {} into {}",
+        crate::words::count(results.len() as u64, "point"),
         path.display()
     );
     Ok(())
@@ -227,7 +227,9 @@ pub fn merge(args: &SweepArgs, study: &Study, points: usize, n: usize) -> CliRes
     let rows: Vec<String> = rows.into_iter().map(Option::unwrap_or_default).collect();
     sweep::write_outputs(set, study, &rows)?;
     eprintln!(
-        "merged {n} shards, {points} points into {}",
+        "merged {}, {} into {}",
+        crate::words::count(n as u64, "shard"),
+        crate::words::count(points as u64, "point"),
         args.out.join("fundamental.csv").display()
     );
     Ok(())

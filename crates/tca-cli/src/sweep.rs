@@ -25,7 +25,7 @@ use crate::output;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Study {
-    /// Models to run (`vdr`, `stca`, `stca-cc`, `vdr-cc`).
+    /// Models to run: any of `tca run --model`.
     pub models: Vec<Model>,
     /// Ring size K.
     pub cells: u64,
@@ -34,7 +34,7 @@ pub struct Study {
     pub densities: String,
     /// Maximum speeds.
     pub vmax: Vec<u32>,
-    /// Slow-to-start probabilities (VDR models; ignored for STCA models).
+    /// Slow-to-start probabilities (vdr, vdr-cc; the other models ignore them).
     pub p0: Vec<f64>,
     /// Slowdown probabilities.
     pub p: Vec<f64>,
@@ -289,6 +289,37 @@ impl SweepArgs {
         );
         Ok(s)
     }
+}
+
+/// Adds to the help of every flag a spec file may also set its default,
+/// `Study::default()`'s value: the flags are `Option`s (so that only flags
+/// given override the spec), which clap cannot show a default for.
+pub fn show_defaults(mut cmd: clap::Command) -> clap::Command {
+    let Ok(toml::Value::Table(defaults)) = toml::Value::try_from(Study::default()) else {
+        return cmd;
+    };
+    for (field, value) in defaults {
+        if !cmd.get_arguments().any(|a| a.get_id() == field.as_str()) {
+            continue;
+        }
+        let shown = match value {
+            toml::Value::Array(items) => items
+                .iter()
+                .map(|v| match v {
+                    toml::Value::String(s) => s.clone(),
+                    other => other.to_string(),
+                })
+                .collect::<Vec<_>>()
+                .join(","),
+            toml::Value::String(s) => s,
+            other => other.to_string(),
+        };
+        cmd = cmd.mut_arg(field, |a| {
+            let help = a.get_help().map(ToString::to_string).unwrap_or_default();
+            a.help(format!("{help} [default: {shown}]"))
+        });
+    }
+    cmd
 }
 
 impl SweepArgs {
@@ -718,14 +749,14 @@ pub fn verify_recordings(points: &[Point], study: &Study, rec: &RecordTo) -> Cli
         };
         if !rec.redo {
             return Err(usage(format!(
-                "{} recordings in {} cannot be resumed from: {list}{more}; pass --force to record them again",
-                bad.len(),
+                "{} in {} cannot be resumed from: {list}{more}; pass --force to record them again",
+                crate::words::count(bad.len() as u64, "recording"),
                 rec.dir.display()
             )));
         }
         eprintln!(
-            "recording again {} points whose files in {} do not match: {list}{more}",
-            bad.len(),
+            "recording again {} whose files in {} do not match: {list}{more}",
+            crate::words::count(bad.len() as u64, "point"),
             rec.dir.display()
         );
     }
@@ -1154,8 +1185,8 @@ pub fn run(args: &SweepArgs) -> CliResult {
         .collect();
     write_outputs(set, &study, &rows)?;
     eprintln!(
-        "{} points; results in {}",
-        results.len(),
+        "{}; results in {}",
+        crate::words::count(results.len() as u64, "point"),
         csv_path.display()
     );
     Ok(())

@@ -69,9 +69,8 @@ fn one_line_failure(args: &[&str], code: i32) {
     let err = String::from_utf8(out.stderr).unwrap();
     assert!(err.starts_with("error: "), "{err}");
     assert!(!err.contains("panicked"), "{err}");
-    if code == 1 {
-        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-    }
+    // clap's usage errors too.
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
 }
 
 #[test]
@@ -82,12 +81,12 @@ fn errors_are_one_line_with_a_status() {
     let out = dir.path().join("o");
     let (bad, out) = (bad.to_str().unwrap(), out.to_str().unwrap());
     one_line_failure(&["analyse", bad, "--out", out], 1);
-    one_line_failure(&["analyse", "/nonexistent/x.mcap", "--out", out], 1);
+    one_line_failure(&["analyse", "/nonexistent/x.mcap", "--out", out], 2);
     one_line_failure(
         &["analyse", bad, "--out", out, "--from", "9", "--to", "3"],
         2,
     );
     one_line_failure(&["analyse", bad, "--out", out, "--cells", "5"], 2);
     one_line_failure(&["analyse", bad, "--out", out, "--detector", "3:0"], 2);
-    one_line_failure(&["analyse", "--batch", "/nonexistent-dir", "--out", out], 1);
+    one_line_failure(&["analyse", "--batch", "/nonexistent-dir", "--out", out], 2);
 }

@@ -342,7 +342,7 @@ fn bad_inputs_give_one_line_reasons_and_the_right_status() {
         (
             "analyse: missing file",
             args(&["analyse", &d("missing.mcap"), "--out", &d("a0")]),
-            1,
+            2,
         ),
         (
             "analyse: not MCAP",
@@ -366,6 +366,7 @@ fn bad_inputs_give_one_line_reasons_and_the_right_status() {
         let err = String::from_utf8_lossy(&o.stderr);
         let first = err.lines().next().unwrap_or("");
         let ok = o.status.code() == Some(*want)
+            && err.trim_end().lines().count() == 1
             && first.starts_with("error: ")
             && first.len() > "error: ".len()
             && !err.contains("panicked");

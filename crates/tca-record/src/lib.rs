@@ -17,6 +17,9 @@
 //! readable.
 
 #![warn(missing_docs)]
+// Every `unsafe` block says why it is sound (ARCHITECTURE.md, tested by
+// tca-cli's tests/architecture.rs).
+#![deny(clippy::undocumented_unsafe_blocks)]
 
 mod output;
 mod state_pb;

@@ -17,6 +17,9 @@
 //! The API only grows: names are never renamed or removed.
 
 #![warn(missing_docs)]
+// Every `unsafe` block says why it is sound (ARCHITECTURE.md, tested by
+// tca-cli's tests/architecture.rs).
+#![deny(clippy::undocumented_unsafe_blocks)]
 
 mod base64;
 pub mod json;

@@ -22,6 +22,10 @@
 //! Runs are reproducible bit for bit: see [`rng`] for the generators and the
 //! resolution of the probability comparison.
 
+// Every `unsafe` block says why it is sound (ARCHITECTURE.md, tested by
+// tca-cli's tests/architecture.rs).
+#![deny(clippy::undocumented_unsafe_blocks)]
+
 pub mod family;
 pub mod init;
 pub mod model;

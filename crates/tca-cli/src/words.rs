@@ -1,0 +1,20 @@
+//! Counts in messages: "1 point", "2 points".
+
+/// `n` and `word`, plural (with an `s`) unless `n` is 1.
+pub fn count(n: u64, word: &str) -> String {
+    if n == 1 {
+        format!("1 {word}")
+    } else {
+        format!("{n} {word}s")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn one_is_singular_every_other_count_plural() {
+        assert_eq!(super::count(1, "point"), "1 point");
+        assert_eq!(super::count(0, "point"), "0 points");
+        assert_eq!(super::count(2, "parameter set"), "2 parameter sets");
+    }
+}
