@@ -122,7 +122,7 @@ fn clap_errors_are_one_line_with_status_2() {
         &["sweep", "--record", "r", "--ring-every"],
     ];
     for args in cases {
-        let o = tca(&args);
+        let o = tca(args);
         let err = String::from_utf8(o.stderr).unwrap();
         assert_eq!(o.status.code(), Some(2), "tca {args:?}: {err}");
         assert!(o.stdout.is_empty(), "tca {args:?}");
