@@ -320,7 +320,7 @@ fn fifos_and_devices_are_refused_not_waited_on() {
     );
     refused(
         &["analyse", s(&fifo), "--out", s(&dir.path().join("a"))],
-        1,
+        2,
         &["not a regular file"],
     );
     refused(
