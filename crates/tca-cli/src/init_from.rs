@@ -64,12 +64,9 @@ fn last_step(path: &Path) -> Option<u64> {
 /// Reads the configuration at `STEP` of `FILE` (default: its last step).
 pub fn load(text: &str) -> CliResult<Start> {
     let (path, step) = parse(text);
-    if !path.is_file() {
-        return Err(usage(format!(
-            "--init-from: {} is not a recording",
-            path.display()
-        )));
-    }
+    // Missing or not a regular file: the same words and status as every
+    // other input path.
+    crate::error::input_path(&path, false).map_err(|e| usage(format!("--init-from: {e}")))?;
     // A finished recording names its last step; otherwise (cut short) every
     // step is read and the last one kept.
     let from = step.or_else(|| last_step(&path)).unwrap_or(0);

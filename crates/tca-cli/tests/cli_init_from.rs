@@ -189,7 +189,7 @@ fn bad_sources_are_one_line_errors() {
         ),
         (
             vec!["--init-from".into(), missing.to_str().unwrap().into()],
-            "is not a recording",
+            "--init-from: cannot open",
         ),
         (
             vec![
