@@ -17,6 +17,7 @@ usage: check_mcap.py RECORDING [DUMP] [--interrupted]
 
 import base64
 import json
+import io
 import math
 import struct
 import sys
@@ -24,7 +25,8 @@ import sys
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
-from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from PIL import Image
 
 from common import check, fail, positions, read_dump
 
@@ -74,7 +76,7 @@ def main():
         check(names["/tca/state"] == "tca.State", names)
         check(names["/tca/metrics"] == "tca.Metrics", names)
         check(names.get("/tca/ring", "foxglove.PointCloud") == "foxglove.PointCloud", names)
-        check(names.get("/tca/spacetime", "foxglove.RawImage") == "foxglove.RawImage", names)
+        check(names.get("/tca/spacetime", "foxglove.CompressedImage") == "foxglove.CompressedImage", names)
 
         run = meta.get("tca.run")
         check(run is not None, "no tca.run metadata")
@@ -191,26 +193,33 @@ def main():
         images = 0
         for _, _, message in reader.iter_messages(topics=["/tca/spacetime"]):
             if enc == "protobuf":
-                img = RawImage.FromString(message.data)
-                w, h, fmt, row, data = img.width, img.height, img.encoding, img.step, img.data
+                img = CompressedImage.FromString(message.data)
+                fmt, png = img.format, img.data
                 sec, nsec = img.timestamp.seconds, img.timestamp.nanos
             else:
                 d = json.loads(message.data)
-                w, h, fmt, row = d["width"], d["height"], d["encoding"], d["step"]
-                data = base64.b64decode(d["data"])
+                fmt, png = d["format"], base64.b64decode(d["data"])
                 sec, nsec = d["timestamp"]["sec"], d["timestamp"]["nsec"]
             check(sec * NS + nsec == message.log_time, "image timestamp differs from log time")
-            check(fmt == "mono8" and row == w and len(data) == w * h and h > 0, "image layout")
+            check(fmt == "png", f"image format {fmt}")
+            # Pillow decodes the PNG (1-bit grey unbinned, else 8-bit grey).
+            pic = Image.open(io.BytesIO(png))
+            check(pic.format == "PNG", f"image is {pic.format}")
+            w, h = pic.size
+            data = pic.convert("L").tobytes()
+            check(w == int(run["spacetime_width"]) and h > 0, "image layout")
             step = (message.log_time - offset) // NS
-            # The newest row is the occupancy of this step's cells.
+            # Every row is the occupancy of its step's cells, the newest last.
             binw = int(run["spacetime_bin"])
-            occupied = [0] * w
-            for xi in states[step][0]:
-                occupied[xi // binw] += 1
-            newest = data[(h - 1) * w:]
-            for j in range(w):
-                size = binw if j + 1 < w else cells - (w - 1) * binw
-                check(newest[j] == 255 - occupied[j] * 255 // size, f"pixel {j} at step {step}")
+            for r in range(h):
+                t = step - (h - 1 - r)
+                occupied = [0] * w
+                for xi in states[t][0]:
+                    occupied[xi // binw] += 1
+                row = data[r * w:(r + 1) * w]
+                for j in range(w):
+                    size = binw if j + 1 < w else cells - (w - 1) * binw
+                    check(row[j] == 255 - occupied[j] * 255 // size, f"pixel {j} of step {t} in the image of step {step}")
             images += 1
         check(images == counts.get("/tca/spacetime", 0), "image messages")
 

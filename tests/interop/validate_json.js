@@ -16,7 +16,7 @@ const ajv = new Ajv({ strict: false, allErrors: true });
 // Foxglove's schemas use contentEncoding, which ajv treats as an annotation.
 const cases = [
   ["tca_ring", foxglove.PointCloud, "foxglove.PointCloud.json"],
-  ["tca_spacetime", foxglove.RawImage, "foxglove.RawImage.json"],
+  ["tca_spacetime", foxglove.CompressedImage, "foxglove.CompressedImage.json"],
   ["tca_state", null, "tca.State.json"],
   ["tca_metrics", null, "tca.Metrics.json"],
 ];

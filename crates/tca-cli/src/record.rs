@@ -62,17 +62,18 @@ pub struct RecordArgs {
     #[arg(long, value_name = "BYTES", default_value = "4M", value_parser = parse_size, requires = "recording")]
     pub chunk_size: u64,
     /// Steps between two /tca/ring point clouds (0 = no /tca/ring channel).
-    #[arg(long, value_name = "N", default_value_t = 20, requires = "recording")]
+    #[arg(long, value_name = "N", default_value_t = Options::default().ring_every, requires = "recording")]
     pub ring_every: u64,
     /// Steps between two /tca/spacetime images (0 = no /tca/spacetime channel).
-    #[arg(long, value_name = "M", default_value_t = 400, requires = "recording")]
+    #[arg(long, value_name = "M", default_value_t = Options::default().spacetime_every, requires = "recording")]
     pub spacetime_every: u64,
-    /// Rows (most recent steps) in each /tca/spacetime image. Up to
-    /// --spacetime-every every row is sent once; more repeat rows.
+    /// Rows (most recent steps) in each /tca/spacetime image. Equal to
+    /// --spacetime-every, every step is drawn once; fewer skip steps, more
+    /// repeat rows.
     #[arg(
         long,
         value_name = "ROWS",
-        default_value_t = 200,
+        default_value_t = Options::default().spacetime_rows,
         requires = "recording"
     )]
     pub spacetime_rows: u32,

@@ -3,7 +3,7 @@
 //! A [`Recorder`] observes a ring step by step and writes, for every step
 //! from step 0, one lossless `tca.State` and one `tca.Metrics` message, and
 //! at configurable rates a `foxglove.PointCloud` of the vehicles on a circle
-//! and a `foxglove.RawImage` of the rolling space-time diagram (see
+//! and a `foxglove.CompressedImage` (PNG) of the space-time diagram (see
 //! [`tca_schema`] for the channels). Metadata `tca.run` (written first)
 //! holds everything needed to reproduce the run; `tca.summary` (written by
 //! [`Recorder::finish`]) the averages and whether the run was interrupted.
@@ -22,6 +22,7 @@
 #![deny(clippy::undocumented_unsafe_blocks)]
 
 mod output;
+mod png_image;
 mod state_pb;
 mod views;
 
@@ -33,7 +34,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use foxglove::Encode as _;
 use foxglove::schemas::{
-    PackedElementField, PointCloud, Pose, Quaternion, RawImage, Timestamp, Vector3,
+    CompressedImage, PackedElementField, PointCloud, Pose, Quaternion, Timestamp, Vector3,
     packed_element_field::NumericType,
 };
 use mcap::records::{MessageHeader, Metadata};
@@ -179,8 +180,8 @@ impl Default for Options {
             chunk_size: 4 << 20,
             time_offset_ns: 0,
             ring_every: 20,
-            spacetime_every: 400,
-            spacetime_rows: 200,
+            spacetime_every: 300,
+            spacetime_rows: 300,
             spacetime_width: 1000,
         }
     }
@@ -286,7 +287,7 @@ pub struct Recorder<W: Write + Seek + Send + 'static> {
     batch: Batch,
     scratch: Vec<u8>,
     ring: Option<(RingPoints, PointCloud)>,
-    spacetime: Option<(Spacetime, RawImage)>,
+    spacetime: Option<(Spacetime, CompressedImage)>,
     last_step: Option<u64>,
 }
 
@@ -353,9 +354,10 @@ fn numeric_type(kind: views::Field) -> NumericType {
     }
 }
 
-/// Protobuf field number of `data` in both `foxglove.PointCloud` and
-/// `foxglove.RawImage`.
-const DATA_FIELD: u32 = 6;
+/// Protobuf field number of `data` in `foxglove.PointCloud`.
+const POINT_DATA_FIELD: u32 = 6;
+/// Protobuf field number of `data` in `foxglove.CompressedImage`.
+const IMAGE_DATA_FIELD: u32 = 2;
 
 /// Appends a length-delimited protobuf field. Protobuf readers accept
 /// fields in any order, so this may follow the encoded rest of a message.
@@ -398,15 +400,15 @@ fn json_point_cloud(buf: &mut Vec<u8>, ts: &Timestamp, data: &[u8]) {
     buf.extend_from_slice(br#""}"#);
 }
 
-fn json_raw_image(buf: &mut Vec<u8>, img: &RawImage, data: &[u8]) {
+fn json_compressed_image(buf: &mut Vec<u8>, img: &CompressedImage, data: &[u8]) {
     buf.push(b'{');
     if let Some(ts) = &img.timestamp {
         json_timestamp(buf, ts);
     }
     let _ = write!(
         buf,
-        r#","frame_id":"{}","width":{},"height":{},"encoding":"{}","step":{},"data":""#,
-        img.frame_id, img.width, img.height, img.encoding, img.step
+        r#","frame_id":"{}","format":"{}","data":""#,
+        img.frame_id, img.format
     );
     tca_schema::encode_base64(data, buf);
     buf.extend_from_slice(br#""}"#);
@@ -502,7 +504,7 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
             mcap.add_channel(schema, topic, msg_enc, &BTreeMap::new())
         };
         let point_cloud = PointCloud::get_schema().expect("foxglove types carry schemas");
-        let raw_image = RawImage::get_schema().expect("foxglove types carry schemas");
+        let image = CompressedImage::get_schema().expect("foxglove types carry schemas");
         let channels = Channels {
             state: channel(
                 schema_name::STATE,
@@ -529,9 +531,9 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
             spacetime: (opts.spacetime_every > 0)
                 .then(|| {
                     channel(
-                        schema_name::RAW_IMAGE,
-                        &raw_image.data,
-                        tca_schema::RAW_IMAGE_JSON_SCHEMA,
+                        schema_name::COMPRESSED_IMAGE,
+                        &image.data,
+                        tca_schema::COMPRESSED_IMAGE_JSON_SCHEMA,
                         topic::SPACETIME,
                     )
                 })
@@ -549,14 +551,11 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
                 opts.spacetime_rows,
                 opts.spacetime_every,
             );
-            let img = RawImage {
+            let img = CompressedImage {
                 timestamp: None,
                 frame_id: "spacetime".to_string(),
-                width: st.width(),
-                height: 0,
-                encoding: "mono8".to_string(),
-                step: st.width(),
                 data: Default::default(),
+                format: "png".to_string(),
             };
             (st, img)
         });
@@ -669,7 +668,7 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
             } else {
                 header.timestamp = Some(ts);
                 prost::Message::encode(header, buf).expect("a Vec grows as needed");
-                append_bytes_field(buf, DATA_FIELD, &points.data);
+                append_bytes_field(buf, POINT_DATA_FIELD, &points.data);
             }
             self.seal(2, id, time);
         }
@@ -677,14 +676,14 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         if let (Some(id), Some((st, img))) = (self.channels.spacetime, &mut self.spacetime) {
             st.push(step, view.positions);
             if st.emits(step) {
-                img.height = st.render();
+                st.render();
                 img.timestamp = Some(ts);
                 let buf = &mut self.batch.data;
                 if json {
-                    json_raw_image(buf, img, &st.image);
+                    json_compressed_image(buf, img, &st.image);
                 } else {
                     prost::Message::encode(img, buf).expect("a Vec grows as needed");
-                    append_bytes_field(buf, DATA_FIELD, &st.image);
+                    append_bytes_field(buf, IMAGE_DATA_FIELD, &st.image);
                 }
                 self.seal(3, id, time);
             }

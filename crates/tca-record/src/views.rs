@@ -1,6 +1,8 @@
 //! The two visual channels: the vehicles on a circle (`foxglove.PointCloud`)
-//! and the rolling space-time diagram (`foxglove.RawImage`). Both fill
+//! and the space-time diagram (`foxglove.CompressedImage`, PNG). Both fill
 //! buffers that live as long as the recorder.
+
+use crate::png_image::PngWriter;
 
 /// Bytes per point: x, y, z and speed as little-endian `f32`, the vehicle's
 /// identity as `u32`, then red, green, blue and alpha bytes. Four-byte
@@ -151,6 +153,7 @@ impl RingPoints {
 /// A rolling window of space-time rows: one row per step, cells binned so
 /// the width stays capped, occupied pixels dark on a white background.
 pub(crate) struct Spacetime {
+    png: PngWriter,
     cells: u32,
     bin: u32,
     width: u32,
@@ -162,6 +165,8 @@ pub(crate) struct Spacetime {
     filled: u32,
     counts: Vec<u32>,
     /// Pixels of the latest image, oldest row first.
+    pixels: Vec<u8>,
+    /// The latest image as a PNG.
     pub(crate) image: Vec<u8>,
 }
 
@@ -172,6 +177,7 @@ impl Spacetime {
         let bin = cells.div_ceil(max_width.max(1));
         let width = cells.div_ceil(bin);
         Self {
+            png: PngWriter::default(),
             cells,
             bin,
             width,
@@ -181,6 +187,7 @@ impl Spacetime {
             head: 0,
             filled: 0,
             counts: vec![0; width as usize],
+            pixels: Vec::new(),
             image: Vec::new(),
         }
     }
@@ -226,16 +233,26 @@ impl Spacetime {
         self.filled = (self.filled + 1).min(self.rows);
     }
 
-    /// Copies the window into [`Spacetime::image`], oldest row first, and
-    /// returns its height.
+    /// Bits per pixel of the PNG: one when every pixel is a single cell
+    /// (occupied or not), else eight.
+    pub(crate) fn depth(&self) -> u8 {
+        if self.bin == 1 { 1 } else { 8 }
+    }
+
+    /// Writes the window into [`Spacetime::image`] as a PNG, oldest row
+    /// first, and returns its height.
     pub(crate) fn render(&mut self) -> u32 {
         let w = self.width as usize;
         let oldest = (self.head + self.rows - self.filled) % self.rows;
-        self.image.clear();
+        self.pixels.clear();
         for r in 0..self.filled {
             let slot = ((oldest + r) % self.rows) as usize;
-            self.image.extend_from_slice(&self.window[slot * w..][..w]);
+            self.pixels.extend_from_slice(&self.window[slot * w..][..w]);
         }
+        self.image.clear();
+        let depth = self.depth();
+        self.png
+            .write(&mut self.image, self.width, depth, &self.pixels);
         self.filled
     }
 }
@@ -313,11 +330,11 @@ mod tests {
         assert_eq!((s.width(), s.bin()), (3, 4));
         s.push(0, &[0, 1, 9]);
         assert_eq!(s.render(), 1);
-        assert_eq!(s.image, vec![255 - 127, 255, 255 - 127]);
+        assert_eq!(s.pixels, vec![255 - 127, 255, 255 - 127]);
         s.push(1, &[5]);
         s.push(2, &[8, 9]);
         assert_eq!(s.render(), 2);
-        assert_eq!(s.image, vec![255, 255 - 63, 255, 255, 255, 0]);
+        assert_eq!(s.pixels, vec![255, 255 - 63, 255, 255, 255, 0]);
     }
 
     #[test]
@@ -329,7 +346,7 @@ mod tests {
         assert!(s.emits(5) && !s.emits(4));
         assert_eq!(s.render(), 2);
         // Rows of steps 4 and 5 only.
-        assert_eq!(s.image[4], 0);
-        assert_eq!(s.image[10 + 5], 0);
+        assert_eq!(s.pixels[4], 0);
+        assert_eq!(s.pixels[10 + 5], 0);
     }
 }

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::io::Cursor;
 use std::sync::atomic::AtomicBool;
 
-use foxglove::schemas::{PointCloud, RawImage};
+use foxglove::schemas::{CompressedImage, PointCloud};
 use prost::Message;
 use tca_record::{Compression, Encoding, Options, Recorder, RunInfo, record_run};
 use tca_schema::{Metrics, State, metadata, topic};
@@ -142,7 +142,7 @@ fn protobuf_recording_is_lossless_and_complete() {
     );
     assert_eq!(
         r.encodings[topic::SPACETIME],
-        ("protobuf".into(), "foxglove.RawImage".into())
+        ("protobuf".into(), "foxglove.CompressedImage".into())
     );
 
     // Metrics agree with the states and follow the p schedule.
@@ -200,21 +200,22 @@ fn protobuf_recording_is_lossless_and_complete() {
     }
     assert_eq!(r.spacetime.len(), 13);
     for (i, (time, data)) in r.spacetime.iter().enumerate() {
-        let img = RawImage::decode(&data[..]).unwrap();
+        let img = CompressedImage::decode(&data[..]).unwrap();
         assert_eq!(img.timestamp.unwrap().sec() as u64 * 1_000_000_000, *time);
-        assert_eq!(
-            (img.width, img.step, img.encoding.as_str()),
-            (500, 500, "mono8")
-        );
-        assert_eq!(u64::from(img.height), (i as u64 * 5 + 1).min(8));
-        assert_eq!(img.data.len(), 500 * img.height as usize);
-        // The newest row shows exactly the vehicles of that step.
-        let newest = &img.data[(img.height as usize - 1) * 500..];
+        assert_eq!(img.format, "png");
+        let (width, height, pixels) = decode_png(&img.data);
+        assert_eq!(width, 500);
+        assert_eq!(height as u64, (i as u64 * 5 + 1).min(8));
+        // Every row shows exactly the vehicles of its step, the newest last.
         let step = (*time / 1_000_000_000) as usize;
-        let dark: Vec<u32> = (0..500).filter(|&c| newest[c as usize] == 0).collect();
-        let mut x = r.states[step].1.positions().unwrap();
-        x.sort_unstable();
-        assert_eq!(dark, x);
+        for (r_, row) in pixels.chunks_exact(500).enumerate() {
+            let t = step + 1 + r_ - height as usize;
+            let dark: Vec<u32> = (0..500).filter(|&c| row[c as usize] == 0).collect();
+            let mut x = r.states[t].1.positions().unwrap();
+            x.sort_unstable();
+            assert_eq!(dark, x, "row of step {t}");
+            assert!(row.iter().all(|&p| p == 0 || p == 255));
+        }
     }
 
     // Metadata and summary.
@@ -248,6 +249,7 @@ fn json_recording_is_lossless_too() {
         time_offset_ns: 5_000_000_123,
         ring_every: 3,
         spacetime_every: 4,
+        spacetime_rows: 4,
         ..Options::default()
     };
     let bytes = record(&opts, 0, 30, &AtomicBool::new(false));
@@ -279,8 +281,31 @@ fn json_recording_is_lossless_too() {
             "x", "y", "z", "speed", "id", "red", "green", "blue", "alpha"
         ]
     );
-    let v: serde_json::Value = serde_json::from_slice(&r.spacetime[0].1).unwrap();
-    assert_eq!(v["encoding"], "mono8");
+    let v: serde_json::Value = serde_json::from_slice(&r.spacetime[1].1).unwrap();
+    assert_eq!(v["format"], "png");
+    let mut png = Vec::new();
+    tca_schema::decode_base64(v["data"].as_str().unwrap().as_bytes(), &mut png).unwrap();
+    let (width, height, pixels) = decode_png(&png);
+    assert_eq!((width, height), (500, 4));
+    let mut x = r.states[4].1.positions().unwrap();
+    x.sort_unstable();
+    let dark: Vec<u32> = (0..500)
+        .filter(|&c| pixels[3 * 500 + c as usize] == 0)
+        .collect();
+    assert_eq!(dark, x);
+}
+
+/// Decodes a PNG with the `png` crate (not ours) into 8-bit grey pixels.
+fn decode_png(data: &[u8]) -> (u32, u32, Vec<u8>) {
+    let mut decoder = png::Decoder::new(Cursor::new(data));
+    decoder.set_transformations(png::Transformations::EXPAND);
+    let mut reader = decoder.read_info().unwrap();
+    let mut pixels = vec![0; reader.output_buffer_size().unwrap()];
+    let frame = reader.next_frame(&mut pixels).unwrap();
+    assert_eq!(frame.color_type, png::ColorType::Grayscale);
+    assert_eq!(frame.bit_depth, png::BitDepth::Eight);
+    pixels.truncate(frame.buffer_size());
+    (frame.width, frame.height, pixels)
 }
 
 #[test]

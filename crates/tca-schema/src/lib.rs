@@ -8,7 +8,7 @@
 //! | [`topic::STATE`]     | [`State`]             | protobuf, json   |
 //! | [`topic::METRICS`]   | [`Metrics`]           | protobuf, json   |
 //! | [`topic::RING`]      | `foxglove.PointCloud` | protobuf, json   |
-//! | [`topic::SPACETIME`] | `foxglove.RawImage`   | protobuf, json   |
+//! | [`topic::SPACETIME`] | `foxglove.CompressedImage` (PNG) | protobuf, json |
 //!
 //! and the metadata records [`metadata::RUN`] and [`metadata::SUMMARY`].
 //! The `.proto` sources live in `schemas/proto/tca/`, the JSON Schemas in
@@ -54,7 +54,8 @@ pub mod topic {
     pub const METRICS: &str = "/tca/metrics";
     /// The vehicles on a circle (`foxglove.PointCloud`).
     pub const RING: &str = "/tca/ring";
-    /// Rolling space-time diagram (`foxglove.RawImage`).
+    /// Space-time diagram (`foxglove.CompressedImage`, a PNG; earlier
+    /// releases: `foxglove.RawImage`).
     pub const SPACETIME: &str = "/tca/spacetime";
 }
 
@@ -67,8 +68,12 @@ pub mod schema_name {
     pub const METRICS: &str = "tca.Metrics";
     /// Foxglove's point cloud, used on [`crate::topic::RING`].
     pub const POINT_CLOUD: &str = "foxglove.PointCloud";
-    /// Foxglove's raw image, used on [`crate::topic::SPACETIME`].
+    /// Foxglove's raw image, used on [`crate::topic::SPACETIME`] by
+    /// recordings of earlier releases.
     pub const RAW_IMAGE: &str = "foxglove.RawImage";
+    /// Foxglove's compressed image (a PNG), used on
+    /// [`crate::topic::SPACETIME`].
+    pub const COMPRESSED_IMAGE: &str = "foxglove.CompressedImage";
 }
 
 /// Message and schema encodings, as written in MCAP channel and schema
@@ -182,10 +187,14 @@ pub const METRICS_JSON_SCHEMA: &str = include_str!("../../../schemas/json/tca.Me
 /// recordings (`schemas/json/foxglove.PointCloud.json`, the fields tca uses).
 pub const POINT_CLOUD_JSON_SCHEMA: &str =
     include_str!("../../../schemas/json/foxglove.PointCloud.json");
-/// The JSON Schema tca writes for `foxglove.RawImage` channels in JSON
-/// recordings (`schemas/json/foxglove.RawImage.json`).
+/// The JSON Schema earlier releases wrote for `foxglove.RawImage` channels
+/// in JSON recordings (`schemas/json/foxglove.RawImage.json`).
 pub const RAW_IMAGE_JSON_SCHEMA: &str =
     include_str!("../../../schemas/json/foxglove.RawImage.json");
+/// The JSON Schema tca writes for `foxglove.CompressedImage` channels in
+/// JSON recordings (`schemas/json/foxglove.CompressedImage.json`).
+pub const COMPRESSED_IMAGE_JSON_SCHEMA: &str =
+    include_str!("../../../schemas/json/foxglove.CompressedImage.json");
 
 /// A [`State`] message that does not describe a valid ring.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -522,6 +531,7 @@ mod tests {
             (METRICS_JSON_SCHEMA, schema_name::METRICS),
             (POINT_CLOUD_JSON_SCHEMA, schema_name::POINT_CLOUD),
             (RAW_IMAGE_JSON_SCHEMA, schema_name::RAW_IMAGE),
+            (COMPRESSED_IMAGE_JSON_SCHEMA, schema_name::COMPRESSED_IMAGE),
         ] {
             let v: serde_json::Value = serde_json::from_str(schema).unwrap();
             assert_eq!(v["title"], title);
