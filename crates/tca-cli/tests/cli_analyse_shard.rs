@@ -200,11 +200,7 @@ fn the_slurm_engine_prints_an_array_and_a_dependent_merge() {
     )
     .output()
     .unwrap();
-    assert!(
-        dry.status.success(),
-        "{}",
-        String::from_utf8_lossy(&dry.stderr)
-    );
+    common::succeeded(&dry);
     let text = String::from_utf8(dry.stdout).unwrap();
     let runs_abs = std::path::absolute(&runs).unwrap();
     for want in [

@@ -226,15 +226,10 @@ fn a_huge_declared_ring_with_few_vehicles_is_not_walked_cell_by_cell() {
         &["order parameters", "--no-order", "4000000000"],
     );
     // Without them the analysis is O(N) per step and succeeds.
-    let out = tca()
-        .args(["analyse", s(&path), "--no-order", "--no-plots", "--out"])
-        .arg(dir.path().join("b"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    common::ok(
+        tca()
+            .args(["analyse", s(&path), "--no-order", "--no-plots", "--out"])
+            .arg(dir.path().join("b")),
     );
     let summary: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("b/summary.json")).unwrap()).unwrap();

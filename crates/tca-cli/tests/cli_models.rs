@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{summary, tca};
+use common::{json_lines, ok, refused, succeeds, summary, tca};
 
 use serde_json::Value;
 
@@ -110,72 +110,46 @@ fn deterministic_fi_flow_through_the_command_line() {
 
 #[test]
 fn flags_of_other_models_are_refused_with_one_line_and_status_2() {
-    let cases: &[(&[&str], &str)] = &[
+    // Each case: the arguments of `tca run`, split at spaces, and the reason.
+    let cases: &[(&str, &str)] = &[
+        ("--model toca --p 0.1", "--p does not apply to --model toca"),
         (
-            &["--model", "toca", "--p", "0.1"],
-            "--p does not apply to --model toca",
-        ),
-        (
-            &["--model", "tasep", "--p-ramp", "0:1"],
+            "--model tasep --p-ramp 0:1",
             "--p-ramp does not apply to --model tasep",
         ),
+        ("--model fi --ps 0.1", "--ps does not apply to --model fi"),
+        ("--model vdr --h 1", "--h does not apply to --model vdr"),
         (
-            &["--model", "fi", "--ps", "0.1"],
-            "--ps does not apply to --model fi",
-        ),
-        (
-            &["--model", "vdr", "--h", "1"],
-            "--h does not apply to --model vdr",
-        ),
-        (
-            &["--model", "bjh", "--pac", "0.5"],
+            "--model bjh --pac 0.5",
             "--pac does not apply to --model bjh",
         ),
+        ("--model fi --p0 0.1", "--p0 does not apply to --model fi"),
         (
-            &["--model", "fi", "--p0", "0.1"],
-            "--p0 does not apply to --model fi",
-        ),
-        (
-            &["--model", "bjh", "--ps", "1.5"],
+            "--model bjh --ps 1.5",
             "--ps must be within [0, 1], got 1.5",
         ),
         (
-            &["--model", "toca", "--pdc", "-1"],
+            "--model toca --pdc -1",
             "--pdc must be within [0, 1], got -1",
         ),
+        ("--model toca --h 65", "--h must be within [0, 64], got 65"),
+        ("--open 0.5", "--open must be ALPHA:BETA"),
+        ("--open 0.5:1.5", "--beta must be within [0, 1], got 1.5"),
         (
-            &["--model", "toca", "--h", "65"],
-            "--h must be within [0, 64], got 65",
-        ),
-        (&["--open", "0.5"], "--open must be ALPHA:BETA"),
-        (
-            &["--open", "0.5:1.5"],
-            "--beta must be within [0, 1], got 1.5",
-        ),
-        (
-            &["--light", "300:5:5"],
+            "--light 300:5:5",
             "--light must be CELL:GREEN:RED with CELL < 300",
         ),
-        (&["--light", "10:5:0"], "GREEN, RED >= 1"),
-        (&["--light", "10:x:5"], "three whole numbers"),
+        ("--light 10:5:0", "GREEN, RED >= 1"),
+        ("--light 10:x:5", "three whole numbers"),
         (
-            &[
-                "--open",
-                "0.5:0.5",
-                "--out",
-                "never-written.mcap",
-                "--cells",
-                "0",
-            ],
+            "--open 0.5:0.5 --out never-written.mcap --cells 0",
             "--cells",
         ),
     ];
     for (args, reason) in cases {
-        let out = tca().arg("run").args(*args).output().unwrap();
-        assert_eq!(out.status.code(), Some(2), "{args:?}");
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains(reason), "{args:?}: {err}");
-        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+        let mut all = vec!["run"];
+        all.extend(args.split_whitespace());
+        refused(&all, reason);
     }
     assert!(!std::path::Path::new("never-written.mcap").exists());
 }
@@ -183,25 +157,10 @@ fn flags_of_other_models_are_refused_with_one_line_and_status_2() {
 #[test]
 fn a_sweep_point_of_another_model_is_the_same_run_as_tca_run() {
     let dir = tempfile::tempdir().unwrap();
-    let out = tca()
-        .args([
-            "sweep",
-            "--models",
-            "toca",
-            "--cells",
-            "200",
-            "--densities",
-            "0.3",
-        ])
-        .args(["--steps", "300", "--quiet", "--out"])
-        .arg(dir.path().join("s"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(tca()
+        .args(["sweep", "--models", "toca", "--cells", "200"])
+        .args(["--densities", "0.3", "--steps", "300", "--quiet", "--out"])
+        .arg(dir.path().join("s")));
     let csv = std::fs::read_to_string(dir.path().join("s").join("fundamental.csv")).unwrap();
     let row: Vec<String> = csv
         .lines()
@@ -210,53 +169,37 @@ fn a_sweep_point_of_another_model_is_the_same_run_as_tca_run() {
         .split(',')
         .map(String::from)
         .collect();
-    let run = tca()
-        .args([
-            "run",
-            "--model",
-            "toca",
-            "--cells",
-            "200",
-            "--vehicles",
-            "60",
-            "--steps",
-            "300",
-        ])
-        .output()
-        .unwrap();
-    let s: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+    let s = summary(&[
+        "--model",
+        "toca",
+        "--cells",
+        "200",
+        "--vehicles",
+        "60",
+        "--steps",
+        "300",
+    ]);
     assert_eq!(row[0], "toca");
     assert_eq!(row[14].parse::<f64>().unwrap(), s["flow"].as_f64().unwrap());
 }
 
 #[test]
 fn bench_times_the_chosen_models() {
-    let out = tca()
-        .args([
-            "bench",
-            "--json",
-            "--cells",
-            "20000",
-            "--steps",
-            "3",
-            "--runs",
-            "1",
-            "--threads",
-            "1",
-            "--models",
-            "toca,tasep,emmerich-rank",
-        ])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let lines: Vec<Value> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let out = succeeds(&[
+        "bench",
+        "--json",
+        "--cells",
+        "20000",
+        "--steps",
+        "3",
+        "--runs",
+        "1",
+        "--threads",
+        "1",
+        "--models",
+        "toca,tasep,emmerich-rank",
+    ]);
+    let lines = json_lines(&out.stdout);
     let models: Vec<&str> = lines.iter().map(|l| l["model"].as_str().unwrap()).collect();
     assert_eq!(models, ["toca", "tasep", "emmerich-rank"]);
     assert_eq!(lines[1]["update"], "random-sequential");

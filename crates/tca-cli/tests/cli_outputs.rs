@@ -11,7 +11,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command as StdCommand, Stdio};
 
-use common::tca;
+use common::{ok, succeeded, tca};
 
 const SMALL: [&str; 8] = [
     "--cells",
@@ -114,15 +114,7 @@ fn a_failed_or_killed_forced_run_leaves_the_old_recording_untouched() {
     child.wait().unwrap();
     assert_eq!(std::fs::read(&good).unwrap(), before);
     let fixed = dir.path().join("fixed.mcap");
-    let out = tca()
-        .args(["recover", s(&partial), "--out", s(&fixed)])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    ok(tca().args(["recover", s(&partial), "--out", s(&fixed)]));
     tca().args(["check", s(&fixed)]).assert().success();
 
     // Interrupted (SIGTERM): finished and marked interrupted, but it does
@@ -319,12 +311,7 @@ fn a_resumed_sweep_keeps_only_recordings_of_the_same_point() {
             .output()
             .unwrap()
     };
-    let first = sweep("10", &[]);
-    assert!(
-        first.status.success(),
-        "{}",
-        String::from_utf8_lossy(&first.stderr)
-    );
+    succeeded(&sweep("10", &[]));
     let names: Vec<String> = {
         let mut v: Vec<String> = std::fs::read_dir(&runs)
             .unwrap()
@@ -375,11 +362,7 @@ fn a_resumed_sweep_keeps_only_recordings_of_the_same_point() {
     let stale_lock = runs.join(format!(".{}.lock", names[0]));
     std::fs::write(&stale_lock, b"").unwrap();
     let redo = sweep("12", &[]);
-    assert!(
-        redo.status.success(),
-        "{}",
-        String::from_utf8_lossy(&redo.stderr)
-    );
+    succeeded(&redo);
     let err = String::from_utf8_lossy(&redo.stderr);
     assert!(err.contains("recording again 2 points"), "{err}");
     assert!(err.contains("removed 1 partial"), "{err}");

@@ -2,20 +2,15 @@
 
 mod common;
 
-use common::tca;
+use common::{ok, tca};
 
 fn sweep(dir: &std::path::Path, args: &[&str]) -> String {
-    let out = tca()
-        .arg("sweep")
-        .args(args)
-        .args(["--out", dir.to_str().unwrap(), "--quiet", "--force"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let mut cmd = tca();
+    let out =
+        cmd.arg("sweep")
+            .args(args)
+            .args(["--out", dir.to_str().unwrap(), "--quiet", "--force"]);
+    ok(out);
     std::fs::read_to_string(dir.join("fundamental.csv")).unwrap()
 }
 
@@ -129,49 +124,23 @@ fn bad_sweeps_name_the_problem() {
     std::fs::write(&spec, "cells = 100\nstepz = 5\n").unwrap();
     let typed = dir.path().join("typed.toml");
     std::fs::write(&typed, "cells = \"many\"\n").unwrap();
-    let cases: Vec<(Vec<String>, &str)> = vec![
-        (vec!["--densities".into(), "0.5:0.1:0.1".into()], "inverted"),
-        (
-            vec!["--densities".into(), "0.1:0.5:0".into()],
-            "step must be positive",
-        ),
-        (
-            vec!["--densities".into(), "0.1:x:0.1".into()],
-            "'x' is not a number",
-        ),
-        (
-            vec!["--densities".into(), "1.5".into()],
-            "--density must be within [0, 1]",
-        ),
-        (
-            vec!["--p".into(), "2".into()],
-            "p must be within [0, 1], got 2",
-        ),
-        (
-            vec!["--vmax".into(), "0".into()],
-            "vmax must be within [1, 255], got 0",
-        ),
-        (
-            vec!["--models".into(), "vdr,nope".into()],
-            "unknown model 'nope'",
-        ),
-        (
-            vec!["--spec".into(), spec.to_str().unwrap().into()],
-            "unknown field `stepz`",
-        ),
-        (
-            vec!["--spec".into(), typed.to_str().unwrap().into()],
-            "field `cells` (line 1)",
-        ),
-        (
-            vec!["--spec".into(), "/nonexistent.toml".into()],
-            "cannot read spec",
-        ),
+    let (spec, typed) = (spec.to_str().unwrap(), typed.to_str().unwrap());
+    let cases: &[(&[&str], &str)] = &[
+        (&["--densities", "0.5:0.1:0.1"], "inverted"),
+        (&["--densities", "0.1:0.5:0"], "step must be positive"),
+        (&["--densities", "0.1:x:0.1"], "'x' is not a number"),
+        (&["--densities", "1.5"], "--density must be within [0, 1]"),
+        (&["--p", "2"], "p must be within [0, 1], got 2"),
+        (&["--vmax", "0"], "vmax must be within [1, 255], got 0"),
+        (&["--models", "vdr,nope"], "unknown model 'nope'"),
+        (&["--spec", spec], "unknown field `stepz`"),
+        (&["--spec", typed], "field `cells` (line 1)"),
+        (&["--spec", "/nonexistent.toml"], "cannot read spec"),
     ];
     for (args, reason) in cases {
         let out = tca()
             .arg("sweep")
-            .args(&args)
+            .args(*args)
             .args(["--out", dir.path().join("o").to_str().unwrap()])
             .output()
             .unwrap();
@@ -236,7 +205,7 @@ fn shards_merge_into_exactly_the_local_result() {
 #[test]
 fn slurm_dry_run_prints_the_array_and_the_dependent_merge() {
     let dir = tempfile::tempdir().unwrap();
-    let out = tca()
+    let out = ok(tca()
         .args([
             "sweep",
             "--densities",
@@ -259,14 +228,7 @@ fn slurm_dry_run_prints_the_array_and_the_dependent_merge() {
             "traffic",
         ])
         .args(["--sbatch-arg=--qos=low", "--dry-run", "--tca-bin", "tca"])
-        .args(["--out", dir.path().to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+        .args(["--out", dir.path().to_str().unwrap()]));
     let text = String::from_utf8_lossy(&out.stdout);
     for needle in [
         "#SBATCH --partition=short",
