@@ -11,6 +11,17 @@ fn tca() -> Command {
     Command::new(assert_cmd::cargo::cargo_bin!("tca"))
 }
 
+/// Records a short run to `out`, checking that it succeeded.
+fn small_recording(out: &Path) {
+    let o = tca()
+        .args(["run", "--cells", "100", "--density", "0.2", "--warmup", "0"])
+        .args(["--steps", "20", "--quiet", "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+}
+
 /// An MCAP file written by "another tool": no tca channels, no metadata.
 fn foreign_mcap(path: &Path) {
     let mut w = mcap::WriteOptions::new()
@@ -72,24 +83,7 @@ fn bad_inputs_give_one_line_reasons_and_the_right_status() {
     foreign_mcap(&dir.path().join("foreign.mcap"));
     future_version(&dir.path().join("future.mcap"));
     let good = d("good.mcap");
-    let o = tca()
-        .args([
-            "run",
-            "--cells",
-            "100",
-            "--density",
-            "0.2",
-            "--warmup",
-            "0",
-            "--steps",
-            "20",
-            "--quiet",
-            "--out",
-            &good,
-        ])
-        .output()
-        .unwrap();
-    assert!(o.status.success());
+    small_recording(good.as_ref());
     let cut = d("cut.mcap");
     let bytes = std::fs::read(&good).unwrap();
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
@@ -395,24 +389,7 @@ fn bad_inputs_give_one_line_reasons_and_the_right_status() {
 fn recover_on_a_full_disk_fails_cleanly() {
     let dir = tempfile::tempdir().unwrap();
     let good = dir.path().join("good.mcap");
-    let o = tca()
-        .args([
-            "run",
-            "--cells",
-            "100",
-            "--density",
-            "0.2",
-            "--warmup",
-            "0",
-            "--steps",
-            "20",
-            "--quiet",
-            "--out",
-        ])
-        .arg(&good)
-        .output()
-        .unwrap();
-    assert!(o.status.success());
+    small_recording(&good);
     // The copy is written under a temporary name next to --out, then
     // renamed: /dev cannot hold it, so the write or the rename fails.
     let o = tca()

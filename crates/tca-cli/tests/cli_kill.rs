@@ -2,8 +2,10 @@
 //! the cut, `tca recover` makes a finished copy that checks clean, and
 //! `tca analyse` reads the cut file and says it was cut short.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 fn tca() -> Command {
     Command::new(assert_cmd::cargo::cargo_bin!("tca"))
@@ -14,42 +16,8 @@ fn tca() -> Command {
 /// appears under the final name).
 fn killed_recording(dir: &Path) -> PathBuf {
     let fin = dir.join("killed.mcap");
-    let mut child = tca()
-        .args([
-            "run",
-            "--cells",
-            "20000",
-            "--density",
-            "0.2",
-            "--warmup",
-            "0",
-        ])
-        .args([
-            "--steps",
-            "100000000",
-            "--quiet",
-            "--chunk-size",
-            "64K",
-            "--out",
-        ])
-        .arg(&fin)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let run = dir.join(format!(".killed.mcap.partial-{}", child.id()));
-    // Wait for several finished chunks by watching the file grow, not the
-    // clock; the run would take hours to end by itself.
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            panic!("the run ended by itself: {status}");
-        }
-        let len = std::fs::metadata(&run).map(|m| m.len()).unwrap_or(0);
-        if len > 2 << 20 {
-            break;
-        }
-        std::thread::yield_now();
-    }
+    // Several finished chunks, so that the cut falls after some.
+    let (mut child, run) = common::endless_run(&fin, &[], 2 << 20);
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
     assert!(

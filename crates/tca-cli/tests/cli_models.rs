@@ -46,41 +46,29 @@ fn model_parameters_reach_the_rules() {
         (Some(0.5), Some(0.25))
     );
     assert_eq!(s["h"], 2.0);
+    let from_a_jam = |ps| {
+        summary(&[
+            "--model",
+            "bjh",
+            "--ps",
+            ps,
+            "--init",
+            "jam",
+            "--cells",
+            "100",
+            "--vehicles",
+            "30",
+            "--warmup",
+            "0",
+            "--steps",
+            "20",
+        ])
+    };
     // BJH with p_s = 1 from a jam at rest: nobody ever starts.
-    let s = summary(&[
-        "--model",
-        "bjh",
-        "--ps",
-        "1",
-        "--init",
-        "jam",
-        "--cells",
-        "100",
-        "--vehicles",
-        "30",
-        "--warmup",
-        "0",
-        "--steps",
-        "20",
-    ]);
+    let s = from_a_jam("1");
     assert_eq!(s["mean_speed"], 0.0);
     assert_eq!(s["stopped_fraction"], 1.0);
-    let s = summary(&[
-        "--model",
-        "bjh",
-        "--ps",
-        "0",
-        "--init",
-        "jam",
-        "--cells",
-        "100",
-        "--vehicles",
-        "30",
-        "--warmup",
-        "0",
-        "--steps",
-        "20",
-    ]);
+    let s = from_a_jam("0");
     assert!(s["mean_speed"].as_f64().unwrap() > 0.5);
 }
 

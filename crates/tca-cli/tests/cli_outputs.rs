@@ -60,33 +60,7 @@ fn partials(dir: &Path) -> Vec<String> {
 /// A run that would take hours, writing `out` with --force; returns once
 /// its partial file holds data.
 fn long_run(out: &Path) -> (Child, PathBuf) {
-    let mut child = StdCommand::new(assert_cmd::cargo::cargo_bin!("tca"))
-        .args([
-            "run",
-            "--cells",
-            "20000",
-            "--density",
-            "0.2",
-            "--warmup",
-            "0",
-        ])
-        .args(["--steps", "100000000", "--quiet", "--chunk-size", "64K"])
-        .args(["--force", "--out", s(out)])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let name = out.file_name().unwrap().to_str().unwrap();
-    let partial = out.with_file_name(format!(".{name}.partial-{}", child.id()));
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            panic!("the run ended by itself: {status}");
-        }
-        if std::fs::metadata(&partial).is_ok_and(|m| m.len() > 256 << 10) {
-            return (child, partial);
-        }
-        std::thread::yield_now();
-    }
+    common::endless_run(out, &["--force"], 256 << 10)
 }
 
 #[test]

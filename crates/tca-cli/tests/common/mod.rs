@@ -4,7 +4,8 @@
 
 use assert_cmd::Command;
 use serde_json::Value;
-use std::process::Output;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Output, Stdio};
 
 /// The `tca` binary under test.
 pub fn tca() -> Command {
@@ -59,4 +60,40 @@ pub fn json_lines(stdout: &[u8]) -> Vec<Value> {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect()
+}
+
+/// Starts a `tca run --out OUT EXTRA` that would take hours to end, and
+/// returns it with the partial file it writes (`.NAME.partial-PID`) once
+/// that holds more than MIN_BYTES: the tests watch the file grow, not the
+/// clock.
+pub fn endless_run(out: &Path, extra: &[&str], min_bytes: u64) -> (Child, PathBuf) {
+    let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("tca"))
+        .args([
+            "run",
+            "--cells",
+            "20000",
+            "--density",
+            "0.2",
+            "--warmup",
+            "0",
+        ])
+        .args(["--steps", "100000000", "--quiet", "--chunk-size", "64K"])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let name = out.file_name().unwrap().to_str().unwrap();
+    let partial = out.with_file_name(format!(".{name}.partial-{}", child.id()));
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the run ended by itself: {status}");
+        }
+        if std::fs::metadata(&partial).is_ok_and(|m| m.len() > min_bytes) {
+            return (child, partial);
+        }
+        std::thread::yield_now();
+    }
 }
