@@ -78,9 +78,11 @@ fn set_key(cfg: Option<&Value>) -> (String, String) {
         text("cells"),
         text("vmax")
     );
+    // p0 is a parameter of its own only where the catalogue says so; a
+    // configuration that names no model shows it, an unknown model not.
     if c.get("model")
         .and_then(Value::as_str)
-        .is_none_or(|m| m.starts_with("vdr"))
+        .is_none_or(|m| tca_sim::Model::from_name(m).is_some_and(tca_sim::Model::has_p0))
     {
         label.push_str(&format!(" p0={}", text("p0")));
     }

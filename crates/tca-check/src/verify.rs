@@ -103,14 +103,14 @@ pub enum Scheme {
 }
 
 impl Scheme {
-    /// The scheme of a model, by its `tca.run` name.
+    /// The scheme of a model, by its `tca.run` name, from the simulator's
+    /// catalogue.
     pub fn of_model(model: &str) -> Self {
-        match model {
-            "vdr" | "stca" | "stca-cc" | "vdr-cc" | "fi" | "t2" | "t2-modified" | "toca"
-            | "bjh" => Self::Parallel,
-            "emmerich-rank" => Self::Sequential,
-            "tasep" => Self::RandomSequential,
-            _ => Self::Unknown,
+        match tca_sim::Model::from_name(model).map(tca_sim::Model::scheme) {
+            Some(tca_sim::Scheme::Parallel) => Self::Parallel,
+            Some(tca_sim::Scheme::Sequential) => Self::Sequential,
+            Some(tca_sim::Scheme::RandomSequential) => Self::RandomSequential,
+            None => Self::Unknown,
         }
     }
 }

@@ -57,14 +57,10 @@ fn parse_model(s: &str) -> Result<ModelChoice, String> {
     if s == "all" {
         return Ok(ModelChoice::All);
     }
-    Model::ALL
-        .into_iter()
-        .find(|m| m.name() == s)
-        .map(ModelChoice::One)
-        .ok_or_else(|| {
-            let names: Vec<&str> = Model::ALL.iter().map(|m| m.name()).collect();
-            format!("unknown model '{s}' (expected all or {})", names.join(", "))
-        })
+    Model::from_name(s).map(ModelChoice::One).ok_or_else(|| {
+        let names: Vec<&str> = Model::ALL.iter().map(|m| m.name()).collect();
+        format!("unknown model '{s}' (expected all or {})", names.join(", "))
+    })
 }
 
 /// Times `runs` runs of `steps` steps after a settling period.
@@ -138,8 +134,8 @@ pub fn run(args: &BenchArgs) -> CliResult {
     for &t in &threads {
         crate::limits::threads("--threads", t)?;
     }
-    let vehicles = tca_sim::vehicles_for_density(args.density, args.cells)
-        .map_err(|e| usage(e.to_string()))?;
+    let vehicles =
+        tca_sim::vehicles_for_density(args.density, args.cells).map_err(crate::run::param_usage)?;
     crate::limits::vehicles(args.cells, vehicles, crate::limits::SIM_BYTES_PER_VEHICLE)?;
     let mut models: Vec<Model> = Vec::new();
     for choice in &args.models {
@@ -156,7 +152,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
     let cases: Vec<(Model, f64, f64)> = models
         .into_iter()
         .map(|m| match m {
-            Model::Vdr | Model::VdrCc => (m, 0.5, 0.01),
+            m if m.has_p0() => (m, 0.5, 0.01),
             _ => (m, 0.25, 0.25),
         })
         .collect();
@@ -189,7 +185,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
             seed: 1,
             extra: ExtraParams::default(),
         };
-        config.validate().map_err(|e| usage(e.to_string()))?;
+        config.validate().map_err(crate::run::param_usage)?;
         for &isa in &isas {
             for &t in &threads {
                 let pool = rayon::ThreadPoolBuilder::new()
@@ -204,7 +200,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
                 };
                 let mut times = pool
                     .install(|| config.with_ring(timer))
-                    .map_err(|e| usage(e.to_string()))?;
+                    .map_err(crate::run::param_usage)?;
                 times.sort_by(f64::total_cmp);
                 let median = times[times.len() / 2];
                 let case = Case {

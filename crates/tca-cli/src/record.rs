@@ -11,9 +11,7 @@ use std::time::{Duration, Instant};
 use anyhow::anyhow;
 use clap::{ArgGroup, Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use tca_record::{
-    Compression, Encoding, Options, Outcome, Recorder, RunInfo, record_run, record_run_with,
-};
+use tca_record::{Compression, Encoding, Options, Outcome, Recorder, RunInfo, record_run};
 use tca_sim::{Config, Ring, RingVisitor, RuleSet};
 
 use crate::error::{CliError, CliResult, usage};
@@ -330,21 +328,15 @@ impl<W: Write + Seek + Send + 'static> RingVisitor for RecordAny<'_, W> {
     fn visit<R: RuleSet>(self, ring: Ring<R>) -> Self::Output {
         let mut ring = from_start(ring, self.start.map(|s| (s, self.config)));
         ring.set_parallel(self.pool.current_num_threads() > 1);
-        let (p, p0) = (self.config.p, self.config.effective_p0());
         let progress = self.progress;
         self.pool.install(|| {
-            record_run_with(
+            record_run(
                 self.recorder,
                 &mut ring,
                 self.warmup,
                 self.steps,
                 &STOP,
                 |s| progress.step(s),
-                // The schedule value for the update that produced this step.
-                |r| {
-                    let t = r.step_count().max(1);
-                    (p.at(t), p0.at(t))
-                },
             )
         })
     }
@@ -355,6 +347,7 @@ impl<W: Write + Seek + Send + 'static> RingVisitor for RecordAny<'_, W> {
 fn dump_states(
     path: &Path,
     force: bool,
+    sim: &crate::run::SimArgs,
     config: &Config,
     start: Option<&Start>,
     (warmup, steps): (u64, u64),
@@ -367,7 +360,7 @@ fn dump_states(
             steps: warmup + steps,
             start: start.map(|s| (s, config)),
         })
-        .map_err(|e| usage(e.to_string()))?
+        .map_err(|e| sim.param_error(e))?
         .map_err(|e| output::io_error("cannot write", path, &e))?;
     w.into_inner()
         .map_err(|e| e.into_error())
@@ -386,7 +379,7 @@ pub fn run(
     let rec = &args.record;
     let (warmup, steps) = (args.sim.warmup, args.sim.steps);
     if let Some(path) = &rec.dump_states {
-        dump_states(path, args.force, &config, start, (warmup, steps))?;
+        dump_states(path, args.force, &args.sim, &config, start, (warmup, steps))?;
     }
     let Some(out) = &rec.out else {
         return Ok(());
@@ -404,7 +397,7 @@ pub fn run(
     let opts = rec.options();
     let pool = args.sim.pool()?;
     // Validates the model's parameters before any file is created.
-    config.validate().map_err(|e| usage(e.to_string()))?;
+    config.validate().map_err(|e| args.sim.param_error(e))?;
 
     let start_error = |e: tca_record::RecordError| match e {
         tca_record::RecordError::Option(m) => usage(m),
@@ -432,29 +425,17 @@ pub fn run(
 
     let started = Instant::now();
     let mut progress = Progress::new(rec.quiet, warmup + steps);
-    let outcome = if config.model.is_vdr_family() {
-        // The VDR rules report the probabilities exactly as they apply them.
-        let ring = config.build().map_err(|e| usage(e.to_string()))?;
-        let mut ring = from_start(ring, start.map(|s| (s, &config)));
-        ring.set_parallel(pool.current_num_threads() > 1);
-        pool.install(|| {
-            record_run(&mut recorder, &mut ring, warmup, steps, &STOP, |s| {
-                progress.step(s)
-            })
+    let outcome = config
+        .with_ring(RecordAny {
+            recorder: &mut recorder,
+            config: &config,
+            warmup,
+            steps,
+            pool: &pool,
+            progress: &mut progress,
+            start,
         })
-    } else {
-        config
-            .with_ring(RecordAny {
-                recorder: &mut recorder,
-                config: &config,
-                warmup,
-                steps,
-                pool: &pool,
-                progress: &mut progress,
-                start,
-            })
-            .map_err(|e| usage(e.to_string()))?
-    };
+        .map_err(|e| args.sim.param_error(e))?;
     progress.finish();
     let outcome = outcome.map_err(|e| anyhow!("recording into {}: {e}", out.display()))?;
     let last_step = recorder.last_step().unwrap_or(0);

@@ -6,56 +6,52 @@ use std::time::Instant;
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 use tca_sim::{
-    Averages, Config, ExtraParams, Init, InitSpeed, Model, OpenRoad, Ring, RingVisitor, RuleSet,
-    Schedule, TrafficLight, vehicles_for_density,
+    Averages, Config, ExtraParams, Given, Init, InitSpeed, Model, OpenRoad, Param, ParamError,
+    Range, Ring, RingVisitor, RuleSet, Schedule, TrafficLight, Value, vehicles_for_density,
 };
 
-use crate::error::{CliResult, usage};
+use crate::error::{CliError, CliResult, usage};
 use crate::init_from::Start;
 use crate::output;
 
-/// Model names on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ModelArg {
-    /// Velocity dependent randomization (the paper's VDR-TCA): p0 when stopped, p otherwise.
-    Vdr,
-    /// Nagel-Schreckenberg stochastic TCA: one slowdown probability p.
-    Stca,
-    /// STCA with cruise control: at vmax with a gap of at least vmax, no noise.
-    StcaCc,
-    /// VDR with cruise control.
-    VdrCc,
-    /// Fukui-Ishibashi: v = min(vmax, g); at vmax, slow by one with probability p (--p 0: deterministic).
-    Fi,
-    /// Takayasu-Takayasu, original: v = min(v, g); a stopped vehicle starts only with g >= 2. No noise.
-    T2,
-    /// Takayasu-Takayasu, modified: stopped with g = 1 starts with probability 1 - ps; otherwise STCA.
-    T2Modified,
-    /// Time-oriented CA: speed up with pac if g > v H, slow down with pdc if g < v H.
-    Toca,
-    /// Benjamin-Johnson-Hui: a stopped vehicle that could start waits with probability ps; then STCA.
-    Bjh,
-    /// TASEP, random-sequential update: N random picks per step, each v = min(v + 1, g, vmax) and moves.
-    Tasep,
-    /// Emmerich-Rank, sequential update from the largest gap upstream, speed table for g <= 10, noise p.
-    EmmerichRank,
+/// `--model` and `--models` values: the catalogue's names and aliases,
+/// each listed with its help line in `--help`.
+#[derive(Debug, Clone, Copy)]
+pub struct ModelParser;
+
+/// The model called `s`, or a reason listing every name.
+pub fn parse_model(s: &str) -> Result<Model, String> {
+    Model::from_name(s).ok_or_else(|| {
+        let names: Vec<&str> = Model::ALL.iter().map(|m| m.name()).collect();
+        format!("unknown model '{s}' (expected one of {})", names.join(", "))
+    })
 }
 
-impl From<ModelArg> for Model {
-    fn from(m: ModelArg) -> Self {
-        match m {
-            ModelArg::Vdr => Model::Vdr,
-            ModelArg::Stca => Model::Stca,
-            ModelArg::StcaCc => Model::StcaCc,
-            ModelArg::VdrCc => Model::VdrCc,
-            ModelArg::Fi => Model::Fi,
-            ModelArg::T2 => Model::T2,
-            ModelArg::T2Modified => Model::T2Modified,
-            ModelArg::Toca => Model::Toca,
-            ModelArg::Bjh => Model::Bjh,
-            ModelArg::Tasep => Model::Tasep,
-            ModelArg::EmmerichRank => Model::EmmerichRank,
-        }
+impl clap::builder::TypedValueParser for ModelParser {
+    type Value = Model;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<Model, clap::Error> {
+        let parse: fn(&str) -> Result<Model, String> = parse_model;
+        parse.parse_ref(cmd, arg, value)
+    }
+
+    fn possible_values(
+        &self,
+    ) -> Option<Box<dyn Iterator<Item = clap::builder::PossibleValue> + '_>> {
+        Some(Box::new(tca_sim::CATALOGUE.iter().map(|m| {
+            let help = match m.aliases {
+                [] => m.help.to_string(),
+                aliases => format!("{} (also: {})", m.help, aliases.join(", ")),
+            };
+            clap::builder::PossibleValue::new(m.name)
+                .help(help)
+                .aliases(m.aliases.iter().copied())
+        })))
     }
 }
 
@@ -85,8 +81,8 @@ pub enum InitSpeedArg {
 #[derive(Debug, Clone, Args)]
 pub struct SimArgs {
     /// Traffic model.
-    #[arg(long, value_enum, default_value = "vdr")]
-    pub model: ModelArg,
+    #[arg(long, value_parser = ModelParser, default_value = "vdr")]
+    pub model: Model,
     /// Ring size K in cells (one cell is 7.5 m).
     #[arg(long, allow_negative_numbers = true, default_value_t = 300)]
     pub cells: u64,
@@ -118,10 +114,10 @@ pub struct SimArgs {
     #[arg(long, allow_negative_numbers = true)]
     pub h: Option<f64>,
     /// Ramp p linearly: FROM:TO over the whole run, or FROM:TO:START:END over steps START..END
-    /// (p = FROM up to START, TO from END on). Replaces --p.
+    /// (p = FROM up to START, TO from END on). Instead of --p.
     #[arg(long, value_name = "FROM:TO[:START:END]")]
     pub p_ramp: Option<String>,
-    /// Ramp p0 linearly, as --p-ramp. Replaces --p0.
+    /// Ramp p0 linearly, as --p-ramp. Instead of --p0.
     #[arg(long, value_name = "FROM:TO[:START:END]")]
     pub p0_ramp: Option<String>,
     /// Open road instead of a ring: vehicles enter cell 0 with probability ALPHA per step when
@@ -223,55 +219,100 @@ fn parse_ramp(name: &str, text: &str, total_steps: u64) -> CliResult<Schedule> {
     }
 }
 
+/// The flag of the simulation flags that gives `param` as a constant, and
+/// whether it carries more than this one value (ALPHA:BETA).
+fn flag_of(param: Param) -> (&'static str, bool) {
+    match param {
+        Param::Model => ("--model", false),
+        Param::Cells => ("--cells", false),
+        Param::Vehicles => ("--vehicles", false),
+        Param::Density => ("--density", false),
+        Param::Vmax => ("--vmax", false),
+        Param::P => ("--p", false),
+        Param::P0 => ("--p0", false),
+        Param::Ps => ("--ps", false),
+        Param::Pac => ("--pac", false),
+        Param::Pdc => ("--pdc", false),
+        Param::H => ("--h", false),
+        Param::Alpha | Param::Beta => ("--open", true),
+        Param::Light => ("--light", false),
+    }
+}
+
+/// A catalogue error as a usage error naming the simulation flag of its
+/// parameter, for commands whose values come from those flags alone.
+pub fn param_usage(e: ParamError) -> CliError {
+    let (flag, part) = flag_of(e.param);
+    usage(param_message(&e, flag, part))
+}
+
+/// The one-line message of a catalogue error for the value given by
+/// `flag`; with `part`, the flag carries several values and the message
+/// names which (`--open: alpha must be ...`).
+pub fn param_message(e: &ParamError, flag: &str, part: bool) -> String {
+    match e.range {
+        Range::NotTaken { model } if e.param == Param::P0 && model.is_vdr_family() => {
+            format!("{flag} does not apply to --model {model} (its p0 equals p); use --model vdr")
+        }
+        Range::NotTaken { model } => format!("{flag} does not apply to --model {model}"),
+        Range::Light { cells } => {
+            let got = match e.value {
+                Value::Light(l) => format!("{}:{}:{}", l.cell, l.green, l.red),
+                _ => String::new(),
+            };
+            format!(
+                "{flag} must be CELL:GREEN:RED with CELL < {cells}, GREEN, RED >= 1 and GREEN + RED < 2^64, got {got}"
+            )
+        }
+        Range::VdrFamily => format!(
+            "{flag} {} is not supported here yet (only the VDR family: {})",
+            match e.value {
+                Value::Model(m) => m.name(),
+                _ => "?",
+            },
+            tca_sim::catalogue::vdr_family_names().join(", ")
+        ),
+        Range::RampOrder => e.message(flag),
+        _ if part => e.message(&format!("{flag}: {}", e.param)),
+        _ => e.message(flag),
+    }
+}
+
 impl SimArgs {
+    /// The flag that gave `param`, and whether that flag carries more than
+    /// this one value (a ramp, ALPHA:BETA), so a message names the part.
+    fn flag_of(&self, param: Param) -> (&'static str, bool) {
+        match param {
+            Param::P if self.p_ramp.is_some() => ("--p-ramp", true),
+            Param::P0 if self.p0_ramp.is_some() => ("--p0-ramp", true),
+            _ => flag_of(param),
+        }
+    }
+
+    /// A catalogue error as a usage error that names the flag given.
+    pub fn param_error(&self, e: ParamError) -> CliError {
+        let (flag, part) = self.flag_of(e.param);
+        usage(param_message(&e, flag, part))
+    }
+
     /// The validated configuration, or a one-line reason.
     pub fn config(&self) -> CliResult<Config> {
-        let model = Model::from(self.model);
-        let check_prob = |name: &str, v: f64| {
-            if (0.0..=1.0).contains(&v) {
-                Ok(v)
-            } else {
-                Err(usage(format!("--{name} must be within [0, 1], got {v}")))
+        let model = self.model;
+        for (one, ramp, name) in [
+            (self.p.is_some(), self.p_ramp.is_some(), "p"),
+            (self.p0.is_some(), self.p0_ramp.is_some(), "p0"),
+        ] {
+            if one && ramp {
+                return Err(usage(format!(
+                    "--{name} and --{name}-ramp both set {name}: give one of them"
+                )));
             }
-        };
-        if !model.has_p0() && (self.p0.is_some() || self.p0_ramp.is_some()) {
-            return Err(usage(if model.is_vdr_family() {
-                format!(
-                    "--p0 does not apply to --model {} (its p0 equals p); use --model vdr",
-                    model.name()
-                )
-            } else {
-                format!("--p0 does not apply to --model {}", model.name())
-            }));
         }
-        let not_for = |flag: &str, given: bool, applies: bool| {
-            if given && !applies {
-                Err(usage(format!(
-                    "--{flag} does not apply to --model {}",
-                    model.name()
-                )))
-            } else {
-                Ok(())
-            }
-        };
-        not_for("p", self.p.is_some(), model.has_p())?;
-        not_for("p-ramp", self.p_ramp.is_some(), model.has_p())?;
-        not_for("ps", self.ps.is_some(), model.has_ps())?;
-        not_for("pac", self.pac.is_some(), model.has_headway())?;
-        not_for("pdc", self.pdc.is_some(), model.has_headway())?;
-        not_for("h", self.h.is_some(), model.has_headway())?;
-        // K is checked by `Config::validate`; vmax must be checked here,
-        // before it is narrowed to u32.
-        if self.vmax == 0 || self.vmax > u64::from(tca_sim::params::MAX_VMAX) {
-            return Err(usage(format!(
-                "--vmax must be within [1, 255], got {}",
-                self.vmax
-            )));
-        }
+        let fail = |e: ParamError| self.param_error(e);
+        // Checked before it is narrowed to u32.
+        Param::Vmax.check_whole(self.vmax).map_err(fail)?;
         let vehicles = match (self.density, self.vehicles) {
-            (Some(k), _) => {
-                vehicles_for_density(k, self.cells).map_err(|e| usage(e.to_string()))?
-            }
+            (Some(k), _) => vehicles_for_density(k, self.cells).map_err(fail)?,
             (None, Some(n)) => n,
             (None, None) => ((40.0 / 300.0) * self.cells as f64).round() as u64,
         };
@@ -284,35 +325,31 @@ impl SimArgs {
             ))
         })?;
         crate::limits::threads("--threads", self.threads)?;
-        let p = match &self.p_ramp {
-            Some(r) => parse_ramp("p", r, total)?,
-            // Models without p get 0, so a recorded configuration does not
-            // show a probability that played no part.
-            None if !model.has_p() => Schedule::constant(0.0),
-            None => Schedule::constant(check_prob("p", self.p.unwrap_or(0.01))?),
+        let schedule = |name: &str, ramp: &Option<String>, value: Option<f64>| match ramp {
+            Some(r) => parse_ramp(name, r, total).map(Some),
+            None => Ok(value.map(Schedule::constant)),
         };
-        let defaults = ExtraParams::default();
+        let given = Given {
+            p: schedule("p", &self.p_ramp, self.p)?,
+            p0: schedule("p0", &self.p0_ramp, self.p0)?,
+            ps: self.ps,
+            pac: self.pac,
+            pdc: self.pdc,
+            h: self.h,
+        };
+        let own = model.resolve(&given).map_err(fail)?;
         let extra = ExtraParams {
-            ps: check_prob("ps", self.ps.unwrap_or(defaults.ps))?,
-            pac: check_prob("pac", self.pac.unwrap_or(defaults.pac))?,
-            pdc: check_prob("pdc", self.pdc.unwrap_or(defaults.pdc))?,
-            h: self.h.unwrap_or(defaults.h),
             open: self.open.as_deref().map(parse_open).transpose()?,
             light: self.light.as_deref().map(parse_light).transpose()?,
-        };
-        let p0 = match (&self.p0_ramp, self.p0) {
-            (Some(r), _) => parse_ramp("p0", r, total)?,
-            (None, Some(v)) => Schedule::constant(check_prob("p0", v)?),
-            (None, None) if model.has_p0() => Schedule::constant(0.5),
-            (None, None) => p,
+            ..own.extra
         };
         let config = Config {
             model,
             cells: self.cells,
             vehicles,
             vmax: self.vmax as u32,
-            p0,
-            p,
+            p0: own.p0,
+            p: own.p,
             init: match self.init {
                 InitArg::Homogeneous => Init::Homogeneous,
                 InitArg::Jam => Init::Jam,
@@ -326,7 +363,7 @@ impl SimArgs {
             seed: self.seed,
             extra,
         };
-        config.validate().map_err(|e| usage(e.to_string()))?;
+        config.validate().map_err(fail)?;
         crate::limits::vehicles(
             config.cells,
             config.vehicles,
@@ -575,7 +612,7 @@ pub fn run(args: &RunArgs) -> CliResult {
             steps: args.sim.steps,
             start: start.as_ref().map(|s| (s, &config)),
         })
-        .map_err(|e| usage(e.to_string()))?;
+        .map_err(|e| args.sim.param_error(e))?;
     let mut summary = Summary::new(&config, args.sim.warmup, &averages);
     summary.init_from = start.map(|s| s.source);
     let mut json = serde_json::to_string_pretty(&summary).map_err(anyhow::Error::from)?;

@@ -14,7 +14,8 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use tca_sim::{
-    Averages, Config, ExtraParams, Init, InitSpeed, Model, Ring, RingVisitor, RuleSet, Schedule,
+    Averages, Config, ExtraParams, Given, Init, InitSpeed, Model, Param, ParamError, Ring,
+    RingVisitor, RuleSet, Schedule,
 };
 
 use crate::error::{CliResult, usage};
@@ -87,7 +88,7 @@ pub struct SweepArgs {
     #[arg(long, value_name = "FILE")]
     pub spec: Option<PathBuf>,
     /// Models, comma separated.
-    #[arg(long, value_delimiter = ',', value_parser = parse_model)]
+    #[arg(long, value_delimiter = ',', value_parser = crate::run::ModelParser)]
     pub models: Option<Vec<Model>>,
     /// Ring size K.
     #[arg(long)]
@@ -190,10 +191,6 @@ fn named<T: Copy>(
         })
 }
 
-fn parse_model(s: &str) -> Result<Model, String> {
-    named(s, "model", &Model::ALL, Model::name)
-}
-
 fn parse_init(s: &str) -> Result<Init, String> {
     named(
         s,
@@ -216,6 +213,7 @@ fn parse_init_speed(s: &str) -> Result<InitSpeed, String> {
 /// without repeats (two densities that round to the same N are one point).
 pub fn vehicle_counts(expr: &str, cells: u64) -> CliResult<Vec<u64>> {
     let bad = |why: String| usage(format!("densities '{expr}': {why}"));
+    let density = |e: ParamError| bad(crate::run::param_message(&e, "--density", false));
     let expr = expr.trim();
     let max = crate::limits::MAX_GRID_POINTS;
     let too_many = |n: u64| {
@@ -252,7 +250,7 @@ pub fn vehicle_counts(expr: &str, cells: u64) -> CliResult<Vec<u64>> {
         }
         (0..=n)
             .map(|i| from + i as f64 * step)
-            .map(|k| tca_sim::vehicles_for_density(k, cells).map_err(|e| bad(e.to_string())))
+            .map(|k| tca_sim::vehicles_for_density(k, cells).map_err(density))
             .collect::<CliResult<_>>()?
     } else {
         expr.split(',')
@@ -261,7 +259,7 @@ pub fn vehicle_counts(expr: &str, cells: u64) -> CliResult<Vec<u64>> {
                     .trim()
                     .parse::<f64>()
                     .map_err(|_| bad(format!("'{s}' is not a number")))?;
-                tca_sim::vehicles_for_density(k, cells).map_err(|e| bad(e.to_string()))
+                tca_sim::vehicles_for_density(k, cells).map_err(density)
             })
             .collect::<CliResult<_>>()?
     };
@@ -409,31 +407,49 @@ impl Study {
                 crate::limits::MAX_GRID_POINTS
             )));
         }
-        // A parameter a model does not use takes one placeholder value, so
-        // the grid has no duplicate points.
-        let or_one = |used: bool, list: &[f64], unused: f64| -> Vec<f64> {
-            if used { list.to_vec() } else { vec![unused] }
+        let fail = |e: ParamError| usage(format!("sweep: {e}"));
+        // Every value is checked, also one of a parameter no model of the
+        // study takes, so a bad value never goes unnoticed.
+        for (param, list) in [
+            (Param::P0, &self.p0),
+            (Param::P, &self.p),
+            (Param::Ps, &self.ps),
+            (Param::Pac, &self.pac),
+            (Param::Pdc, &self.pdc),
+            (Param::H, &self.h),
+        ] {
+            for &v in list {
+                param.check_real(v).map_err(fail)?;
+            }
+        }
+        // A parameter a model does not take is not given (its default
+        // applies), once, so the grid has no duplicate points.
+        let given = |takes: bool, list: &[f64]| -> Vec<Option<f64>> {
+            if takes {
+                list.iter().copied().map(Some).collect()
+            } else {
+                vec![None]
+            }
         };
-        let defaults = ExtraParams::default();
         let mut points = Vec::new();
         for &model in &self.models {
-            let ps_list = or_one(model.has_ps(), &self.ps, defaults.ps);
-            let pac_list = or_one(model.has_headway(), &self.pac, defaults.pac);
-            let pdc_list = or_one(model.has_headway(), &self.pdc, defaults.pdc);
-            let h_list = or_one(model.has_headway(), &self.h, defaults.h);
-            let p_list = or_one(model.has_p(), &self.p, 0.0);
-            let p0_list = or_one(model.has_p0(), &self.p0, f64::NAN);
+            let ps_list = given(model.has_ps(), &self.ps);
+            let pac_list = given(model.has_headway(), &self.pac);
+            let pdc_list = given(model.has_headway(), &self.pdc);
+            let h_list = given(model.has_headway(), &self.h);
+            let p_list = given(model.has_p(), &self.p);
+            let p0_list = given(model.has_p0(), &self.p0);
             let mut extras = Vec::new();
             for &ps in &ps_list {
                 for &pac in &pac_list {
                     for &pdc in &pdc_list {
                         for &h in &h_list {
-                            extras.push(ExtraParams {
+                            extras.push(Given {
                                 ps,
                                 pac,
                                 pdc,
                                 h,
-                                ..defaults
+                                ..Given::default()
                             });
                         }
                     }
@@ -443,6 +459,13 @@ impl Study {
                 for &p0 in &p0_list {
                     for &p in &p_list {
                         for extra in &extras {
+                            let own = model
+                                .resolve(&Given {
+                                    p: p.map(Schedule::constant),
+                                    p0: p0.map(Schedule::constant),
+                                    ..*extra
+                                })
+                                .map_err(fail)?;
                             for &init in &self.init {
                                 for &init_speed in &self.init_speed {
                                     for &seed in &self.seeds {
@@ -452,21 +475,14 @@ impl Study {
                                                 cells: self.cells,
                                                 vehicles,
                                                 vmax,
-                                                // STCA models: p0 is p.
-                                                p0: Schedule::constant(if p0.is_nan() {
-                                                    p
-                                                } else {
-                                                    p0
-                                                }),
-                                                p: Schedule::constant(p),
+                                                p0: own.p0,
+                                                p: own.p,
                                                 init,
                                                 init_speed,
                                                 seed,
-                                                extra: *extra,
+                                                extra: own.extra,
                                             };
-                                            config.validate().map_err(|e| {
-                                                usage(format!("sweep: {e}").replace("--", ""))
-                                            })?;
+                                            config.validate().map_err(fail)?;
                                             points.push(Point {
                                                 index: points.len(),
                                                 config,
@@ -535,7 +551,6 @@ pub fn recording_name(c: &Config) -> String {
 
 /// Runs a freshly built ring of any model, recording it when given a recorder.
 struct Simulate<'a> {
-    config: &'a Config,
     warmup: u64,
     steps: u64,
     recorder: Option<&'a mut tca_record::Recorder<std::io::BufWriter<std::fs::File>>>,
@@ -550,21 +565,9 @@ impl RingVisitor for Simulate<'_> {
                 true
             }));
         };
-        let (p, p0) = (self.config.p, self.config.effective_p0());
         let never = std::sync::atomic::AtomicBool::new(false);
-        let outcome = tca_record::record_run_with(
-            recorder,
-            &mut ring,
-            self.warmup,
-            self.steps,
-            &never,
-            |_| {},
-            // The schedule value for the update that produced this step.
-            |r| {
-                let t = r.step_count().max(1);
-                (p.at(t), p0.at(t))
-            },
-        )?;
+        let outcome =
+            tca_record::record_run(recorder, &mut ring, self.warmup, self.steps, &never, |_| {})?;
         Ok(outcome.averages)
     }
 }
@@ -588,14 +591,13 @@ pub fn run_point(
     };
     let Some((rec, path)) = target else {
         let visit = Simulate {
-            config,
             warmup,
             steps,
             recorder: None,
         };
         let averages = config
             .with_ring(visit)
-            .map_err(|e| usage(e.to_string()))?
+            .map_err(|e| usage(format!("sweep: {e}")))?
             .map_err(anyhow::Error::from)?;
         return Ok(PointResult {
             point: point.clone(),
@@ -609,7 +611,6 @@ pub fn run_point(
         let info = crate::record::run_info(config, warmup, steps);
         let mut recorder = tca_record::Recorder::new(file, &rec.options, &info)?;
         let visit = Simulate {
-            config,
             warmup,
             steps,
             recorder: Some(&mut recorder),

@@ -122,7 +122,10 @@ fn flags_of_other_models_are_refused_with_one_line_and_status_2() {
         ),
         ("--model toca --h 65", "--h must be within [0, 64], got 65"),
         ("--open 0.5", "--open must be ALPHA:BETA"),
-        ("--open 0.5:1.5", "--beta must be within [0, 1], got 1.5"),
+        (
+            "--open 0.5:1.5",
+            "--open: beta must be within [0, 1], got 1.5",
+        ),
         (
             "--light 300:5:5",
             "--light must be CELL:GREEN:RED with CELL < 300",

@@ -163,7 +163,10 @@ fn bad_arguments_give_one_line_and_status_2() {
         (&["--cells", "0"], "--cells must be within"),
         (&["--p-ramp", "0:x"], "'x' is not a number"),
         (&["--p-ramp", "0:1:50:10"], "ramp must end after it starts"),
-        (&["--p-ramp", "0:2"], "--p must be within [0, 1], got 2"),
+        (
+            &["--p-ramp", "0:2"],
+            "--p-ramp: p must be within [0, 1], got 2",
+        ),
         (&["--model", "bogus"], "invalid value 'bogus'"),
         (&["--cells", "-5"], "invalid value '-5'"),
         (&["--steps", "ten"], "invalid value 'ten'"),

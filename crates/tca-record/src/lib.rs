@@ -40,7 +40,7 @@ use foxglove::schemas::{
 use mcap::records::{MessageHeader, Metadata};
 use prost::Message as _;
 use tca_schema::{Metrics, State, encoding, metadata, schema_name, topic};
-use tca_sim::{Averages, Config, Measurement, Ring, RuleSet, Vdr, View};
+use tca_sim::{Averages, Config, Measurement, Ring, RuleSet, View};
 
 use output::{Batch, Output};
 use views::{ALPHA_FIELD, POINT_FIELDS, POINT_STRIDE, RingPoints, Spacetime};
@@ -697,9 +697,15 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         Ok(())
     }
 
-    /// Records the current configuration of a VDR-family ring with its
-    /// measurements (as returned by [`Ring::step`] or [`Ring::measure`]).
-    pub fn record_ring(&mut self, ring: &Ring<Vdr>, m: &Measurement) -> Result<(), RecordError> {
+    /// Records the current configuration of a ring of any model with its
+    /// measurements (as returned by [`Ring::step`] or [`Ring::measure`])
+    /// and the probabilities its rule set has in force
+    /// ([`RuleSet::current_p`], [`RuleSet::current_p0`]).
+    pub fn record_ring<R: RuleSet>(
+        &mut self,
+        ring: &Ring<R>,
+        m: &Measurement,
+    ) -> Result<(), RecordError> {
         let rule = ring.rule();
         self.record(
             ring.view(),
@@ -772,11 +778,12 @@ impl Outcome {
 }
 
 /// Records step 0 of `ring`, then runs `warmup` + `steps` steps recording
-/// each. Stops early, as interrupted, once `stop` is set; `progress` gets
-/// the step number after each step.
-pub fn record_run<W: Write + Seek + Send + 'static>(
+/// each with the probabilities its rule set has in force. Stops early, as
+/// interrupted, once `stop` is set; `progress` gets the step number after
+/// each step.
+pub fn record_run<W: Write + Seek + Send + 'static, R: RuleSet>(
     rec: &mut Recorder<W>,
-    ring: &mut Ring<Vdr>,
+    ring: &mut Ring<R>,
     warmup: u64,
     steps: u64,
     stop: &AtomicBool,
@@ -787,8 +794,8 @@ pub fn record_run<W: Write + Seek + Send + 'static>(
     })
 }
 
-/// [`record_run`] for a ring under any rule set: `probabilities` gives the
-/// (p, p0) recorded in `/tca/metrics` for the ring's current step.
+/// [`record_run`] with the (p, p0) recorded in `/tca/metrics` for the
+/// ring's current step given by `probabilities` instead of the rule set.
 pub fn record_run_with<W: Write + Seek + Send + 'static, R: RuleSet>(
     rec: &mut Recorder<W>,
     ring: &mut Ring<R>,

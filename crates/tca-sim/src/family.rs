@@ -8,6 +8,8 @@
 //! written with masks rather than branches so that the engine's loop stays
 //! vectorised.
 
+use crate::catalogue::FromConfig;
+use crate::model::Config;
 use crate::params::Schedule;
 use crate::rng::Threshold;
 use crate::rule::{RuleSet, Scheme};
@@ -51,6 +53,12 @@ impl Fi {
     }
 }
 
+impl FromConfig for Fi {
+    fn from_config(c: &Config) -> Self {
+        Fi::new(c.vmax, c.p)
+    }
+}
+
 impl RuleSet for Fi {
     #[inline(always)]
     fn vmax(&self) -> u32 {
@@ -59,6 +67,10 @@ impl RuleSet for Fi {
 
     fn prepare(&mut self, t: u64) {
         self.t = Threshold::new(self.p.at(t));
+    }
+
+    fn current_p(&self) -> f64 {
+        Fi::current_p(self)
     }
 
     #[inline(always)]
@@ -81,6 +93,12 @@ impl T2 {
     /// The original T2 rule set.
     pub fn new(vmax: u32) -> Self {
         Self { vmax }
+    }
+}
+
+impl FromConfig for T2 {
+    fn from_config(c: &Config) -> Self {
+        T2::new(c.vmax)
     }
 }
 
@@ -140,6 +158,12 @@ impl T2Modified {
     }
 }
 
+impl FromConfig for T2Modified {
+    fn from_config(c: &Config) -> Self {
+        T2Modified::new(c.vmax, c.extra.ps, c.p)
+    }
+}
+
 impl RuleSet for T2Modified {
     #[inline(always)]
     fn vmax(&self) -> u32 {
@@ -154,6 +178,10 @@ impl RuleSet for T2Modified {
 
     fn prepare(&mut self, t: u64) {
         self.t = Threshold::new(self.p.at(t));
+    }
+
+    fn current_p(&self) -> f64 {
+        T2Modified::current_p(self)
     }
 
     #[inline(always)]
@@ -200,6 +228,12 @@ impl Toca {
     /// The time headway H as resolved by the rule.
     pub fn h(&self) -> f64 {
         f64::from(self.h) / H_SCALE
+    }
+}
+
+impl FromConfig for Toca {
+    fn from_config(c: &Config) -> Self {
+        Toca::new(c.vmax, c.extra.h, c.extra.pac, c.extra.pdc)
     }
 }
 
@@ -265,6 +299,12 @@ impl Bjh {
     }
 }
 
+impl FromConfig for Bjh {
+    fn from_config(c: &Config) -> Self {
+        Bjh::new(c.vmax, c.extra.ps, c.p)
+    }
+}
+
 impl RuleSet for Bjh {
     const DRAWS: usize = 2;
 
@@ -275,6 +315,10 @@ impl RuleSet for Bjh {
 
     fn prepare(&mut self, t: u64) {
         self.t = Threshold::new(self.p.at(t));
+    }
+
+    fn current_p(&self) -> f64 {
+        Bjh::current_p(self)
     }
 
     #[inline(always)]
@@ -303,6 +347,12 @@ impl Tasep {
     /// The TASEP rule set.
     pub fn new(vmax: u32) -> Self {
         Self { vmax }
+    }
+}
+
+impl FromConfig for Tasep {
+    fn from_config(c: &Config) -> Self {
+        Tasep::new(c.vmax)
     }
 }
 
@@ -364,6 +414,12 @@ impl EmmerichRank {
     }
 }
 
+impl FromConfig for EmmerichRank {
+    fn from_config(c: &Config) -> Self {
+        EmmerichRank::new(c.vmax, c.p)
+    }
+}
+
 impl RuleSet for EmmerichRank {
     const SCHEME: Scheme = Scheme::Sequential;
 
@@ -380,6 +436,10 @@ impl RuleSet for EmmerichRank {
 
     fn prepare(&mut self, t: u64) {
         self.t = Threshold::new(self.p.at(t));
+    }
+
+    fn current_p(&self) -> f64 {
+        EmmerichRank::current_p(self)
     }
 
     #[inline(always)]

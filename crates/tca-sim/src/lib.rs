@@ -13,6 +13,9 @@
 //! * [`Ring`] is the engine: state as a structure of arrays, a synchronous
 //!   update, a borrowed [`View`] and per-step [`Measurement`]s.
 //! * [`RuleSet`] is the boundary a model implements; [`Vdr`] is the VDR family.
+//! * [`catalogue`] is the table of models and parameters: names, aliases,
+//!   schemes, which parameters each model takes, ranges, defaults, and the
+//!   structured [`ParamError`].
 //! * [`Config`] gathers everything that fixes a trajectory (model, K, N, vmax,
 //!   p0, p and their [`Schedule`]s, the other models' [`ExtraParams`],
 //!   initial condition, seed) and builds a ring: [`Config::build`] for the
@@ -26,6 +29,7 @@
 // tca-cli's tests/architecture.rs).
 #![deny(clippy::undocumented_unsafe_blocks)]
 
+pub mod catalogue;
 pub mod family;
 pub mod init;
 pub mod model;
@@ -35,11 +39,12 @@ pub mod rng;
 pub mod rule;
 pub mod run;
 
+pub use catalogue::{
+    CATALOGUE, FromConfig, Given, ModelInfo, Param, ParamError, Range, Resolved, Value,
+};
 pub use family::{Bjh, EmmerichRank, Fi, T2, T2Modified, Tasep, Toca};
 pub use model::{Config, ExtraParams, Model, RingVisitor};
-pub use params::{
-    Init, InitSpeed, OpenRoad, ParamError, Schedule, TrafficLight, vehicles_for_density,
-};
+pub use params::{Init, InitSpeed, OpenRoad, Schedule, TrafficLight, vehicles_for_density};
 pub use ring::{Isa, Measurement, Ring, SEGMENT, StateError, View};
 pub use rule::{RuleSet, Scheme, Vdr};
 pub use run::{Accumulator, Averages, run};

@@ -2,118 +2,13 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::family::{Bjh, EmmerichRank, Fi, MAX_H, T2, T2Modified, Tasep, Toca};
+pub use crate::catalogue::Model;
+use crate::catalogue::{Param, ParamError, Range, Value};
 use crate::init;
-use crate::params::{
-    Init, InitSpeed, MAX_CELLS, MAX_VMAX, OpenRoad, ParamError, Schedule, TrafficLight,
-};
+use crate::params::{Init, InitSpeed, OpenRoad, Schedule, TrafficLight};
 use crate::ring::Ring;
 use crate::rng::{INIT_STREAM, scalar_stream};
-use crate::rule::{RuleSet, Scheme, Vdr};
-
-/// The models. The VDR family (`Vdr`, `Stca`, `StcaCc`, `VdrCc`) runs on
-/// the [`Vdr`] rule set and differs only in parameters; every other model
-/// has its own rule set in [`crate::family`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Model {
-    /// Velocity dependent randomization: p0 for stopped vehicles, p otherwise.
-    Vdr,
-    /// Nagel-Schreckenberg stochastic TCA: p0 = p.
-    Stca,
-    /// STCA with cruise control.
-    StcaCc,
-    /// VDR with cruise control.
-    VdrCc,
-    /// Fukui-Ishibashi ([`Fi`]); p = 0 is deterministic FI.
-    Fi,
-    /// Takayasu-Takayasu, original ([`T2`]).
-    T2,
-    /// Takayasu-Takayasu, modified ([`T2Modified`]).
-    T2Modified,
-    /// The time-oriented CA ([`Toca`]).
-    Toca,
-    /// Benjamin-Johnson-Hui slow-to-start ([`Bjh`]).
-    Bjh,
-    /// TASEP, random-sequential update ([`Tasep`]).
-    Tasep,
-    /// Emmerich-Rank, sequential update ([`EmmerichRank`]).
-    EmmerichRank,
-}
-
-impl Model {
-    /// The name used on the command line and in recordings.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Vdr => "vdr",
-            Self::Stca => "stca",
-            Self::StcaCc => "stca-cc",
-            Self::VdrCc => "vdr-cc",
-            Self::Fi => "fi",
-            Self::T2 => "t2",
-            Self::T2Modified => "t2-modified",
-            Self::Toca => "toca",
-            Self::Bjh => "bjh",
-            Self::Tasep => "tasep",
-            Self::EmmerichRank => "emmerich-rank",
-        }
-    }
-
-    /// Every model, VDR family first.
-    pub const ALL: [Model; 11] = [
-        Self::Vdr,
-        Self::Stca,
-        Self::StcaCc,
-        Self::VdrCc,
-        Self::Fi,
-        Self::T2,
-        Self::T2Modified,
-        Self::Toca,
-        Self::Bjh,
-        Self::Tasep,
-        Self::EmmerichRank,
-    ];
-
-    /// Whether the model runs on the [`Vdr`] rule set (and so through
-    /// [`Config::build`]).
-    pub fn is_vdr_family(self) -> bool {
-        matches!(self, Self::Vdr | Self::Stca | Self::StcaCc | Self::VdrCc)
-    }
-
-    /// Whether the model uses the slowdown probability p.
-    pub fn has_p(self) -> bool {
-        !matches!(self, Self::T2 | Self::Toca | Self::Tasep)
-    }
-
-    /// Whether the model uses the slow-to-start probability p_s.
-    pub fn has_ps(self) -> bool {
-        matches!(self, Self::T2Modified | Self::Bjh)
-    }
-
-    /// Whether the model uses TOCA's p_ac, p_dc and H.
-    pub fn has_headway(self) -> bool {
-        matches!(self, Self::Toca)
-    }
-
-    /// The update scheme the model runs under.
-    pub fn scheme(self) -> Scheme {
-        match self {
-            Self::Tasep => Scheme::RandomSequential,
-            Self::EmmerichRank => Scheme::Sequential,
-            _ => Scheme::Parallel,
-        }
-    }
-
-    /// Whether the model has its own slow-to-start probability p0.
-    pub fn has_p0(self) -> bool {
-        matches!(self, Self::Vdr | Self::VdrCc)
-    }
-
-    /// Whether the model uses cruise control.
-    pub fn cruise_control(self) -> bool {
-        matches!(self, Self::StcaCc | Self::VdrCc)
-    }
-}
+use crate::rule::{RuleSet, Vdr};
 
 /// Everything that determines a run's trajectory, bit for bit.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -211,32 +106,32 @@ impl Config {
         if self.model.has_p0() { self.p0 } else { self.p }
     }
 
-    /// Checks every parameter, with the first problem as a one-line reason.
+    /// Checks every parameter against the catalogue, with the first
+    /// problem as a structured error. Parameters the model does not take
+    /// are checked too: they are part of the configuration all the same.
     pub fn validate(&self) -> Result<(), ParamError> {
-        if self.cells == 0 || self.cells > MAX_CELLS {
-            return Err(ParamError::Cells(self.cells));
-        }
+        Param::Cells.check_whole(self.cells)?;
         if self.vehicles > self.cells {
-            return Err(ParamError::Vehicles {
-                vehicles: self.vehicles,
-                cells: self.cells,
+            return Err(ParamError {
+                param: Param::Vehicles,
+                value: Value::Whole(self.vehicles),
+                range: Range::Whole {
+                    min: 0,
+                    max: self.cells,
+                },
             });
         }
-        if self.vmax == 0 || self.vmax > MAX_VMAX {
-            return Err(ParamError::Vmax(u64::from(self.vmax)));
-        }
-        self.p.validate("p")?;
-        self.p0.validate("p0")?;
+        Param::Vmax.check_whole(u64::from(self.vmax))?;
+        Param::P.check_schedule(self.p)?;
+        Param::P0.check_schedule(self.p0)?;
         let e = &self.extra;
-        Schedule::constant(e.ps).validate("ps")?;
-        Schedule::constant(e.pac).validate("pac")?;
-        Schedule::constant(e.pdc).validate("pdc")?;
-        if !(0.0..=MAX_H).contains(&e.h) {
-            return Err(ParamError::Headway(e.h));
-        }
+        Param::Ps.check_real(e.ps)?;
+        Param::Pac.check_real(e.pac)?;
+        Param::Pdc.check_real(e.pdc)?;
+        Param::H.check_real(e.h)?;
         if let Some(road) = e.open {
-            Schedule::constant(road.alpha).validate("alpha")?;
-            Schedule::constant(road.beta).validate("beta")?;
+            Param::Alpha.check_real(road.alpha)?;
+            Param::Beta.check_real(road.beta)?;
         }
         if let Some(l) = e.light
             && (u64::from(l.cell) >= self.cells
@@ -246,9 +141,10 @@ impl Config {
                 // a wrapped sum.
                 || l.green.checked_add(l.red).is_none())
         {
-            return Err(ParamError::Light {
-                light: format!("{}:{}:{}", l.cell, l.green, l.red),
-                cells: self.cells,
+            return Err(ParamError {
+                param: Param::Light,
+                value: Value::Light(l),
+                range: Range::Light { cells: self.cells },
             });
         }
         Ok(())
@@ -269,7 +165,11 @@ impl Config {
     /// [`Config::with_ring`].
     pub fn build(&self) -> Result<Ring<Vdr>, ParamError> {
         if !self.model.is_vdr_family() {
-            return Err(ParamError::NotVdr(self.model.name()));
+            return Err(ParamError {
+                param: Param::Model,
+                value: Value::Model(self.model),
+                range: Range::VdrFamily,
+            });
         }
         self.validate()?;
         Ok(self.ring(self.rule()))
@@ -278,23 +178,11 @@ impl Config {
     /// Builds the ring of any model and hands it to `visitor`.
     pub fn with_ring<V: RingVisitor>(&self, visitor: V) -> Result<V::Output, ParamError> {
         self.validate()?;
-        let (vmax, p, e) = (self.vmax, self.p, self.extra);
-        Ok(match self.model {
-            Model::Vdr | Model::Stca | Model::StcaCc | Model::VdrCc => {
-                visitor.visit(self.ring(self.rule()))
-            }
-            Model::Fi => visitor.visit(self.ring(Fi::new(vmax, p))),
-            Model::T2 => visitor.visit(self.ring(T2::new(vmax))),
-            Model::T2Modified => visitor.visit(self.ring(T2Modified::new(vmax, e.ps, p))),
-            Model::Toca => visitor.visit(self.ring(Toca::new(vmax, e.h, e.pac, e.pdc))),
-            Model::Bjh => visitor.visit(self.ring(Bjh::new(vmax, e.ps, p))),
-            Model::Tasep => visitor.visit(self.ring(Tasep::new(vmax))),
-            Model::EmmerichRank => visitor.visit(self.ring(EmmerichRank::new(vmax, p))),
-        })
+        Ok(crate::catalogue::visit_ring(self, visitor))
     }
 
     /// The ring at step 0 with `rule`; the configuration is validated.
-    fn ring<R: RuleSet>(&self, rule: R) -> Ring<R> {
+    pub(crate) fn ring<R: RuleSet>(&self, rule: R) -> Ring<R> {
         let mut rng = scalar_stream(self.seed, INIT_STREAM);
         let (cells, n) = (self.cells as u32, self.vehicles as u32);
         let x = init::positions(self.init, cells, n, &mut rng);

@@ -8,71 +8,11 @@ pub const MAX_CELLS: u64 = 1 << 31;
 /// Largest supported maximum speed (speeds are stored in one byte).
 pub const MAX_VMAX: u32 = 255;
 
-/// A parameter that was out of range, with a one-line reason.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ParamError {
-    /// A probability outside `[0, 1]` (or not a number).
-    #[error("--{name} must be within [0, 1], got {value}")]
-    Probability {
-        /// The parameter's name (`p`, `p0`, ...).
-        name: &'static str,
-        /// The rejected value.
-        value: f64,
-    },
-    /// A ring with no cells or too many.
-    #[error("--cells must be within [1, {MAX_CELLS}], got {0}")]
-    Cells(u64),
-    /// More vehicles than cells.
-    #[error(
-        "--vehicles must be within [0, {cells}] (one vehicle per cell at most), got {vehicles}"
-    )]
-    Vehicles {
-        /// Requested vehicle count N.
-        vehicles: u64,
-        /// Ring size K.
-        cells: u64,
-    },
-    /// A density outside `[0, 1]`.
-    #[error("--density must be within [0, 1], got {0}")]
-    Density(f64),
-    /// A maximum speed of 0 or beyond [`MAX_VMAX`].
-    #[error("--vmax must be within [1, {MAX_VMAX}], got {0}")]
-    Vmax(u64),
-    /// A time headway H outside `[0, MAX_H]`.
-    #[error("--h must be within [0, {max}], got {0}", max = crate::family::MAX_H)]
-    Headway(f64),
-    /// A model that does not run on the VDR rule set, asked for as one.
-    #[error(
-        "--model {0} is not supported here yet (only the VDR family: vdr, stca, stca-cc, vdr-cc)"
-    )]
-    NotVdr(&'static str),
-    /// A traffic light off the road or with an empty phase.
-    #[error(
-        "--light must be CELL:GREEN:RED with CELL < {cells}, GREEN, RED >= 1 and GREEN + RED < 2^64, got {light}"
-    )]
-    Light {
-        /// The rejected light, as CELL:GREEN:RED.
-        light: String,
-        /// Ring size K.
-        cells: u64,
-    },
-    /// A schedule whose steps are inverted.
-    #[error("--{name} ramp must end after it starts, got steps {start}..{end}")]
-    Ramp {
-        /// The scheduled parameter.
-        name: &'static str,
-        /// First step of the ramp.
-        start: u64,
-        /// Last step of the ramp.
-        end: u64,
-    },
-}
+pub use crate::catalogue::ParamError;
 
 /// The vehicle count N for a density k on K cells: `round(k K)`.
 pub fn vehicles_for_density(k: f64, cells: u64) -> Result<u64, ParamError> {
-    if !(0.0..=1.0).contains(&k) {
-        return Err(ParamError::Density(k));
-    }
+    let k = crate::catalogue::Param::Density.check_real(k)?;
     Ok((k * cells as f64).round() as u64)
 }
 
@@ -130,33 +70,6 @@ impl Schedule {
         match *self {
             Self::Constant { value } => value,
             Self::Ramp { from, .. } => from,
-        }
-    }
-
-    /// Checks that every value lies in `[0, 1]` and a ramp is not inverted.
-    pub fn validate(&self, name: &'static str) -> Result<(), ParamError> {
-        let check = |value: f64| {
-            if (0.0..=1.0).contains(&value) {
-                Ok(())
-            } else {
-                Err(ParamError::Probability { name, value })
-            }
-        };
-        match *self {
-            Self::Constant { value } => check(value),
-            Self::Ramp {
-                from,
-                to,
-                start,
-                end,
-            } => {
-                check(from)?;
-                check(to)?;
-                if end <= start {
-                    return Err(ParamError::Ramp { name, start, end });
-                }
-                Ok(())
-            }
         }
     }
 }

@@ -5,6 +5,8 @@
 //! is generic over the rule set, so the rule is inlined into the vectorised
 //! loop (no dynamic dispatch per vehicle).
 
+use crate::catalogue::FromConfig;
+use crate::model::Config;
 use crate::params::Schedule;
 use crate::rng::Threshold;
 
@@ -71,6 +73,19 @@ pub trait RuleSet: Clone + Send + Sync {
     /// collisions) nor [`RuleSet::vmax`].
     fn next_speed(&self, v: u32, g: u32, xi: u32) -> u32;
 
+    /// The slowdown probability p in force for the current step, as the
+    /// rule applies it (the probability of its threshold, see
+    /// [`crate::rng`]); 0 for a rule without p. What a recorder reports.
+    fn current_p(&self) -> f64 {
+        0.0
+    }
+
+    /// The slow-to-start probability p0 in force for the current step; a
+    /// rule without a p0 of its own reports [`RuleSet::current_p`].
+    fn current_p0(&self) -> f64 {
+        self.current_p()
+    }
+
     /// As [`RuleSet::next_speed`], with a second independent draw `xi2`;
     /// called instead of it when [`RuleSet::DRAWS`] is 2.
     #[inline(always)]
@@ -117,6 +132,12 @@ impl Vdr {
     }
 }
 
+impl FromConfig for Vdr {
+    fn from_config(c: &Config) -> Self {
+        c.rule()
+    }
+}
+
 impl RuleSet for Vdr {
     #[inline(always)]
     fn vmax(&self) -> u32 {
@@ -126,6 +147,14 @@ impl RuleSet for Vdr {
     fn prepare(&mut self, t: u64) {
         self.t0 = Threshold::new(self.p0.at(t));
         self.t = Threshold::new(self.p.at(t));
+    }
+
+    fn current_p(&self) -> f64 {
+        Vdr::current_p(self)
+    }
+
+    fn current_p0(&self) -> f64 {
+        Vdr::current_p0(self)
     }
 
     #[inline(always)]
