@@ -2,6 +2,8 @@
 //! of hand-built rings, the update schemes, invariants over random
 //! parameters, and known results.
 
+mod common;
+
 use proptest::prelude::*;
 use tca_sim::{
     Averages, Bjh, Config, EmmerichRank, ExtraParams, Fi, Init, InitSpeed, Isa, Measurement, Model,
@@ -371,14 +373,7 @@ fn average(config: &Config, warmup: u64, steps: u64) -> Averages {
 fn deterministic_fi_flow_is_min_of_vmax_k_and_one_minus_k() {
     for n in [50, 100, 160, 166, 167, 170, 250, 500, 900] {
         let a = average(&ring(Model::Fi, 1000, n, 0.0, 3), 2000, 500);
-        let k = n as f64 / 1000.0;
-        let expected = (5.0 * k).min(1.0 - k);
-        assert!(
-            (a.flow - expected).abs() < 1e-9,
-            "k = {k}: q = {} vs {expected}",
-            a.flow
-        );
-        assert!(a.flow_std < 1e-9, "k = {k}: the steady state is stationary");
+        common::assert_deterministic_flow(&a, n as f64 / 1000.0);
     }
 }
 

@@ -1,5 +1,7 @@
 //! Known results of the VDR family, from the paper and the literature.
 
+mod common;
+
 use tca_sim::{Averages, Config, Init, InitSpeed, Model, Schedule, run};
 
 /// A VDR-family ring with vmax = 5 from a random start at rest.
@@ -27,14 +29,7 @@ fn average(config: Config, warmup: u64, steps: u64) -> Averages {
 fn deterministic_nasch_flow_is_min_of_vmax_k_and_one_minus_k() {
     for n in [50, 100, 150, 166, 170, 200, 300, 500, 800] {
         let a = average(ring(Model::Stca, 1000, n, (0.0, 0.0), 3), 2000, 1000);
-        let k = n as f64 / 1000.0;
-        let expected = (5.0 * k).min(1.0 - k);
-        assert!(
-            (a.flow - expected).abs() < 1e-9,
-            "k = {k}: q = {} vs {expected}",
-            a.flow
-        );
-        assert!(a.flow_std < 1e-9, "k = {k}: the steady state is stationary");
+        common::assert_deterministic_flow(&a, n as f64 / 1000.0);
     }
 }
 
@@ -59,12 +54,13 @@ fn limiting_case(n: u64) -> Averages {
     average(ring(Model::Vdr, 1000, n, (0.0, 1.0), 7), 1000, 10_000)
 }
 
-#[test]
-fn limiting_case_region_i_runs_at_one_cell_per_second() {
-    for n in [100, 200, 300, 333] {
+/// Checks that the limiting case with each of `vehicles` runs at `speed`
+/// within `tolerance`.
+fn assert_limiting_speed(vehicles: &[u64], speed: f64, tolerance: f64) {
+    for &n in vehicles {
         let a = limiting_case(n);
         assert!(
-            (a.mean_speed - 1.0).abs() < 1e-9,
+            (a.mean_speed - speed).abs() < tolerance,
             "N = {n}: v_s = {}",
             a.mean_speed
         );
@@ -72,15 +68,13 @@ fn limiting_case_region_i_runs_at_one_cell_per_second() {
 }
 
 #[test]
+fn limiting_case_region_i_runs_at_one_cell_per_second() {
+    assert_limiting_speed(&[100, 200, 300, 333], 1.0, 1e-9);
+}
+
+#[test]
 fn limiting_case_region_iii_runs_at_half_a_cell_per_second() {
-    for n in [400, 450, 500, 600, 666] {
-        let a = limiting_case(n);
-        assert!(
-            (a.mean_speed - 0.5).abs() < 1e-6,
-            "N = {n}: v_s = {}",
-            a.mean_speed
-        );
-    }
+    assert_limiting_speed(&[400, 450, 500, 600, 666], 0.5, 1e-6);
 }
 
 #[test]
