@@ -115,23 +115,17 @@ fn two_writers_of_one_name_cannot_both_succeed() {
     let dir = tempfile::tempdir().unwrap();
     let same = dir.path().join("same.mcap");
     let (mut first, _) = long_run(&same);
-    let err = fails(
-        tca()
-            .arg("run")
-            .args(SMALL)
-            .args(["--force", "--out", s(&same)]),
-        1,
-    );
-    assert!(err.contains("another tca process"), "{err}");
-    // The same for the other outputs of run and for recover.
-    let err = fails(
-        tca()
-            .arg("run")
-            .args(SMALL)
-            .args(["--force", "--summary", s(&same)]),
-        1,
-    );
-    assert!(err.contains("another tca process"), "{err}");
+    // A second writer is refused for the summary as for the recording.
+    for output in ["--out", "--summary"] {
+        let err = fails(
+            tca()
+                .arg("run")
+                .args(SMALL)
+                .args(["--force", output, s(&same)]),
+            1,
+        );
+        assert!(err.contains("another tca process"), "{output}: {err}");
+    }
     first.kill().unwrap();
     first.wait().unwrap();
     // The lock dies with its holder: the next writer goes ahead.

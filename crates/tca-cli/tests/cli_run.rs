@@ -147,32 +147,28 @@ fn a_ramp_is_reported_in_the_summary() {
 
 #[test]
 fn bad_arguments_give_one_line_and_status_2() {
-    let cases: &[(&[&str], &str)] = &[
-        (&["--p", "1.5"], "--p must be within [0, 1], got 1.5"),
-        (&["--p0", "-0.1"], "--p0 must be within [0, 1], got -0.1"),
-        (&["--vehicles", "301"], "--vehicles must be within [0, 300]"),
-        (
-            &["--density", "1.2"],
-            "--density must be within [0, 1], got 1.2",
-        ),
-        (&["--vmax", "0"], "--vmax must be within [1, 255], got 0"),
-        (
-            &["--vmax", "256"],
-            "--vmax must be within [1, 255], got 256",
-        ),
-        (&["--cells", "0"], "--cells must be within"),
-        (&["--p-ramp", "0:x"], "'x' is not a number"),
-        (&["--p-ramp", "0:1:50:10"], "ramp must end after it starts"),
-        (
-            &["--p-ramp", "0:2"],
-            "--p-ramp: p must be within [0, 1], got 2",
-        ),
-        (&["--model", "bogus"], "invalid value 'bogus'"),
-        (&["--cells", "-5"], "invalid value '-5'"),
-        (&["--steps", "ten"], "invalid value 'ten'"),
+    // Each case: the arguments of `tca run`, split at spaces, and the reason.
+    let cases: &[(&str, &str)] = &[
+        ("--p 1.5", "--p must be within [0, 1], got 1.5"),
+        ("--p0 -0.1", "--p0 must be within [0, 1], got -0.1"),
+        ("--vehicles 301", "--vehicles must be within [0, 300]"),
+        ("--density 1.2", "--density must be within [0, 1], got 1.2"),
+        ("--vmax 0", "--vmax must be within [1, 255], got 0"),
+        ("--vmax 256", "--vmax must be within [1, 255], got 256"),
+        ("--cells 0", "--cells must be within"),
+        ("--p-ramp 0:x", "'x' is not a number"),
+        ("--p-ramp 0:1:50:10", "ramp must end after it starts"),
+        ("--p-ramp 0:2", "--p-ramp: p must be within [0, 1], got 2"),
+        ("--model bogus", "invalid value 'bogus'"),
+        ("--cells -5", "invalid value '-5'"),
+        ("--steps ten", "invalid value 'ten'"),
     ];
     for (args, reason) in cases {
-        let out = tca().arg("run").args(*args).output().unwrap();
+        let out = tca()
+            .arg("run")
+            .args(args.split_whitespace())
+            .output()
+            .unwrap();
         assert_eq!(out.status.code(), Some(2), "{args:?}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(reason), "{args:?}: {err}");

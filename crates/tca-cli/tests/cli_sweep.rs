@@ -5,12 +5,10 @@ mod common;
 use common::{ok, tca};
 
 fn sweep(dir: &std::path::Path, args: &[&str]) -> String {
-    let mut cmd = tca();
-    let out =
-        cmd.arg("sweep")
-            .args(args)
-            .args(["--out", dir.to_str().unwrap(), "--quiet", "--force"]);
-    ok(out);
+    ok(tca()
+        .arg("sweep")
+        .args(args)
+        .args(["--out", dir.to_str().unwrap(), "--quiet", "--force"]));
     std::fs::read_to_string(dir.join("fundamental.csv")).unwrap()
 }
 
