@@ -14,9 +14,12 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::analysis::GlobalAverages;
+use crate::fundamental::{
+    Column, DiagramCurve, DiagramPoint, draw_fundamental, optional, quoted, write_csv,
+};
 use crate::hist::{JointHistogram, class_of};
 use crate::output::AtomicFile;
-use crate::plot::{self, Curve, HeatMap, Lines};
+use crate::plot::{self, HeatMap};
 use crate::report::{self, AnalyseError, CELL_METRES, RunOptions, RunReport, SECONDS_PER_HOUR};
 
 /// Options of a batch.
@@ -245,46 +248,30 @@ pub fn write_batch(
     })?;
 
     // Error bars: 95 % intervals, 1.96 standard errors of the time average.
-    type Measure<'a> = &'a dyn Fn(&RecordingResult) -> (f64, Option<f64>);
-    let curves = |y: Measure| -> Vec<Curve> {
-        sets.iter()
-            .enumerate()
-            .map(|(s, label)| {
-                let mut pts: Vec<(f64, f64, f64)> = runs
-                    .iter()
-                    .zip(&run_set)
-                    .filter(|(_, i)| **i == s)
-                    .map(|(r, _)| {
-                        let (v, se) = y(r);
-                        (r.global.density, v, se.map_or(f64::NAN, |e| 1.96 * e))
-                    })
-                    .collect();
-                pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-                Curve {
-                    label: label.clone(),
-                    points: pts.iter().map(|p| (p.0, p.1)).collect(),
-                    errors: pts.iter().map(|p| p.2).collect(),
-                }
-            })
-            .collect()
-    };
-    let kq = Lines {
-        title: "Fundamental diagram (k, q)".into(),
-        x_label: "Global density k [vehicles/cell]".into(),
-        y_label: "Flow q [vehicles/h]".into(),
-        curves: curves(&|r| {
-            (
-                r.global.flow * SECONDS_PER_HOUR,
-                r.global.se.flow_se.map(|e| e * SECONDS_PER_HOUR),
-            )
-        }),
-    };
-    let kv = Lines {
-        title: "Fundamental diagram (k, v_s)".into(),
-        x_label: "Global density k [vehicles/cell]".into(),
-        y_label: "Space-mean speed v_s [cells/s]".into(),
-        curves: curves(&|r| (r.global.mean_speed, r.global.se.mean_speed_se)),
-    };
+    let ci = |se: Option<f64>| se.map_or(f64::NAN, |e| 1.96 * e);
+    let curves: Vec<DiagramCurve> = sets
+        .iter()
+        .enumerate()
+        .map(|(s, label)| {
+            let mut points: Vec<DiagramPoint> = runs
+                .iter()
+                .zip(&run_set)
+                .filter(|(_, i)| **i == s)
+                .map(|(r, _)| DiagramPoint {
+                    density: r.global.density,
+                    flow: r.global.flow * SECONDS_PER_HOUR,
+                    flow_error: ci(r.global.se.flow_se.map(|e| e * SECONDS_PER_HOUR)),
+                    speed: r.global.mean_speed,
+                    speed_error: ci(r.global.se.mean_speed_se),
+                })
+                .collect();
+            points.sort_by(|a, b| a.density.total_cmp(&b.density));
+            DiagramCurve {
+                label: label.clone(),
+                points,
+            }
+        })
+        .collect();
     let io_out = |name: &str| {
         let path = out.join(name);
         move |source| AnalyseError::Output {
@@ -292,8 +279,7 @@ pub fn write_batch(
             cause: source,
         }
     };
-    plot::lines_png_svg(out, "fundamental_kq", &kq).map_err(io_out("fundamental_kq.png"))?;
-    plot::lines_png_svg(out, "fundamental_kv", &kv).map_err(io_out("fundamental_kv.png"))?;
+    draw_fundamental(out, &curves).map_err(|(stem, e)| io_out(&format!("{stem}.png"))(e))?;
 
     for (s, label) in sets.iter().enumerate() {
         let suffix = if sets.len() == 1 {
@@ -315,67 +301,72 @@ pub fn write_batch(
     Ok(sets)
 }
 
-/// A standard error for CSV: empty when there is none.
-fn se_cell(se: Option<f64>) -> String {
-    se.map(|x| x.to_string()).unwrap_or_default()
+/// A row of a batch's `fundamental.csv`: a recording and its parameter set.
+struct Row<'a> {
+    run: &'a RecordingResult,
+    /// Index of its parameter set.
+    set: usize,
+}
+
+impl Row<'_> {
+    /// A field of the recorded configuration, as labelled in the sets.
+    fn field(&self, k: &str) -> String {
+        self.run
+            .config
+            .as_ref()
+            .and_then(|c| c.get(k))
+            .map(value_label)
+            .unwrap_or_default()
+    }
+}
+
+macro_rules! columns {
+    ($($name:literal => |$r:ident| $cell:expr),* $(,)?) => {
+        [$(Column { name: $name, cell: |$r: &Row| $cell }),*]
+    };
+}
+
+/// The layout of a batch's `fundamental.csv`.
+fn columns<'a>() -> [Column<Row<'a>>; 22] {
+    columns![
+        "recording" => |r| quoted(&r.run.name),
+        "set" => |r| (r.set + 1).to_string(),
+        "model" => |r| r.field("model"),
+        "cells" => |r| r.run.cells.to_string(),
+        "vehicles" => |r| r.run.vehicles.to_string(),
+        "vmax" => |r| r.field("vmax"),
+        "p0" => |r| quoted(&r.field("p0")),
+        "p" => |r| quoted(&r.field("p")),
+        "seed" => |r| r.field("seed"),
+        "steps" => |r| r.run.global.steps.to_string(),
+        "density" => |r| r.run.global.density.to_string(),
+        "flow" => |r| r.run.global.flow.to_string(),
+        "flow_std" => |r| r.run.global.flow_std.to_string(),
+        "mean_speed" => |r| r.run.global.mean_speed.to_string(),
+        "mean_speed_std" => |r| r.run.global.mean_speed_std.to_string(),
+        "flow_vph" => |r| (r.run.global.flow * SECONDS_PER_HOUR).to_string(),
+        "density_vpkm" => |r| (r.run.global.density * 1000.0 / CELL_METRES).to_string(),
+        "stopped_fraction" => |r| r.run.global.stopped_fraction.to_string(),
+        "mean_space_gap" => |r| r.run.hist.gap_stats(0).mean.to_string(),
+        "median_time_gap" => |r| match r.run.hist.time_stats(0).median {
+            None => String::new(),
+            Some(m) if m.is_infinite() => "+inf".into(),
+            Some(m) => m.to_string(),
+        },
+        "flow_se" => |r| optional(r.run.global.se.flow_se),
+        "mean_speed_se" => |r| optional(r.run.global.se.mean_speed_se),
+    ]
 }
 
 fn write_fundamental(path: &Path, runs: &[RecordingResult], run_set: &[usize]) -> io::Result<()> {
+    let rows: Vec<Row> = runs
+        .iter()
+        .zip(run_set)
+        .map(|(run, &set)| Row { run, set })
+        .collect();
     let mut f = AtomicFile::create(path)?;
-    writeln!(
-        f,
-        "recording,set,model,cells,vehicles,vmax,p0,p,seed,steps,density,flow,flow_std,mean_speed,mean_speed_std,flow_vph,density_vpkm,stopped_fraction,mean_space_gap,median_time_gap,flow_se,mean_speed_se"
-    )?;
-    for (r, s) in runs.iter().zip(run_set) {
-        let cfg = r.config.as_ref();
-        let field = |k: &str| {
-            cfg.and_then(|c| c.get(k))
-                .map(value_label)
-                .unwrap_or_default()
-        };
-        let g = &r.global;
-        let median = r.hist.time_stats(0).median;
-        writeln!(
-            f,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            csv_text(&r.name),
-            s + 1,
-            field("model"),
-            r.cells,
-            r.vehicles,
-            field("vmax"),
-            csv_text(&field("p0")),
-            csv_text(&field("p")),
-            field("seed"),
-            g.steps,
-            g.density,
-            g.flow,
-            g.flow_std,
-            g.mean_speed,
-            g.mean_speed_std,
-            g.flow * SECONDS_PER_HOUR,
-            g.density * 1000.0 / CELL_METRES,
-            g.stopped_fraction,
-            r.hist.gap_stats(0).mean,
-            match median {
-                None => String::new(),
-                Some(m) if m.is_infinite() => "+inf".into(),
-                Some(m) => m.to_string(),
-            },
-            se_cell(g.se.flow_se),
-            se_cell(g.se.mean_speed_se),
-        )?;
-    }
+    f.write_all(write_csv(&columns(), &rows).as_bytes())?;
     f.commit()
-}
-
-/// Quotes a CSV field if it needs it.
-fn csv_text(s: &str) -> String {
-    if s.contains([',', '"', '\n']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.into()
-    }
 }
 
 /// The three density-resolved histograms of one parameter set. Recordings
@@ -521,7 +512,6 @@ mod tests {
         b["p"] = json!({"kind":"ramp","from":0.0,"to":1.0,"start":0,"end":580});
         assert_ne!(ka, set_key(Some(&b)).0);
         assert_eq!(set_key(Some(&b)).1, "vdr K=300 vmax=5 p0=0.5 p=0.0->1.0");
-        assert_eq!(csv_text("a,b"), "\"a,b\"");
     }
 
     #[test]

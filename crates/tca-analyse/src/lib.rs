@@ -29,6 +29,7 @@ pub mod analysis;
 pub mod batch;
 pub mod detector;
 pub mod frame;
+pub mod fundamental;
 pub mod hist;
 pub mod jam;
 pub mod order;

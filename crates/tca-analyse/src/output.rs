@@ -1,73 +1,45 @@
-//! Atomic output files: written under a temporary name next to the final
-//! one and renamed into place only when complete, so an interrupted
-//! analysis never leaves a half-written file under the final name.
+//! The analyser's output files, written by the rules of `tca-output`: under
+//! a partial name beside the final one and renamed into place only when
+//! complete, so an interrupted analysis never leaves a half-written file
+//! under the final name. An analysis replaces its own earlier files.
 
-use std::fs::{self, File};
-use std::io::{self, BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::io::{self, Write};
+use std::path::Path;
 
 /// A file being written; it appears under its final name on [`commit`](Self::commit).
 #[derive(Debug)]
-pub struct AtomicFile {
-    tmp: PathBuf,
-    path: PathBuf,
-    out: Option<BufWriter<File>>,
-}
+pub struct AtomicFile(tca_output::Writer);
 
 impl AtomicFile {
-    /// Starts writing `path` (under a hidden temporary name in the same directory).
+    /// Starts writing `path` (under `.NAME.partial-PID` in the same folder),
+    /// to replace any file of that name once complete.
     pub fn create(path: &Path) -> io::Result<Self> {
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-        let file = File::create(&tmp)?;
-        Ok(Self {
-            tmp,
-            path: path.to_path_buf(),
-            out: Some(BufWriter::with_capacity(1 << 16, file)),
-        })
+        Ok(Self(tca_output::Writer::create(path, true)?))
     }
 
-    /// Flushes and renames the file to its final name.
-    pub fn commit(mut self) -> io::Result<()> {
-        let out = self.out.take().expect("not yet committed");
-        let file = out.into_inner().map_err(|e| e.into_error())?;
-        file.sync_data()?;
-        drop(file);
-        fs::rename(&self.tmp, &self.path)
+    /// Flushes, syncs and renames the file to its final name.
+    pub fn commit(self) -> io::Result<()> {
+        Ok(self.0.commit()?)
     }
 }
 
 impl Write for AtomicFile {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
-        self.out.as_mut().expect("not yet committed").write(buf)
+        self.0.write(buf)
     }
 
     fn write_all(&mut self, buf: &[u8]) -> io::Result<()> {
-        self.out.as_mut().expect("not yet committed").write_all(buf)
+        self.0.write_all(buf)
     }
 
     fn flush(&mut self) -> io::Result<()> {
-        self.out.as_mut().expect("not yet committed").flush()
-    }
-}
-
-impl Drop for AtomicFile {
-    fn drop(&mut self) {
-        // Not committed: an error or interruption. Leave nothing behind.
-        if self.out.take().is_some() {
-            let _ = fs::remove_file(&self.tmp);
-        }
+        self.0.flush()
     }
 }
 
 /// Writes a whole file atomically.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
-    let mut f = AtomicFile::create(path)?;
-    f.write_all(bytes)?;
-    f.commit()
+    Ok(tca_output::write_file(path, bytes, true)?)
 }
 
 /// Encodes an RGB image as PNG.
@@ -99,6 +71,7 @@ pub fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> io::Result
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::fs::{self, File};
 
     #[test]
     fn file_appears_only_on_commit() {

@@ -7,10 +7,11 @@ use std::time::Instant;
 use clap::{Args, ValueEnum};
 use tca_analyse::source;
 use tca_analyse::{
-    AnalyseError, BatchOptions, Colouring, DetectorSpec, OrderOptions, RunOptions, SpaceTimeOptions,
+    BatchOptions, Colouring, DetectorSpec, OrderOptions, RunOptions, SpaceTimeOptions,
 };
 
-use crate::error::{CliError, CliResult, usage};
+use crate::analyse_batch::BATCH_OUTPUTS;
+use crate::error::{CliResult, cli_error, staged_error, usage};
 use crate::output::OutputSet;
 
 /// Colourings of the space-time diagram.
@@ -237,33 +238,8 @@ fn run_options(args: &AnalyseArgs) -> CliResult<RunOptions> {
     })
 }
 
-/// An analysis error as the CLI reports it (usage errors exit with 2).
-pub fn cli_error(e: AnalyseError) -> CliError {
-    match e {
-        AnalyseError::Usage(m) => usage(m),
-        other => CliError::Runtime(anyhow::Error::new(other)),
-    }
-}
-
 /// The file every analysis of one recording writes.
 pub const OUTPUTS: [&str; 1] = ["summary.json"];
-
-/// The file every batch analysis writes.
-pub const BATCH_OUTPUTS: [&str; 1] = ["fundamental.csv"];
-
-/// An analysis error, naming the final folder instead of the staging one.
-pub fn staged_error(e: AnalyseError, set: &OutputSet, out: &Path) -> CliError {
-    let stage = set.stage().display().to_string();
-    let shown = out.display().to_string();
-    match cli_error(e) {
-        CliError::Usage(m) => usage(m.replace(&stage, &shown)),
-        CliError::Runtime(e) => CliError::Runtime(anyhow::anyhow!(
-            "{}",
-            format!("{e:#}").replace(&stage, &shown)
-        )),
-        CliError::ClosedPipe => CliError::ClosedPipe,
-    }
-}
 
 /// Runs `tca analyse`.
 pub fn run(args: &AnalyseArgs) -> CliResult {

@@ -49,6 +49,60 @@ impl From<std::io::Error> for CliError {
     }
 }
 
+impl From<tca_output::OutputError> for CliError {
+    fn from(e: tca_output::OutputError) -> Self {
+        if e.is_refusal() {
+            Self::Usage(e.to_string())
+        } else {
+            Self::Runtime(anyhow::anyhow!("{e}"))
+        }
+    }
+}
+
+impl From<tca_study::StudyError> for CliError {
+    fn from(e: tca_study::StudyError) -> Self {
+        match e {
+            tca_study::StudyError::Usage(m) => Self::Usage(m),
+            tca_study::StudyError::Failed(m) => Self::Runtime(anyhow::anyhow!("{m}")),
+        }
+    }
+}
+
+impl From<CliError> for tca_study::StudyError {
+    fn from(e: CliError) -> Self {
+        match e {
+            CliError::Usage(m) => Self::Usage(m),
+            other => Self::Failed(other.to_string()),
+        }
+    }
+}
+
+/// An analysis error with its exit status: a bad request is a usage error.
+pub fn cli_error(e: tca_analyse::AnalyseError) -> CliError {
+    match e {
+        tca_analyse::AnalyseError::Usage(m) => usage(m),
+        other => CliError::Runtime(anyhow::Error::new(other)),
+    }
+}
+
+/// An analysis error, naming the final folder instead of the staging one.
+pub fn staged_error(
+    e: tca_analyse::AnalyseError,
+    set: &tca_output::OutputSet,
+    out: &std::path::Path,
+) -> CliError {
+    let stage = set.stage().display().to_string();
+    let shown = out.display().to_string();
+    match cli_error(e) {
+        CliError::Usage(m) => usage(m.replace(&stage, &shown)),
+        CliError::Runtime(e) => CliError::Runtime(anyhow::anyhow!(
+            "{}",
+            format!("{e:#}").replace(&stage, &shown)
+        )),
+        CliError::ClosedPipe => CliError::ClosedPipe,
+    }
+}
+
 /// Shorthand for a usage error.
 pub fn usage(msg: impl Into<String>) -> CliError {
     CliError::Usage(msg.into())

@@ -16,14 +16,17 @@ mod check;
 mod error;
 mod init_from;
 mod limits;
-mod output;
 mod record;
 mod recover;
 mod run;
 mod slurm;
 mod stdout;
+mod summary;
 mod sweep;
 mod words;
+
+/// The one writer of output files, a library shared with the analyser.
+use tca_output as output;
 
 /// Traffic cellular automata: simulate the VDR-TCA family exactly, record runs
 /// to MCAP, and rebuild the science from recordings.
@@ -222,7 +225,7 @@ mod tests {
     #[test]
     fn sweep_help_shows_the_defaults_of_the_study() {
         let text = help(&["sweep".to_string()], "--help");
-        let d = sweep::Study::default();
+        let d = tca_study::Study::default();
         for want in [
             format!("[default: {}]", d.cells),
             format!("[default: {}]", d.densities),

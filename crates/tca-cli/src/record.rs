@@ -12,12 +12,12 @@ use anyhow::anyhow;
 use clap::{ArgGroup, Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use tca_record::{Compression, Encoding, Options, Outcome, Recorder, RunInfo, record_run};
-use tca_sim::{Config, Ring, RingVisitor, RuleSet};
+use tca_sim::{Config, ParamError, Ring, RingVisitor, RuleSet};
 
 use crate::error::{CliError, CliResult, usage};
 use crate::init_from::Start;
 use crate::output;
-use crate::run::{RunArgs, Summary};
+use crate::summary::Summary;
 
 /// Message encodings on the command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -346,13 +346,12 @@ impl<W: Write + Seek + Send + 'static> RingVisitor for RecordAny<'_, W> {
 /// the simulator, with no recorder involved.
 fn dump_states(
     path: &Path,
-    force: bool,
-    sim: &crate::run::SimArgs,
+    job: &Job,
     config: &Config,
     start: Option<&Start>,
     (warmup, steps): (u64, u64),
 ) -> CliResult {
-    let (out, file) = output::Output::create(path, force)?;
+    let (out, file) = output::Output::create(path, job.force)?;
     let mut w = BufWriter::new(file);
     config
         .with_ring(Dump {
@@ -360,26 +359,44 @@ fn dump_states(
             steps: warmup + steps,
             start: start.map(|s| (s, config)),
         })
-        .map_err(|e| sim.param_error(e))?
+        .map_err(job.param_error)?
         .map_err(|e| output::io_error("cannot write", path, &e))?;
     w.into_inner()
         .map_err(|e| e.into_error())
         .and_then(|f| f.sync_all())
         .map_err(|e| output::io_error("cannot write", path, &e))?;
-    out.commit()
+    Ok(out.commit()?)
+}
+
+/// What `tca run` asks of a recorded run.
+pub struct Job<'a> {
+    /// The recording flags.
+    pub rec: &'a RecordArgs,
+    /// `--force`.
+    pub force: bool,
+    /// `--summary`, if given.
+    pub summary: Option<&'a Path>,
+    /// Warm-up steps W.
+    pub warmup: u64,
+    /// Measured steps T.
+    pub steps: u64,
+    /// The threads the simulation runs on.
+    pub pool: rayon::ThreadPool,
+    /// Names a bad model parameter by the flag that gave it.
+    pub param_error: &'a dyn Fn(ParamError) -> CliError,
 }
 
 /// Runs `tca run` with `--out` and/or `--dump-states`.
 pub fn run(
-    args: &RunArgs,
+    job: &Job,
     config: Config,
     start: Option<&Start>,
     summary_out: Option<(output::Output, File)>,
 ) -> CliResult {
-    let rec = &args.record;
-    let (warmup, steps) = (args.sim.warmup, args.sim.steps);
+    let rec = job.rec;
+    let (warmup, steps) = (job.warmup, job.steps);
     if let Some(path) = &rec.dump_states {
-        dump_states(path, args.force, &args.sim, &config, start, (warmup, steps))?;
+        dump_states(path, job, &config, start, (warmup, steps))?;
     }
     let Some(out) = &rec.out else {
         return Ok(());
@@ -387,7 +404,7 @@ pub fn run(
     if rec.dump_states.as_deref() == Some(out.as_path()) {
         return Err(usage("--dump-states and --out must name different files"));
     }
-    if let Some(summary) = &args.summary
+    if let Some(summary) = job.summary
         && summary == out
     {
         return Err(usage("--summary and --out must name different files"));
@@ -395,15 +412,13 @@ pub fn run(
     let mut info = run_info(&config, warmup, steps);
     info.init_from = start.map(|s| serde_json::to_string(&s.source).unwrap_or_default());
     let opts = rec.options();
-    let pool = args.sim.pool()?;
+    let pool = &job.pool;
     // Validates the model's parameters before any file is created.
-    config.validate().map_err(|e| args.sim.param_error(e))?;
+    config.validate().map_err(job.param_error)?;
 
     let start_error = |e: tca_record::RecordError| match e {
         tca_record::RecordError::Option(m) => usage(m),
-        tca_record::RecordError::Time { .. } | tca_record::RecordError::Exists(_) => {
-            usage(e.to_string())
-        }
+        tca_record::RecordError::Time { .. } => usage(e.to_string()),
         // The message already holds its cause: a chain would repeat it.
         e => CliError::Runtime(anyhow!("{}: {e}", out.display())),
     };
@@ -416,7 +431,7 @@ pub fn run(
     opts.validate(&info).map_err(start_error)?;
     // Written under .NAME.partial-PID and renamed once finished; a device
     // given with --force (/dev/full, /dev/null) is written in place.
-    let (target, file) = output::Output::create(out, args.force)?;
+    let (target, file) = output::Output::create(out, job.force)?;
     let file = BufWriter::with_capacity(1 << 16, file);
     // Nothing of the run is in the partial file yet: dropping `target`
     // on this error removes it.
@@ -431,11 +446,11 @@ pub fn run(
             config: &config,
             warmup,
             steps,
-            pool: &pool,
+            pool,
             progress: &mut progress,
             start,
         })
-        .map_err(|e| args.sim.param_error(e))?;
+        .map_err(job.param_error)?;
     progress.finish();
     let outcome = outcome.map_err(|e| anyhow!("recording into {}: {e}", out.display()))?;
     let last_step = recorder.last_step().unwrap_or(0);

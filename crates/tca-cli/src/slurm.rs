@@ -1,13 +1,6 @@
-//! Sharded sweeps and their Slurm job arrays, and the Slurm machinery that
-//! sharded batch analyses (`crate::analyse_batch`) share with them.
-//!
-//! A sweep of P points splits into N shards: shard I runs points I, I + N,
-//! I + 2N, ... (round robin, so every shard gets a similar mix of cheap and
-//! expensive densities) and writes its rows, each tagged with its point
-//! index, to `DIR/partials/`. The merge puts the rows back in point order;
-//! since each row is produced by the same code as a local run, the merged
-//! `fundamental.csv` is byte-identical to a local one. Partial files carry
-//! a fingerprint of the study, so partials of another study never mix in.
+//! The Slurm job arrays of sharded sweeps (`crate::sweep`) and batch
+//! analyses (`crate::analyse_batch`); the shards themselves, their partial
+//! results and merges are `tca_study::shard`'s.
 //!
 //! With `--engine slurm`, tca writes two batch scripts and submits them: an
 //! array job (one task per shard, `%` concurrency cap) and a merge job that
@@ -22,7 +15,6 @@ use clap::{Args, ValueEnum};
 
 use crate::error::{CliResult, usage};
 use crate::output;
-use crate::sweep::{self, Point, Study, SweepArgs};
 
 /// Where a sweep runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -84,155 +76,6 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize), String> {
         return Err(format!("shard {i}/{n}: need 0 <= I < N"));
     }
     Ok((i, n))
-}
-
-/// A fingerprint of the study (FNV-1a 64 of its TOML form): partial files
-/// of different studies never merge.
-pub fn fingerprint(study: &Study) -> CliResult<String> {
-    let text = toml::to_string(study).map_err(anyhow::Error::from)?;
-    Ok(fnv1a(&text))
-}
-
-/// FNV-1a 64 of a text, as 16 hex digits: short, stable across builds and
-/// platforms (unlike `std`'s hasher), enough to tell studies apart.
-pub fn fnv1a(text: &str) -> String {
-    let mut h: u64 = 0xCBF2_9CE4_8422_2325;
-    for b in text.bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01B3);
-    }
-    format!("{h:016x}")
-}
-
-/// The error of a merge with shards missing, naming them.
-pub fn missing_shards(missing: &[usize], n: usize, hint: &str) -> crate::error::CliError {
-    let list: Vec<String> = missing.iter().map(ToString::to_string).collect();
-    crate::error::CliError::Runtime(anyhow::anyhow!(
-        "cannot merge: {} of {n} shards missing (shards {}); rerun them with --shard I/{n}{hint}",
-        missing.len(),
-        list.join(", ")
-    ))
-}
-
-fn partial_path(out: &Path, fp: &str, i: usize, n: usize) -> PathBuf {
-    out.join("partials")
-        .join(format!("{fp}-shard-{i}-of-{n}.csv"))
-}
-
-/// The header line that opens every partial file.
-fn partial_header(fp: &str, i: usize, n: usize, points: usize) -> String {
-    format!("# tca sweep partial study={fp} shard={i}/{n} points={points}\n")
-}
-
-/// Runs one shard; a shard whose partial file exists is already complete.
-pub fn run_shard(
-    args: &SweepArgs,
-    study: &Study,
-    points: &[Point],
-    (i, n): (usize, usize),
-) -> CliResult {
-    let fp = fingerprint(study)?;
-    let path = partial_path(&args.out, &fp, i, n);
-    if path.exists() && !args.force {
-        eprintln!(
-            "shard {i}/{n} already complete ({}); skipping",
-            path.display()
-        );
-        return Ok(());
-    }
-    let partials = path.parent().expect("partials folder");
-    std::fs::create_dir_all(partials)
-        .map_err(|e| output::io_error("cannot create folder", partials, &e))?;
-    // Claimed before the work: a second run of this shard fails at once.
-    let (target, file) = output::Output::create(&path, true)?;
-    let mine: Vec<Point> = points
-        .iter()
-        .filter(|p| p.index % n == i)
-        .cloned()
-        .collect();
-    let results = sweep::run_points(
-        &mine,
-        study,
-        args.threads,
-        args.quiet,
-        args.record_to().as_ref(),
-    )?;
-    let mut text = partial_header(&fp, i, n, points.len());
-    for r in &results {
-        let _ = write!(text, "{},", r.point.index);
-        sweep::csv_row(r, study.warmup, &mut text);
-    }
-    target.write_and_commit(file, text.as_bytes())?;
-    eprintln!(
-        "shard {i}/{n}: {} into {}",
-        crate::words::count(results.len() as u64, "point"),
-        path.display()
-    );
-    Ok(())
-}
-
-/// Merges N shards into the outputs of a local run, or lists what is missing.
-pub fn merge(args: &SweepArgs, study: &Study, points: usize, n: usize) -> CliResult {
-    if n == 0 {
-        return Err(usage("--merge needs at least 1 shard"));
-    }
-    if n > points {
-        return Err(usage(format!(
-            "--merge {n}: more shards than the study's {points} points"
-        )));
-    }
-    let set = output::OutputSet::begin(&args.out, args.force, "sweep", &sweep::OUTPUTS)?;
-    let fp = fingerprint(study)?;
-    let missing: Vec<usize> = (0..n)
-        .filter(|&i| !partial_path(&args.out, &fp, i, n).exists())
-        .collect();
-    if !missing.is_empty() {
-        return Err(missing_shards(&missing, n, ""));
-    }
-    let mut rows: Vec<Option<String>> = vec![None; points];
-    for i in 0..n {
-        let path = partial_path(&args.out, &fp, i, n);
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", path.display()))?;
-        let mut lines = text.lines();
-        if lines.next() != Some(partial_header(&fp, i, n, points).trim_end()) {
-            return Err(crate::error::CliError::Runtime(anyhow::anyhow!(
-                "{} is not a partial of this study (its header differs)",
-                path.display()
-            )));
-        }
-        for line in lines {
-            let bad = || anyhow::anyhow!("{}: malformed row '{line}'", path.display());
-            let (index, row) = line.split_once(',').ok_or_else(bad)?;
-            let index: usize = index.parse().map_err(|_| bad())?;
-            if index >= points || index % n != i || rows[index].is_some() {
-                return Err(bad().into());
-            }
-            rows[index] = Some(format!("{row}\n"));
-        }
-    }
-    let absent: Vec<usize> = rows
-        .iter()
-        .enumerate()
-        .filter(|(_, r)| r.is_none())
-        .map(|(i, _)| i)
-        .collect();
-    if !absent.is_empty() {
-        return Err(crate::error::CliError::Runtime(anyhow::anyhow!(
-            "cannot merge: {} points have no result (first: {:?})",
-            absent.len(),
-            &absent[..absent.len().min(10)]
-        )));
-    }
-    let rows: Vec<String> = rows.into_iter().map(Option::unwrap_or_default).collect();
-    sweep::write_outputs(set, study, &rows)?;
-    eprintln!(
-        "merged {}, {} into {}",
-        crate::words::count(n as u64, "shard"),
-        crate::words::count(points as u64, "point"),
-        args.out.join("fundamental.csv").display()
-    );
-    Ok(())
 }
 
 /// Refuses a value with a control character before it reaches a generated
@@ -414,46 +257,6 @@ pub fn submit_array(a: &SlurmArgs, job: &ArrayJob) -> CliResult {
         job.result.display()
     );
     Ok(())
-}
-
-/// Submits a sweep: its study file, then the array and merge jobs.
-pub fn submit(args: &SweepArgs, study: &Study, points: usize) -> CliResult {
-    let a = &args.slurm;
-    let shards = shard_count(a, points)?;
-    let out = std::path::absolute(&args.out)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
-    let bin = tca_bin(a)?;
-    script_safe("--out", &out.to_string_lossy())?;
-    script_safe("--tca-bin", &bin.to_string_lossy())?;
-    let spec = out.join("slurm").join("study.toml");
-    let command = format!(
-        "{} sweep --spec {} --out {} --threads 0 --quiet",
-        sh(&bin.to_string_lossy()),
-        sh(&spec.to_string_lossy()),
-        sh(&out.to_string_lossy())
-    );
-    if !a.dry_run {
-        // Refused now, not by the merge job hours later.
-        drop(output::OutputSet::begin(
-            &args.out,
-            args.force,
-            "sweep",
-            &sweep::OUTPUTS,
-        )?);
-    }
-    submit_array(
-        a,
-        &ArrayJob {
-            kind: "sweep",
-            dir: out.join("slurm"),
-            shards,
-            command,
-            merge_extra: " --force".into(),
-            work: format!("{points} points"),
-            result: out.join("fundamental.csv"),
-            files: vec![(spec, sweep::study_toml(study)?.into_bytes())],
-        },
-    )
 }
 
 /// Runs sbatch and returns the job id it prints with `--parsable`.

@@ -77,6 +77,19 @@ fn the_simulation_and_the_format_depend_on_no_other_tca_crate() {
 }
 
 #[test]
+fn the_output_writer_depends_on_no_other_tca_crate_and_the_study_layer_not_on_the_cli() {
+    let g = graph();
+    assert_eq!(
+        g["tca-output"],
+        BTreeSet::new(),
+        "tca-output is file rules alone"
+    );
+    assert!(g["tca-analyse"].contains("tca-output"));
+    assert!(g["tca-study"].contains("tca-output"));
+    assert!(g["tca-cli"].contains("tca-study"));
+}
+
+#[test]
 fn recorder_and_analyser_do_not_depend_on_each_other() {
     let g = graph();
     assert!(!reach(&g, "tca-record").contains("tca-analyse"));

@@ -27,9 +27,7 @@ mod state_pb;
 mod views;
 
 use std::collections::BTreeMap;
-use std::fs::{File, OpenOptions};
-use std::io::{BufWriter, Seek, Write};
-use std::path::Path;
+use std::io::{Seek, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use foxglove::Encode as _;
@@ -230,9 +228,6 @@ pub enum RecordError {
         /// What went wrong.
         source: std::io::Error,
     },
-    /// The output exists and overwriting was not allowed.
-    #[error("{0} already exists (pass --force to overwrite it)")]
-    Exists(String),
     /// An option out of range.
     #[error("{0}")]
     Option(String),
@@ -289,27 +284,6 @@ pub struct Recorder<W: Write + Seek + Send + 'static> {
     ring: Option<(RingPoints, PointCloud)>,
     spacetime: Option<(Spacetime, CompressedImage)>,
     last_step: Option<u64>,
-}
-
-/// Opens `path` for a new recording, refusing to replace an existing file
-/// unless `force`.
-pub fn create_output(path: &Path, force: bool) -> Result<BufWriter<File>, RecordError> {
-    let shown = path.display().to_string();
-    let mut open = OpenOptions::new();
-    open.write(true);
-    if force {
-        open.create(true).truncate(true);
-    } else {
-        open.create_new(true);
-    }
-    match open.open(path) {
-        Ok(f) => Ok(BufWriter::with_capacity(1 << 16, f)),
-        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(RecordError::Exists(shown)),
-        Err(source) => Err(RecordError::Io {
-            path: shown,
-            source,
-        }),
-    }
 }
 
 /// The point cloud header: everything but the data, which is appended as a

@@ -1,4 +1,4 @@
-//! The one way every command writes a file (README, "Output files"):
+//! The one way every tca command writes a file (README, "Output files"):
 //!
 //! - A file is written under `.NAME.partial-PID` in the folder of `NAME` and
 //!   appears under `NAME` only once complete (synced, then renamed).
@@ -19,26 +19,85 @@
 //!   `.tca-KIND.outputs`: a new set is written in a staging folder and moved
 //!   in whole, and files of the old set that the new one lacks are removed.
 
+#![warn(missing_docs)]
+#![deny(clippy::undocumented_unsafe_blocks)]
+
 use std::collections::BTreeSet;
 use std::fs::{self, File, OpenOptions, TryLockError};
 use std::io::{self, Write};
 use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 
-use anyhow::anyhow;
+/// Why an output cannot be written. Every message is one line and names
+/// the file.
+#[derive(Debug)]
+pub enum OutputError {
+    /// The caller asked for something refused by the rules above (a name
+    /// that exists without `force`, a folder where a file is wanted): a
+    /// usage error.
+    Refused(String),
+    /// The system failed while writing.
+    Io {
+        /// What was being done and to which path, e.g. `cannot write out.csv`.
+        context: String,
+        /// The system's reason.
+        source: io::Error,
+    },
+    /// Any other failure while writing (a busy lock, a name that appeared
+    /// meanwhile).
+    Failed(String),
+}
 
-use crate::error::{CliError, CliResult, usage};
+impl OutputError {
+    /// Whether the caller's request was refused (as opposed to a failure
+    /// while working).
+    pub fn is_refusal(&self) -> bool {
+        matches!(self, Self::Refused(_))
+    }
+}
+
+impl std::fmt::Display for OutputError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Refused(m) | Self::Failed(m) => f.write_str(m),
+            Self::Io { context, source } => write!(f, "{context}: {source}"),
+        }
+    }
+}
+
+impl std::error::Error for OutputError {}
+
+impl From<OutputError> for io::Error {
+    fn from(e: OutputError) -> Self {
+        match e {
+            // The kind survives for callers that match on it; the context is
+            // added again by whoever reports the error with its path.
+            OutputError::Io { source, .. } => source,
+            other => io::Error::other(other.to_string()),
+        }
+    }
+}
+
+/// The result of an output operation.
+pub type Result<T = (), E = OutputError> = std::result::Result<T, E>;
 
 /// A one-line error about `path`, with the system's reason once.
-pub fn io_error(what: &str, path: &Path, e: &io::Error) -> CliError {
-    CliError::Runtime(anyhow!("{what} {}: {e}", path.display()))
+pub fn io_error(what: &str, path: &Path, e: &io::Error) -> OutputError {
+    OutputError::Io {
+        context: format!("{what} {}", path.display()),
+        source: io::Error::new(e.kind(), e.to_string()),
+    }
+}
+
+fn refused(msg: impl Into<String>) -> OutputError {
+    OutputError::Refused(msg.into())
 }
 
 /// Refuses `path` if it exists (a symlink counts, dangling or not) and
 /// `force` is off.
-pub fn check_new(path: &Path, force: bool) -> CliResult {
+pub fn check_new(path: &Path, force: bool) -> Result {
     if !force && fs::symlink_metadata(path).is_ok() {
-        return Err(usage(format!(
+        return Err(refused(format!(
             "{} already exists; pass --force to replace it",
             path.display()
         )));
@@ -54,23 +113,23 @@ pub fn is_special(path: &Path) -> bool {
 }
 
 /// The folder and file name of an output, the folder checked to exist.
-fn split(path: &Path) -> CliResult<(PathBuf, String)> {
+fn split(path: &Path) -> Result<(PathBuf, String)> {
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
-        .ok_or_else(|| usage(format!("{}: not a file name", path.display())))?;
+        .ok_or_else(|| refused(format!("{}: not a file name", path.display())))?;
     let parent = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
     match fs::metadata(&parent) {
         Ok(m) if m.is_dir() => Ok((parent, name)),
-        Ok(_) => Err(CliError::Runtime(anyhow!(
+        Ok(_) => Err(OutputError::Failed(format!(
             "cannot write {}: {} is not a folder",
             path.display(),
             parent.display()
         ))),
-        Err(e) if e.kind() == io::ErrorKind::NotFound => Err(CliError::Runtime(anyhow!(
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Err(OutputError::Failed(format!(
             "cannot write {}: folder {} does not exist",
             path.display(),
             parent.display()
@@ -82,7 +141,7 @@ fn split(path: &Path) -> CliResult<(PathBuf, String)> {
 /// Refuses a pipe nobody reads: opening it to write would wait forever.
 /// A non-blocking open fails at once then (and succeeds if a reader is
 /// there, which the blocking open after it then finds).
-fn no_reader_refused(path: &Path) -> CliResult {
+fn no_reader_refused(path: &Path) -> Result {
     use std::os::unix::fs::{FileTypeExt, OpenOptionsExt};
     if !fs::metadata(path).is_ok_and(|m| m.file_type().is_fifo()) {
         return Ok(());
@@ -93,7 +152,7 @@ fn no_reader_refused(path: &Path) -> CliResult {
         .open(path)
     {
         Ok(_) => Ok(()),
-        Err(e) if e.raw_os_error() == Some(libc::ENXIO) => Err(CliError::Runtime(anyhow!(
+        Err(e) if e.raw_os_error() == Some(libc::ENXIO) => Err(OutputError::Failed(format!(
             "cannot write {}: a pipe with no reader",
             path.display()
         ))),
@@ -130,10 +189,10 @@ pub struct Lock {
 
 impl Lock {
     /// Takes the lock of `path`, or fails at once if another process holds it.
-    pub fn take(path: &Path) -> CliResult<Self> {
+    pub fn take(path: &Path) -> Result<Self> {
         let lock = sibling(path, "lock");
         let busy = || {
-            CliError::Runtime(anyhow!(
+            OutputError::Failed(format!(
                 "{} is being written by another tca process (it holds {}); try again when it ends",
                 path.display(),
                 lock.display()
@@ -209,7 +268,7 @@ pub struct Output {
 
 impl Output {
     /// Claims `path` and opens its partial file (or the device it names).
-    pub fn create(path: &Path, force: bool) -> CliResult<(Self, File)> {
+    pub fn create(path: &Path, force: bool) -> Result<(Self, File)> {
         check_new(path, force)?;
         if is_special(path) {
             no_reader_refused(path)?;
@@ -227,7 +286,7 @@ impl Output {
             return Ok((out, file));
         }
         if fs::metadata(path).is_ok_and(|m| m.is_dir()) {
-            return Err(usage(format!(
+            return Err(refused(format!(
                 "{} is a folder; name a file to write",
                 path.display()
             )));
@@ -243,7 +302,7 @@ impl Output {
             .open(&tmp)
             .map_err(|e| {
                 if e.kind() == io::ErrorKind::AlreadyExists {
-                    CliError::Runtime(anyhow!(
+                    OutputError::Failed(format!(
                         "{} exists (left by an earlier run); recover or remove it",
                         tmp.display()
                     ))
@@ -267,7 +326,7 @@ impl Output {
     }
 
     /// Moves the complete (already synced) file to its final name.
-    pub fn commit(mut self) -> CliResult {
+    pub fn commit(mut self) -> Result {
         let Some(tmp) = self.tmp.clone() else {
             self.done = true;
             return Ok(());
@@ -286,7 +345,7 @@ impl Output {
             Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {
                 // Keep the work: it is complete, only its name is taken.
                 self.done = true;
-                Err(CliError::Runtime(anyhow!(
+                Err(OutputError::Failed(format!(
                     "{} appeared while this run was writing; the new file is kept as {}",
                     self.path.display(),
                     tmp.display()
@@ -324,14 +383,14 @@ impl Drop for Output {
 }
 
 /// Writes a whole file by the rules above.
-pub fn write_file(path: &Path, bytes: &[u8], force: bool) -> CliResult {
+pub fn write_file(path: &Path, bytes: &[u8], force: bool) -> Result {
     let (out, file) = Output::create(path, force)?;
     out.write_and_commit(file, bytes)
 }
 
 impl Output {
     /// Writes `bytes` into the file [`Output::create`] opened, then commits.
-    pub fn write_and_commit(self, mut file: File, bytes: &[u8]) -> CliResult {
+    pub fn write_and_commit(self, mut file: File, bytes: &[u8]) -> Result {
         let path = self.path.clone();
         file.write_all(bytes)
             .and_then(|()| file.flush())
@@ -342,6 +401,62 @@ impl Output {
         }
         drop(file);
         self.commit()
+    }
+}
+
+/// A file written through a buffer by the rules above, for writers that
+/// produce it piece by piece; it appears under its name on
+/// [`commit`](Self::commit), and a writer dropped uncommitted leaves
+/// nothing behind.
+#[derive(Debug)]
+pub struct Writer {
+    out: Option<Output>,
+    file: Option<io::BufWriter<File>>,
+}
+
+impl Writer {
+    /// Claims `path` (see [`Output::create`]) and buffers what is written to it.
+    pub fn create(path: &Path, force: bool) -> Result<Self> {
+        let (out, file) = Output::create(path, force)?;
+        Ok(Self {
+            out: Some(out),
+            file: Some(io::BufWriter::with_capacity(1 << 16, file)),
+        })
+    }
+
+    /// Flushes, syncs and moves the file to its final name.
+    pub fn commit(mut self) -> Result {
+        let (Some(out), Some(file)) = (self.out.take(), self.file.take()) else {
+            unreachable!("a writer is committed once, by value")
+        };
+        let path = out.path.clone();
+        let file = file
+            .into_inner()
+            .map_err(|e| io_error("cannot write", &path, e.error()))?;
+        if out.tmp.is_some() {
+            file.sync_all()
+                .map_err(|e| io_error("cannot write", &path, &e))?;
+        }
+        drop(file);
+        out.commit()
+    }
+
+    fn buffer(&mut self) -> &mut io::BufWriter<File> {
+        self.file.as_mut().expect("not yet committed")
+    }
+}
+
+impl Write for Writer {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.buffer().write(buf)
+    }
+
+    fn write_all(&mut self, buf: &[u8]) -> io::Result<()> {
+        self.buffer().write_all(buf)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.buffer().flush()
     }
 }
 
@@ -362,9 +477,9 @@ impl OutputSet {
     /// Starts a set of `kind` (`analyse`, `sweep`) in `dir`. Without
     /// `force`, refuses a folder holding an earlier set, or any of the
     /// `always` files every set has.
-    pub fn begin(dir: &Path, force: bool, kind: &str, always: &[&str]) -> CliResult<Self> {
+    pub fn begin(dir: &Path, force: bool, kind: &str, always: &[&str]) -> Result<Self> {
         if fs::metadata(dir).is_ok_and(|m| !m.is_dir()) {
-            return Err(CliError::Runtime(anyhow!(
+            return Err(OutputError::Failed(format!(
                 "{} exists and is not a folder",
                 dir.display()
             )));
@@ -382,7 +497,7 @@ impl OutputSet {
                 .filter(|n| fs::symlink_metadata(dir.join(n)).is_ok())
                 .collect();
             if !present.is_empty() {
-                return Err(usage(format!(
+                return Err(refused(format!(
                     "{} already holds the outputs of an earlier tca {kind} ({}); pass --force to replace them",
                     dir.display(),
                     present.join(", ")
@@ -411,7 +526,7 @@ impl OutputSet {
 
     /// Moves the set into its folder, removes the old set's other files
     /// and records the new list.
-    pub fn commit(mut self) -> CliResult {
+    pub fn commit(mut self) -> Result {
         let read = |e: io::Error| io_error("cannot read", &self.stage, &e);
         let mut names = Vec::new();
         for entry in fs::read_dir(&self.stage).map_err(read)? {
@@ -424,7 +539,7 @@ impl OutputSet {
                 .iter()
                 .find(|n| fs::symlink_metadata(self.dir.join(n)).is_ok())
         {
-            return Err(usage(format!(
+            return Err(refused(format!(
                 "{} appeared while this command ran; pass --force to replace it",
                 self.dir.join(n).display()
             )));
@@ -502,6 +617,31 @@ mod tests {
         drop(first);
         assert!(!sibling(&path, "lock").exists());
         Lock::take(&path).unwrap();
+    }
+
+    #[test]
+    fn a_writer_appears_only_on_commit_and_leaves_nothing_when_dropped() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.csv");
+        fs::write(&path, b"old").unwrap();
+        let mut w = Writer::create(&path, true).unwrap();
+        w.write_all(b"x,y\n").unwrap();
+        assert_eq!(fs::read(&path).unwrap(), b"old");
+        w.commit().unwrap();
+        assert_eq!(fs::read(&path).unwrap(), b"x,y\n");
+        let mut g = Writer::create(&dir.path().join("b.csv"), false).unwrap();
+        g.write_all(b"half").unwrap();
+        drop(g);
+        // Only a.csv: the abandoned file, its partial and both locks are gone.
+        let names: Vec<_> = fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("a.csv")]);
+        // Without force an existing name is refused, as the caller's error.
+        let err = Writer::create(&path, false).unwrap_err();
+        assert!(err.is_refusal(), "{err}");
+        assert!(err.to_string().contains("already exists"), "{err}");
     }
 
     #[test]

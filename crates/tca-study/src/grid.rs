@@ -1,0 +1,311 @@
+//! The grid of a study: the Cartesian product of models, vmax, p0, p, the
+//! models' own parameters, initial conditions, seeds and densities. Points
+//! are numbered in that order (density fastest); every output is written
+//! in point order, so it is the same whatever the thread count or shards.
+
+use serde::{Deserialize, Serialize};
+use tca_sim::{Config, ExtraParams, Given, Init, InitSpeed, Model, Param, ParamError, Schedule};
+
+use crate::{Result, failed, usage};
+
+/// A study: the grid of a sweep. Also the format of `--spec` files (TOML or
+/// JSON), where every field is optional and defaults as on the command line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Study {
+    /// Models to run: any of `tca run --model`.
+    pub models: Vec<Model>,
+    /// Ring size K.
+    pub cells: u64,
+    /// Densities: `"FROM:TO:STEP"` (inclusive), a comma list, or `"all"` for
+    /// every vehicle count 1..=K.
+    pub densities: String,
+    /// Maximum speeds.
+    pub vmax: Vec<u32>,
+    /// Slow-to-start probabilities (vdr, vdr-cc; the other models ignore them).
+    pub p0: Vec<f64>,
+    /// Slowdown probabilities.
+    pub p: Vec<f64>,
+    /// Initial positions.
+    pub init: Vec<Init>,
+    /// Initial speeds.
+    pub init_speed: Vec<InitSpeed>,
+    /// Slow-to-start probabilities p_s (t2-modified, bjh only).
+    pub ps: Vec<f64>,
+    /// TOCA's acceleration probabilities p_ac.
+    pub pac: Vec<f64>,
+    /// TOCA's deceleration probabilities p_dc.
+    pub pdc: Vec<f64>,
+    /// TOCA's time headways H, in steps.
+    pub h: Vec<f64>,
+    /// Seeds; each point of the grid runs once per seed.
+    pub seeds: Vec<u64>,
+    /// Warm-up steps W.
+    pub warmup: u64,
+    /// Measured steps T.
+    pub steps: u64,
+}
+
+impl Default for Study {
+    fn default() -> Self {
+        Self {
+            models: vec![Model::Vdr],
+            cells: 300,
+            densities: "0.02:1.0:0.02".into(),
+            vmax: vec![5],
+            p0: vec![0.5],
+            p: vec![0.01],
+            init: vec![Init::Random],
+            init_speed: vec![InitSpeed::Zero],
+            ps: vec![ExtraParams::default().ps],
+            pac: vec![ExtraParams::default().pac],
+            pdc: vec![ExtraParams::default().pdc],
+            h: vec![ExtraParams::default().h],
+            seeds: vec![1],
+            warmup: 500,
+            steps: 10_000,
+        }
+    }
+}
+
+/// Vehicle counts for a density expression on `cells` cells, ascending and
+/// without repeats (two densities that round to the same N are one point);
+/// more than `max` of them is an error.
+pub fn vehicle_counts(expr: &str, cells: u64, max: u64) -> Result<Vec<u64>> {
+    let bad = |why: String| usage(format!("densities '{expr}': {why}"));
+    let density = |e: ParamError| bad(e.message("--density"));
+    let expr = expr.trim();
+    let too_many = |n: u64| {
+        bad(format!(
+            "{n} densities, more than the limit of {max} points"
+        ))
+    };
+    let mut counts: Vec<u64> = if expr == "all" {
+        if cells > max {
+            return Err(too_many(cells));
+        }
+        (1..=cells).collect()
+    } else if expr.contains(':') {
+        let parts: Vec<f64> = expr
+            .split(':')
+            .map(|s| {
+                s.trim()
+                    .parse::<f64>()
+                    .map_err(|_| bad(format!("'{s}' is not a number")))
+            })
+            .collect::<Result<_>>()?;
+        let [from, to, step] = parts[..] else {
+            return Err(bad("expected FROM:TO:STEP".into()));
+        };
+        if step.is_nan() || step <= 0.0 {
+            return Err(bad(format!("the step must be positive, got {step}")));
+        }
+        if to < from {
+            return Err(bad(format!("the range is inverted ({from} > {to})")));
+        }
+        let n = ((to - from) / step + 1e-9).floor() as u64;
+        if n >= max {
+            return Err(too_many(n.saturating_add(1)));
+        }
+        (0..=n)
+            .map(|i| from + i as f64 * step)
+            .map(|k| tca_sim::vehicles_for_density(k, cells).map_err(density))
+            .collect::<Result<_>>()?
+    } else {
+        expr.split(',')
+            .map(|s| {
+                let k = s
+                    .trim()
+                    .parse::<f64>()
+                    .map_err(|_| bad(format!("'{s}' is not a number")))?;
+                tca_sim::vehicles_for_density(k, cells).map_err(density)
+            })
+            .collect::<Result<_>>()?
+    };
+    counts.sort_unstable();
+    counts.dedup();
+    if counts.is_empty() {
+        return Err(bad("no densities".into()));
+    }
+    Ok(counts)
+}
+
+impl Study {
+    /// Parses a study spec: JSON if `json`, else TOML. Errors name the
+    /// offending field (and its line, in TOML), but not the file.
+    pub fn from_spec(text: &str, json: bool) -> std::result::Result<Self, String> {
+        if json {
+            serde_json::from_str(text).map_err(|e| e.to_string())
+        } else {
+            toml::from_str(text).map_err(|e| {
+                let msg = e.message().trim().replace('\n', " ");
+                // Name the field: the error's span points into its line.
+                match e.span() {
+                    Some(span) => {
+                        let start = text[..span.start].rfind('\n').map_or(0, |i| i + 1);
+                        let line_no = text[..span.start].matches('\n').count() + 1;
+                        let line = text[start..].lines().next().unwrap_or_default();
+                        let key = line.split('=').next().unwrap_or_default().trim();
+                        format!("field `{key}` (line {line_no}): {msg}")
+                    }
+                    None => msg,
+                }
+            })
+        }
+    }
+
+    /// The study as TOML, with a comment saying how to rerun it.
+    pub fn to_toml(&self) -> Result<String> {
+        Ok(format!(
+            "# the study this sweep ran; `tca sweep --spec` reruns it\n{}",
+            toml::to_string(self).map_err(|e| failed(e.to_string()))?
+        ))
+    }
+
+    /// A fingerprint of the study (FNV-1a 64 of its TOML form): partial
+    /// results of different studies never merge.
+    pub fn fingerprint(&self) -> Result<String> {
+        let text = toml::to_string(self).map_err(|e| failed(e.to_string()))?;
+        Ok(crate::shard::fnv1a(&text))
+    }
+}
+
+/// One point of the grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Point {
+    /// Position in the grid's order.
+    pub index: usize,
+    /// The run's configuration.
+    pub config: Config,
+}
+
+impl Study {
+    /// Every point of the grid, validated, in grid order; a grid of more
+    /// than `max` points is an error.
+    pub fn points(&self, max: u64) -> Result<Vec<Point>> {
+        let lists: [(&str, usize); 11] = [
+            ("models", self.models.len()),
+            ("vmax", self.vmax.len()),
+            ("p0", self.p0.len()),
+            ("p", self.p.len()),
+            ("init", self.init.len()),
+            ("init_speed", self.init_speed.len()),
+            ("ps", self.ps.len()),
+            ("pac", self.pac.len()),
+            ("pdc", self.pdc.len()),
+            ("h", self.h.len()),
+            ("seeds", self.seeds.len()),
+        ];
+        if let Some((name, _)) = lists.iter().find(|(_, n)| *n == 0) {
+            return Err(usage(format!("sweep: '{name}' lists no values")));
+        }
+        if self.cells == 0 || self.cells > tca_sim::params::MAX_CELLS {
+            return Err(usage(format!(
+                "sweep: cells must be within [1, {}], got {}",
+                tca_sim::params::MAX_CELLS,
+                self.cells
+            )));
+        }
+        let counts = vehicle_counts(&self.densities, self.cells, max)?;
+        // Unused parameters collapse to one value per model, so this bounds
+        // the grid from above.
+        let grid = lists.iter().fold(counts.len() as u64, |n, (_, len)| {
+            n.saturating_mul(*len as u64)
+        });
+        if grid > max {
+            return Err(usage(format!(
+                "sweep: the grid has up to {grid} points, more than the limit of {max}"
+            )));
+        }
+        let fail = |e: ParamError| usage(format!("sweep: {e}"));
+        // Every value is checked, also one of a parameter no model of the
+        // study takes, so a bad value never goes unnoticed.
+        for (param, list) in [
+            (Param::P0, &self.p0),
+            (Param::P, &self.p),
+            (Param::Ps, &self.ps),
+            (Param::Pac, &self.pac),
+            (Param::Pdc, &self.pdc),
+            (Param::H, &self.h),
+        ] {
+            for &v in list {
+                param.check_real(v).map_err(fail)?;
+            }
+        }
+        // A parameter a model does not take is not given (its default
+        // applies), once, so the grid has no duplicate points.
+        let given = |takes: bool, list: &[f64]| -> Vec<Option<f64>> {
+            if takes {
+                list.iter().copied().map(Some).collect()
+            } else {
+                vec![None]
+            }
+        };
+        let mut points = Vec::new();
+        for &model in &self.models {
+            let ps_list = given(model.has_ps(), &self.ps);
+            let pac_list = given(model.has_headway(), &self.pac);
+            let pdc_list = given(model.has_headway(), &self.pdc);
+            let h_list = given(model.has_headway(), &self.h);
+            let p_list = given(model.has_p(), &self.p);
+            let p0_list = given(model.has_p0(), &self.p0);
+            let mut extras = Vec::new();
+            for &ps in &ps_list {
+                for &pac in &pac_list {
+                    for &pdc in &pdc_list {
+                        for &h in &h_list {
+                            extras.push(Given {
+                                ps,
+                                pac,
+                                pdc,
+                                h,
+                                ..Given::default()
+                            });
+                        }
+                    }
+                }
+            }
+            for &vmax in &self.vmax {
+                for &p0 in &p0_list {
+                    for &p in &p_list {
+                        for extra in &extras {
+                            let own = model
+                                .resolve(&Given {
+                                    p: p.map(Schedule::constant),
+                                    p0: p0.map(Schedule::constant),
+                                    ..*extra
+                                })
+                                .map_err(fail)?;
+                            for &init in &self.init {
+                                for &init_speed in &self.init_speed {
+                                    for &seed in &self.seeds {
+                                        for &vehicles in &counts {
+                                            let config = Config {
+                                                model,
+                                                cells: self.cells,
+                                                vehicles,
+                                                vmax,
+                                                p0: own.p0,
+                                                p: own.p,
+                                                init,
+                                                init_speed,
+                                                seed,
+                                                extra: own.extra,
+                                            };
+                                            config.validate().map_err(fail)?;
+                                            points.push(Point {
+                                                index: points.len(),
+                                                config,
+                                            });
+                                        }
+                                    }
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Ok(points)
+    }
+}

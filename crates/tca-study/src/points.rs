@@ -1,0 +1,377 @@
+//! Running the points of a study, and recording them with `--record`: one
+//! `.mcap` per point, named from its parameters, written by the rules of
+//! `tca-output`; a sweep resumed over the same folder keeps the complete
+//! recordings of its points.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+use tca_output as output;
+use tca_sim::{Averages, Config, Ring, RingVisitor, RuleSet};
+
+use crate::grid::{Point, Study};
+use crate::{Result, failed, usage};
+
+/// The measured result of one point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PointResult {
+    /// The point.
+    pub point: Point,
+    /// Its averages over the measured steps.
+    pub averages: Averages,
+}
+
+/// Where and how a sweep records its points.
+#[derive(Debug, Clone)]
+pub struct RecordTo {
+    /// Folder of the recordings.
+    pub dir: PathBuf,
+    /// Recorder options.
+    pub options: tca_record::Options,
+    /// Record again the points whose existing files do not match (--force).
+    pub redo: bool,
+    /// The `tca.run` metadata of a point's recording, from its
+    /// configuration, warm-up and steps: the caller names the tool.
+    pub run_info: fn(&Config, u64, u64) -> tca_record::RunInfo,
+}
+
+/// The file name of a point's recording: every parameter that varies in a
+/// sweep, so names are unique within a study and sort by density.
+pub fn recording_name(c: &Config) -> String {
+    let mut own = String::new();
+    if c.model.has_ps() {
+        let _ = write!(own, "_ps-{}", c.extra.ps);
+    }
+    if c.model.has_headway() {
+        let _ = write!(
+            own,
+            "_pac-{}_pdc-{}_h-{}",
+            c.extra.pac, c.extra.pdc, c.extra.h
+        );
+    }
+    format!(
+        "{}_K{}_vmax{}_p0-{}_p-{}{own}_{}-{}_seed{}_N{:0width$}.mcap",
+        c.model.name(),
+        c.cells,
+        c.vmax,
+        c.effective_p0().initial(),
+        c.p.initial(),
+        c.init.name(),
+        c.init_speed.name(),
+        c.seed,
+        c.vehicles,
+        width = c.cells.to_string().len()
+    )
+}
+
+/// Runs a freshly built ring of any model, recording it when given a recorder.
+struct Simulate<'a> {
+    warmup: u64,
+    steps: u64,
+    recorder: Option<&'a mut tca_record::Recorder<std::io::BufWriter<std::fs::File>>>,
+}
+
+impl RingVisitor for Simulate<'_> {
+    type Output = Result<Averages, tca_record::RecordError>;
+
+    fn visit<R: RuleSet>(self, mut ring: Ring<R>) -> Self::Output {
+        let Some(recorder) = self.recorder else {
+            return Ok(tca_sim::run(&mut ring, self.warmup, self.steps, |_, _| {
+                true
+            }));
+        };
+        let never = std::sync::atomic::AtomicBool::new(false);
+        let outcome =
+            tca_record::record_run(recorder, &mut ring, self.warmup, self.steps, &never, |_| {})?;
+        Ok(outcome.averages)
+    }
+}
+
+/// Runs one point on the current thread, recording it when asked. A
+/// recording is written under its partial name and renamed once finished
+/// (see `output`), so a file under its final name is complete; one that
+/// [`verify_recordings`] found to match is kept (`keep`), and the point
+/// only re-simulated (it is deterministic) for its averages.
+pub fn run_point(
+    point: &Point,
+    warmup: u64,
+    steps: u64,
+    record: Option<&RecordTo>,
+    keep: bool,
+) -> Result<PointResult> {
+    let config = &point.config;
+    let target = match record {
+        Some(rec) if !keep => Some((rec, rec.dir.join(recording_name(config)))),
+        _ => None,
+    };
+    let Some((rec, path)) = target else {
+        let visit = Simulate {
+            warmup,
+            steps,
+            recorder: None,
+        };
+        let averages = config
+            .with_ring(visit)
+            .map_err(|e| usage(format!("sweep: {e}")))?
+            .map_err(|e| failed(e.to_string()))?;
+        return Ok(PointResult {
+            point: point.clone(),
+            averages,
+        });
+    };
+    // Only a file verify_recordings found wrong is there, and only with --force.
+    let (out, file) = output::Output::create(&path, rec.redo)?;
+    type Failure = Box<dyn std::error::Error + Send + Sync>;
+    let result = (|| -> std::result::Result<Averages, Failure> {
+        let file = std::io::BufWriter::with_capacity(1 << 16, file);
+        let info = (rec.run_info)(config, warmup, steps);
+        let mut recorder = tca_record::Recorder::new(file, &rec.options, &info)?;
+        let visit = Simulate {
+            warmup,
+            steps,
+            recorder: Some(&mut recorder),
+        };
+        let averages = config.with_ring(visit)??;
+        let summary = tca_record::Summary {
+            averages,
+            interrupted: false,
+        };
+        let mut file = recorder.finish(&summary)?;
+        std::io::Write::flush(&mut file)?;
+        file.get_ref().sync_all()?;
+        Ok(averages)
+    })();
+    match result {
+        Ok(averages) => {
+            out.commit()?;
+            Ok(PointResult {
+                point: point.clone(),
+                averages,
+            })
+        }
+        // Each error's message holds its cause: a chain would repeat it.
+        Err(e) => Err(failed(format!("recording {}: {e}", path.display()))),
+    }
+}
+
+/// Why the recording at `path` cannot stand for this point, if it cannot:
+/// it must be finished, not interrupted, and carry in `tca.run` the same
+/// configuration (model, K, N, seed, every parameter), warm-up, steps,
+/// recorder options, generator and schema version a new one would.
+pub fn verify_recording(
+    path: &Path,
+    config: &Config,
+    warmup: u64,
+    steps: u64,
+    options: &tca_record::Options,
+) -> Result<(), String> {
+    use tca_schema::metadata::{self, key};
+    let meta = std::fs::metadata(path).map_err(|e| e.to_string())?;
+    if !meta.is_file() {
+        return Err("not a regular file".into());
+    }
+    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let (mut run, mut summary) = (None, None);
+    let pass = tca_check::read_records(
+        std::io::BufReader::new(file),
+        &tca_check::ReadOptions::for_len(meta.len()),
+        |r| {
+            if let mcap::records::Record::Metadata(m) = r {
+                if m.name == metadata::RUN {
+                    run = Some(m.metadata);
+                } else if m.name == metadata::SUMMARY {
+                    summary = Some(m.metadata);
+                }
+            }
+            std::ops::ControlFlow::Continue(())
+        },
+    );
+    match pass.ending {
+        tca_check::Ending::Complete => {}
+        tca_check::Ending::Truncated => return Err("cut short (not a finished recording)".into()),
+        tca_check::Ending::Broken(why) | tca_check::Ending::Io(why) => {
+            return Err(format!("unreadable ({why})"));
+        }
+        tca_check::Ending::Stopped => return Err("unreadable".into()),
+    }
+    let run = run.ok_or("no tca.run metadata")?;
+    let summary = summary.ok_or("no tca.summary metadata")?;
+    if summary.get(key::INTERRUPTED).map(String::as_str) != Some("false") {
+        return Err("marked interrupted".into());
+    }
+    let config_json = serde_json::to_string(config).map_err(|e| e.to_string())?;
+    let expected = [
+        (key::SCHEMA_VERSION, tca_schema::SCHEMA_VERSION.to_string()),
+        (key::CONFIG, config_json),
+        (key::RNG_ALGORITHM, tca_sim::RNG_ALGORITHM.to_string()),
+        (key::WARMUP, warmup.to_string()),
+        (key::STEPS, steps.to_string()),
+        (key::ENCODING, options.encoding.name().to_string()),
+        (key::TIME_OFFSET_NS, options.time_offset_ns.to_string()),
+        (key::RING_EVERY, options.ring_every.to_string()),
+        (key::SPACETIME_EVERY, options.spacetime_every.to_string()),
+    ];
+    for (k, want) in expected {
+        let have = run.get(k).map(String::as_str).unwrap_or("(none)");
+        if have != want {
+            let shown = |v: &str| {
+                if v.len() > 60 {
+                    format!("{}...", &v[..v.floor_char_boundary(60)])
+                } else {
+                    v.to_string()
+                }
+            };
+            return Err(format!(
+                "made with {k} = {}, this sweep has {}",
+                shown(have),
+                shown(&want)
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Prepares `--record DIR` for a (resumed) sweep: removes partial files of
+/// writers that are gone, and verifies every recording already under a
+/// point's name. Returns, per point, whether its file is kept. A file that
+/// does not match is refused, naming it and why, unless `rec.redo`; then it
+/// is recorded again.
+pub fn verify_recordings(points: &[Point], study: &Study, rec: &RecordTo) -> Result<Vec<bool>> {
+    std::fs::create_dir_all(&rec.dir)
+        .map_err(|e| output::io_error("cannot create folder", &rec.dir, &e))?;
+    remove_dead_partials(&rec.dir, points);
+    let checks: Vec<Option<Result<(), String>>> = points
+        .par_iter()
+        .map(|p| {
+            let path = rec.dir.join(recording_name(&p.config));
+            std::fs::symlink_metadata(&path).ok().map(|_| {
+                verify_recording(&path, &p.config, study.warmup, study.steps, &rec.options)
+            })
+        })
+        .collect();
+    let bad: Vec<String> = points
+        .iter()
+        .zip(&checks)
+        .filter_map(|(p, c)| match c {
+            Some(Err(why)) => Some(format!("{}: {why}", recording_name(&p.config))),
+            _ => None,
+        })
+        .collect();
+    if !bad.is_empty() {
+        let list = bad[..bad.len().min(5)].join("; ");
+        let more = if bad.len() > 5 {
+            format!("; and {} more", bad.len() - 5)
+        } else {
+            String::new()
+        };
+        if !rec.redo {
+            return Err(usage(format!(
+                "{} in {} cannot be resumed from: {list}{more}; pass --force to record them again",
+                count(bad.len(), "recording"),
+                rec.dir.display()
+            )));
+        }
+        eprintln!(
+            "recording again {} whose files in {} do not match: {list}{more}",
+            count(bad.len(), "point"),
+            rec.dir.display()
+        );
+    }
+    let kept = checks.iter().filter(|c| matches!(c, Some(Ok(())))).count();
+    if kept > 0 {
+        eprintln!(
+            "keeping {kept} complete recordings of this sweep in {}",
+            rec.dir.display()
+        );
+    }
+    Ok(checks.iter().map(|c| matches!(c, Some(Ok(())))).collect())
+}
+
+/// Removes `.NAME.partial-PID` files of the points' names whose writer is
+/// gone: its process is not running here and nobody holds the name's lock
+/// (a writer on another machine sharing the folder holds it); and the
+/// `.NAME.lock` files such writers left.
+fn remove_dead_partials(dir: &Path, points: &[Point]) {
+    let names: std::collections::HashSet<String> =
+        points.iter().map(|p| recording_name(&p.config)).collect();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut removed = 0;
+    for entry in entries.flatten() {
+        let file_name = entry.file_name().to_string_lossy().into_owned();
+        let Some(rest) = file_name.strip_prefix('.') else {
+            continue;
+        };
+        // A lock file a killed writer left: taking and releasing the lock
+        // removes it (a live writer's lock cannot be taken).
+        if let Some(name) = rest.strip_suffix(".lock")
+            && names.contains(name)
+        {
+            drop(output::Lock::take(&dir.join(name)));
+            continue;
+        }
+        let Some((name, pid)) = rest.rsplit_once(".partial-") else {
+            continue;
+        };
+        let Ok(pid) = pid.parse::<u32>() else {
+            continue;
+        };
+        if !names.contains(name) || pid == std::process::id() || output::pid_alive(pid) {
+            continue;
+        }
+        let Ok(_lock) = output::Lock::take(&dir.join(name)) else {
+            continue;
+        };
+        if std::fs::remove_file(entry.path()).is_ok() {
+            removed += 1;
+        }
+    }
+    if removed > 0 {
+        eprintln!(
+            "removed {removed} partial recordings left in {} by sweeps that were killed",
+            dir.display()
+        );
+    }
+}
+
+/// Runs `points` on `threads` threads (0: all cores), calling `done` after
+/// each point (a progress bar); results in point order. With `record`,
+/// complete recordings of the same points are verified first and kept.
+pub fn run_points(
+    points: &[Point],
+    study: &Study,
+    threads: usize,
+    record: Option<&RecordTo>,
+    done: &(dyn Fn() + Sync),
+) -> Result<Vec<PointResult>> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| failed(format!("cannot start threads: {e}")))?;
+    let keep = match record {
+        Some(r) => pool.install(|| verify_recordings(points, study, r))?,
+        None => vec![false; points.len()],
+    };
+    pool.install(|| {
+        points
+            .par_iter()
+            .zip(&keep)
+            .map(|(p, &keep)| {
+                let r = run_point(p, study.warmup, study.steps, record, keep);
+                done();
+                r
+            })
+            .collect::<Result<Vec<_>>>()
+    })
+}
+
+/// `n` and `word`, plural (with an `s`) unless `n` is 1.
+fn count(n: usize, word: &str) -> String {
+    if n == 1 {
+        format!("1 {word}")
+    } else {
+        format!("{n} {word}s")
+    }
+}

@@ -1,0 +1,474 @@
+//! The outputs of a sweep: `fundamental.csv` (one typed [`SweepRow`] per
+//! point, in point order), `pooled.csv` (with two or more seeds: each point
+//! pooled over its seeds), `study.toml`, and the fundamental diagrams.
+//! Every one of them is a function of the rows alone, so a local run and
+//! the merge of its shards write the same bytes.
+
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use tca_analyse::fundamental::{
+    Column, DiagramCurve, DiagramPoint, draw_fundamental, optional, push_row, write_csv,
+};
+use tca_sim::Averages;
+
+use crate::grid::Study;
+use crate::points::PointResult;
+use crate::{Result, failed};
+
+/// The files every sweep writes into its folder.
+pub const OUTPUTS: [&str; 2] = ["fundamental.csv", "study.toml"];
+
+/// One row of `fundamental.csv`: a point and its measured averages.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepRow {
+    /// Model name.
+    pub model: &'static str,
+    /// Ring size K.
+    pub cells: u64,
+    /// Vehicle count N.
+    pub vehicles: u64,
+    /// Global density N / K.
+    pub density: f64,
+    /// Maximum speed.
+    pub vmax: u32,
+    /// The p0 in force at the first step (p for models without p0).
+    pub p0: f64,
+    /// p at the first step.
+    pub p: f64,
+    /// Initial positions.
+    pub init: &'static str,
+    /// Initial speeds.
+    pub init_speed: &'static str,
+    /// Seed.
+    pub seed: u64,
+    /// Warm-up steps W.
+    pub warmup: u64,
+    /// Its averages over the measured steps.
+    pub averages: Averages,
+    /// p_s, for the models that have it.
+    pub ps: Option<f64>,
+    /// TOCA's p_ac, for the models that have it.
+    pub pac: Option<f64>,
+    /// TOCA's p_dc, for the models that have it.
+    pub pdc: Option<f64>,
+    /// TOCA's H, for the models that have it.
+    pub h: Option<f64>,
+}
+
+impl SweepRow {
+    /// The row of a point run with `warmup` steps of warm-up.
+    pub fn new(r: &PointResult, warmup: u64) -> Self {
+        let c = &r.point.config;
+        let own = |used: bool, value: f64| used.then_some(value);
+        Self {
+            model: c.model.name(),
+            cells: c.cells,
+            vehicles: c.vehicles,
+            density: c.vehicles as f64 / c.cells as f64,
+            vmax: c.vmax,
+            p0: c.effective_p0().initial(),
+            p: c.p.initial(),
+            init: c.init.name(),
+            init_speed: c.init_speed.name(),
+            seed: c.seed,
+            warmup,
+            averages: r.averages,
+            ps: own(c.model.has_ps(), c.extra.ps),
+            pac: own(c.model.has_headway(), c.extra.pac),
+            pdc: own(c.model.has_headway(), c.extra.pdc),
+            h: own(c.model.has_headway(), c.extra.h),
+        }
+    }
+
+    /// The legend of the row's parameter set apart from its initial
+    /// condition and seed.
+    fn label(&self) -> String {
+        let mut label = format!(
+            "{} K={} vmax={} p0={} p={}",
+            self.model, self.cells, self.vmax, self.p0, self.p
+        );
+        for (name, v) in [
+            ("ps", self.ps),
+            ("pac", self.pac),
+            ("pdc", self.pdc),
+            ("H", self.h),
+        ] {
+            if let Some(v) = v {
+                let _ = write!(label, " {name}={v}");
+            }
+        }
+        label
+    }
+}
+
+macro_rules! columns {
+    ($($name:literal => |$r:ident| $cell:expr),* $(,)?) => {
+        [$(Column { name: $name, cell: |$r: &SweepRow| $cell }),*]
+    };
+}
+
+/// The layout of a sweep's `fundamental.csv`.
+pub const COLUMNS: [Column<SweepRow>; 23] = columns![
+    "model" => |r| r.model.to_string(),
+    "cells" => |r| r.cells.to_string(),
+    "vehicles" => |r| r.vehicles.to_string(),
+    "density" => |r| r.density.to_string(),
+    "vmax" => |r| r.vmax.to_string(),
+    "p0" => |r| r.p0.to_string(),
+    "p" => |r| r.p.to_string(),
+    "init" => |r| r.init.to_string(),
+    "init_speed" => |r| r.init_speed.to_string(),
+    "seed" => |r| r.seed.to_string(),
+    "warmup" => |r| r.warmup.to_string(),
+    "steps" => |r| r.averages.steps.to_string(),
+    "mean_speed" => |r| r.averages.mean_speed.to_string(),
+    "mean_speed_std" => |r| r.averages.mean_speed_std.to_string(),
+    "flow" => |r| r.averages.flow.to_string(),
+    "flow_std" => |r| r.averages.flow_std.to_string(),
+    "stopped_fraction" => |r| r.averages.stopped_fraction.to_string(),
+    "ps" => |r| optional(r.ps),
+    "pac" => |r| optional(r.pac),
+    "pdc" => |r| optional(r.pdc),
+    "h" => |r| optional(r.h),
+    "flow_se" => |r| optional(r.averages.flow_se),
+    "mean_speed_se" => |r| optional(r.averages.mean_speed_se),
+];
+
+/// The columns that name a point apart from its seed: a point of
+/// `pooled.csv` is the rows that agree on all of them.
+const POINT_COLUMNS: [&str; 15] = [
+    "model",
+    "cells",
+    "vehicles",
+    "density",
+    "vmax",
+    "p0",
+    "p",
+    "init",
+    "init_speed",
+    "warmup",
+    "steps",
+    "ps",
+    "pac",
+    "pdc",
+    "h",
+];
+
+/// The header of `pooled.csv`: the point's columns, then its statistics.
+pub fn pooled_header() -> String {
+    format!(
+        "{},seeds,flow_mean,flow_ci95,mean_speed_mean,mean_speed_ci95",
+        POINT_COLUMNS.join(",")
+    )
+}
+
+/// One point pooled over seeds: its first row, flows and speeds per seed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pooled {
+    /// The cells of its point columns, as in `fundamental.csv`.
+    pub key: Vec<String>,
+    /// Its first row (the others differ only in seed and averages).
+    pub first: SweepRow,
+    /// Flow of each seed, in row order.
+    pub flows: Vec<f64>,
+    /// Space-mean speed of each seed, in row order.
+    pub speeds: Vec<f64>,
+}
+
+/// Mean and half-width of the 95 % interval (Student's t, n - 1 degrees
+/// of freedom) of per-seed values; NaN half-width for one value.
+pub fn mean_ci(x: &[f64]) -> (f64, f64) {
+    let n = x.len() as f64;
+    let mean = x.iter().sum::<f64>() / n;
+    if x.len() < 2 {
+        return (mean, f64::NAN);
+    }
+    let var = x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, t975(x.len() - 1) * (var / n).sqrt())
+}
+
+/// The 0.975 quantile of Student's t with `dof` degrees of freedom: exact
+/// to 3 decimals from the table up to 30, then the Cornish-Fisher series
+/// around the normal quantile (error below 1e-4 there).
+fn t975(dof: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
+        2.052, 2.048, 2.045, 2.042,
+    ];
+    if (1..=30).contains(&dof) {
+        return T[dof - 1];
+    }
+    let (z, v) = (1.959_964f64, dof as f64);
+    z + (z.powi(3) + z) / (4.0 * v)
+        + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * v * v)
+}
+
+/// Groups rows (point order) by point, in order of first appearance: a
+/// function of the rows alone, so merged sweeps pool alike.
+pub fn pool(rows: &[SweepRow]) -> Vec<Pooled> {
+    let key_columns: Vec<&Column<SweepRow>> = COLUMNS
+        .iter()
+        .filter(|c| POINT_COLUMNS.contains(&c.name))
+        .collect();
+    let mut out: Vec<Pooled> = Vec::new();
+    let mut index: HashMap<Vec<String>, usize> = HashMap::new();
+    for row in rows {
+        let key: Vec<String> = key_columns.iter().map(|c| (c.cell)(row)).collect();
+        let i = *index.entry(key.clone()).or_insert_with(|| {
+            out.push(Pooled {
+                key,
+                first: row.clone(),
+                flows: Vec::new(),
+                speeds: Vec::new(),
+            });
+            out.len() - 1
+        });
+        out[i].flows.push(row.averages.flow);
+        out[i].speeds.push(row.averages.mean_speed);
+    }
+    out
+}
+
+/// `pooled.csv`.
+pub fn pooled_csv(points: &[Pooled]) -> String {
+    let mut csv = pooled_header();
+    csv.push('\n');
+    for p in points {
+        let (q, qci) = mean_ci(&p.flows);
+        let (v, vci) = mean_ci(&p.speeds);
+        let _ = writeln!(
+            csv,
+            "{},{},{q},{qci},{v},{vci}",
+            p.key.join(","),
+            p.flows.len()
+        );
+    }
+    csv
+}
+
+/// `fundamental.csv` of rows in point order.
+pub fn fundamental_csv(rows: &[SweepRow]) -> String {
+    write_csv(&COLUMNS, rows)
+}
+
+/// One row as a line of `fundamental.csv` (with its newline).
+pub fn csv_line(row: &SweepRow) -> String {
+    let mut line = String::new();
+    push_row(&COLUMNS, row, &mut line);
+    line
+}
+
+/// Adds a point to the curve labelled `label`, made at its first point.
+fn add_point(curves: &mut Vec<DiagramCurve>, label: String, point: DiagramPoint) {
+    match curves.iter_mut().find(|c| c.label == label) {
+        Some(c) => c.points.push(point),
+        None => curves.push(DiagramCurve {
+            label,
+            points: vec![point],
+        }),
+    }
+}
+
+/// The curves of the fundamental diagrams, one per parameter set. With
+/// replicates: through the means over seeds, with their 95 % intervals;
+/// otherwise one curve per seed with 1.96 standard errors of each time
+/// average.
+pub fn diagram_curves(rows: &[SweepRow], pooled: Option<&[Pooled]>) -> Vec<DiagramCurve> {
+    let mut curves = Vec::new();
+    match pooled {
+        Some(points) => {
+            for p in points {
+                let r = &p.first;
+                let label = format!(
+                    "{} {}/{}, mean of {} seeds",
+                    r.label(),
+                    r.init,
+                    r.init_speed,
+                    p.flows.len()
+                );
+                let (q, qci) = mean_ci(&p.flows);
+                let (v, vci) = mean_ci(&p.speeds);
+                let point = DiagramPoint {
+                    density: r.density,
+                    flow: q * 3600.0,
+                    flow_error: qci * 3600.0,
+                    speed: v,
+                    speed_error: vci,
+                };
+                add_point(&mut curves, label, point);
+            }
+        }
+        None => {
+            for r in rows {
+                let label = format!("{} {}/{} seed {}", r.label(), r.init, r.init_speed, r.seed);
+                let a = &r.averages;
+                let se = |x: Option<f64>| x.unwrap_or(f64::NAN);
+                let point = DiagramPoint {
+                    density: r.density,
+                    flow: a.flow * 3600.0,
+                    flow_error: 1.96 * se(a.flow_se) * 3600.0,
+                    speed: a.mean_speed,
+                    speed_error: 1.96 * se(a.mean_speed_se),
+                };
+                add_point(&mut curves, label, point);
+            }
+        }
+    }
+    curves
+}
+
+/// Writes the outputs of a sweep into `dir` (the staging folder of its
+/// output set): `fundamental.csv` from rows in point order, `study.toml`,
+/// `pooled.csv` with two or more seeds, and the diagrams.
+pub fn write_outputs(dir: &Path, study: &Study, rows: &[SweepRow]) -> Result {
+    let write = |name: &str, bytes: &[u8]| tca_output::write_file(&dir.join(name), bytes, true);
+    write("fundamental.csv", fundamental_csv(rows).as_bytes())?;
+    write("study.toml", study.to_toml()?.as_bytes())?;
+    let pooled = (study.seeds.len() >= 2).then(|| pool(rows));
+    if let Some(p) = &pooled {
+        write("pooled.csv", pooled_csv(p).as_bytes())?;
+    }
+    draw_fundamental(dir, &diagram_curves(rows, pooled.as_deref()))
+        .map_err(|(stem, e)| failed(format!("cannot draw {}: {e}", dir.join(stem).display())))
+}
+
+/// A point's averages in a partial result: every float as its bits, so the
+/// merge gets back exactly the value the shard measured (NaN included).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeasuredBits {
+    steps: u64,
+    density: u64,
+    mean_speed: u64,
+    mean_speed_std: u64,
+    flow: u64,
+    flow_std: u64,
+    stopped_fraction: u64,
+    flow_se: Option<u64>,
+    mean_speed_se: Option<u64>,
+    se_batches: u64,
+    se_batch_len: u64,
+}
+
+impl From<&Averages> for MeasuredBits {
+    fn from(a: &Averages) -> Self {
+        Self {
+            steps: a.steps,
+            density: a.density.to_bits(),
+            mean_speed: a.mean_speed.to_bits(),
+            mean_speed_std: a.mean_speed_std.to_bits(),
+            flow: a.flow.to_bits(),
+            flow_std: a.flow_std.to_bits(),
+            stopped_fraction: a.stopped_fraction.to_bits(),
+            flow_se: a.flow_se.map(f64::to_bits),
+            mean_speed_se: a.mean_speed_se.map(f64::to_bits),
+            se_batches: a.se_batches,
+            se_batch_len: a.se_batch_len,
+        }
+    }
+}
+
+impl From<MeasuredBits> for Averages {
+    fn from(m: MeasuredBits) -> Self {
+        Self {
+            steps: m.steps,
+            density: f64::from_bits(m.density),
+            mean_speed: f64::from_bits(m.mean_speed),
+            mean_speed_std: f64::from_bits(m.mean_speed_std),
+            flow: f64::from_bits(m.flow),
+            flow_std: f64::from_bits(m.flow_std),
+            stopped_fraction: f64::from_bits(m.stopped_fraction),
+            flow_se: m.flow_se.map(f64::from_bits),
+            mean_speed_se: m.mean_speed_se.map(f64::from_bits),
+            se_batches: m.se_batches,
+            se_batch_len: m.se_batch_len,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::Point;
+
+    fn row(seed: u64, flow: f64) -> SweepRow {
+        let study = Study {
+            densities: "0.1".into(),
+            seeds: vec![seed],
+            ..Study::default()
+        };
+        let point: Point = study.points(10).unwrap().remove(0);
+        let averages = Averages {
+            steps: 100,
+            flow,
+            mean_speed: flow * 10.0,
+            flow_se: Some(0.01),
+            ..Averages::default()
+        };
+        SweepRow::new(&PointResult { point, averages }, 7)
+    }
+
+    #[test]
+    fn the_layouts_keep_their_columns() {
+        // The headers readers of earlier sweeps rely on.
+        assert_eq!(
+            tca_analyse::fundamental::header(&COLUMNS),
+            "model,cells,vehicles,density,vmax,p0,p,init,init_speed,seed,warmup,steps,mean_speed,mean_speed_std,flow,flow_std,stopped_fraction,ps,pac,pdc,h,flow_se,mean_speed_se"
+        );
+        assert_eq!(
+            pooled_header(),
+            "model,cells,vehicles,density,vmax,p0,p,init,init_speed,warmup,steps,ps,pac,pdc,h,seeds,flow_mean,flow_ci95,mean_speed_mean,mean_speed_ci95"
+        );
+        assert_eq!(
+            csv_line(&row(3, 0.25)),
+            "vdr,300,30,0.1,5,0.5,0.01,random,zero,3,7,100,2.5,0,0.25,0,0,,,,,0.01,\n"
+        );
+    }
+
+    #[test]
+    fn seeds_of_one_point_pool_into_one_row() {
+        let rows = [row(1, 0.2), row(2, 0.4)];
+        let pooled = pool(&rows);
+        assert_eq!(pooled.len(), 1);
+        assert_eq!(pooled[0].flows, vec![0.2, 0.4]);
+        let csv = pooled_csv(&pooled);
+        let line = csv.lines().nth(1).unwrap();
+        // Mean 0.3, half-width t(1) * s / sqrt(2) = 12.706 * 0.1.
+        assert!(
+            line.starts_with("vdr,300,30,0.1,5,0.5,0.01,random,zero,7,100,,,,,2,0.3"),
+            "{line}"
+        );
+        let curves = diagram_curves(&rows, Some(&pooled));
+        assert_eq!(curves.len(), 1);
+        assert!(
+            curves[0].label.ends_with("mean of 2 seeds"),
+            "{}",
+            curves[0].label
+        );
+        // Without pooling, one curve per seed.
+        assert_eq!(diagram_curves(&rows, None).len(), 2);
+    }
+
+    #[test]
+    fn measured_averages_survive_a_partial_exactly() {
+        let a = Averages {
+            steps: 3,
+            flow: 0.1 + 0.2,
+            mean_speed: f64::NAN,
+            flow_std: f64::MIN_POSITIVE,
+            flow_se: None,
+            mean_speed_se: Some(1.0 / 3.0),
+            ..Averages::default()
+        };
+        let text = serde_json::to_string(&MeasuredBits::from(&a)).unwrap();
+        let back: Averages = serde_json::from_str::<MeasuredBits>(&text).unwrap().into();
+        assert_eq!(back.flow, a.flow);
+        assert!(back.mean_speed.is_nan());
+        assert_eq!(back.mean_speed_se, a.mean_speed_se);
+        assert_eq!(MeasuredBits::from(&back), MeasuredBits::from(&a));
+    }
+}
