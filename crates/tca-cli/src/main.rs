@@ -302,6 +302,10 @@ mod tests {
             .try_get_matches_from(["tca", "run", "--model", "nope"])
             .unwrap_err();
         let line = one_line(&e, &[]);
-        assert!(line.contains("possible values: vdr"), "{line}");
+        // The catalogue's parser names the value and lists every model.
+        assert!(
+            line.contains("unknown model 'nope'") && line.contains("expected one of vdr, stca"),
+            "{line}"
+        );
     }
 }
