@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Interop tests of tca recordings against readers nobody here wrote:
 # Python mcap + mcap-protobuf-support, foxglove-schemas-protobuf, rerun
-# (`rerun mcap convert` and its chunk reader), and ajv with npm
-# @foxglove/schemas. Installs them first (tools/interop-setup.sh).
+# (`rerun mcap convert` and its chunk reader), ajv with npm
+# @foxglove/schemas, and Python jsonschema for the tca.run metadata. Installs them first (tools/interop-setup.sh).
 # Usage: bash tools/ci-interop.sh
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
@@ -82,6 +82,14 @@ for model in toca emmerich-rank tasep; do
         || { echo "FAIL: open road, --model $model" >&2; exit 1; }
 done
 echo "ok: open roads under all three update schemes"
+
+say "tca.run metadata against schemas/json/tca.run.json (jsonschema): new, restarted and version 1 recordings"
+"$tca" run --cells 2000 --vehicles 300 --init-from "$work/rec.mcap@100" --warmup 0 --steps 20 \
+    --quiet --ring-every 0 --spacetime-every 0 --out "$work/restart.mcap" >/dev/null
+"$py" "$checks/check_run_metadata.py" "$root/schemas/json/tca.run.json" \
+    "$work/rec.mcap" "$work/rec-json.mcap" "$work/open.mcap" "$work/open-tasep.mcap" \
+    "$work/open-emmerich-rank.mcap" "$work/restart.mcap" \
+    "$root/tests/fixtures/schema-v1/ring-protobuf.mcap" "$root/tests/fixtures/schema-v1/ring-json.mcap"
 
 long=(--cells 20000 --density 0.2 --warmup 0 --steps 100000000 --quiet)
 

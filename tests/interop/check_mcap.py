@@ -85,7 +85,8 @@ def main():
         config = json.loads(run["config"])
         for key in ("model", "cells", "vehicles", "vmax", "p0", "p", "init", "init_speed", "seed"):
             check(key in config, f"tca.run config lacks {key}")
-        check(run["schema_version"] == "2", "schema version")
+        check(run["schema_version"] == "3", "schema version")
+        check(run["scheme"] in ("parallel", "sequential", "random-sequential"), "scheme")
         check(run["rng_algorithm"], "no RNG algorithm")
         check(json.loads(run["command_line"])[0].endswith("tca"), "command line")
         check(end["interrupted"] == ("true" if interrupted else "false"), f"interrupted = {end['interrupted']}")

@@ -123,43 +123,14 @@ impl Observer for Discard {
     fn detector(&mut self, _: &DetectorRow) {}
 }
 
-/// A frame that is not a valid ring configuration, or does not belong to
-/// the same ring as the frames before it.
+/// A frame that is not a valid ring configuration (by the schema's rules,
+/// [`tca_schema::StateView::validate`]), or does not belong to the same
+/// ring as the frames before it.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
-    /// Gaps and speeds of different lengths.
-    #[error("step {step}: {gaps} gaps but {speeds} speeds")]
-    Length {
-        /// Step.
-        step: u64,
-        /// Gap count.
-        gaps: usize,
-        /// Speed count.
-        speeds: usize,
-    },
-    /// No cells, or the first position outside the ring.
-    #[error("step {step}: first position {first} outside a ring of {cells} cells")]
-    FirstPosition {
-        /// Step.
-        step: u64,
-        /// First position.
-        first: u32,
-        /// K.
-        cells: u32,
-    },
-    /// On an open road, gaps and vehicles that do not reach exactly to the
-    /// road's end.
-    #[error(
-        "step {step}: {vehicles} vehicles and their gaps do not end at the end of the open road of {cells} cells"
-    )]
-    NotEnded {
-        /// Step.
-        step: u64,
-        /// N.
-        vehicles: usize,
-        /// K.
-        cells: u32,
-    },
+    /// Not a valid configuration of a ring or open road.
+    #[error(transparent)]
+    State(#[from] tca_schema::StateError),
     /// A ring frame among open-road frames, or the other way round.
     #[error("step {step}: {now} after earlier steps of {was}")]
     Boundary {
@@ -169,16 +140,6 @@ pub enum FrameError {
         now: &'static str,
         /// What the earlier frames were.
         was: &'static str,
-    },
-    /// Gaps and vehicles that do not fill the ring.
-    #[error("step {step}: {vehicles} vehicles and their gaps do not fill {cells} cells")]
-    NotClosed {
-        /// Step.
-        step: u64,
-        /// N.
-        vehicles: usize,
-        /// K.
-        cells: u32,
     },
     /// K or N changed during the recording.
     #[error(
@@ -508,20 +469,9 @@ impl Analysis {
             return Ok(());
         }
         let (step, k, n) = (f.step, f.cells, f.vehicles());
-        if f.gaps.len() != n {
-            return Err(FrameError::Length {
-                step,
-                gaps: f.gaps.len(),
-                speeds: n,
-            });
-        }
-        if k == 0 || f.first_position >= k {
-            return Err(FrameError::FirstPosition {
-                step,
-                first: f.first_position,
-                cells: k,
-            });
-        }
+        // The constant-time checks now; the extent once the loop below has
+        // summed the gaps.
+        f.validate_counts()?;
         if let Some(previous) = self.last_step
             && step <= previous
         {
@@ -606,22 +556,11 @@ impl Analysis {
                 self.hot.add_frame(gaps, speeds, &mut self.hist, inside);
             }
         }
+        // x = first + sum(g) + n.
+        f.validate_extent(x - u64::from(f.first_position) - n as u64)?;
         if f.open {
-            if n > 0 && x != u64::from(k) {
-                return Err(FrameError::NotEnded {
-                    step,
-                    vehicles: n,
-                    cells: k,
-                });
-            }
             // A front vehicle at the last cell has no neighbour pair.
             adjacent -= u64::from(f.gaps.last() == Some(&0));
-        } else if n > 0 && x != u64::from(f.first_position) + u64::from(k) {
-            return Err(FrameError::NotClosed {
-                step,
-                vehicles: n,
-                cells: k,
-            });
         }
 
         if let Some(jams) = &mut self.jams {
@@ -850,15 +789,17 @@ mod tests {
         let mut obs = Discard;
         assert!(matches!(
             a.push(&frame(0, 10, 0, &[1], &[1, 2]), &mut obs),
-            Err(FrameError::Length { .. })
+            Err(FrameError::State(tca_schema::StateError::Length { .. }))
         ));
         assert!(matches!(
             a.push(&frame(0, 10, 10, &[9], &[1]), &mut obs),
-            Err(FrameError::FirstPosition { .. })
+            Err(FrameError::State(
+                tca_schema::StateError::FirstPosition { .. }
+            ))
         ));
         assert!(matches!(
             a.push(&frame(0, 10, 0, &[1, 1], &[1, 2]), &mut obs),
-            Err(FrameError::NotClosed { .. })
+            Err(FrameError::State(tca_schema::StateError::NotClosed { .. }))
         ));
         a.push(&frame(3, 10, 0, &[4, 4], &[1, 2]), &mut obs)
             .unwrap();

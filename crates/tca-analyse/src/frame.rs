@@ -2,50 +2,10 @@
 //! message.
 
 /// A configuration borrowed from a decoded `tca.State`: vehicles in
-/// driving order, positions carried as space gaps.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Frame<'a> {
-    /// Step number t (one step is 1 s).
-    pub step: u64,
-    /// Ring size K.
-    pub cells: u32,
-    /// Cell of vehicle 0.
-    pub first_position: u32,
-    /// Space gap g_s of each vehicle.
-    pub gaps: &'a [u32],
-    /// Speed v of each vehicle in cells/s.
-    pub speeds: &'a [u8],
-    /// An open road (schema version 2): nothing wraps, the last gap reaches
-    /// the road's end and N may change from step to step.
-    pub open: bool,
-    /// Open road: speeds of the vehicles that drove off the end in the step
-    /// that led here, in the order they left.
-    pub exit_speeds: &'a [u8],
-    /// Open road: the identity the next vehicle to enter will get; vehicle i
-    /// has identity `next_id - 1 - i`.
-    pub next_id: u64,
-}
-
-impl<'a> Frame<'a> {
-    /// Borrows a decoded `tca.State`.
-    pub fn from_state(s: &'a tca_schema::State) -> Self {
-        Self {
-            step: s.step,
-            cells: s.cells,
-            first_position: s.first_position,
-            gaps: &s.gap,
-            speeds: &s.speed,
-            open: s.open,
-            exit_speeds: &s.exit_speed,
-            next_id: s.next_id,
-        }
-    }
-
-    /// Vehicle count N.
-    pub fn vehicles(&self) -> usize {
-        self.speeds.len()
-    }
-}
+/// driving order, positions carried as space gaps. It is the schema's
+/// [`tca_schema::StateView`], so the analysis checks a frame by the same
+/// rules as every other reader of recordings.
+pub type Frame<'a> = tca_schema::StateView<'a>;
 
 /// Cells of the vehicles in ring order, unwrapped: `u[0] = first_position`,
 /// `u[i + 1] = u[i] + g_s[i] + 1`, so they increase strictly and lie in

@@ -260,7 +260,7 @@ pub fn analyse(
         jams: opts.jams,
         // TASEP moves a vehicle several hops in a step and records the
         // last: its speeds are the flux, as `tca run` counts them.
-        flux: run.raw.get("model").map(String::as_str) == Some("tasep"),
+        flux: run.scheme() == Some(tca_schema::run::UpdateScheme::RandomSequential),
     };
     let mut analysis = Analysis::new(aopts);
 

@@ -14,12 +14,14 @@ use std::io::{self, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 
+use std::ops::ControlFlow;
+
 use mcap::records::{Record, op};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
-use prost::Message;
-use tca_check::strings_fit;
-use tca_schema::{State, encoding, metadata, topic};
+use tca_check::{Ending, strings_fit};
+use tca_schema::run::{RunMetadata, UpdateScheme};
+use tca_schema::{MessageEncoding, State, metadata, topic};
 
 /// Frames in flight between the decoding thread and the analysis.
 const DEPTH: usize = 4;
@@ -53,12 +55,15 @@ pub enum SourceError {
         /// Why.
         reason: String,
     },
-    /// A chunk or record beyond the limits derived from the file's size.
-    #[error("{path}: {reason}")]
-    Limit {
+    /// A recording the bounded reader refuses: a record that does not
+    /// parse, a chunk beyond the limits derived from the file's size or
+    /// with a wrong CRC, bytes after the closing magic, or a file cut short
+    /// before its first state.
+    #[error("{path}: not a readable MCAP recording: {reason}")]
+    Damaged {
         /// The file.
         path: PathBuf,
-        /// Which limit, and the sizes.
+        /// Why, in one line.
         reason: String,
     },
     /// A channel whose encoding the analyser does not read.
@@ -69,16 +74,13 @@ pub enum SourceError {
         /// The encoding found.
         encoding: String,
     },
-    /// Metadata that does not parse.
-    #[error("{path}: metadata `{name}` key `{key}`: {reason}")]
-    Metadata {
+    /// A `tca.run` record that does not read as the schema's
+    /// [`RunMetadata`], or of a schema version this tca does not read.
+    #[error("{path}: {reason}")]
+    RunMetadata {
         /// The file.
         path: PathBuf,
-        /// Metadata record name.
-        name: String,
-        /// The key.
-        key: String,
-        /// Why.
+        /// Why, in one line.
         reason: String,
     },
 }
@@ -290,62 +292,43 @@ pub struct RunInfo {
     pub warmup: Option<u64>,
     /// Measured steps T requested.
     pub steps: Option<u64>,
-    /// The full run configuration, as recorded (JSON).
+    /// The full run configuration, as recorded (its JSON form).
     pub config: Option<serde_json::Value>,
     /// Maximum speed.
     pub vmax: Option<u8>,
+    /// The whole record, read as the schema's type (`None`: the recording
+    /// has no `tca.run`).
+    pub meta: Option<RunMetadata>,
     /// Every key of `tca.run`, verbatim.
     pub raw: BTreeMap<String, String>,
 }
 
 impl RunInfo {
-    /// Parses the `tca.run` record (absent: everything unknown).
+    /// Parses the `tca.run` record (absent: everything unknown). A record
+    /// that is not a `tca.run` of a version this tca reads is refused.
     pub fn from_metadata(records: &MetadataRecords, path: &Path) -> Result<Self, SourceError> {
         let Some(run) = records.get(metadata::RUN) else {
             return Ok(Self::default());
         };
-        let bad = |key: &str, reason: String| SourceError::Metadata {
+        let meta = RunMetadata::from_metadata(run).map_err(|e| SourceError::RunMetadata {
             path: path.to_path_buf(),
-            name: metadata::RUN.into(),
-            key: key.into(),
-            reason,
-        };
-        let number = |key: &str| -> Result<Option<u64>, SourceError> {
-            run.get(key)
-                .map(|v| v.trim().parse::<u64>().map_err(|e| bad(key, e.to_string())))
-                .transpose()
-        };
-        // A newer layout may mean something else by the same fields:
-        // refuse rather than misread it.
-        if let Some(version) = number(metadata::key::SCHEMA_VERSION)?
-            && version > u64::from(tca_schema::SCHEMA_VERSION)
-        {
-            return Err(bad(
-                metadata::key::SCHEMA_VERSION,
-                format!(
-                    "schema version {version} is newer than this tca reads ({}); use a newer tca",
-                    tca_schema::SCHEMA_VERSION
-                ),
-            ));
-        }
-        let config = run
-            .get(metadata::key::CONFIG)
-            .map(|c| serde_json::from_str(c).map_err(|e| bad(metadata::key::CONFIG, e.to_string())))
-            .transpose()?;
-        let vmax = number(metadata::key::VMAX)?
-            .or_else(|| {
-                config
-                    .as_ref()
-                    .and_then(|c: &serde_json::Value| c.get("vmax")?.as_u64())
-            })
-            .map(|v| v.min(255) as u8);
+            reason: e.to_string(),
+        })?;
+        // Serialising the record's own types into JSON cannot fail.
+        let config = serde_json::to_value(&meta.config).ok();
         Ok(Self {
-            warmup: number(metadata::key::WARMUP)?,
-            steps: number(metadata::key::STEPS)?,
+            warmup: Some(meta.warmup),
+            steps: Some(meta.steps),
             config,
-            vmax,
+            vmax: Some(meta.config.vmax.min(255) as u8),
             raw: run.clone(),
+            meta: Some(meta),
         })
+    }
+
+    /// The update scheme of the recorded model, when the recording says.
+    pub fn scheme(&self) -> Option<UpdateScheme> {
+        self.meta.as_ref()?.update_scheme()
     }
 
     /// The measured window: steps W + 1 ..= W + T (the state at step W is
@@ -524,17 +507,11 @@ pub fn decode_only(path: &Path) -> Result<StreamStats, SourceError> {
     }
 }
 
-/// Per channel id: whether it is `/tca/state` and its encoding is JSON.
-#[derive(Debug, Clone, Copy, Default)]
-struct ChannelKind {
-    state: bool,
-    json: bool,
-}
-
-/// The decoding loop: reads `file`, sends each wanted state (in a buffer
-/// from `next_buffer`) to `send`, which returns false to stop.
+/// The decoding loop: one bounded pass over `file`'s records (the reader
+/// `tca check` uses, [`tca_check::read_records`]), sending each wanted state
+/// (in a buffer from `next_buffer`) to `send`, which returns false to stop.
 fn decode_file(
-    mut file: File,
+    file: File,
     path: &Path,
     from: u64,
     to: Option<u64>,
@@ -542,179 +519,116 @@ fn decode_file(
     send: &mut dyn FnMut(Item) -> bool,
 ) -> StreamStats {
     let mut stats = StreamStats::default();
-    let mut framer = tca_check::Framer::new(limits(&file));
-    let opts = LinearReaderOptions::default().with_record_length_limit(record_limit(&file));
-    let mut reader = LinearReader::new_with_options(opts);
-    let mut channels: Vec<ChannelKind> = Vec::new();
+    let opts = limits(&file);
+    // Per channel id: the encoding of `/tca/state`'s channel, `None` for
+    // every other channel.
+    let mut channels: Vec<Option<MessageEncoding>> = Vec::new();
     let mut index = 0u64;
     // A buffer taken but not sent (its message was skipped), kept for the
     // next message so the ring of buffers never shrinks.
     let mut held: Option<State> = None;
-    let fail = |send: &mut dyn FnMut(Item) -> bool, e: SourceError| {
-        send(Item::Error(e));
-    };
-    while let Some(event) = reader.next_event() {
-        let event = match event {
-            Ok(e) => e,
-            // A recording cut short (killed recorder): keep what was read.
-            // Its last chunk may still carry the writer's placeholder length
-            // (all ones), which the length limit turns into RecordTooLarge.
-            Err(
-                mcap::McapError::UnexpectedEof
-                | mcap::McapError::UnexpectedEoc
-                | mcap::McapError::RecordTooLarge { .. }
-                | mcap::McapError::BadChunkLength { .. },
-            ) if stats.decoded > 0 || stats.skipped > 0 => {
-                stats.truncated = true;
-                break;
-            }
-            Err(source) => {
-                fail(
-                    send,
-                    SourceError::Mcap {
+    let mut failure: Option<SourceError> = None;
+    // Whether the consumer (or the window) ended the pass: nothing is
+    // wrong with the rest of the file then, whatever it holds.
+    let mut done = false;
+    let pass = tca_check::read_records(file, &opts, |rec| {
+        match rec {
+            Record::Channel(c) if c.topic == topic::STATE => {
+                let Some(enc) = MessageEncoding::from_name(&c.message_encoding) else {
+                    failure = Some(SourceError::Encoding {
                         path: path.to_path_buf(),
-                        cause: source,
-                    },
-                );
-                break;
-            }
-        };
-        match event {
-            LinearReadEvent::ReadRequest(need) => {
-                let buf = reader.insert(need);
-                match file.read(buf) {
-                    Ok(n) => {
-                        stats.bytes_read += n as u64;
-                        // Declared chunk sizes are checked before the reader
-                        // decompresses them: this bounds the work per file.
-                        framer.feed(&buf[..n]);
-                        if let Some(why) = framer.refusal() {
-                            let reason = why.to_string();
-                            fail(
-                                send,
-                                SourceError::Limit {
-                                    path: path.to_path_buf(),
-                                    reason,
-                                },
-                            );
-                            break;
-                        }
-                        reader.notify_read(n);
-                    }
-                    Err(source) => {
-                        fail(
-                            send,
-                            SourceError::Io {
-                                path: path.to_path_buf(),
-                                cause: source,
-                            },
-                        );
-                        break;
-                    }
-                }
-            }
-            LinearReadEvent::Record {
-                opcode: op::CHANNEL,
-                data,
-            } => {
-                if !strings_fit(op::CHANNEL, data) {
-                    continue;
-                }
-                let Ok(Record::Channel(c)) = mcap::parse_record(op::CHANNEL, data) else {
-                    continue;
-                };
-                if c.topic != topic::STATE {
-                    continue;
-                }
-                let json = match c.message_encoding.as_str() {
-                    encoding::PROTOBUF => false,
-                    encoding::JSON => true,
-                    other => {
-                        let encoding = other.to_string();
-                        fail(
-                            send,
-                            SourceError::Encoding {
-                                path: path.to_path_buf(),
-                                encoding,
-                            },
-                        );
-                        break;
-                    }
+                        encoding: c.message_encoding.clone(),
+                    });
+                    return ControlFlow::Break(());
                 };
                 let id = usize::from(c.id);
                 if channels.len() <= id {
-                    channels.resize(id + 1, ChannelKind::default());
+                    channels.resize(id + 1, None);
                 }
-                channels[id] = ChannelKind { state: true, json };
+                channels[id] = Some(enc);
             }
-            LinearReadEvent::Record {
-                opcode: op::MESSAGE,
-                data,
-            } => {
-                // Message body: channel id (u16), sequence (u32), log and
-                // publish time (u64 each), then the payload.
-                if data.len() < 22 {
-                    continue;
-                }
-                let id = usize::from(u16::from_le_bytes([data[0], data[1]]));
-                let Some(kind) = channels.get(id).copied().filter(|k| k.state) else {
-                    continue;
+            Record::Message { header, data } => {
+                let Some(enc) = channels
+                    .get(usize::from(header.channel_id))
+                    .copied()
+                    .flatten()
+                else {
+                    return ControlFlow::Continue(());
                 };
-                let payload = &data[22..];
                 let this = index;
                 index += 1;
-                if !kind.json
-                    && let Some(step) = peek_step(payload)
+                if enc == MessageEncoding::Protobuf
+                    && let Some(step) = peek_step(&data)
                 {
                     stats.last_step = Some(step);
                     if step < from {
                         stats.skipped += 1;
-                        continue;
+                        return ControlFlow::Continue(());
                     }
                     if to.is_some_and(|to| step > to) {
-                        break;
+                        done = true;
+                        return ControlFlow::Break(());
                     }
                 }
                 let Some(mut state) = held.take().or_else(&mut *next_buffer) else {
-                    break;
+                    done = true;
+                    return ControlFlow::Break(());
                 };
-                let decoded = if kind.json {
-                    tca_schema::json::decode_state(payload)
-                        .map(|s| state = s)
-                        .map_err(|e| e.to_string())
-                } else {
-                    state.clear();
-                    state.merge(payload).map_err(|e| e.to_string())
-                };
-                if let Err(reason) = decoded {
-                    let path = path.to_path_buf();
-                    fail(
-                        send,
-                        SourceError::Decode {
-                            path,
-                            index: this,
-                            reason,
-                        },
-                    );
-                    break;
+                if let Err(e) = tca_schema::decode_state(enc, &data, &mut state) {
+                    failure = Some(SourceError::Decode {
+                        path: path.to_path_buf(),
+                        index: this,
+                        reason: e.to_string(),
+                    });
+                    return ControlFlow::Break(());
                 }
                 stats.last_step = Some(state.step);
                 if state.step < from {
                     stats.skipped += 1;
                     held = Some(state);
-                    continue;
+                    return ControlFlow::Continue(());
                 }
                 if to.is_some_and(|to| state.step > to) {
-                    break;
+                    done = true;
+                    return ControlFlow::Break(());
                 }
                 stats.decoded += 1;
                 stats.vehicle_steps += state.speed.len() as u64;
                 if !send(Item::State(state)) {
-                    break;
+                    done = true;
+                    return ControlFlow::Break(());
                 }
             }
-            LinearReadEvent::Record { .. } => {}
+            _ => {}
         }
+        ControlFlow::Continue(())
+    });
+    stats.bytes_read = pass.bytes;
+    let damaged = |reason: String| SourceError::Damaged {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let failure = failure.or(match pass.ending {
+        Ending::Complete | Ending::Stopped => None,
+        // A recording cut short (killed recorder): keep what was read.
+        Ending::Truncated if stats.decoded > 0 || stats.skipped > 0 => {
+            stats.truncated = true;
+            None
+        }
+        Ending::Truncated => Some(damaged(format!(
+            "the file ends after {} bytes, inside a record or before its footer",
+            pass.bytes
+        ))),
+        Ending::Broken(why) => Some(damaged(why)),
+        Ending::Io(why) => Some(SourceError::Io {
+            path: path.to_path_buf(),
+            cause: io::Error::other(why),
+        }),
+    });
+    if let Some(e) = failure
+        && !done
+    {
+        send(Item::Error(e));
     }
     stats
 }
@@ -743,6 +657,7 @@ fn peek_step(bytes: &[u8]) -> Option<u64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use prost::Message;
 
     #[test]
     fn peeks_the_step_of_canonical_protobuf() {
@@ -765,19 +680,17 @@ mod tests {
 
     #[test]
     fn measured_window_follows_warmup_and_steps() {
-        let mut raw = BTreeMap::new();
-        raw.insert(metadata::key::WARMUP.to_string(), "100".to_string());
-        raw.insert(metadata::key::STEPS.to_string(), "50".to_string());
-        raw.insert(
-            metadata::key::CONFIG.to_string(),
-            r#"{"vmax": 7}"#.to_string(),
-        );
-        let mut records = MetadataRecords::new();
-        records.insert(metadata::RUN.to_string(), raw);
-        let info = RunInfo::from_metadata(&records, Path::new("x")).unwrap();
+        let info = RunInfo {
+            warmup: Some(100),
+            steps: Some(50),
+            ..RunInfo::default()
+        };
         assert_eq!(info.measured_window(), Some((101, Some(150))));
-        assert_eq!(info.vmax, Some(7));
         let none = RunInfo::from_metadata(&MetadataRecords::new(), Path::new("x")).unwrap();
         assert_eq!(none.measured_window(), None);
+        let mut records = MetadataRecords::new();
+        records.insert(metadata::RUN.to_string(), BTreeMap::new());
+        let e = RunInfo::from_metadata(&records, Path::new("x")).unwrap_err();
+        assert!(e.to_string().starts_with("x: tca.run has no"), "{e}");
     }
 }

@@ -5,18 +5,20 @@ use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 
 use mcap::records::{MessageHeader, Metadata, Record};
-use prost::Message as _;
-use tca_schema::{Metrics, State, encoding, metadata, topic};
+use tca_schema::run::RunMetadata;
+use tca_schema::{MessageEncoding, Metrics, State, metadata, topic};
 
 use crate::read::{Ending, Pass, causes};
 
 /// Writing the copy failed.
 #[derive(Debug)]
-pub struct RecoverError(String);
+pub struct RecoverError {
+    message: String,
+}
 
 impl std::fmt::Display for RecoverError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
+        f.write_str(&self.message)
     }
 }
 
@@ -24,7 +26,9 @@ impl std::error::Error for RecoverError {}
 
 impl From<mcap::McapError> for RecoverError {
     fn from(e: mcap::McapError) -> Self {
-        Self(format!("writing the recovered file failed: {}", causes(&e)))
+        Self {
+            message: format!("writing the recovered file failed: {}", causes(&e)),
+        }
     }
 }
 
@@ -43,12 +47,16 @@ pub struct RecoverReport {
     pub source_ending: String,
     /// Whether the source was a finished file already.
     pub source_complete: bool,
+    /// Why the source's `tca.run` does not read as the schema's record (a
+    /// newer schema version, a malformed entry), if it does not; the record
+    /// is copied as it is all the same.
+    pub run_problem: Option<String>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Role {
-    State { json: bool },
-    Metrics { json: bool },
+    State { enc: MessageEncoding },
+    Metrics { enc: MessageEncoding },
     Other,
 }
 
@@ -99,6 +107,7 @@ impl<W: Write + Seek> Recovery<W> {
                 dropped: 0,
                 source_ending: String::new(),
                 source_complete: false,
+                run_problem: None,
             },
             state: State::default(),
             metrics: Metrics::default(),
@@ -149,13 +158,27 @@ impl<W: Write + Seek> Recovery<W> {
                     &c.message_encoding,
                     &c.metadata,
                 )?;
-                let json = c.message_encoding == encoding::JSON;
+                // Anything but JSON is read as protobuf: a message that
+                // does not decode is dropped either way.
+                let enc = MessageEncoding::from_name(&c.message_encoding)
+                    .unwrap_or(MessageEncoding::Protobuf);
                 let role = match c.topic.as_str() {
-                    topic::STATE => Role::State { json },
-                    topic::METRICS => Role::Metrics { json },
+                    topic::STATE => Role::State { enc },
+                    topic::METRICS => Role::Metrics { enc },
                     _ => Role::Other,
                 };
                 self.channels.insert(c.id, role);
+            }
+            // Copied whatever it says (a salvage keeps what it finds), but
+            // read as the schema's type, so the report can say when it is
+            // not one this version reads.
+            Record::Metadata(m) if m.name == metadata::RUN => {
+                if let Err(e) = RunMetadata::from_metadata(&m.metadata)
+                    && self.report.run_problem.is_none()
+                {
+                    self.report.run_problem = Some(e.to_string());
+                }
+                self.out.write_metadata(m)?;
             }
             // A recovered file gets its own record; an older one from a
             // recovery of a recovery would contradict it.
@@ -172,13 +195,10 @@ impl<W: Write + Seek> Recovery<W> {
             return Ok(());
         };
         match role {
-            Role::State { json } => {
-                let step = if json {
-                    tca_schema::json::decode_state(data).ok().map(|s| s.step)
-                } else {
-                    self.state.clear();
-                    self.state.merge(data).ok().map(|()| self.state.step)
-                };
+            Role::State { enc } => {
+                let step = tca_schema::decode_state(enc, data, &mut self.state)
+                    .ok()
+                    .map(|()| self.state.step);
                 let Some(step) = step else {
                     self.report.dropped += 1;
                     return Ok(());
@@ -187,13 +207,10 @@ impl<W: Write + Seek> Recovery<W> {
                 self.pending.step = Some(step);
                 self.pending.state = true;
             }
-            Role::Metrics { json } => {
-                let step = if json {
-                    tca_schema::json::decode_metrics(data).ok().map(|m| m.step)
-                } else {
-                    self.metrics.clear();
-                    self.metrics.merge(data).ok().map(|()| self.metrics.step)
-                };
+            Role::Metrics { enc } => {
+                let step = tca_schema::decode_metrics(enc, data, &mut self.metrics)
+                    .ok()
+                    .map(|()| self.metrics.step);
                 if step.is_none() || step != self.pending.step {
                     self.report.dropped += 1;
                     return Ok(());

@@ -4,10 +4,8 @@ use std::collections::BTreeMap;
 use std::fmt;
 
 use mcap::records::Record;
-use prost::Message as _;
-use tca_schema::{
-    Metrics, OLDEST_READABLE_VERSION, SCHEMA_VERSION, State, encoding, metadata, schema_name, topic,
-};
+use tca_schema::run::{RunMetadata, UpdateScheme};
+use tca_schema::{MessageEncoding, Metrics, State, encoding, metadata, schema_name, topic};
 
 use crate::read::{Ending, Pass};
 
@@ -103,14 +101,20 @@ pub enum Scheme {
 }
 
 impl Scheme {
-    /// The scheme of a model, by its `tca.run` name, from the simulator's
-    /// catalogue.
-    pub fn of_model(model: &str) -> Self {
-        match tca_sim::Model::from_name(model).map(tca_sim::Model::scheme) {
-            Some(tca_sim::Scheme::Parallel) => Self::Parallel,
-            Some(tca_sim::Scheme::Sequential) => Self::Sequential,
-            Some(tca_sim::Scheme::RandomSequential) => Self::RandomSequential,
-            None => Self::Unknown,
+    /// The scheme a `tca.run` record names, or for recordings before
+    /// schema version 3 that of its model
+    /// ([`UpdateScheme::of_legacy_model`]).
+    pub fn of(run: &RunMetadata) -> Self {
+        run.update_scheme().map_or(Self::Unknown, Self::from)
+    }
+}
+
+impl From<UpdateScheme> for Scheme {
+    fn from(s: UpdateScheme) -> Self {
+        match s {
+            UpdateScheme::Parallel => Self::Parallel,
+            UpdateScheme::Sequential => Self::Sequential,
+            UpdateScheme::RandomSequential => Self::RandomSequential,
         }
     }
 }
@@ -373,70 +377,39 @@ impl Verifier {
     }
 
     fn metadata(&mut self, name: &str, m: &BTreeMap<String, String>) {
-        use metadata::key;
         match name {
             metadata::RUN => {
                 if self.run.is_some() {
                     self.problem(None, Kind::Metadata, "a second tca.run record");
                     return;
                 }
-                match m.get(key::SCHEMA_VERSION) {
-                    None => self.problem(None, Kind::Metadata, "tca.run has no schema_version"),
-                    Some(v) => match v.parse::<u32>() {
-                        Ok(v) if (OLDEST_READABLE_VERSION..=SCHEMA_VERSION).contains(&v) => {}
-                        Ok(v) => {
-                            let msg = format!(
-                                "schema version {v} is not one this tca reads (it reads {OLDEST_READABLE_VERSION} to {SCHEMA_VERSION})"
-                            );
-                            self.problem(None, Kind::Metadata, msg);
+                let meta = match RunMetadata::from_metadata(m) {
+                    Ok(meta) => meta,
+                    Err(e) => {
+                        for p in e.problems() {
+                            self.problem(None, Kind::Metadata, p.clone());
                         }
-                        Err(_) => {
-                            let msg =
-                                format!("tca.run schema_version `{}` is not a number", short(v));
-                            self.problem(None, Kind::Metadata, msg);
-                        }
-                    },
-                }
-                let mut run = RunMeta {
-                    cells: self.number(m, key::CELLS),
-                    vehicles: self.number(m, key::VEHICLES),
-                    vmax: self.number(m, key::VMAX),
-                    model: m.get(key::MODEL).cloned(),
-                    open: false,
+                        // Checked without it: an unreadable record must not
+                        // stop the checks of the messages.
+                        self.run = Some(RunMeta::default());
+                        return;
+                    }
                 };
-                if let Some(cfg) = m.get(key::CONFIG) {
-                    match serde_json::from_str::<serde_json::Value>(cfg) {
-                        Ok(v) if v.is_object() => {
-                            if run.model.is_none() {
-                                run.model = v["model"].as_str().map(str::to_string);
-                            }
-                            run.open = v["extra"]["open"].is_object();
-                        }
-                        Ok(_) => self.problem(
-                            None,
-                            Kind::Metadata,
-                            "tca.run config is not a JSON object",
-                        ),
-                        Err(e) => {
-                            let msg = format!("tca.run config is not JSON: {e}");
-                            self.problem(None, Kind::Metadata, msg);
-                        }
-                    }
-                } else {
-                    self.problem(None, Kind::Metadata, "tca.run has no config");
-                }
-                match &run.model {
-                    None => self.problem(None, Kind::Metadata, "tca.run names no model"),
-                    Some(model) => {
-                        self.scheme = Scheme::of_model(model);
-                        if self.scheme == Scheme::Unknown {
-                            let note = format!(
-                                "model `{}` is unknown here: only the model-independent invariants were checked",
-                                short(model)
-                            );
-                            self.notes.push(note);
-                        }
-                    }
+                let c = &meta.config;
+                let run = RunMeta {
+                    cells: u32::try_from(c.cells).ok(),
+                    vehicles: usize::try_from(c.vehicles).ok(),
+                    vmax: Some(c.vmax),
+                    model: Some(c.model.clone()),
+                    open: c.is_open(),
+                };
+                self.scheme = Scheme::of(&meta);
+                if self.scheme == Scheme::Unknown {
+                    let note = format!(
+                        "model `{}` is unknown here: only the model-independent invariants were checked",
+                        short(meta.model())
+                    );
+                    self.notes.push(note);
                 }
                 self.run = Some(run);
             }
@@ -448,25 +421,6 @@ impl Verifier {
             }
             metadata::RECOVERED => self.recovered = Some(m.clone()),
             _ => {}
-        }
-    }
-
-    /// A decimal value of `tca.run`, with a problem when it is missing or
-    /// not a number of the right size.
-    fn number<T: std::str::FromStr>(&mut self, m: &BTreeMap<String, String>, k: &str) -> Option<T> {
-        match m.get(k) {
-            None => {
-                self.problem(None, Kind::Metadata, format!("tca.run has no {k}"));
-                None
-            }
-            Some(v) => match v.parse() {
-                Ok(x) => Some(x),
-                Err(_) => {
-                    let msg = format!("tca.run {k} `{}` is not a number in range", short(v));
-                    self.problem(None, Kind::Metadata, msg);
-                    None
-                }
-            },
         }
     }
 
@@ -497,15 +451,10 @@ impl Verifier {
 
     fn metric(&mut self, data: &[u8], json: bool) {
         let after = self.last_metrics;
-        let decoded = if json {
-            tca_schema::json::decode_metrics(data).map_err(|e| e.to_string())
-        } else {
-            self.metrics.clear();
-            let mut m = std::mem::take(&mut self.metrics);
-            m.merge(data).map(|()| m).map_err(|e| e.to_string())
-        };
+        let mut m = std::mem::take(&mut self.metrics);
+        let decoded = tca_schema::decode_metrics(encoding_of(json), data, &mut m);
         let m = match decoded {
-            Ok(m) => m,
+            Ok(()) => m,
             Err(e) => {
                 let step = after.map(|s| s + 1);
                 self.problem(
@@ -550,14 +499,7 @@ impl Verifier {
 
     fn state(&mut self, data: &[u8], json: bool) {
         let mut frame = std::mem::take(&mut self.cur);
-        let decoded = if json {
-            tca_schema::json::decode_state(data)
-                .map(|s| frame.state = s)
-                .map_err(|e| e.to_string())
-        } else {
-            frame.state.clear();
-            frame.state.merge(data).map_err(|e| e.to_string())
-        };
+        let decoded = tca_schema::decode_state(encoding_of(json), data, &mut frame.state);
         let expected = self.last_step.map_or(0, |s| s.saturating_add(1));
         if let Err(e) = decoded {
             let msg = format!("a {} message does not decode: {e}", topic::STATE);
@@ -962,6 +904,15 @@ impl Tally {
         if self.first.is_none() {
             self.first = Some((i, what()));
         }
+    }
+}
+
+/// The encoding of a tca channel that passed the checks of [`Verifier::channel`].
+fn encoding_of(json: bool) -> MessageEncoding {
+    if json {
+        MessageEncoding::Json
+    } else {
+        MessageEncoding::Protobuf
     }
 }
 

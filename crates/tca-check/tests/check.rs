@@ -382,3 +382,72 @@ fn recovering_a_finished_file_keeps_everything() {
     assert_eq!(r.messages, report(&bytes).messages);
     assert_eq!(r.interrupted, Some(false));
 }
+
+/// A `tca.run` of a newer schema version, or one that does not read as
+/// the schema's record: `tca check` names it in one line and checks the
+/// messages all the same; `tca recover` copies it as it is and says why.
+#[test]
+fn unreadable_run_records_are_named_by_check_and_recover() {
+    let states = || vec![state(0, 10, &[0, 5], &[0, 0])];
+    let cases = [
+        (
+            "schema_version",
+            "4",
+            "schema version 4 is not one this tca reads",
+        ),
+        (
+            "scheme",
+            "diagonal",
+            "tca.run scheme `diagonal` is not an update scheme",
+        ),
+        (
+            "config",
+            r#"{"model":"vdr"}"#,
+            "tca.run config does not match the schema",
+        ),
+    ];
+    for (key, value, want) in cases {
+        let mut run = run_meta(10, 2);
+        run.insert(key.into(), value.into());
+        let bytes = craft(&Craft {
+            run: Some(run),
+            states: states(),
+            summary: true,
+        });
+        let r = report(&bytes);
+        assert_eq!(kinds(&r), vec![Kind::Metadata], "{key}: {:?}", r.problems);
+        assert_eq!(r.problems.len(), 1, "{key}: {:?}", r.problems);
+        assert!(r.problems[0].message.starts_with(want), "{:?}", r.problems);
+        assert_eq!(r.states, 1);
+
+        let mut rec = Recovery::new(Cursor::new(Vec::new()), 4 << 10, "test").unwrap();
+        let pass = tca_check::read_records(
+            &bytes[..],
+            &tca_check::ReadOptions::for_len(bytes.len() as u64),
+            |r| {
+                rec.record(&r);
+                std::ops::ControlFlow::Continue(())
+            },
+        );
+        let (copy, rep) = rec.finish(&pass).unwrap();
+        assert!(
+            rep.run_problem.as_deref().unwrap().starts_with(want),
+            "{rep:?}"
+        );
+        assert_eq!(rep.steps, 1);
+        let copy = copy.into_inner();
+        assert!(report(&copy).problems[0].message.starts_with(want));
+    }
+    // A clean record leaves nothing to say.
+    let bytes = craft(&clean(states()));
+    let mut rec = Recovery::new(Cursor::new(Vec::new()), 4 << 10, "test").unwrap();
+    let pass = tca_check::read_records(
+        &bytes[..],
+        &tca_check::ReadOptions::for_len(bytes.len() as u64),
+        |r| {
+            rec.record(&r);
+            std::ops::ControlFlow::Continue(())
+        },
+    );
+    assert_eq!(rec.finish(&pass).unwrap().1.run_problem, None);
+}

@@ -78,12 +78,26 @@ fn schema_version_1_recordings_are_still_clean() {
 
 /// `tca.run` of an open road of 10 cells, starting with `vehicles`, vmax 2.
 fn open_meta(vehicles: usize) -> std::collections::BTreeMap<String, String> {
-    let mut m = run_meta(10, vehicles);
-    m.insert(
-        tca_schema::metadata::key::CONFIG.into(),
-        r#"{"model":"vdr","extra":{"open":{"alpha":0.5,"beta":0.5}}}"#.into(),
-    );
-    m
+    open_meta_of(Model::Vdr, vehicles)
+}
+
+/// `tca.run` of `model` on an open road of 10 cells, starting with
+/// `vehicles`, vmax 2.
+fn open_meta_of(model: Model, vehicles: usize) -> std::collections::BTreeMap<String, String> {
+    common::run_meta_of(Config {
+        model,
+        cells: 10,
+        vehicles: vehicles as u64,
+        vmax: 2,
+        extra: ExtraParams {
+            open: Some(OpenRoad {
+                alpha: 0.5,
+                beta: 0.5,
+            }),
+            ..ExtraParams::default()
+        },
+        ..Config::normal_conditions()
+    })
 }
 
 fn road(step: u64, x: &[u32], v: &[u8], next_id: u64, exits: &[u8]) -> State {
@@ -224,14 +238,7 @@ fn an_open_road_under_a_ring_config_is_named() {
 /// are matched front first with the vehicles of the step before.
 #[test]
 fn several_leavers_in_a_step_are_matched_front_first() {
-    let meta = || {
-        let mut m = open_meta(2);
-        m.insert(
-            tca_schema::metadata::key::MODEL.into(),
-            "emmerich-rank".into(),
-        );
-        m
-    };
+    let meta = || open_meta_of(Model::EmmerichRank, 2);
     let run = |exits: &[u8]| {
         report(&craft(&Craft {
             run: Some(meta()),

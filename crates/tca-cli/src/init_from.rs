@@ -51,14 +51,17 @@ fn parse(text: &str) -> (PathBuf, Option<u64>) {
     }
 }
 
-/// The last step a finished recording's summary names, if any.
-fn last_step(path: &Path) -> Option<u64> {
-    let records = source::read_metadata(path).ok()?;
-    records
-        .get(metadata::SUMMARY)?
-        .get(metadata::key::LAST_STEP)?
-        .parse()
-        .ok()
+/// The last step a finished recording's summary names, if any, once its
+/// `tca.run` has been read as the schema's type: a recording of a newer
+/// schema version, or with a malformed `tca.run`, is refused.
+fn last_step(path: &Path) -> CliResult<Option<u64>> {
+    let records = source::read_metadata(path).map_err(|e| anyhow::anyhow!("--init-from: {e}"))?;
+    source::RunInfo::from_metadata(&records, path)
+        .map_err(|e| anyhow::anyhow!("--init-from: {e}"))?;
+    Ok(records
+        .get(metadata::SUMMARY)
+        .and_then(|s| s.get(metadata::key::LAST_STEP))
+        .and_then(|s| s.parse().ok()))
 }
 
 /// Reads the configuration at `STEP` of `FILE` (default: its last step).
@@ -69,7 +72,8 @@ pub fn load(text: &str) -> CliResult<Start> {
     crate::error::input_path(&path, false).map_err(|e| usage(format!("--init-from: {e}")))?;
     // A finished recording names its last step; otherwise (cut short) every
     // step is read and the last one kept.
-    let from = step.or_else(|| last_step(&path)).unwrap_or(0);
+    let last = last_step(&path)?;
+    let from = step.or(last).unwrap_or(0);
     let mut found: Option<Recorded> = None;
     source::stream_states_inline(&path, from, step, |s| {
         if step.is_none_or(|t| t == s.step) {

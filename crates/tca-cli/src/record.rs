@@ -410,7 +410,11 @@ pub fn run(
         return Err(usage("--summary and --out must name different files"));
     }
     let mut info = run_info(&config, warmup, steps);
-    info.init_from = start.map(|s| serde_json::to_string(&s.source).unwrap_or_default());
+    info.init_from = start.map(|s| tca_schema::run::InitFrom {
+        file: s.source.file.clone(),
+        step: s.source.step,
+        vehicles: s.source.vehicles,
+    });
     let opts = rec.options();
     let pool = &job.pool;
     // Validates the model's parameters before any file is created.

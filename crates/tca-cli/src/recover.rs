@@ -78,5 +78,11 @@ pub fn run(args: &RecoverArgs) -> CliResult {
         crate::words::count(report.dropped, "message"),
         report.source_ending
     )?;
+    if let Some(why) = &report.run_problem {
+        eprintln!(
+            "warning: {}: {why}; tca.run copied as it is (`tca check` will name it)",
+            args.file.display()
+        );
+    }
     Ok(())
 }

@@ -42,6 +42,14 @@ fn foreign_mcap(path: &Path) {
 
 /// A tca-shaped recording whose `tca.run` names schema version 99.
 fn future_version(path: &Path) {
+    odd_run(
+        path,
+        BTreeMap::from([("schema_version".to_string(), "99".to_string())]),
+    );
+}
+
+/// A tca-shaped recording whose `tca.run` is `meta`.
+fn odd_run(path: &Path, meta: BTreeMap<String, String>) {
     let mut w = mcap::WriteOptions::new()
         .create(Cursor::new(Vec::new()))
         .unwrap();
@@ -49,7 +57,6 @@ fn future_version(path: &Path) {
     let c = w
         .add_channel(s, "/tca/state", "protobuf", &BTreeMap::new())
         .unwrap();
-    let meta = BTreeMap::from([("schema_version".to_string(), "99".to_string())]);
     w.write_metadata(&mcap::records::Metadata {
         name: "tca.run".into(),
         metadata: meta,
@@ -82,6 +89,17 @@ fn bad_inputs_give_one_line_reasons_and_the_right_status() {
     std::fs::write(d("bad.toml"), "cells = 100\ncolour = \"red\"\n").unwrap();
     foreign_mcap(&dir.path().join("foreign.mcap"));
     future_version(&dir.path().join("future.mcap"));
+    // Of this version, but its configuration is not the schema's.
+    odd_run(
+        &dir.path().join("malformed.mcap"),
+        BTreeMap::from([
+            ("schema_version".to_string(), "3".to_string()),
+            (
+                "config".to_string(),
+                r#"{"model":"vdr","cells":"ten"}"#.to_string(),
+            ),
+        ]),
+    );
     let good = d("good.mcap");
     small_recording(good.as_ref());
     let cut = d("cut.mcap");
@@ -351,6 +369,26 @@ fn bad_inputs_give_one_line_reasons_and_the_right_status() {
         (
             "analyse: unknown schema version",
             args(&["analyse", &d("future.mcap"), "--out", &d("a3")]),
+            1,
+        ),
+        (
+            "analyse: malformed tca.run",
+            args(&["analyse", &d("malformed.mcap"), "--out", &d("a4")]),
+            1,
+        ),
+        (
+            "check: malformed tca.run",
+            args(&["check", &d("malformed.mcap")]),
+            1,
+        ),
+        (
+            "run: --init-from a recording of an unknown schema version",
+            run(&["--init-from", &d("future.mcap")]),
+            1,
+        ),
+        (
+            "run: --init-from a recording with a malformed tca.run",
+            run(&["--init-from", &d("malformed.mcap")]),
             1,
         ),
     ];

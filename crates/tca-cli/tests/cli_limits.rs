@@ -177,9 +177,21 @@ fn hand_recording(path: &Path, cells: u32, states: &[tca_schema::State]) {
             &BTreeMap::new(),
         )
         .unwrap();
-    let mut run = BTreeMap::new();
-    run.insert("cells".to_string(), cells.to_string());
-    run.insert("vehicles".to_string(), "60".to_string());
+    // The tca.run the recorder would write for such a ring.
+    let info = tca_record::RunInfo {
+        config: tca_sim::Config {
+            cells: u64::from(cells),
+            vehicles: states.first().map_or(0, |s| s.speed.len() as u64),
+            ..tca_sim::Config::normal_conditions()
+        },
+        warmup: 0,
+        steps: states.len() as u64,
+        command_line: vec!["tca".into()],
+        tool: "tca".into(),
+        tool_version: "test".into(),
+        init_from: None,
+    };
+    let run = tca_record::run_metadata(&tca_record::Options::default(), None, &info).to_metadata();
     w.write_metadata(&mcap::records::Metadata {
         name: tca_schema::metadata::RUN.into(),
         metadata: run,

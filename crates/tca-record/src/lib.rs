@@ -23,6 +23,7 @@
 
 mod output;
 mod png_image;
+mod run_meta;
 mod state_pb;
 mod views;
 
@@ -41,6 +42,7 @@ use tca_schema::{Metrics, State, encoding, metadata, schema_name, topic};
 use tca_sim::{Averages, Config, Measurement, Ring, RuleSet, View};
 
 use output::{Batch, Output};
+pub use run_meta::{message_encoding, model_names, run_config, run_metadata};
 use views::{ALPHA_FIELD, POINT_FIELDS, POINT_STRIDE, RingPoints, Spacetime};
 pub use views::{RING_RADIUS, STOPPED_RGB, speed_rgb};
 
@@ -200,9 +202,9 @@ pub struct RunInfo {
     pub tool: String,
     /// Version of the tool.
     pub tool_version: String,
-    /// The recorded configuration the run started from, as JSON (`tca run
+    /// The recorded configuration the run started from (`tca run
     /// --init-from`); written as the `init_from` entry when present.
-    pub init_from: Option<String>,
+    pub init_from: Option<tca_schema::run::InitFrom>,
 }
 
 /// How the run ended, for the `tca.summary` metadata.
@@ -395,52 +397,15 @@ fn write_run_metadata<W: Write + Seek>(
     spacetime: Option<&Spacetime>,
     info: &RunInfo,
 ) -> Result<(), RecordError> {
-    use metadata::key;
-    let c = &info.config;
-    let mut m = BTreeMap::new();
-    let mut put = |k: &str, v: String| {
-        m.insert(k.to_string(), v);
-    };
-    put(key::SCHEMA_VERSION, tca_schema::SCHEMA_VERSION.to_string());
-    put(key::TOOL, info.tool.clone());
-    put(key::TOOL_VERSION, info.tool_version.clone());
-    put(
-        key::COMMAND_LINE,
-        serde_json::to_string(&info.command_line).unwrap_or_default(),
-    );
-    put(key::CONFIG, serde_json::to_string(c).unwrap_or_default());
-    put(key::RNG_ALGORITHM, tca_sim::RNG_ALGORITHM.to_string());
-    if let Some(from) = &info.init_from {
-        put(key::INIT_FROM, from.clone());
-    }
-    put(key::WARMUP, info.warmup.to_string());
-    put(key::STEPS, info.steps.to_string());
-    put(key::MODEL, c.model.name().to_string());
-    put(key::CELLS, c.cells.to_string());
-    put(key::VEHICLES, c.vehicles.to_string());
-    put(key::VMAX, c.vmax.to_string());
-    put(key::SEED, c.seed.to_string());
-    put(key::ENCODING, opts.encoding.name().to_string());
-    put(key::TIME_OFFSET_NS, opts.time_offset_ns.to_string());
-    put(key::RING_EVERY, opts.ring_every.to_string());
-    if opts.ring_every > 0 {
-        let fields: Vec<&str> = POINT_FIELDS
-            .iter()
-            .chain([&ALPHA_FIELD])
-            .map(|f| f.0)
-            .collect();
-        put(key::RING_FIELDS, fields.join(","));
-        put(key::RING_RADIUS, RING_RADIUS.to_string());
-    }
-    put(key::SPACETIME_EVERY, opts.spacetime_every.to_string());
-    if let Some(st) = spacetime {
-        put(key::SPACETIME_ROWS, opts.spacetime_rows.to_string());
-        put(key::SPACETIME_WIDTH, st.width().to_string());
-        put(key::SPACETIME_BIN, st.bin().to_string());
-    }
+    let layout = spacetime.map(|st| tca_schema::run::SpacetimeLayout {
+        rows: u64::from(opts.spacetime_rows),
+        width: u64::from(st.width()),
+        bin: u64::from(st.bin()),
+    });
+    let run = run_meta::run_metadata(opts, layout, info);
     mcap.write_metadata(&Metadata {
         name: metadata::RUN.to_string(),
-        metadata: m,
+        metadata: run.to_metadata(),
     })?;
     Ok(())
 }

@@ -230,10 +230,17 @@ fn protobuf_recording_is_lossless_and_complete() {
         meta.insert(m.name.clone(), m.metadata);
     }
     let run = &meta[metadata::RUN];
+    // The schema's record reads back as written, and its configuration
+    // keeps the JSON form of versions 1 and 2 (the simulator's reads it).
+    let typed = tca_schema::run::RunMetadata::from_metadata(run).unwrap();
+    assert_eq!(typed.config, tca_record::run_config(&config()));
+    assert_eq!(typed.scheme, Some(tca_schema::run::UpdateScheme::Parallel));
+    assert_eq!((typed.warmup, typed.steps), (10, 50));
+    assert_eq!(&typed.to_metadata(), run);
     let back: Config = serde_json::from_str(&run[metadata::key::CONFIG]).unwrap();
     assert_eq!(back, config());
     assert_eq!(run[metadata::key::RNG_ALGORITHM], tca_sim::RNG_ALGORITHM);
-    assert_eq!(run[metadata::key::SCHEMA_VERSION], "2");
+    assert_eq!(run[metadata::key::SCHEMA_VERSION], "3");
     let end = &meta[metadata::SUMMARY];
     assert_eq!(end[metadata::key::INTERRUPTED], "false");
     assert_eq!(end[metadata::key::LAST_STEP], "60");

@@ -102,42 +102,51 @@ fn float(v: &Value, field: &'static str) -> Result<f64, JsonError> {
 
 /// Parses a JSON-encoded [`State`].
 pub fn decode_state(bytes: &[u8]) -> Result<State, JsonError> {
+    let mut s = State::default();
+    decode_state_into(bytes, &mut s)?;
+    Ok(s)
+}
+
+/// Parses a JSON-encoded [`State`] into `out`, reusing its buffers. On an
+/// error `out` holds no meaningful state.
+pub fn decode_state_into(bytes: &[u8], out: &mut State) -> Result<(), JsonError> {
     let v: Value = serde_json::from_slice(bytes)?;
-    let gap = v
+    out.gap.clear();
+    for g in v
         .get("gap")
         .and_then(Value::as_array)
         .ok_or(JsonError::Field("gap"))?
-        .iter()
-        .map(|g| {
-            g.as_u64()
-                .and_then(|g| u32::try_from(g).ok())
-                .ok_or(JsonError::Field("gap"))
-        })
-        .collect::<Result<Vec<u32>, _>>()?;
+    {
+        let g = g
+            .as_u64()
+            .and_then(|g| u32::try_from(g).ok())
+            .ok_or(JsonError::Field("gap"))?;
+        out.gap.push(g);
+    }
     let text = v
         .get("speed")
         .and_then(Value::as_str)
         .ok_or(JsonError::Field("speed"))?;
-    let mut speed = Vec::new();
-    base64::decode_base64(text.as_bytes(), &mut speed).map_err(|source| JsonError::Base64 {
+    out.speed.clear();
+    base64::decode_base64(text.as_bytes(), &mut out.speed).map_err(|source| JsonError::Base64 {
         field: "speed",
         source,
     })?;
     // Version 2 fields: absent means a ring, as in version 1.
-    let open = match v.get("open") {
+    out.open = match v.get("open") {
         None | Some(Value::Null) => false,
         Some(b) => b.as_bool().ok_or(JsonError::Field("open"))?,
     };
-    let next_id = match v.get("next_id") {
+    out.next_id = match v.get("next_id") {
         None | Some(Value::Null) => 0,
         Some(_) => uint(&v, "next_id")?,
     };
-    let mut exit_speed = Vec::new();
+    out.exit_speed.clear();
     match v.get("exit_speed") {
         None | Some(Value::Null) => {}
         Some(t) => {
             let t = t.as_str().ok_or(JsonError::Field("exit_speed"))?;
-            base64::decode_base64(t.as_bytes(), &mut exit_speed).map_err(|source| {
+            base64::decode_base64(t.as_bytes(), &mut out.exit_speed).map_err(|source| {
                 JsonError::Base64 {
                     field: "exit_speed",
                     source,
@@ -145,16 +154,10 @@ pub fn decode_state(bytes: &[u8]) -> Result<State, JsonError> {
             })?;
         }
     }
-    Ok(State {
-        step: uint(&v, "step")?,
-        cells: uint32(&v, "cells")?,
-        first_position: uint32(&v, "first_position")?,
-        gap,
-        speed,
-        open,
-        next_id,
-        exit_speed,
-    })
+    out.step = uint(&v, "step")?;
+    out.cells = uint32(&v, "cells")?;
+    out.first_position = uint32(&v, "first_position")?;
+    Ok(())
 }
 
 /// Parses a JSON-encoded [`Metrics`].

@@ -23,6 +23,7 @@
 
 mod base64;
 pub mod json;
+pub mod run;
 
 pub use base64::{Base64Error, decode_base64, encode_base64};
 
@@ -41,7 +42,10 @@ pub use proto::{Metrics, State};
 /// - 2: [`State`] gains `open`, `next_id` and `exit_speed` for open roads,
 ///   where N varies. A ring's messages are byte for byte those of version 1,
 ///   so every version 1 recording reads as version 2.
-pub const SCHEMA_VERSION: u32 = 2;
+/// - 3: `tca.run` is a documented record ([`run::RunMetadata`],
+///   `schemas/json/tca.run.json`) and gains `scheme`, the update scheme.
+///   Every other key keeps its form and meaning, and messages are unchanged.
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// The oldest schema version readers of this crate still accept.
 pub const OLDEST_READABLE_VERSION: u32 = 1;
@@ -110,7 +114,7 @@ pub mod metadata {
         pub const TOOL_VERSION: &str = "tool_version";
         /// The command line, as a JSON array of strings.
         pub const COMMAND_LINE: &str = "command_line";
-        /// The complete run configuration (`tca_sim::Config`) as JSON.
+        /// The complete run configuration as JSON ([`crate::run::RunConfig`]).
         pub const CONFIG: &str = "config";
         /// The random-number algorithm (`tca_sim::RNG_ALGORITHM`).
         pub const RNG_ALGORITHM: &str = "rng_algorithm";
@@ -124,6 +128,9 @@ pub mod metadata {
         /// Model name (`vdr`, `stca`, ...), repeated from the config for
         /// readers that do not parse JSON.
         pub const MODEL: &str = "model";
+        /// The model's update scheme (`parallel`, `sequential`,
+        /// `random-sequential`; schema version 3 on).
+        pub const SCHEME: &str = "scheme";
         /// Ring size K in decimal.
         pub const CELLS: &str = "cells";
         /// Vehicle count N in decimal.
@@ -171,6 +178,202 @@ pub mod metadata {
         /// Recovered: how reading the damaged file ended, in words.
         pub const SOURCE_ENDING: &str = "source_ending";
     }
+}
+
+/// One configuration of a ring or open road borrowed from a decoded
+/// [`State`]: vehicles in driving order, positions carried as space gaps.
+/// The rules of a valid configuration live here, once, for every reader.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StateView<'a> {
+    /// Step number t (one step is 1 s).
+    pub step: u64,
+    /// Ring size K.
+    pub cells: u32,
+    /// Cell of vehicle 0.
+    pub first_position: u32,
+    /// Space gap g_s of each vehicle.
+    pub gaps: &'a [u32],
+    /// Speed v of each vehicle in cells/s.
+    pub speeds: &'a [u8],
+    /// An open road (schema version 2): nothing wraps, the last gap reaches
+    /// the road's end and N may change from step to step.
+    pub open: bool,
+    /// Open road: speeds of the vehicles that drove off the end in the step
+    /// that led here, in the order they left.
+    pub exit_speeds: &'a [u8],
+    /// Open road: the identity the next vehicle to enter will get; vehicle i
+    /// has identity `next_id - 1 - i`.
+    pub next_id: u64,
+}
+
+impl<'a> StateView<'a> {
+    /// Borrows a decoded [`State`].
+    pub fn from_state(s: &'a State) -> Self {
+        Self {
+            step: s.step,
+            cells: s.cells,
+            first_position: s.first_position,
+            gaps: &s.gap,
+            speeds: &s.speed,
+            open: s.open,
+            exit_speeds: &s.exit_speed,
+            next_id: s.next_id,
+        }
+    }
+
+    /// Vehicle count N.
+    pub fn vehicles(&self) -> usize {
+        self.speeds.len()
+    }
+
+    /// The whole check of [`State::validate`]: [`StateView::validate_counts`],
+    /// then [`StateView::validate_extent`] with the sum of the gaps.
+    pub fn validate(&self) -> Result<(), StateError> {
+        self.validate_counts()?;
+        self.validate_extent(self.gaps.iter().map(|&g| u64::from(g)).sum())
+    }
+
+    /// The checks that take constant time: as many gaps as speeds, the
+    /// first position inside the road, enough identities on an open road,
+    /// no open-road fields on a ring.
+    pub fn validate_counts(&self) -> Result<(), StateError> {
+        let step = self.step;
+        if self.gaps.len() != self.speeds.len() {
+            return Err(StateError::Length {
+                step,
+                gaps: self.gaps.len(),
+                speeds: self.speeds.len(),
+            });
+        }
+        if self.cells == 0 || self.first_position >= self.cells {
+            return Err(StateError::FirstPosition {
+                step,
+                first: self.first_position,
+                cells: self.cells,
+            });
+        }
+        if self.open {
+            if self.next_id < self.gaps.len() as u64 {
+                return Err(StateError::Identities {
+                    step,
+                    next_id: self.next_id,
+                    vehicles: self.gaps.len(),
+                });
+            }
+        } else if self.next_id != 0 || !self.exit_speeds.is_empty() {
+            return Err(StateError::RingWithRoadFields { step });
+        }
+        Ok(())
+    }
+
+    /// Given the sum of the gaps (a reader that walks them anyway passes
+    /// its own), whether vehicles and gaps fill the ring exactly, or reach
+    /// exactly to the open road's end. After [`StateView::validate_counts`].
+    pub fn validate_extent(&self, gap_sum: u64) -> Result<(), StateError> {
+        let n = self.gaps.len();
+        if n == 0 {
+            return Ok(());
+        }
+        if self.open {
+            let end = u64::from(self.first_position) + gap_sum + n as u64;
+            if end != u64::from(self.cells) {
+                return Err(StateError::NotEnded {
+                    step: self.step,
+                    first: self.first_position,
+                    vehicles: n,
+                    gap_sum,
+                    cells: self.cells,
+                    end,
+                });
+            }
+        } else if gap_sum + n as u64 != u64::from(self.cells) {
+            return Err(StateError::NotClosed {
+                step: self.step,
+                vehicles: n,
+                gap_sum,
+                cells: self.cells,
+            });
+        }
+        Ok(())
+    }
+}
+
+/// How the messages of a channel are encoded: the two message encodings
+/// of the tca channels ([`encoding::PROTOBUF`], [`encoding::JSON`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum MessageEncoding {
+    /// Protobuf, the default.
+    Protobuf,
+    /// JSON as described by the JSON Schemas in `schemas/json/`.
+    Json,
+}
+
+impl MessageEncoding {
+    /// The encoding of a channel's `message_encoding` field, if tca reads it.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            encoding::PROTOBUF => Some(Self::Protobuf),
+            encoding::JSON => Some(Self::Json),
+            _ => None,
+        }
+    }
+
+    /// The name written in channel records.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Protobuf => encoding::PROTOBUF,
+            Self::Json => encoding::JSON,
+        }
+    }
+}
+
+/// A message that does not decode in its channel's encoding.
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    /// Not a protobuf message of the type.
+    #[error("{0}")]
+    Protobuf(#[from] prost::DecodeError),
+    /// Not a JSON message of the schema.
+    #[error("{0}")]
+    Json(#[from] json::JsonError),
+}
+
+/// Decodes a `tca.State` message in `encoding` into `out`, reusing its
+/// buffers: once they have grown to the largest message, decoding a
+/// protobuf state allocates nothing. Every reader of recordings (check,
+/// recover, analyse) decodes through here. On an error `out` holds no
+/// meaningful state.
+pub fn decode_state(
+    encoding: MessageEncoding,
+    bytes: &[u8],
+    out: &mut State,
+) -> Result<(), DecodeError> {
+    match encoding {
+        MessageEncoding::Protobuf => {
+            use prost::Message as _;
+            out.clear();
+            out.merge(bytes)?;
+        }
+        MessageEncoding::Json => json::decode_state_into(bytes, out)?,
+    }
+    Ok(())
+}
+
+/// Decodes a `tca.Metrics` message in `encoding` into `out`.
+pub fn decode_metrics(
+    encoding: MessageEncoding,
+    bytes: &[u8],
+    out: &mut Metrics,
+) -> Result<(), DecodeError> {
+    match encoding {
+        MessageEncoding::Protobuf => {
+            use prost::Message as _;
+            out.clear();
+            out.merge(bytes)?;
+        }
+        MessageEncoding::Json => *out = json::decode_metrics(bytes)?,
+    }
+    Ok(())
 }
 
 /// A FileDescriptorSet (protobuf-encoded) describing [`State`]: the schema
@@ -348,57 +551,14 @@ impl State {
     /// Checks that the message describes a ring or an open road: as many
     /// gaps as speeds, the first position inside the road, gaps and vehicles
     /// filling a ring or reaching exactly to an open road's end, enough
-    /// identities for the vehicles.
+    /// identities for the vehicles ([`StateView::validate`]).
     pub fn validate(&self) -> Result<(), StateError> {
-        let step = self.step;
-        if self.gap.len() != self.speed.len() {
-            return Err(StateError::Length {
-                step,
-                gaps: self.gap.len(),
-                speeds: self.speed.len(),
-            });
-        }
-        if self.cells == 0 || self.first_position >= self.cells {
-            return Err(StateError::FirstPosition {
-                step,
-                first: self.first_position,
-                cells: self.cells,
-            });
-        }
-        if self.open {
-            if self.next_id < self.gap.len() as u64 {
-                return Err(StateError::Identities {
-                    step,
-                    next_id: self.next_id,
-                    vehicles: self.gap.len(),
-                });
-            }
-            let gap_sum: u64 = self.gap.iter().map(|&g| u64::from(g)).sum();
-            let end = u64::from(self.first_position) + gap_sum + self.gap.len() as u64;
-            if !self.gap.is_empty() && end != u64::from(self.cells) {
-                return Err(StateError::NotEnded {
-                    step,
-                    first: self.first_position,
-                    vehicles: self.gap.len(),
-                    gap_sum,
-                    cells: self.cells,
-                    end,
-                });
-            }
-        } else if self.next_id != 0 || !self.exit_speed.is_empty() {
-            return Err(StateError::RingWithRoadFields { step });
-        } else if !self.gap.is_empty() {
-            let gap_sum: u64 = self.gap.iter().map(|&g| u64::from(g)).sum();
-            if gap_sum + self.gap.len() as u64 != u64::from(self.cells) {
-                return Err(StateError::NotClosed {
-                    step,
-                    vehicles: self.gap.len(),
-                    gap_sum,
-                    cells: self.cells,
-                });
-            }
-        }
-        Ok(())
+        self.view().validate()
+    }
+
+    /// The message as a borrowed [`StateView`].
+    pub fn view(&self) -> StateView<'_> {
+        StateView::from_state(self)
     }
 
     /// Rebuilds the absolute positions into `out` (cleared first), after

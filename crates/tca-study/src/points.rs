@@ -200,21 +200,76 @@ pub fn verify_recording(
     if summary.get(key::INTERRUPTED).map(String::as_str) != Some("false") {
         return Err("marked interrupted".into());
     }
-    let config_json = serde_json::to_string(config).map_err(|e| e.to_string())?;
-    let expected = [
-        (key::SCHEMA_VERSION, tca_schema::SCHEMA_VERSION.to_string()),
-        (key::CONFIG, config_json),
-        (key::RNG_ALGORITHM, tca_sim::RNG_ALGORITHM.to_string()),
-        (key::WARMUP, warmup.to_string()),
-        (key::STEPS, steps.to_string()),
-        (key::ENCODING, options.encoding.name().to_string()),
-        (key::TIME_OFFSET_NS, options.time_offset_ns.to_string()),
-        (key::RING_EVERY, options.ring_every.to_string()),
-        (key::SPACETIME_EVERY, options.spacetime_every.to_string()),
+    let run = tca_schema::run::RunMetadata::from_metadata(&run).map_err(|e| e.to_string())?;
+    // What a new recording of this point would say, compared as the
+    // schema's values: the configuration as the recorder writes it.
+    let config_want = tca_record::run_config(config);
+    let json = |c: &tca_schema::run::RunConfig| serde_json::to_string(c).unwrap_or_default();
+    let scheme = |s: Option<tca_schema::run::UpdateScheme>| s.map_or("(none)", |s| s.name());
+    let checks = [
+        (
+            key::SCHEMA_VERSION,
+            run.schema_version == tca_schema::SCHEMA_VERSION,
+            run.schema_version.to_string(),
+            tca_schema::SCHEMA_VERSION.to_string(),
+        ),
+        (
+            key::CONFIG,
+            run.config == config_want,
+            json(&run.config),
+            json(&config_want),
+        ),
+        (
+            key::SCHEME,
+            run.scheme == Some(tca_record::model_names(config.model).1),
+            scheme(run.scheme).to_string(),
+            scheme(Some(tca_record::model_names(config.model).1)).to_string(),
+        ),
+        (
+            key::RNG_ALGORITHM,
+            run.rng_algorithm == tca_sim::RNG_ALGORITHM,
+            run.rng_algorithm.clone(),
+            tca_sim::RNG_ALGORITHM.to_string(),
+        ),
+        (
+            key::WARMUP,
+            run.warmup == warmup,
+            run.warmup.to_string(),
+            warmup.to_string(),
+        ),
+        (
+            key::STEPS,
+            run.steps == steps,
+            run.steps.to_string(),
+            steps.to_string(),
+        ),
+        (
+            key::ENCODING,
+            run.encoding == tca_record::message_encoding(options.encoding),
+            run.encoding.name().to_string(),
+            options.encoding.name().to_string(),
+        ),
+        (
+            key::TIME_OFFSET_NS,
+            run.time_offset_ns == options.time_offset_ns,
+            run.time_offset_ns.to_string(),
+            options.time_offset_ns.to_string(),
+        ),
+        (
+            key::RING_EVERY,
+            run.ring_every == options.ring_every,
+            run.ring_every.to_string(),
+            options.ring_every.to_string(),
+        ),
+        (
+            key::SPACETIME_EVERY,
+            run.spacetime_every == options.spacetime_every,
+            run.spacetime_every.to_string(),
+            options.spacetime_every.to_string(),
+        ),
     ];
-    for (k, want) in expected {
-        let have = run.get(k).map(String::as_str).unwrap_or("(none)");
-        if have != want {
+    for (k, same, have, want) in checks {
+        if !same {
             let shown = |v: &str| {
                 if v.len() > 60 {
                     format!("{}...", &v[..v.floor_char_boundary(60)])
@@ -224,7 +279,7 @@ pub fn verify_recording(
             };
             return Err(format!(
                 "made with {k} = {}, this sweep has {}",
-                shown(have),
+                shown(&have),
                 shown(&want)
             ));
         }

@@ -89,20 +89,29 @@ pub struct Craft {
     pub summary: bool,
 }
 
-/// `tca.run` of a ring of `cells` cells, `vehicles` vehicles, vmax 2.
+/// `tca.run` of a ring of `cells` cells, `vehicles` vehicles, vmax 2, as
+/// the recorder writes it.
 pub fn run_meta(cells: u32, vehicles: usize) -> BTreeMap<String, String> {
-    use metadata::key;
-    BTreeMap::from([
-        (
-            key::SCHEMA_VERSION.into(),
-            tca_schema::SCHEMA_VERSION.to_string(),
-        ),
-        (key::MODEL.into(), "vdr".into()),
-        (key::CELLS.into(), cells.to_string()),
-        (key::VEHICLES.into(), vehicles.to_string()),
-        (key::VMAX.into(), "2".into()),
-        (key::CONFIG.into(), r#"{"model":"vdr"}"#.into()),
-    ])
+    run_meta_of(Config {
+        cells: u64::from(cells),
+        vehicles: vehicles as u64,
+        vmax: 2,
+        ..Config::normal_conditions()
+    })
+}
+
+/// `tca.run` of `config`, as the recorder writes it.
+pub fn run_meta_of(config: Config) -> BTreeMap<String, String> {
+    let info = RunInfo {
+        config,
+        warmup: 0,
+        steps: 0,
+        command_line: vec!["tca".into()],
+        tool: "tca".into(),
+        tool_version: "test".into(),
+        init_from: None,
+    };
+    tca_record::run_metadata(&Options::default(), None, &info).to_metadata()
 }
 
 /// A state from positions and speeds.

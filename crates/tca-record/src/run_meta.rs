@@ -1,0 +1,124 @@
+//! The `tca.run` record this recorder writes: the simulator's [`Config`]
+//! and the recorder's settings turned into the schema's [`RunMetadata`],
+//! so readers depend on `tca-schema` alone, never on the simulator's types.
+
+use tca_schema::MessageEncoding;
+use tca_schema::run::{
+    ExtraParams, InitPositions, InitSpeeds, OpenRoad, RingLayout, RunConfig, RunMetadata, Schedule,
+    SpacetimeLayout, TrafficLight, UpdateScheme,
+};
+use tca_sim::{Config, Init, InitSpeed, Model};
+
+use crate::views::{ALPHA_FIELD, POINT_FIELDS};
+use crate::{Encoding, Options, RING_RADIUS, RunInfo};
+
+/// The names a recording gives a model: its catalogue name and its update
+/// scheme. The one place they come from, for the recorder and for the
+/// checks that compare a recording with a configuration.
+pub fn model_names(model: Model) -> (&'static str, UpdateScheme) {
+    let scheme = match model.scheme() {
+        tca_sim::Scheme::Parallel => UpdateScheme::Parallel,
+        tca_sim::Scheme::Sequential => UpdateScheme::Sequential,
+        tca_sim::Scheme::RandomSequential => UpdateScheme::RandomSequential,
+    };
+    (model.name(), scheme)
+}
+
+fn schedule(s: tca_sim::Schedule) -> Schedule {
+    match s {
+        tca_sim::Schedule::Constant { value } => Schedule::Constant { value },
+        tca_sim::Schedule::Ramp {
+            from,
+            to,
+            start,
+            end,
+        } => Schedule::Ramp {
+            from,
+            to,
+            start,
+            end,
+        },
+    }
+}
+
+/// The `config` entry of `tca.run` for `c`.
+pub fn run_config(c: &Config) -> RunConfig {
+    let e = &c.extra;
+    RunConfig {
+        model: model_names(c.model).0.to_string(),
+        cells: c.cells,
+        vehicles: c.vehicles,
+        vmax: c.vmax,
+        p0: schedule(c.p0),
+        p: schedule(c.p),
+        init: match c.init {
+            Init::Homogeneous => InitPositions::Homogeneous,
+            Init::Jam => InitPositions::Jam,
+            Init::Random => InitPositions::Random,
+        },
+        init_speed: match c.init_speed {
+            InitSpeed::Zero => InitSpeeds::Zero,
+            InitSpeed::Max => InitSpeeds::Max,
+            InitSpeed::Random => InitSpeeds::Random,
+        },
+        seed: c.seed,
+        extra: Some(ExtraParams {
+            ps: e.ps,
+            pac: e.pac,
+            pdc: e.pdc,
+            h: e.h,
+            open: e.open.map(|o| OpenRoad {
+                alpha: o.alpha,
+                beta: o.beta,
+            }),
+            light: e.light.map(|l| TrafficLight {
+                cell: l.cell,
+                green: l.green,
+                red: l.red,
+            }),
+        }),
+    }
+}
+
+/// The message encoding as the schema names it.
+pub fn message_encoding(e: Encoding) -> MessageEncoding {
+    match e {
+        Encoding::Protobuf => MessageEncoding::Protobuf,
+        Encoding::Json => MessageEncoding::Json,
+    }
+}
+
+/// The whole `tca.run` record of a recording of `info` with `opts`;
+/// `spacetime` is the image shape when the channel is written.
+pub fn run_metadata(
+    opts: &Options,
+    spacetime: Option<SpacetimeLayout>,
+    info: &RunInfo,
+) -> RunMetadata {
+    let ring = (opts.ring_every > 0).then(|| RingLayout {
+        fields: POINT_FIELDS
+            .iter()
+            .chain([&ALPHA_FIELD])
+            .map(|f| f.0.to_string())
+            .collect(),
+        radius: RING_RADIUS,
+    });
+    RunMetadata {
+        schema_version: tca_schema::SCHEMA_VERSION,
+        tool: info.tool.clone(),
+        tool_version: info.tool_version.clone(),
+        command_line: info.command_line.clone(),
+        config: run_config(&info.config),
+        rng_algorithm: tca_sim::RNG_ALGORITHM.to_string(),
+        init_from: info.init_from.clone(),
+        warmup: info.warmup,
+        steps: info.steps,
+        scheme: Some(model_names(info.config.model).1),
+        encoding: message_encoding(opts.encoding),
+        time_offset_ns: opts.time_offset_ns,
+        ring_every: opts.ring_every,
+        ring,
+        spacetime_every: opts.spacetime_every,
+        spacetime,
+    }
+}
