@@ -139,6 +139,12 @@ pub fn read_records<R: Read>(
                     pass.ending = Ending::Broken(why);
                     return pass;
                 }
+                // Stopped here too, so the reader never tries to inflate a
+                // chunk to its placeholder size.
+                if framer.cut {
+                    pass.ending = Ending::Truncated;
+                    return pass;
+                }
                 reader.notify_read(n);
             }
             LinearReadEvent::Record { opcode, data } => {
@@ -320,6 +326,10 @@ pub struct Framer {
     declared: u64,
     /// Why the input is refused, once it is.
     refused: Option<String>,
+    /// A chunk whose uncompressed size is still the placeholder: the writer
+    /// was killed after it filled in the chunk's length but before its size,
+    /// so the file is cut short there, not damaged.
+    cut: bool,
     /// Offset just past the magic that follows the footer.
     closed_at: Option<u64>,
 }
@@ -390,7 +400,12 @@ impl Framer {
 
     fn check_chunk(&mut self, start: u64, size: u64) {
         let Some(limits) = self.limits else { return };
-        if self.refused.is_some() {
+        if self.refused.is_some() || self.cut {
+            return;
+        }
+        if size == u64::MAX {
+            self.unfinished_chunk.get_or_insert(start);
+            self.cut = true;
             return;
         }
         self.declared = self.declared.saturating_add(size);
