@@ -58,7 +58,10 @@ fn a_chunk_with_a_placeholder_size_ends_the_file_as_cut_short() {
     assert_eq!(whole.ending, Ending::Truncated);
     let (cut, before) = pass(&killed);
     assert_eq!(cut.ending, Ending::Truncated, "{cut:?}");
-    assert!(before > 0 && before == all, "{before} messages, {all} before the chunk");
+    assert!(
+        before > 0 && before == all,
+        "{before} messages, {all} before the chunk"
+    );
 }
 
 #[test]
@@ -69,5 +72,10 @@ fn a_placeholder_size_in_the_middle_still_stops_the_pass_without_inflating() {
     bad[at + 9 + 16..at + 9 + 24].fill(0xff);
     let (cut, _) = pass(&bad);
     assert_eq!(cut.ending, Ending::Truncated, "{cut:?}");
-    assert!(cut.bytes < file.len() as u64, "read {} of {}", cut.bytes, file.len());
+    assert!(
+        cut.bytes < file.len() as u64,
+        "read {} of {}",
+        cut.bytes,
+        file.len()
+    );
 }
