@@ -20,7 +20,6 @@ use std::time::UNIX_EPOCH;
 
 use tca_analyse::{BatchOptions, RecordingResult};
 use tca_study::Shards;
-use tca_study::shard::ShardRun;
 
 use crate::error::{CliError, CliResult, cli_error, staged_error, usage};
 use crate::output;
@@ -100,17 +99,10 @@ pub fn run_shard(batch: &Batch, (i, n): (usize, usize), force: bool) -> CliResul
         let files: Vec<PathBuf> = indices.iter().map(|&k| batch.files[k].clone()).collect();
         tca_analyse::analyse_recordings(&files, &batch.opts).map_err(|e| cli_error(e).into())
     })?;
-    match outcome {
-        ShardRun::Skipped(path) => eprintln!(
-            "shard {i}/{n} already complete ({}); skipping",
-            path.display()
-        ),
-        ShardRun::Done(count, path) => eprintln!(
-            "shard {i}/{n}: {} into {}",
-            crate::words::count(count as u64, "recording"),
-            path.display()
-        ),
-    }
+    eprintln!(
+        "{}",
+        crate::words::shard_outcome(&outcome, (i, n), "recording")
+    );
     Ok(())
 }
 

@@ -8,7 +8,6 @@ use std::path::{Path, PathBuf};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use tca_sim::{Init, InitSpeed, Model};
-use tca_study::shard::ShardRun;
 use tca_study::sweep::{MeasuredBits, OUTPUTS, SweepRow};
 use tca_study::{Point, PointResult, RecordTo, Shards, Study};
 
@@ -281,17 +280,7 @@ fn run_shard(
             .map(|r| MeasuredBits::from(&r.averages))
             .collect())
     })?;
-    match outcome {
-        ShardRun::Skipped(path) => eprintln!(
-            "shard {i}/{n} already complete ({}); skipping",
-            path.display()
-        ),
-        ShardRun::Done(count, path) => eprintln!(
-            "shard {i}/{n}: {} into {}",
-            crate::words::count(count as u64, "point"),
-            path.display()
-        ),
-    }
+    eprintln!("{}", crate::words::shard_outcome(&outcome, (i, n), "point"));
     Ok(())
 }
 

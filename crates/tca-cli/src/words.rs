@@ -1,4 +1,7 @@
-//! Counts in messages: "1 point", "2 points".
+//! Wording shared by messages: counts ("1 point", "2 points") and what a
+//! shard run did.
+
+use tca_study::shard::ShardRun;
 
 /// `n` and `word`, plural (with an `s`) unless `n` is 1.
 pub fn count(n: u64, word: &str) -> String {
@@ -6,6 +9,24 @@ pub fn count(n: u64, word: &str) -> String {
         format!("1 {word}")
     } else {
         format!("{n} {word}s")
+    }
+}
+
+/// What shard `i` of `n` did, counting its items as `noun`s: the line
+/// sweeps and batch analyses print alike.
+pub fn shard_outcome(outcome: &ShardRun, (i, n): (usize, usize), noun: &str) -> String {
+    match outcome {
+        ShardRun::Skipped(path) => {
+            format!(
+                "shard {i}/{n} already complete ({}); skipping",
+                path.display()
+            )
+        }
+        ShardRun::Done(done, path) => format!(
+            "shard {i}/{n}: {} into {}",
+            count(*done as u64, noun),
+            path.display()
+        ),
     }
 }
 
