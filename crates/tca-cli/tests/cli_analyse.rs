@@ -7,8 +7,7 @@ use common::tca;
 
 #[test]
 fn records_then_analyses_one_run_and_a_batch() {
-    let dir = tempfile::tempdir().unwrap();
-    let runs = dir.path().join("runs");
+    let (dir, runs) = common::temp("runs");
     std::fs::create_dir(&runs).unwrap();
     for n in [30, 60] {
         let file = runs.join(format!("n{n}.mcap"));
@@ -31,15 +30,9 @@ fn records_then_analyses_one_run_and_a_batch() {
     tca()
         .arg("analyse")
         .arg(runs.join("n30.mcap"))
-        .args([
-            "--detector",
-            "10",
-            "--detector",
-            "100:20",
-            "--period",
-            "30",
-            "--out",
-        ])
+        .args(common::args(
+            "--detector 10 --detector 100:20 --period 30 --out",
+        ))
         .arg(&out)
         .assert()
         .success();
@@ -75,8 +68,7 @@ fn one_line_failure(args: &[&str], code: i32) {
 
 #[test]
 fn errors_are_one_line_with_a_status() {
-    let dir = tempfile::tempdir().unwrap();
-    let bad = dir.path().join("bad.mcap");
+    let (dir, bad) = common::temp("bad.mcap");
     std::fs::write(&bad, b"not a recording").unwrap();
     let out = dir.path().join("o");
     let (bad, out) = (bad.to_str().unwrap(), out.to_str().unwrap());

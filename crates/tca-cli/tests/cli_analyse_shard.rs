@@ -61,8 +61,7 @@ fn batch(runs: &Path, out: &Path, extra: &[&str]) -> Command {
 
 #[test]
 fn shards_merge_into_the_bytes_of_a_local_batch() {
-    let dir = tempfile::tempdir().unwrap();
-    let runs = dir.path().join("runs");
+    let (dir, runs) = common::temp("runs");
     std::fs::create_dir(&runs).unwrap();
     // Two parameter sets; N = 45 twice (two seeds), so a heat-map column
     // adds histograms that come from different shards.
@@ -178,24 +177,7 @@ fn the_slurm_engine_prints_an_array_and_a_dependent_merge() {
     let dry = batch(
         &runs,
         &out,
-        &[
-            "--from",
-            "40",
-            "--engine",
-            "slurm",
-            "--shards",
-            "2",
-            "--array-limit",
-            "1",
-            "--partition",
-            "short",
-            "--mem",
-            "1G",
-            "--sbatch-arg=--qos=low",
-            "--tca-bin",
-            "tca",
-            "--dry-run",
-        ],
+        &common::args("--from 40 --engine slurm --shards 2 --array-limit 1 --partition short --mem 1G --sbatch-arg=--qos=low --tca-bin tca --dry-run"),
     )
     .output()
     .unwrap();

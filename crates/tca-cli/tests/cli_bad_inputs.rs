@@ -2,6 +2,8 @@
 //! on stderr and the expected exit status (2 for usage, 1 at run time),
 //! never a panic.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::io::Cursor;
 use std::path::Path;
@@ -107,16 +109,7 @@ fn bad_inputs_give_one_line_reasons_and_the_right_status() {
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
     let missing_dir = d("no/such/dir/out.mcap");
 
-    let small = [
-        "--cells",
-        "100",
-        "--density",
-        "0.2",
-        "--warmup",
-        "0",
-        "--steps",
-        "5",
-    ];
+    let small = common::args("--cells 100 --density 0.2 --warmup 0 --steps 5");
     let run = |extra: &[&str]| -> Vec<String> {
         let mut v = vec!["run".to_string()];
         v.extend(small.iter().map(|s| s.to_string()));
@@ -425,8 +418,7 @@ fn bad_inputs_give_one_line_reasons_and_the_right_status() {
 
 #[test]
 fn recover_on_a_full_disk_fails_cleanly() {
-    let dir = tempfile::tempdir().unwrap();
-    let good = dir.path().join("good.mcap");
+    let (_dir, good) = common::temp("good.mcap");
     small_recording(&good);
     // The copy is written under a temporary name next to --out, then
     // renamed: /dev cannot hold it, so the write or the rename fails.

@@ -62,8 +62,7 @@ fn range_errors_name_the_flag_that_gave_the_value() {
 
 #[test]
 fn not_a_number_is_refused_by_run_and_sweep_alike() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("s");
+    let (dir, out) = common::temp("s");
     let out = out.to_str().unwrap();
     refused(
         &["run", "--p0", "NaN"],

@@ -11,8 +11,7 @@ use serde_json::Value;
 /// (K - L N) / N cells, in metres on cells of 7.5 m / L.
 #[test]
 fn long_vehicles_run_record_check_and_analyse() {
-    let dir = tempfile::tempdir().unwrap();
-    let mcap = dir.path().join("long.mcap");
+    let (dir, mcap) = common::temp("long.mcap");
     let s = summary(&[
         "--model",
         "stca",
@@ -73,15 +72,7 @@ fn a_length_that_does_not_fit_is_refused_naming_the_flag() {
         "--length must be within [1, 1024]",
     );
     refused(
-        &[
-            "bench",
-            "--cells",
-            "1000",
-            "--density",
-            "0.3",
-            "--length",
-            "4",
-        ],
+        &args("bench --cells 1000 --density 0.3 --length 4"),
         "--length must be within [1, 3]",
     );
 }
@@ -89,8 +80,7 @@ fn a_length_that_does_not_fit_is_refused_naming_the_flag() {
 /// A sweep point with `--length` is the same run as `tca run --length`.
 #[test]
 fn a_sweep_carries_the_length_to_every_point() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("sw");
+    let (dir, out) = common::temp("sw");
     let csv = sweep(
         &out,
         &args("--models vdr --cells 120 --densities 0.1 --length 3 --warmup 20 --steps 40"),

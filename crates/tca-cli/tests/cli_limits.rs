@@ -101,8 +101,7 @@ fn finish(f: &mut Vec<u8>) {
 
 #[test]
 fn a_chunk_declaring_gigabytes_is_refused_before_it_is_decompressed() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("bomb.mcap");
+    let (dir, path) = common::temp("bomb.mcap");
     let mut f = start();
     // 4.6 GB declared for 1 MiB of zeros: a decompression bomb's shape.
     put_chunk(&mut f, &vec![0u8; 1 << 20], 4_600_000_000);
@@ -124,8 +123,7 @@ fn a_chunk_declaring_gigabytes_is_refused_before_it_is_decompressed() {
 
 #[test]
 fn many_chunks_may_not_declare_more_than_the_file_can_hold() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("many.mcap");
+    let (dir, path) = common::temp("many.mcap");
     let mut f = start();
     // 100 chunks of 60 MiB each, every one within the per-chunk limit and
     // readable (empty records of opcode 0, 9 bytes each).
@@ -215,8 +213,7 @@ fn hand_recording(path: &Path, cells: u32, states: &[tca_schema::State]) {
 
 #[test]
 fn a_huge_declared_ring_with_few_vehicles_is_not_walked_cell_by_cell() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("huge.mcap");
+    let (dir, path) = common::temp("huge.mcap");
     let cells: u32 = 4_000_000_000;
     let n = 60u32;
     let gap = cells / n - 1;
@@ -251,8 +248,7 @@ fn a_huge_declared_ring_with_few_vehicles_is_not_walked_cell_by_cell() {
 
 #[test]
 fn windows_past_the_end_and_cut_warmups_say_so() {
-    let dir = tempfile::tempdir().unwrap();
-    let rec = dir.path().join("w.mcap");
+    let (dir, rec) = common::temp("w.mcap");
     record(
         &["--warmup", "1000", "--steps", "100", "--chunk-size", "4K"],
         &rec,
@@ -298,8 +294,7 @@ fn windows_past_the_end_and_cut_warmups_say_so() {
 
 #[test]
 fn a_tail_appended_twice_is_not_clean() {
-    let dir = tempfile::tempdir().unwrap();
-    let rec = dir.path().join("r.mcap");
+    let (dir, rec) = common::temp("r.mcap");
     record(&["--steps", "20", "--warmup", "0"], &rec);
     tca().args(["check", s(&rec)]).assert().success();
     let mut bytes = std::fs::read(&rec).unwrap();
@@ -316,8 +311,7 @@ fn a_tail_appended_twice_is_not_clean() {
 
 #[test]
 fn fifos_and_devices_are_refused_not_waited_on() {
-    let dir = tempfile::tempdir().unwrap();
-    let fifo = dir.path().join("fifo");
+    let (dir, fifo) = common::temp("fifo");
     let ok = Command::new("mkfifo").arg(&fifo).status().unwrap();
     assert!(ok.success());
     refused(&["check", s(&fifo)], 2, &["not a regular file"]);
@@ -383,8 +377,7 @@ fn a_closed_or_full_standard_output_is_an_exit_not_a_panic() {
 
 #[test]
 fn flags_that_size_memory_or_work_have_limits() {
-    let dir = tempfile::tempdir().unwrap();
-    let rec = dir.path().join("w.mcap");
+    let (dir, rec) = common::temp("w.mcap");
     record(&["--steps", "50", "--warmup", "0"], &rec);
     let out = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
     let big = out("big.mcap");
@@ -549,8 +542,7 @@ fn bad_numbers_are_refused_not_wrapped() {
         2,
         &["--warmup 1 plus --steps 18446744073709551615"],
     );
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("c.mcap");
+    let (dir, out) = common::temp("c.mcap");
     refused(
         &["run", "--compression-level", "1000", "--out", s(&out)],
         2,

@@ -66,18 +66,9 @@ fn every_model_runs_and_reports_its_own_parameters() {
         at(&["--model", "kkw"]),
         at(&["--model", "kkw", "--length", "1", "--vmax", "5"])
     );
-    let s = summary(&[
-        "--model",
-        "brake-light",
-        "--pb",
-        "0.5",
-        "--horizon",
-        "3",
-        "--security-gap",
-        "1",
-        "--steps",
-        "5",
-    ]);
+    let s = summary(&common::args(
+        "--model brake-light --pb 0.5 --horizon 3 --security-gap 1 --steps 5",
+    ));
     let got = ["pb", "horizon", "security_gap"].map(|k| s[k].as_f64());
     assert_eq!(got, [0.5, 3.0, 1.0].map(Some));
 }
@@ -223,36 +214,18 @@ fn a_sweep_point_of_another_model_is_the_same_run_as_tca_run() {
         .split(',')
         .map(String::from)
         .collect();
-    let s = summary(&[
-        "--model",
-        "toca",
-        "--cells",
-        "200",
-        "--vehicles",
-        "60",
-        "--steps",
-        "300",
-    ]);
+    let s = summary(&common::args(
+        "--model toca --cells 200 --vehicles 60 --steps 300",
+    ));
     assert_eq!(row[0], "toca");
     assert_eq!(row[14].parse::<f64>().unwrap(), s["flow"].as_f64().unwrap());
 }
 
 #[test]
 fn bench_times_the_chosen_models() {
-    let out = succeeds(&[
-        "bench",
-        "--json",
-        "--cells",
-        "20000",
-        "--steps",
-        "3",
-        "--runs",
-        "1",
-        "--threads",
-        "1",
-        "--models",
-        "toca,tasep,emmerich-rank",
-    ]);
+    let out = succeeds(&common::args(
+        "bench --json --cells 20000 --steps 3 --runs 1 --threads 1 --models toca,tasep,emmerich-rank",
+    ));
     let lines = json_lines(&out.stdout);
     let models: Vec<&str> = lines.iter().map(|l| l["model"].as_str().unwrap()).collect();
     assert_eq!(models, ["toca", "tasep", "emmerich-rank"]);
@@ -328,8 +301,7 @@ fn an_open_road_records_checks_and_analyses() {
 /// step and the recording keeps only its last hop.
 #[test]
 fn tasep_speeds_are_the_flux_in_run_and_analysis() {
-    let dir = tempfile::tempdir().unwrap();
-    let mcap = dir.path().join("tasep.mcap");
+    let (dir, mcap) = common::temp("tasep.mcap");
     let s = summary(&[
         "--model",
         "tasep",

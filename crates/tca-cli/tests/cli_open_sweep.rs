@@ -23,8 +23,7 @@ const TASEP: &str = "--models tasep --vmax 1 --cells 40 --alphas 0.1,0.5,1 --bet
 
 #[test]
 fn a_tasep_grid_shows_its_three_phases() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("pd");
+    let (dir, out) = common::temp("pd");
     let csv = open_sweep(
         &out,
         &[&args(TASEP)[..], &["--profiles", "0.1:1,1:0.1,1:1"]].concat(),
@@ -158,8 +157,7 @@ fn open_shards_and_recordings_give_the_local_result() {
 
 #[test]
 fn bad_open_sweeps_are_refused_in_one_line() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("o");
+    let (dir, out) = common::temp("o");
     let out = out.to_str().unwrap();
     let cases: &[(&[&str], &str)] = &[
         (

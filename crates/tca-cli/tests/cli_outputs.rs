@@ -65,8 +65,7 @@ fn long_run(out: &Path) -> (Child, PathBuf) {
 
 #[test]
 fn a_failed_or_killed_forced_run_leaves_the_old_recording_untouched() {
-    let dir = tempfile::tempdir().unwrap();
-    let good = dir.path().join("good.mcap");
+    let (dir, good) = common::temp("good.mcap");
     record(&good, &[]);
     let before = std::fs::read(&good).unwrap();
 
@@ -112,8 +111,7 @@ fn a_failed_or_killed_forced_run_leaves_the_old_recording_untouched() {
 
 #[test]
 fn two_writers_of_one_name_cannot_both_succeed() {
-    let dir = tempfile::tempdir().unwrap();
-    let same = dir.path().join("same.mcap");
+    let (_dir, same) = common::temp("same.mcap");
     let (mut first, _) = long_run(&same);
     // A second writer is refused for the summary as for the recording.
     for output in ["--out", "--summary"] {
@@ -204,8 +202,7 @@ fn symlinks_are_replaced_never_written_through() {
 
 #[test]
 fn an_analysis_replaces_its_outputs_as_a_set() {
-    let dir = tempfile::tempdir().unwrap();
-    let run = dir.path().join("run.mcap");
+    let (dir, run) = common::temp("run.mcap");
     record(&run, &[]);
     let out = dir.path().join("out");
     tca()
@@ -268,8 +265,7 @@ fn an_analysis_replaces_its_outputs_as_a_set() {
 
 #[test]
 fn a_resumed_sweep_keeps_only_recordings_of_the_same_point() {
-    let dir = tempfile::tempdir().unwrap();
-    let runs = dir.path().join("runs");
+    let (dir, runs) = common::temp("runs");
     // A sweep into OUT recording into `runs`; `sweep` forces its outputs.
     let sweep_to = |out: &str, steps: &str, extra: &[&str]| {
         tca()
@@ -341,8 +337,7 @@ fn a_resumed_sweep_keeps_only_recordings_of_the_same_point() {
 
 #[test]
 fn control_characters_never_reach_a_slurm_script() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("out");
+    let (dir, out) = common::temp("out");
     let payload = "x\ntouch pwned";
     let flags = [
         "--partition",
@@ -409,8 +404,7 @@ fn control_characters_never_reach_a_slurm_script() {
 
 #[test]
 fn io_errors_name_the_final_file_once() {
-    let dir = tempfile::tempdir().unwrap();
-    let nodir = dir.path().join("nodir");
+    let (dir, nodir) = common::temp("nodir");
     for (flag, name) in [
         ("--out", "x.mcap"),
         ("--summary", "s.json"),
@@ -491,8 +485,7 @@ fn io_errors_name_the_final_file_once() {
 
 #[test]
 fn a_run_that_dies_of_memory_leaves_the_old_file_and_no_final_name() {
-    let dir = tempfile::tempdir().unwrap();
-    let big = dir.path().join("big.mcap");
+    let (dir, big) = common::temp("big.mcap");
     std::fs::write(&big, b"precious").unwrap();
     // 2^31 cells need more memory than the cap allows, however the run
     // fails (an abort or an error); the old file is kept either way.

@@ -23,8 +23,7 @@ const SMALL: &[&str] = &[
 
 #[test]
 fn a_recording_is_an_mcap_file_and_the_summary_is_still_printed() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("run.mcap");
+    let (_dir, out) = common::temp("run.mcap");
     let o = tca().args(SMALL).arg("--out").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s: Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -40,8 +39,7 @@ fn a_recording_is_an_mcap_file_and_the_summary_is_still_printed() {
 
 #[test]
 fn an_existing_file_is_kept_unless_forced() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("run.mcap");
+    let (_dir, out) = common::temp("run.mcap");
     std::fs::write(&out, b"precious").unwrap();
     let o = tca().args(SMALL).arg("--out").arg(&out).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
@@ -65,8 +63,7 @@ fn an_existing_file_is_kept_unless_forced() {
 
 #[test]
 fn bad_recording_flags_are_usage_errors() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("run.mcap");
+    let (_dir, out) = common::temp("run.mcap");
     let out = out.to_str().unwrap();
     for args in [
         &["--out", out, "--chunk-size", "0"][..],
@@ -110,8 +107,7 @@ fn an_unwritable_output_is_a_runtime_error() {
 
 #[test]
 fn dump_states_writes_one_line_per_step_from_step_zero() {
-    let dir = tempfile::tempdir().unwrap();
-    let dump = dir.path().join("states.jsonl");
+    let (_dir, dump) = common::temp("states.jsonl");
     tca()
         .args(SMALL)
         .arg("--dump-states")

@@ -61,8 +61,7 @@ fn states(msgs: &[Message], enc: MessageEncoding) -> Vec<State> {
 /// for DIR/cut.mcap, resumes that with `resume_args`, and checks the
 /// two files' messages and summaries are the same.
 fn resumes_exactly(args: &[&str], keep: f64, resume_args: &[&str]) {
-    let dir = tempfile::tempdir().unwrap();
-    let whole = dir.path().join("whole.mcap");
+    let (dir, whole) = common::temp("whole.mcap");
     let base = ["--quiet", "--chunk-size", "4K"];
     let want = ok(tca()
         .arg("run")
@@ -141,16 +140,7 @@ fn compare(want: &Path, got: &Path, args: &[&str]) -> u64 {
 
 #[test]
 fn cut_recordings_resume_into_the_uninterrupted_file() {
-    let ring = [
-        "--cells",
-        "300",
-        "--vehicles",
-        "70",
-        "--warmup",
-        "30",
-        "--steps",
-        "400",
-    ];
+    let ring = common::args("--cells 300 --vehicles 70 --warmup 30 --steps 400");
     for model in ["vdr", "emmerich-rank", "tasep", "toca"] {
         let mut args = ring.to_vec();
         args.extend(["--model", model, "--light", "150:9:5", "--ring-every", "7"]);
@@ -168,28 +158,9 @@ fn cut_recordings_resume_into_the_uninterrupted_file() {
 /// restore them (its own parameters too) to give the uninterrupted file.
 #[test]
 fn brake_light_recordings_resume_with_their_lights() {
-    let mut args = vec![
-        "--model",
-        "brake-light",
-        "--cells",
-        "400",
-        "--vehicles",
-        "45",
-        "--warmup",
-        "30",
-        "--steps",
-        "400",
-        "--pb",
-        "0.8",
-        "--horizon",
-        "5",
-        "--security-gap",
-        "6",
-        "--light",
-        "200:9:5",
-        "--ring-every",
-        "7",
-    ];
+    let mut args = common::args(
+        "--model brake-light --cells 400 --vehicles 45 --warmup 30 --steps 400 --pb 0.8 --horizon 5 --security-gap 6 --light 200:9:5 --ring-every 7",
+    );
     resumes_exactly(&args, 0.6, &[]);
     args.extend(["--open", "0.6:0.8"]);
     resumes_exactly(&args, 0.5, &[]);
@@ -204,31 +175,13 @@ fn brake_light_recordings_resume_with_their_lights() {
 /// summary (the lane averages rebuilt from the recorded states).
 #[test]
 fn multi_lane_recordings_resume_exactly() {
-    let mut args = vec![
-        "--lanes",
-        "3",
-        "--p-change",
-        "0.7",
-        "--cells",
-        "300",
-        "--vehicles",
-        "250",
-        "--warmup",
-        "20",
-        "--steps",
-        "300",
-        "--ring-every",
-        "9",
-    ];
+    let mut args = common::args(
+        "--lanes 3 --p-change 0.7 --cells 300 --vehicles 250 --warmup 20 --steps 300 --ring-every 9",
+    );
     resumes_exactly(&args, 0.5, &["--threads", "2"]);
-    args.extend([
-        "--lane-change",
-        "asymmetric",
-        "--model",
-        "brake-light",
-        "--length",
-        "1",
-    ]);
+    args.extend(common::args(
+        "--lane-change asymmetric --model brake-light --length 1",
+    ));
     resumes_exactly(&args, 0.65, &[]);
     args.extend(["--encoding", "json"]);
     resumes_exactly(&args, 0.4, &[]);
@@ -238,25 +191,14 @@ fn multi_lane_recordings_resume_exactly() {
 #[test]
 fn a_killed_run_resumes_into_the_uninterrupted_file() {
     let dir = tempfile::tempdir().unwrap();
-    let args = [
-        "--cells",
-        "400",
-        "--vehicles",
-        "90",
-        "--warmup",
-        "0",
-        "--steps",
-        "60000",
-        "--quiet",
-        "--chunk-size",
-        "16K",
-    ];
+    let args =
+        common::args("--cells 400 --vehicles 90 --warmup 0 --steps 60000 --quiet --chunk-size 16K");
     let whole = dir.path().join("whole.mcap");
-    let want = ok(tca().arg("run").args(args).arg("--out").arg(&whole)).stdout;
+    let want = ok(tca().arg("run").args(&args).arg("--out").arg(&whole)).stdout;
     let out = dir.path().join("killed.mcap");
     let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("tca"))
         .arg("run")
-        .args(args)
+        .args(&args)
         .arg("--out")
         .arg(&out)
         .stdout(Stdio::null())
@@ -296,21 +238,10 @@ fn a_killed_run_resumes_into_the_uninterrupted_file() {
 #[test]
 fn a_run_resumed_twice_replaces_its_earlier_attempt() {
     let dir = tempfile::tempdir().unwrap();
-    let args = [
-        "--cells",
-        "300",
-        "--vehicles",
-        "70",
-        "--warmup",
-        "20",
-        "--steps",
-        "500",
-        "--quiet",
-        "--chunk-size",
-        "4K",
-    ];
+    let args =
+        common::args("--cells 300 --vehicles 70 --warmup 20 --steps 500 --quiet --chunk-size 4K");
     let whole = dir.path().join("whole.mcap");
-    let want = ok(tca().arg("run").args(args).arg("--out").arg(&whole)).stdout;
+    let want = ok(tca().arg("run").args(&args).arg("--out").arg(&whole)).stdout;
     let bytes = std::fs::read(&whole).unwrap();
     let out = dir.path().join("run.mcap");
     let partial = dir.path().join(".run.mcap.partial-4194399");
@@ -321,7 +252,7 @@ fn a_run_resumed_twice_replaces_its_earlier_attempt() {
     let other = dir.path().join("other.mcap");
     ok(tca()
         .arg("run")
-        .args(args)
+        .args(&args)
         .args(["--seed", "9"])
         .arg("--out")
         .arg(&other));
@@ -352,20 +283,9 @@ fn a_run_resumed_twice_replaces_its_earlier_attempt() {
 
 #[test]
 fn complete_recordings_missing_ones_and_conflicting_flags_are_refused() {
-    let dir = tempfile::tempdir().unwrap();
-    let whole = dir.path().join("whole.mcap");
-    let args = [
-        "--cells",
-        "200",
-        "--vehicles",
-        "50",
-        "--warmup",
-        "10",
-        "--steps",
-        "300",
-        "--quiet",
-    ];
-    ok(tca().arg("run").args(args).arg("--out").arg(&whole));
+    let (dir, whole) = common::temp("whole.mcap");
+    let args = common::args("--cells 200 --vehicles 50 --warmup 10 --steps 300 --quiet");
+    ok(tca().arg("run").args(&args).arg("--out").arg(&whole));
     let w = whole.to_str().unwrap();
     refused(&["run", "--resume", w], "is a complete recording");
     refused(&["run", "--resume", w, "--cells", "10"], "--cells");
@@ -387,8 +307,7 @@ fn complete_recordings_missing_ones_and_conflicting_flags_are_refused() {
 /// again, into the file the uninterrupted sweep wrote.
 #[test]
 fn a_sweep_resumes_its_killed_points() {
-    let dir = tempfile::tempdir().unwrap();
-    let runs = dir.path().join("runs");
+    let (dir, runs) = common::temp("runs");
     let grid = common::args("--cells 1000 --densities 0.1,0.5 --steps 4000 --warmup 10");
     let rec = ["--record", runs.to_str().unwrap()];
     let sweep = |out: &str| {

@@ -48,8 +48,7 @@ fn default_run_prints_a_summary_with_every_contract_key() {
 
 #[test]
 fn contract_command_line_reproduces_the_paper_plateau() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("out.json");
+    let (_dir, path) = common::temp("out.json");
     let p = path.to_str().unwrap();
     tca()
         .args([
@@ -98,16 +97,7 @@ fn contract_command_line_reproduces_the_paper_plateau() {
 
 #[test]
 fn same_seed_same_summary_and_thread_count_does_not_matter() {
-    let base = [
-        "--cells",
-        "200000",
-        "--density",
-        "0.2",
-        "--warmup",
-        "5",
-        "--steps",
-        "20",
-    ];
+    let base = args("--cells 200000 --density 0.2 --warmup 5 --steps 20");
     let one = summary(&[&base[..], &["--threads", "1"]].concat());
     let two = summary(&[&base[..], &["--threads", "2"]].concat());
     assert_eq!(one, two);
@@ -202,20 +192,9 @@ fn an_unwritable_summary_path_fails_with_status_1() {
 #[test]
 fn bench_prints_one_json_object_per_case() {
     let out = tca()
-        .args([
-            "bench",
-            "--json",
-            "--cells",
-            "20000",
-            "--steps",
-            "5",
-            "--runs",
-            "1",
-            "--threads",
-            "1",
-            "--lanes",
-            "1,2",
-        ])
+        .args(args(
+            "bench --json --cells 20000 --steps 5 --runs 1 --threads 1 --lanes 1,2",
+        ))
         .output()
         .unwrap();
     assert!(out.status.success());
@@ -331,8 +310,7 @@ fn multi_lane_runs_and_their_per_lane_summary() {
     );
     // Recordings follow identities through lane changes on rings of
     // one-cell vehicles only; the rest is refused before any file exists.
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("two.mcap");
+    let (_dir, out) = common::temp("two.mcap");
     let out = out.to_str().unwrap();
     for (extra, reason) in [
         ("--open 0.4:0.9", "an open road (--open)"),

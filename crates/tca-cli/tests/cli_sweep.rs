@@ -6,10 +6,8 @@ use common::{args, csv_rows, ok, sweep, tca};
 
 #[test]
 fn grid_rows_come_in_grid_order_and_match_single_runs() {
-    let dir = tempfile::tempdir().unwrap();
-    let csv = sweep(
-        dir.path(),
-        &args("--cells 1000 --p0 0 --p 0,1 --densities 0.2:0.5:0.3 --warmup 1000 --steps 2000"),
+    let (_dir, csv) = common::sweep_in(
+        "--cells 1000 --p0 0 --p 0,1 --densities 0.2:0.5:0.3 --warmup 1000 --steps 2000",
     );
     let rows = csv_rows(&csv);
     assert_eq!(rows.len(), 4);
@@ -38,14 +36,7 @@ fn grid_rows_come_in_grid_order_and_match_single_runs() {
 fn thread_count_does_not_change_the_results() {
     let a = tempfile::tempdir().unwrap();
     let b = tempfile::tempdir().unwrap();
-    let args = [
-        "--densities",
-        "0.05:0.95:0.1",
-        "--seeds",
-        "1,2",
-        "--steps",
-        "300",
-    ];
+    let args = args("--densities 0.05:0.95:0.1 --seeds 1,2 --steps 300");
     let one = sweep(a.path(), &[&args[..], &["--threads", "1"]].concat());
     let two = sweep(b.path(), &[&args[..], &["--threads", "2"]].concat());
     assert_eq!(one, two);
@@ -79,8 +70,7 @@ fn a_spec_file_runs_and_flags_override_it() {
 
 #[test]
 fn bad_sweeps_name_the_problem() {
-    let dir = tempfile::tempdir().unwrap();
-    let spec = dir.path().join("bad.toml");
+    let (dir, spec) = common::temp("bad.toml");
     std::fs::write(&spec, "cells = 100\nstepz = 5\n").unwrap();
     let typed = dir.path().join("typed.toml");
     std::fs::write(&typed, "cells = \"many\"\n").unwrap();
@@ -115,23 +105,14 @@ fn bad_sweeps_name_the_problem() {
 #[test]
 fn shards_merge_into_exactly_the_local_result() {
     let dir = tempfile::tempdir().unwrap();
-    let study = [
-        "--cells",
-        "150",
-        "--densities",
-        "0.1:0.9:0.1",
-        "--p",
-        "0.1,0.6",
-        "--steps",
-        "200",
-    ];
+    let study = args("--cells 150 --densities 0.1:0.9:0.1 --p 0.1,0.6 --steps 200");
     let local = sweep(&dir.path().join("local"), &study);
     let sharded = dir.path().join("sharded");
     let out = sharded.to_str().unwrap();
     let run = |extra: &[&str]| {
         tca()
             .arg("sweep")
-            .args(study)
+            .args(&study)
             .args(["--out", out, "--quiet"])
             .args(extra)
             .output()
@@ -155,7 +136,7 @@ fn shards_merge_into_exactly_the_local_result() {
     // Partials of another study never mix in: a different study sees none.
     let other = tca()
         .arg("sweep")
-        .args(study)
+        .args(&study)
         .args(["--seeds", "9", "--out", out, "--merge", "3", "--force"])
         .output()
         .unwrap();
@@ -195,18 +176,8 @@ fn slurm_dry_run_prints_the_array_and_the_dependent_merge() {
 
 #[test]
 fn record_mode_writes_one_finished_recording_per_point_and_keeps_them() {
-    let dir = tempfile::tempdir().unwrap();
-    let runs = dir.path().join("runs");
-    let args = [
-        "--cells",
-        "100",
-        "--densities",
-        "0.1,0.5",
-        "--steps",
-        "50",
-        "--warmup",
-        "10",
-    ];
+    let (dir, runs) = common::temp("runs");
+    let args = args("--cells 100 --densities 0.1,0.5 --steps 50 --warmup 10");
     let rec = ["--record", runs.to_str().unwrap()];
     let first = sweep(&dir.path().join("a"), &[&args[..], &rec[..]].concat());
     let mut names: Vec<String> = std::fs::read_dir(&runs)
@@ -245,12 +216,8 @@ fn record_mode_writes_one_finished_recording_per_point_and_keeps_them() {
 
 #[test]
 fn every_model_sweeps_and_unused_parameters_do_not_multiply_points() {
-    let dir = tempfile::tempdir().unwrap();
-    let csv = sweep(
-        dir.path(),
-        &args(
-            "--models vdr,fi,toca,bjh,tasep,emmerich-rank,t2,t2-modified --cells 200 --densities 0.1,0.5 --p 0 --p0 0 --ps 0.2,0.4 --pac 0.9 --steps 100",
-        ),
+    let (_dir, csv) = common::sweep_in(
+        "--models vdr,fi,toca,bjh,tasep,emmerich-rank,t2,t2-modified --cells 200 --densities 0.1,0.5 --p 0 --p0 0 --ps 0.2,0.4 --pac 0.9 --steps 100",
     );
     let rows = csv_rows(&csv);
     let count = |m: &str| rows.iter().filter(|r| r[0] == m).count();
@@ -280,11 +247,8 @@ fn every_model_sweeps_and_unused_parameters_do_not_multiply_points() {
 /// `pooled.csv`: mean and Student's t 95 % interval of the per-seed values.
 #[test]
 fn replicates_pool_into_means_and_intervals() {
-    let dir = tempfile::tempdir().unwrap();
-    let csv = sweep(
-        dir.path(),
-        &args("--cells 200 --densities 0.1,0.3 --seeds 1,2,3 --warmup 100 --steps 400"),
-    );
+    let (dir, csv) =
+        common::sweep_in("--cells 200 --densities 0.1,0.3 --seeds 1,2,3 --warmup 100 --steps 400");
     let rows: Vec<Vec<String>> = csv
         .lines()
         .skip(1)
@@ -337,8 +301,7 @@ fn replicates_pool_into_means_and_intervals() {
 /// and HS with their own noise; and `study.toml` says so.
 #[test]
 fn a_sweep_runs_each_model_with_its_own_defaults() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("own");
+    let (dir, out) = common::temp("own");
     let csv = sweep(
         &out,
         &args("--models brake-light,kkw,hs --cells 200 --densities 0.1 --warmup 30 --steps 60"),

@@ -21,12 +21,8 @@ fn values<'a>(csv: &'a str, name: &str) -> Vec<&'a str> {
 
 #[test]
 fn the_lane_change_rate_vanishes_on_an_empty_and_a_full_road_and_peaks_between() {
-    let dir = tempfile::tempdir().unwrap();
-    let csv = sweep(
-        dir.path(),
-        &args(
-            "--models stca --p 0.5 --lanes 2 --cells 200 --densities 0.0025,0.05,0.2,0.6,1 --warmup 100 --steps 400",
-        ),
+    let (dir, csv) = common::sweep_in(
+        "--models stca --p 0.5 --lanes 2 --cells 200 --densities 0.0025,0.05,0.2,0.6,1 --warmup 100 --steps 400",
     );
     let rate: Vec<f64> = values(&csv, "lane_changes_per_vehicle")
         .iter()
@@ -59,12 +55,8 @@ fn the_lane_change_rate_vanishes_on_an_empty_and_a_full_road_and_peaks_between()
 /// share of the vehicles (road lane 0 takes the run's seed).
 #[test]
 fn without_lane_changes_a_road_lane_is_a_single_lane_run() {
-    let dir = tempfile::tempdir().unwrap();
-    let csv = sweep(
-        dir.path(),
-        &args(
-            "--models vdr --lanes 2 --lane-change none --cells 300 --densities 0.2 --warmup 50 --steps 200",
-        ),
+    let (_dir, csv) = common::sweep_in(
+        "--models vdr --lanes 2 --lane-change none --cells 300 --densities 0.2 --warmup 50 --steps 200",
     );
     assert_eq!(values(&csv, "vehicles"), ["120"]);
     assert_eq!(values(&csv, "lane_changes"), ["0"]);

@@ -136,3 +136,20 @@ pub fn endless_run(out: &Path, extra: &[&str], min_bytes: u64) -> (Child, PathBu
         std::thread::yield_now();
     }
 }
+
+/// A fresh temporary folder and the path NAME inside it; the folder is
+/// removed when the returned guard is dropped.
+pub fn temp(name: &str) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(name);
+    (dir, path)
+}
+
+/// Runs `tca sweep LINE` (the flags as one string, see [`args`]) into a
+/// fresh temporary folder and returns that folder with its
+/// `fundamental.csv`.
+pub fn sweep_in(line: &str) -> (tempfile::TempDir, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = sweep(dir.path(), &args(line));
+    (dir, csv)
+}
