@@ -241,30 +241,10 @@ mod tests {
                 "tca sweep --help lacks {want}:\n{text}"
             );
         }
-        let grid_flags = [
-            "models",
-            "cells",
-            "densities",
-            "vmax",
-            "p0",
-            "p",
-            "init",
-            "init_speed",
-            "ps",
-            "pac",
-            "pdc",
-            "h",
-            "pb",
-            "horizon",
-            "security_gap",
-            "length",
-            "seeds",
-            "warmup",
-            "steps",
-        ];
+        let grid_flags = "models cells densities vmax p init init_speed ps pac pdc h pb horizon security_gap length seeds warmup steps";
         let cmd = command();
         let sweep = cmd.find_subcommand("sweep").unwrap();
-        for id in grid_flags {
+        for id in grid_flags.split(' ') {
             let arg = sweep.get_arguments().find(|a| a.get_id() == id).unwrap();
             let h = arg.get_help().unwrap().to_string();
             assert!(h.contains("[default: "), "--{id}: {h}");

@@ -8,8 +8,9 @@ use common::{succeeds, summary, tca};
 
 /// Runs `tca ARGS`, expects status 2 and a one-line error containing
 /// `reason` and none of `not`.
-fn refused(args: &[&str], reason: &str, not: &[&str]) {
-    let err = common::refused(args, reason);
+fn refused(line: &str, reason: &str, not: &[&str]) {
+    let args = common::args(line);
+    let err = common::refused(&args, reason);
     for n in not {
         assert!(!err.contains(n), "{args:?} names {n}: {err}");
     }
@@ -18,42 +19,38 @@ fn refused(args: &[&str], reason: &str, not: &[&str]) {
 #[test]
 fn range_errors_name_the_flag_that_gave_the_value() {
     refused(
-        &["run", "--open", "1.5:0.5"],
+        "run --open 1.5:0.5",
         "--open: alpha must be within [0, 1], got 1.5",
         &["--alpha"],
     );
     refused(
-        &["run", "--open", "0.5:-1"],
+        "run --open 0.5:-1",
         "--open: beta must be within [0, 1], got -1",
         &["--beta"],
     );
     refused(
-        &["run", "--p-ramp", "0:2"],
+        "run --p-ramp 0:2",
         "--p-ramp: p must be within [0, 1], got 2",
         &["--p must"],
     );
     refused(
-        &["run", "--p0-ramp=-1:0.5"],
+        "run --p0-ramp=-1:0.5",
         "--p0-ramp: p0 must be within [0, 1], got -1",
         &["--p0 must"],
     );
     refused(
-        &["run", "--p-ramp", "0:1:50:10"],
+        "run --p-ramp 0:1:50:10",
         "--p-ramp: the ramp must end after it starts, got steps 50..10",
         &[],
     );
+    refused("run --p 1.5", "--p must be within [0, 1], got 1.5", &[]);
     refused(
-        &["run", "--p", "1.5"],
-        "--p must be within [0, 1], got 1.5",
-        &[],
-    );
-    refused(
-        &["run", "--model", "toca", "--h", "65"],
+        "run --model toca --h 65",
         "--h must be within [0, 64], got 65",
         &[],
     );
     refused(
-        &["run", "--out", "never.mcap", "--open", "2:0.5"],
+        "run --out never.mcap --open 2:0.5",
         "--open: alpha must be within [0, 1], got 2",
         &["--alpha"],
     );
@@ -64,24 +61,20 @@ fn range_errors_name_the_flag_that_gave_the_value() {
 fn not_a_number_is_refused_by_run_and_sweep_alike() {
     let (dir, out) = common::temp("s");
     let out = out.to_str().unwrap();
+    refused("run --p0 NaN", "--p0 must be within [0, 1], got NaN", &[]);
     refused(
-        &["run", "--p0", "NaN"],
-        "--p0 must be within [0, 1], got NaN",
-        &[],
-    );
-    refused(
-        &["sweep", "--p0", "NaN", "--p", "0.2", "--out", out],
+        &format!("sweep --p0 NaN --p 0.2 --out {out}"),
         "p0 must be within [0, 1], got NaN",
         &[],
     );
     // Also when no model of the study takes the parameter.
     refused(
-        &["sweep", "--models", "stca", "--p0", "NaN", "--out", out],
+        &format!("sweep --models stca --p0 NaN --out {out}"),
         "p0 must be within [0, 1], got NaN",
         &[],
     );
     refused(
-        &["sweep", "--models", "toca", "--p", "nan", "--out", out],
+        &format!("sweep --models toca --p nan --out {out}"),
         "p must be within [0, 1], got NaN",
         &[],
     );
@@ -91,12 +84,12 @@ fn not_a_number_is_refused_by_run_and_sweep_alike() {
 #[test]
 fn a_value_and_a_ramp_of_the_same_probability_are_refused() {
     refused(
-        &["run", "--p-ramp", "0:1", "--p", "0.3"],
+        "run --p-ramp 0:1 --p 0.3",
         "--p and --p-ramp both set p: give one of them",
         &[],
     );
     refused(
-        &["run", "--p0", "0.3", "--p0-ramp", "0:1"],
+        "run --p0 0.3 --p0-ramp 0:1",
         "--p0 and --p0-ramp both set p0: give one of them",
         &[],
     );
@@ -138,9 +131,7 @@ fn every_catalogue_name_and_alias_runs_the_same_model() {
 
 #[test]
 fn sweep_and_spec_files_take_aliases() {
-    let dir = tempfile::tempdir().unwrap();
-    let spec = common::spec_file(
-        dir.path(),
+    let (dir, spec) = common::spec_in(
         "s.toml",
         "models = [\"nagel-schreckenberg\"]\ncells = 50\ndensities = \"0.2\"\nsteps = 20\nwarmup = 0\n",
     );

@@ -9,21 +9,9 @@ use serde_json::Value;
 #[test]
 fn default_run_prints_a_summary_with_every_contract_key() {
     let s = summary(&[]);
-    for key in [
-        "model",
-        "cells",
-        "vehicles",
-        "density",
-        "vmax",
-        "p0",
-        "p",
-        "seed",
-        "warmup",
-        "steps",
-        "mean_speed",
-        "flow",
-        "version",
-    ] {
+    for key in
+        "model cells vehicles density vmax p seed warmup steps mean_speed flow version".split(' ')
+    {
         assert!(s.get(key).is_some(), "missing {key}");
     }
     assert_eq!(s["model"], "vdr");

@@ -45,9 +45,7 @@ fn thread_count_does_not_change_the_results() {
 
 #[test]
 fn a_spec_file_runs_and_flags_override_it() {
-    let dir = tempfile::tempdir().unwrap();
-    let spec = common::spec_file(
-        dir.path(),
+    let (dir, spec) = common::spec_in(
         "study.toml",
         "models = [\"stca\"]\ncells = 200\ndensities = \"0.1,0.2\"\np = [0.25]\nsteps = 100\n",
     );

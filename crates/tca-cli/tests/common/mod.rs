@@ -153,3 +153,11 @@ pub fn sweep_in(line: &str) -> (tempfile::TempDir, String) {
     let csv = sweep(dir.path(), &args(line));
     (dir, csv)
 }
+
+/// Writes TEXT as the spec file NAME in a fresh temporary folder and
+/// returns that folder with the file's path.
+pub fn spec_in(name: &str, text: &str) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = spec_file(dir.path(), name, text);
+    (dir, spec)
+}
