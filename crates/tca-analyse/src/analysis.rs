@@ -142,6 +142,55 @@ pub enum FrameError {
     /// A cell range or detector that does not fit the ring.
     #[error("{0}")]
     Options(String),
+    /// Road lanes in a state of a recording whose `tca.run` declares one
+    /// road lane (or none).
+    #[error(
+        "step {step}: the state gives each vehicle a road lane, but the recording's tca.run declares a single lane"
+    )]
+    UnexpectedLanes {
+        /// Step.
+        step: u64,
+    },
+    /// A state without road lanes in a recording of several.
+    #[error(
+        "step {step}: a state of {vehicles} vehicles without road lanes, in a recording of {lanes} road lanes"
+    )]
+    MissingLanes {
+        /// Step.
+        step: u64,
+        /// Vehicles of the state.
+        vehicles: usize,
+        /// Road lanes the recording declares.
+        lanes: u32,
+    },
+    /// A vehicle in a road lane the recording does not have.
+    #[error(
+        "step {step}: vehicle {index} in road lane {lane}, but the recording has {lanes} road lanes"
+    )]
+    RoadLane {
+        /// Step.
+        step: u64,
+        /// Vehicle (identity order).
+        index: usize,
+        /// Its road lane.
+        lane: u8,
+        /// Road lanes the recording declares.
+        lanes: u32,
+    },
+    /// Two vehicles in one cell of a road lane.
+    #[error("step {step}: vehicles {first} and {second} both in cell {cell} of road lane {lane}")]
+    SharedCell {
+        /// Step.
+        step: u64,
+        /// Road lane.
+        lane: usize,
+        /// Cell.
+        cell: u32,
+        /// One vehicle (identity order).
+        first: usize,
+        /// The other.
+        second: usize,
+    },
 }
 
 /// Time averages of the global measurements over the window, computed the
@@ -170,8 +219,10 @@ pub struct GlobalAverages {
     pub se: StandardErrors,
 }
 
+/// Exact totals of a window's global measurements, from which its
+/// [`GlobalAverages`] follow.
 #[derive(Debug, Clone, Copy, Default)]
-struct Sums {
+pub(crate) struct Sums {
     steps: u64,
     v: f64,
     v2: f64,
@@ -185,7 +236,7 @@ struct Sums {
 }
 
 impl Sums {
-    fn push(&mut self, r: &StepRow) {
+    pub(crate) fn push(&mut self, r: &StepRow) {
         let (v, q) = (r.mean_speed(), r.flow());
         self.steps += 1;
         self.v += v;
@@ -199,7 +250,7 @@ impl Sums {
         self.density = r.density();
     }
 
-    fn averages(&self) -> GlobalAverages {
+    pub(crate) fn averages(&self) -> GlobalAverages {
         if self.steps == 0 {
             return GlobalAverages {
                 density: self.density,
@@ -306,6 +357,9 @@ pub struct Analysis {
     /// Space gaps of the frame for vehicles longer than one cell (the
     /// recorded gaps minus L - 1); unused for one-cell vehicles.
     space_gaps: Vec<u32>,
+    /// One road lane of a multi-lane ring ([`Analysis::road_lane`]): N may
+    /// change from step to step as vehicles change road lane.
+    road_lane: bool,
 }
 
 impl Analysis {
@@ -338,7 +392,24 @@ impl Analysis {
             jams,
             prev_cells: None,
             space_gaps: Vec::new(),
+            road_lane: false,
         }
+    }
+
+    /// The analysis of one road lane of a ring of several, fed the road
+    /// lane's vehicles in driving order as a single-lane ring frame: its N
+    /// may change from step to step as vehicles change road lane, and its
+    /// vehicle count is the mean over the window, rounded. Jams are not
+    /// tracked (their outflow counts vehicles by their index in ring
+    /// order, which lane changes shift).
+    pub fn road_lane(opts: AnalysisOptions) -> Self {
+        let mut a = Self::new(AnalysisOptions {
+            jams: None,
+            flux: false,
+            ..opts
+        });
+        a.road_lane = true;
+        a
     }
 
     /// The first step to stream: the window's, or the one before it when
@@ -450,6 +521,9 @@ impl Analysis {
         // The constant-time checks now; the extent once the loop below has
         // summed the gaps.
         f.validate_counts()?;
+        if f.has_lanes() {
+            return Err(FrameError::UnexpectedLanes { step });
+        }
         if let Some(previous) = self.last_step
             && step <= previous
         {
@@ -471,7 +545,7 @@ impl Analysis {
             }
             // N varies on an open road, K never.
             Some((was_cells, was_vehicles, open))
-                if was_cells != k || (!open && was_vehicles != n) =>
+                if was_cells != k || (!open && !self.road_lane && was_vehicles != n) =>
             {
                 return Err(FrameError::Changed {
                     step,
@@ -633,7 +707,7 @@ impl Analysis {
             .ring
             .map_or((0, 0, false), |(k, n, open)| (k, n as u64, open));
         let global = self.sums.averages();
-        if open {
+        if open || self.road_lane {
             vehicles = (global.density * f64::from(cells)).round() as u64;
         }
         let vehicles_range = if self.vehicles_range.0 > self.vehicles_range.1 {

@@ -13,6 +13,8 @@
 //! * [`source`] reads recordings: metadata from the summary section, frames
 //!   by a bounded streaming pass in which decoding runs on its own thread.
 //! * [`report`] writes one recording's outputs (CSV, PNG, `summary.json`),
+//!   [`road`] those of a ring of several road lanes (the whole road and
+//!   each road lane, and the lane changes),
 //!   [`batch`] the many-recording ones (`fundamental.csv`, fundamental
 //!   diagrams, density-resolved heat maps).
 //!
@@ -36,6 +38,7 @@ pub mod order;
 pub mod output;
 pub mod plot;
 pub mod report;
+pub mod road;
 pub mod source;
 pub mod spacetime;
 
@@ -52,5 +55,6 @@ pub use frame::{Frame, Positions};
 pub use hist::{JointHistogram, Stats};
 pub use order::{OrderOptions, OrderRow};
 pub use report::{AnalyseError, RunOptions, RunReport, analyse};
+pub use road::{LaneChangeCounts, LaneSplit, RoadAnalysis, RoadLanes, RoadResult};
 pub use spacetime::{Colouring, Image, SpaceTimeOptions};
 pub use tca_sim::run::{BatchMeans, StandardErrors};

@@ -138,10 +138,13 @@ pub struct RunReport {
     pub result: AnalysisResult,
     /// The `summary.json` document.
     pub summary: Value,
+    /// A ring of several road lanes: each road lane's averages and the
+    /// lane changes (`None` for a single lane).
+    pub lanes: Option<crate::road::RoadLanes>,
 }
 
 /// Streams the per-step rows into CSV files as they come.
-struct CsvObserver {
+pub(crate) struct CsvObserver {
     series: AtomicFile,
     order: Option<AtomicFile>,
     detectors: Option<AtomicFile>,
@@ -150,6 +153,67 @@ struct CsvObserver {
 }
 
 impl CsvObserver {
+    /// The observer writing `series.csv`, and `order.csv` and
+    /// `detectors.csv` when `opts` asks for them, into `dir`.
+    pub(crate) fn create(dir: &Path, opts: &RunOptions) -> Result<Self, AnalyseError> {
+        std::fs::create_dir_all(dir).map_err(out_err(dir))?;
+        let series_path = dir.join("series.csv");
+        let mut series = AtomicFile::create(&series_path).map_err(out_err(&series_path))?;
+        writeln!(series, "step,density,mean_speed,flow,stopped").map_err(out_err(&series_path))?;
+        let order = match opts.order {
+            Some(o) => {
+                let p = dir.join("order.csv");
+                let mut f = AtomicFile::create(&p).map_err(out_err(&p))?;
+                let mut head = String::from("step,nearest_neighbour,inhomogeneity");
+                for d in 1..=o.max_offset {
+                    head.push_str(&format!(",correlation_{d}"));
+                }
+                writeln!(f, "{head}").map_err(out_err(&p))?;
+                Some(f)
+            }
+            None => None,
+        };
+        let detectors = if opts.detectors.is_empty() {
+            None
+        } else {
+            let p = dir.join("detectors.csv");
+            let mut f = AtomicFile::create(&p).map_err(out_err(&p))?;
+            writeln!(
+                f,
+                "detector,kind,cell,width,start,end,steps,count,flow,flow_vph,density,occupancy,time_mean_speed,space_mean_speed"
+            )
+            .map_err(out_err(&p))?;
+            Some(f)
+        };
+        Ok(Self {
+            series,
+            order,
+            detectors,
+            error: None,
+            series_path,
+        })
+    }
+
+    /// Puts the files in place, or gives the first write error.
+    pub(crate) fn commit(self, dir: &Path) -> Result<(), AnalyseError> {
+        if let Some(e) = self.error {
+            return Err(AnalyseError::Output {
+                path: self.series_path,
+                cause: e,
+            });
+        }
+        self.series
+            .commit()
+            .map_err(out_err(&dir.join("series.csv")))?;
+        if let Some(f) = self.order {
+            f.commit().map_err(out_err(&dir.join("order.csv")))?;
+        }
+        if let Some(f) = self.detectors {
+            f.commit().map_err(out_err(&dir.join("detectors.csv")))?;
+        }
+        Ok(())
+    }
+
     fn keep(&mut self, r: io::Result<()>) {
         if let Err(e) = r
             && self.error.is_none()
@@ -215,7 +279,7 @@ impl Observer for CsvObserver {
     }
 }
 
-fn out_err(path: &Path) -> impl Fn(io::Error) -> AnalyseError + '_ {
+pub(crate) fn out_err(path: &Path) -> impl Fn(io::Error) -> AnalyseError + '_ {
     move |source| AnalyseError::Output {
         path: path.to_path_buf(),
         cause: source,
@@ -223,6 +287,8 @@ fn out_err(path: &Path) -> impl Fn(io::Error) -> AnalyseError + '_ {
 }
 
 /// Analyses one recording; with `out` it writes every output file there.
+/// A ring of several road lanes is analysed as a whole and per road lane
+/// ([`crate::road`]).
 pub fn analyse(
     path: &Path,
     opts: &RunOptions,
@@ -230,109 +296,20 @@ pub fn analyse(
 ) -> Result<RunReport, AnalyseError> {
     let records = source::read_metadata(path)?;
     let run = RunInfo::from_metadata(&records, path)?;
+    let (from, to) = window(path, &records, &run, opts)?;
+    let aopts = analysis_options(&run, opts, (from, to));
     let road_lanes = run.meta.as_ref().map_or(1, |m| m.config.road_lanes());
     if road_lanes > 1 {
-        return Err(AnalyseError::Usage(format!(
-            "{}: a recording of {road_lanes} road lanes; tca analyse reads single-lane recordings only so far (tca check verifies it)",
-            path.display()
-        )));
+        return crate::road::analyse_road(path, opts, out, (records, run), aopts, road_lanes);
     }
-    let measured = run.measured_window();
-    let from = opts.from.or(measured.map(|m| m.0)).unwrap_or(0);
-    // The last step: as asked, else the end of the measured window, else
-    // the last step the recorder wrote (it also sizes the space-time image).
-    let last_written = records
-        .get(metadata::SUMMARY)
-        .and_then(|s| s.get(metadata::key::LAST_STEP))
-        .and_then(|v| v.parse::<u64>().ok());
-    let to = opts
-        .to
-        .or(if opts.from.is_some() {
-            None
-        } else {
-            measured.and_then(|m| m.1)
-        })
-        .or(last_written);
-    if to.is_some_and(|to| to < from) {
-        return Err(AnalyseError::Usage(format!(
-            "{}: window --from {from} --to {} is empty",
-            path.display(),
-            to.unwrap_or(0)
-        )));
-    }
-    let aopts = AnalysisOptions {
-        from,
-        to,
-        cells: opts.cells,
-        detectors: opts.detectors.clone(),
-        period: opts.period,
-        spacetime: opts.spacetime,
-        order: opts.order,
-        vmax: run.vmax.unwrap_or(5),
-        length: run.length(),
-        jams: opts.jams,
-        // TASEP moves a vehicle several hops in a step and records the
-        // last: its speeds are the flux, as `tca run` counts them.
-        flux: run.scheme() == Some(tca_schema::run::UpdateScheme::RandomSequential),
-    };
     let mut analysis = Analysis::new(aopts);
 
     let (stream, result) = match out {
         Some(dir) => {
-            std::fs::create_dir_all(dir).map_err(out_err(dir))?;
-            let series_path = dir.join("series.csv");
-            let mut series = AtomicFile::create(&series_path).map_err(out_err(&series_path))?;
-            writeln!(series, "step,density,mean_speed,flow,stopped")
-                .map_err(out_err(&series_path))?;
-            let order = match opts.order {
-                Some(o) => {
-                    let p = dir.join("order.csv");
-                    let mut f = AtomicFile::create(&p).map_err(out_err(&p))?;
-                    let mut head = String::from("step,nearest_neighbour,inhomogeneity");
-                    for d in 1..=o.max_offset {
-                        head.push_str(&format!(",correlation_{d}"));
-                    }
-                    writeln!(f, "{head}").map_err(out_err(&p))?;
-                    Some(f)
-                }
-                None => None,
-            };
-            let detectors = if opts.detectors.is_empty() {
-                None
-            } else {
-                let p = dir.join("detectors.csv");
-                let mut f = AtomicFile::create(&p).map_err(out_err(&p))?;
-                writeln!(
-                    f,
-                    "detector,kind,cell,width,start,end,steps,count,flow,flow_vph,density,occupancy,time_mean_speed,space_mean_speed"
-                )
-                .map_err(out_err(&p))?;
-                Some(f)
-            };
-            let mut obs = CsvObserver {
-                series,
-                order,
-                detectors,
-                error: None,
-                series_path,
-            };
+            let mut obs = CsvObserver::create(dir, opts)?;
             let stream = run_stream(path, &mut analysis, &mut obs, opts.pipeline)?;
             let result = analysis.finish(&mut obs);
-            if let Some(e) = obs.error {
-                return Err(AnalyseError::Output {
-                    path: obs.series_path,
-                    cause: e,
-                });
-            }
-            obs.series
-                .commit()
-                .map_err(out_err(&dir.join("series.csv")))?;
-            if let Some(f) = obs.order {
-                f.commit().map_err(out_err(&dir.join("order.csv")))?;
-            }
-            if let Some(f) = obs.detectors {
-                f.commit().map_err(out_err(&dir.join("detectors.csv")))?;
-            }
+            obs.commit(dir)?;
             (stream, result)
         }
         None => {
@@ -358,11 +335,69 @@ pub fn analyse(
         stream,
         result,
         summary,
+        lanes: None,
     };
     if let Some(dir) = out {
         write_outputs(dir, &report, opts)?;
     }
     Ok(report)
+}
+
+/// The window of steps to analyse: as asked, else the measured window of
+/// the run, else up to the last step the recorder wrote.
+fn window(
+    path: &Path,
+    records: &MetadataRecords,
+    run: &RunInfo,
+    opts: &RunOptions,
+) -> Result<(u64, Option<u64>), AnalyseError> {
+    let measured = run.measured_window();
+    let from = opts.from.or(measured.map(|m| m.0)).unwrap_or(0);
+    // The last step: as asked, else the end of the measured window, else
+    // the last step the recorder wrote (it also sizes the space-time image).
+    let last_written = records
+        .get(metadata::SUMMARY)
+        .and_then(|s| s.get(metadata::key::LAST_STEP))
+        .and_then(|v| v.parse::<u64>().ok());
+    let to = opts
+        .to
+        .or(if opts.from.is_some() {
+            None
+        } else {
+            measured.and_then(|m| m.1)
+        })
+        .or(last_written);
+    if to.is_some_and(|to| to < from) {
+        return Err(AnalyseError::Usage(format!(
+            "{}: window --from {from} --to {} is empty",
+            path.display(),
+            to.unwrap_or(0)
+        )));
+    }
+    Ok((from, to))
+}
+
+/// What the streaming analysis of `run` measures over the window.
+fn analysis_options(
+    run: &RunInfo,
+    opts: &RunOptions,
+    (from, to): (u64, Option<u64>),
+) -> AnalysisOptions {
+    AnalysisOptions {
+        from,
+        to,
+        cells: opts.cells,
+        detectors: opts.detectors.clone(),
+        period: opts.period,
+        spacetime: opts.spacetime,
+        order: opts.order,
+        vmax: run.vmax.unwrap_or(5),
+        length: run.length(),
+        jams: opts.jams,
+        // TASEP moves a vehicle several hops in a step and records the
+        // last: its speeds are the flux, as `tca run` counts them.
+        flux: run.scheme() == Some(tca_schema::run::UpdateScheme::RandomSequential),
+    }
 }
 
 fn run_stream(
@@ -413,7 +448,7 @@ fn stats_json(s: &Stats) -> Value {
 }
 
 /// The `summary.json` document.
-fn summary_json(
+pub(crate) fn summary_json(
     path: &Path,
     records: &MetadataRecords,
     run: &RunInfo,
@@ -715,6 +750,18 @@ fn time_hist_csv(path: &Path, classes: &[u64], infinite: u64, width: f64) -> io:
 }
 
 fn write_outputs(dir: &Path, rep: &RunReport, opts: &RunOptions) -> Result<(), AnalyseError> {
+    write_outputs_of(dir, rep, opts, "")
+}
+
+/// Writes the histograms, plots, space-time diagram, jams and
+/// `summary.json` of `rep` into `dir`; `of` follows the plots' titles
+/// (` of road lane 1`; empty for a whole recording).
+pub(crate) fn write_outputs_of(
+    dir: &Path,
+    rep: &RunReport,
+    opts: &RunOptions,
+    of: &str,
+) -> Result<(), AnalyseError> {
     let h: &JointHistogram = &rep.result.hist;
     let w = opts.time_class;
     let p = |name: &str| dir.join(name);
@@ -787,7 +834,7 @@ fn write_outputs(dir: &Path, rep: &RunReport, opts: &RunOptions) -> Result<(), A
             (
                 "hist_speed.png",
                 int_bars(
-                    "Distribution of the speeds",
+                    &format!("Distribution of the speeds{of}"),
                     "Speed v [cells/s]",
                     0.0,
                     &speed,
@@ -797,7 +844,7 @@ fn write_outputs(dir: &Path, rep: &RunReport, opts: &RunOptions) -> Result<(), A
             (
                 "hist_space_gap.png",
                 int_bars(
-                    "Distribution of the space gaps",
+                    &format!("Distribution of the space gaps{of}"),
                     "Space gap g_s [cells]",
                     0.0,
                     &gaps,
@@ -807,7 +854,7 @@ fn write_outputs(dir: &Path, rep: &RunReport, opts: &RunOptions) -> Result<(), A
             (
                 "hist_space_headway.png",
                 int_bars(
-                    "Distribution of the space headways",
+                    &format!("Distribution of the space headways{of}"),
                     "Space headway h_s [cells]",
                     1.0,
                     &gaps,
@@ -817,7 +864,7 @@ fn write_outputs(dir: &Path, rep: &RunReport, opts: &RunOptions) -> Result<(), A
             (
                 "hist_time_gap.png",
                 time_bars(
-                    "Distribution of the time gaps",
+                    &format!("Distribution of the time gaps{of}"),
                     "Time gap g_t [s]",
                     &gt,
                     gt_inf,
@@ -826,7 +873,7 @@ fn write_outputs(dir: &Path, rep: &RunReport, opts: &RunOptions) -> Result<(), A
             (
                 "hist_time_headway.png",
                 time_bars(
-                    "Distribution of the time headways",
+                    &format!("Distribution of the time headways{of}"),
                     "Time headway h_t [s]",
                     &ht,
                     ht_inf,
@@ -845,7 +892,7 @@ fn write_outputs(dir: &Path, rep: &RunReport, opts: &RunOptions) -> Result<(), A
         {
             let (c0, len) = opts.cells.unwrap_or((0, rep.result.cells));
             let title = format!(
-                "Space-time diagram: K = {} cells, k = {:.4}, steps {first}..{last}",
+                "Space-time diagram{of}: K = {} cells, k = {:.4}, steps {first}..{last}",
                 rep.result.cells, rep.result.global.density
             );
             let key = spacetime_key(

@@ -18,6 +18,9 @@
 //! - The files of one analysis (or sweep) in a folder form a set, listed in
 //!   `.tca-KIND.outputs`: a new set is written in a staging folder and moved
 //!   in whole, and files of the old set that the new one lacks are removed.
+//!   A set may hold folders of files too (listed as `NAME/`): each is moved
+//!   in whole, replaces the old set's folder of that name under `force`, and
+//!   an old set's folder the new one lacks is removed with its files.
 
 #![warn(missing_docs)]
 #![deny(clippy::undocumented_unsafe_blocks)]
@@ -491,6 +494,7 @@ impl OutputSet {
         let manifest = sibling(&key, "outputs");
         if !force {
             let mut old: BTreeSet<String> = read_manifest(&manifest);
+            old.extend(read_manifest_dirs(&manifest));
             old.extend(always.iter().map(|s| s.to_string()));
             let present: Vec<String> = old
                 .into_iter()
@@ -545,9 +549,15 @@ impl OutputSet {
             )));
         }
         let old = read_manifest(&self.manifest);
+        let old_dirs = read_manifest_dirs(&self.manifest);
+        let mut dirs = BTreeSet::new();
         for n in &names {
             let (from, to) = (self.stage.join(n), self.dir.join(n));
-            let moved = if self.force {
+            let is_dir = fs::symlink_metadata(&from).is_ok_and(|m| m.is_dir());
+            let moved = if is_dir {
+                dirs.insert(n.clone());
+                move_dir(&from, &to, self.force)
+            } else if self.force {
                 fs::rename(&from, &to)
             } else {
                 rename_noreplace(&from, &to)
@@ -560,7 +570,24 @@ impl OutputSet {
                 fs::remove_file(&p).map_err(|e| io_error("cannot remove", &p, &e))?;
             }
         }
-        let mut list = names.join("\n");
+        // Only folders the old set listed as its own, and only real ones.
+        for stale in old_dirs.iter().filter(|o| !names.contains(o)) {
+            let p = self.dir.join(stale);
+            if fs::symlink_metadata(&p).is_ok_and(|m| m.is_dir()) {
+                fs::remove_dir_all(&p).map_err(|e| io_error("cannot remove", &p, &e))?;
+            }
+        }
+        let listed: Vec<String> = names
+            .iter()
+            .map(|n| {
+                if dirs.contains(n) {
+                    format!("{n}/")
+                } else {
+                    n.clone()
+                }
+            })
+            .collect();
+        let mut list = listed.join("\n");
         list.push('\n');
         let tmp = sibling(&self.manifest, "new");
         fs::write(&tmp, list)
@@ -592,9 +619,52 @@ fn read_manifest(path: &Path) -> BTreeSet<String> {
     fs::read_to_string(path)
         .unwrap_or_default()
         .lines()
-        .filter(|l| !l.is_empty() && !l.contains('/') && *l != "." && *l != "..")
+        .filter(|l| plain(l))
         .map(str::to_string)
         .collect()
+}
+
+/// The folder names a set's list holds (`NAME/`, NAME plain).
+fn read_manifest_dirs(path: &Path) -> BTreeSet<String> {
+    fs::read_to_string(path)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| l.strip_suffix('/').filter(|n| plain(n)))
+        .map(str::to_string)
+        .collect()
+}
+
+/// A name inside the folder itself.
+fn plain(name: &str) -> bool {
+    !name.is_empty() && !name.contains('/') && name != "." && name != ".."
+}
+
+/// Moves the staged folder `from` to `to`. Under `force` an existing `to`
+/// is first moved aside (beside it, as `.NAME.replaced`) and removed once
+/// the new folder is in place; without it an existing `to` is refused.
+fn move_dir(from: &Path, to: &Path, force: bool) -> io::Result<()> {
+    if fs::symlink_metadata(to).is_err() {
+        return fs::rename(from, to);
+    }
+    if !force {
+        return Err(io::Error::new(
+            io::ErrorKind::AlreadyExists,
+            "it appeared while this command ran",
+        ));
+    }
+    let aside = sibling(to, "replaced");
+    if fs::symlink_metadata(&aside).is_ok_and(|m| m.is_dir()) {
+        fs::remove_dir_all(&aside)?;
+    } else if fs::symlink_metadata(&aside).is_ok() {
+        fs::remove_file(&aside)?;
+    }
+    fs::rename(to, &aside)?;
+    fs::rename(from, to)?;
+    if fs::symlink_metadata(&aside).is_ok_and(|m| m.is_dir()) {
+        fs::remove_dir_all(&aside)
+    } else {
+        fs::remove_file(&aside)
+    }
 }
 
 #[cfg(test)]
@@ -655,5 +725,38 @@ mod tests {
         assert!(out.commit().is_err());
         assert_eq!(fs::read(&path).unwrap(), b"old");
         assert_eq!(fs::read(&tmp).unwrap(), b"new");
+    }
+
+    /// A set's folders move in whole, are refused without force, replace
+    /// the old set's under force, and an old set's folder the new set lacks
+    /// goes with its files; a folder the set never listed stays.
+    #[test]
+    fn a_set_moves_replaces_and_removes_its_folders() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        let write = |set: &OutputSet, folders: &[&str], text: &str| {
+            fs::write(set.stage().join("summary.json"), text).unwrap();
+            for f in folders {
+                fs::create_dir(set.stage().join(f)).unwrap();
+                fs::write(set.stage().join(f).join("a.csv"), text).unwrap();
+            }
+        };
+        let set = OutputSet::begin(&out, false, "analyse", &["summary.json"]).unwrap();
+        write(&set, &["lane-0", "lane-1"], "one");
+        set.commit().unwrap();
+        assert_eq!(fs::read_to_string(out.join("lane-1/a.csv")).unwrap(), "one");
+        fs::create_dir(out.join("mine")).unwrap();
+        fs::write(out.join("mine/keep.txt"), "x").unwrap();
+        let err = OutputSet::begin(&out, false, "analyse", &[]).unwrap_err();
+        assert!(err.to_string().contains("lane-0"), "{err}");
+        let set = OutputSet::begin(&out, true, "analyse", &["summary.json"]).unwrap();
+        write(&set, &["lane-0"], "two");
+        set.commit().unwrap();
+        assert_eq!(fs::read_to_string(out.join("lane-0/a.csv")).unwrap(), "two");
+        assert!(!out.join("lane-1").exists());
+        assert!(!out.join(".lane-0.replaced").exists());
+        assert_eq!(fs::read_to_string(out.join("mine/keep.txt")).unwrap(), "x");
+        let list = fs::read_to_string(out.join(".tca-analyse.outputs")).unwrap();
+        assert_eq!(list, "lane-0/\nsummary.json\n");
     }
 }
