@@ -1,0 +1,239 @@
+//! `tca analyse` of multi-lane ring recordings: the whole road and each
+//! road lane against independent computations (the run's own summary,
+//! single-lane runs), and the batch's lane columns and diagrams.
+
+mod common;
+
+use std::path::Path;
+
+use common::{args, ok, tca};
+use serde_json::Value;
+
+fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_str(&read(path)).unwrap()
+}
+
+/// `tca run ARGS --out FILE --summary`, the summary it wrote.
+fn record(dir: &Path, name: &str, line: &str) -> (std::path::PathBuf, Value) {
+    let file = dir.join(format!("{name}.mcap"));
+    let summary = dir.join(format!("{name}.json"));
+    ok(tca()
+        .arg("run")
+        .args(args(line))
+        .args(["--quiet", "--out"])
+        .arg(&file)
+        .arg("--summary")
+        .arg(&summary));
+    (file, json(&summary))
+}
+
+fn analyse(file: &Path, out: &Path, extra: &[&str]) {
+    ok(tca()
+        .arg("analyse")
+        .arg(file)
+        .arg("--out")
+        .arg(out)
+        .args(extra));
+}
+
+/// The whole road, the road lanes and the lane changes as `tca run`
+/// counted them in the simulation, to the last bit: the analyser finds
+/// them from the recorded states alone (identities' road lanes between
+/// consecutive states, each road lane's vehicles sorted by position).
+#[test]
+fn lane_averages_and_lane_changes_equal_the_runs_own() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, line) in [
+        (
+            "sym",
+            "--model stca --p 0.5 --lanes 2 --cells 200 --vehicles 90 --warmup 50 --steps 300 --seed 3",
+        ),
+        (
+            "asym",
+            "--lanes 3 --lane-change asymmetric --cells 150 --vehicles 100 --warmup 30 --steps 200 --seed 9 --encoding json",
+        ),
+    ] {
+        let (file, run) = record(dir.path(), name, line);
+        let out = dir.path().join(format!("{name}-out"));
+        analyse(&file, &out, &[]);
+        let s = json(&out.join("summary.json"));
+        for key in [
+            "density",
+            "flow",
+            "mean_speed",
+            "lane_densities",
+            "lane_flows",
+            "lane_mean_speeds",
+            "lanes",
+        ] {
+            assert_eq!(s[key], run[key], "{name} {key}");
+        }
+        let changes = &s["lane_changes"];
+        assert!(run["lane_changes"]["total"].as_u64().unwrap() > 0, "{run}");
+        for key in ["total", "per_step", "per_vehicle"] {
+            assert_eq!(changes[key], run["lane_changes"][key], "{name} {key}");
+        }
+        let total = changes["total"].as_u64().unwrap();
+        assert_eq!(
+            changes["to_left"].as_u64().unwrap() + changes["to_right"].as_u64().unwrap(),
+            total
+        );
+        // Per kilometre (K cells of 7.5 m) and hour.
+        let k = run["cells"].as_f64().unwrap();
+        let per_km_h = changes["per_step"].as_f64().unwrap() * 3600.0 / (k * 0.0075);
+        assert!((changes["per_km_h"].as_f64().unwrap() - per_km_h).abs() < 1e-9 * per_km_h);
+        // lane_changes.csv: one row per measured step, adding up.
+        let csv = read(&out.join("lane_changes.csv"));
+        let rows: Vec<&str> = csv.lines().skip(1).collect();
+        assert_eq!(rows.len() as u64, run["steps"].as_u64().unwrap());
+        let sum: u64 = rows
+            .iter()
+            .map(|r| r.split(',').nth(1).unwrap().parse::<u64>().unwrap())
+            .sum();
+        assert_eq!(sum, total);
+        // Each road lane's own summary, its share of the vehicles.
+        let lanes = run["lanes"].as_u64().unwrap() as usize;
+        let mut shares = 0.0;
+        for l in 0..lanes {
+            let ls = json(&out.join(format!("lane-{l}/summary.json")));
+            assert_eq!(ls["road_lane"], l);
+            assert_eq!(ls["density"], run["lane_densities"][l], "{name} lane {l}");
+            assert_eq!(ls["flow"], run["lane_flows"][l], "{name} lane {l}");
+            assert_eq!(ls["mean_speed"], run["lane_mean_speeds"][l]);
+            shares += ls["lane_usage"].as_f64().unwrap();
+            for f in [
+                "spacetime.png",
+                "spacetime_axes.png",
+                "hist_space_gap.csv",
+                "series.csv",
+            ] {
+                assert!(out.join(format!("lane-{l}/{f}")).is_file(), "{f}");
+            }
+        }
+        assert!((shares - 1.0).abs() < 1e-12);
+        // The whole road's histograms are the road lanes' added.
+        let counts = |p: &Path| -> Vec<u64> {
+            read(p)
+                .lines()
+                .skip(1)
+                .map(|l| l.split(',').nth(1).unwrap().parse().unwrap())
+                .collect()
+        };
+        let road = counts(&out.join("hist_space_gap.csv"));
+        let mut added = vec![0u64; road.len()];
+        for l in 0..lanes {
+            for (a, c) in added
+                .iter_mut()
+                .zip(counts(&out.join(format!("lane-{l}/hist_space_gap.csv"))))
+            {
+                *a += c;
+            }
+        }
+        assert_eq!(road, added, "{name}");
+    }
+}
+
+/// Without lane changes each road lane is the single-lane run of its share
+/// of the vehicles (road lane 0 takes the run's seed): its series,
+/// histograms, order parameters, detectors and space-time diagram are
+/// byte for byte those of the single-lane recording's analysis.
+#[test]
+fn without_lane_changes_a_road_lane_analyses_as_the_single_lane_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (road, run) = record(
+        dir.path(),
+        "road",
+        "--lanes 2 --lane-change none --cells 300 --vehicles 121 --warmup 40 --steps 250 --seed 5",
+    );
+    assert_eq!(run["lane_changes"]["total"], 0);
+    let (single, _) = record(
+        dir.path(),
+        "single",
+        "--cells 300 --vehicles 61 --warmup 40 --steps 250 --seed 5",
+    );
+    let extra = args("--detector 10 --detector 100:30 --period 50 --colour speed");
+    analyse(&road, &dir.path().join("a-road"), &extra);
+    analyse(&single, &dir.path().join("a-single"), &extra);
+    for f in [
+        "series.csv",
+        "order.csv",
+        "detectors.csv",
+        "hist_speed.csv",
+        "hist_space_gap.csv",
+        "hist_space_headway.csv",
+        "hist_time_gap.csv",
+        "hist_time_headway.csv",
+        "spacetime.png",
+    ] {
+        let a = std::fs::read(dir.path().join("a-road/lane-0").join(f)).unwrap();
+        let b = std::fs::read(dir.path().join("a-single").join(f)).unwrap();
+        assert!(a == b, "{f} differs");
+    }
+    let lane = json(&dir.path().join("a-road/lane-0/summary.json"));
+    let one = json(&dir.path().join("a-single/summary.json"));
+    for key in [
+        "vehicles",
+        "density",
+        "flow",
+        "flow_se",
+        "space_gap",
+        "time_gap",
+    ] {
+        assert_eq!(lane[key], one[key], "{key}");
+    }
+    let s = json(&dir.path().join("a-road/summary.json"));
+    assert_eq!(s["lane_changes"]["total"], 0);
+    assert_eq!(s["lane_usage"][0].as_f64().unwrap(), 61.0 / 121.0);
+}
+
+/// No lane changes on a full road; the window and cell range apply to
+/// every road lane; a second analysis replaces the road lane folders.
+#[test]
+fn a_full_road_windows_and_replacing_an_analysis() {
+    let dir = tempfile::tempdir().unwrap();
+    let (full, run) = record(
+        dir.path(),
+        "full",
+        "--lanes 2 --cells 50 --vehicles 100 --warmup 5 --steps 20",
+    );
+    assert_eq!(run["lane_changes"]["total"], 0);
+    let out = dir.path().join("out");
+    analyse(&full, &out, &[]);
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["lane_changes"]["total"], 0);
+    assert_eq!(s["flow"], 0.0);
+    let (file, _) = record(
+        dir.path(),
+        "three",
+        "--lanes 3 --cells 100 --vehicles 90 --warmup 10 --steps 60",
+    );
+    // Without --force an earlier analysis is refused; with it, the road
+    // lanes the new one lacks go.
+    let again = tca()
+        .arg("analyse")
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(again.status.code(), Some(2));
+    analyse(
+        &file,
+        &out,
+        &args("--force --from 20 --to 39 --cells 10:50 --no-order"),
+    );
+    assert!(out.join("lane-2/summary.json").is_file());
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["steps"], 20);
+    assert_eq!(s["lane_changes"]["steps"], 20);
+    let l1 = json(&out.join("lane-1/summary.json"));
+    assert_eq!(l1["spacetime"]["width"], 50);
+    assert_eq!(l1["spacetime"]["height"], 20);
+    assert!(!out.join("lane-1/order.csv").exists());
+    analyse(&full, &out, &["--force"]);
+    assert!(!out.join("lane-2").exists());
+}
