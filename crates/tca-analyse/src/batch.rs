@@ -26,7 +26,9 @@ use crate::fundamental::{
 use crate::hist::{JointHistogram, class_of};
 use crate::output::AtomicFile;
 use crate::plot::{self, HeatMap};
+use crate::plot::{Curve, Lines};
 use crate::report::{self, AnalyseError, CELL_METRES, RunOptions, RunReport, SECONDS_PER_HOUR};
+use crate::road::{RoadLanes, per_lane};
 
 /// Options of a batch.
 #[derive(Debug, Clone, PartialEq)]
@@ -96,6 +98,18 @@ fn set_key(cfg: Option<&Value>) -> (String, String) {
         label.push_str(&format!(" p0={}", text("p0")));
     }
     label.push_str(&format!(" p={}", text("p")));
+    // Several road lanes: their number and rules (one road lane's label
+    // stays as it was).
+    if let Some(Value::Object(e)) = c.get("extra")
+        && let Some(r) = e.get("road_lanes")
+    {
+        let mode = e
+            .get("lane_change")
+            .and_then(|l| l.get("mode"))
+            .map(value_label)
+            .unwrap_or_else(|| "?".into());
+        label.push_str(&format!(" lanes={} {mode}", value_label(r)));
+    }
     (Value::Object(key).to_string(), label)
 }
 
@@ -138,6 +152,11 @@ pub struct RecordingResult {
     pub global: GlobalAverages,
     /// Its joint (v, g_s) histogram over the window.
     pub hist: JointHistogram,
+    /// A ring of several road lanes: each road lane's averages and the
+    /// lane changes (absent for one road lane, whose partials read as
+    /// before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lanes: Option<RoadLanes>,
 }
 
 impl RecordingResult {
@@ -154,6 +173,7 @@ impl RecordingResult {
             vehicles: rep.result.vehicles,
             global: rep.result.global,
             hist: rep.result.hist,
+            lanes: rep.lanes,
         }
     }
 }
@@ -341,7 +361,8 @@ pub fn write_batch(
     }
 
     let fpath = out.join("fundamental.csv");
-    write_fundamental(&fpath, &runs, &run_set).map_err(|source| AnalyseError::Output {
+    let lanes = runs.iter().any(|r| r.lanes.is_some());
+    write_fundamental(&fpath, &runs, &run_set, lanes).map_err(|source| AnalyseError::Output {
         path: fpath.clone(),
         cause: source,
     })?;
@@ -379,6 +400,11 @@ pub fn write_batch(
         }
     };
     draw_fundamental(out, &curves).map_err(|(stem, e)| io_out(&format!("{stem}.png"))(e))?;
+    if lanes {
+        for (stem, lines) in lane_diagrams(&runs, &run_set, &sets) {
+            plot::lines_png_svg(out, stem, &lines).map_err(io_out(&format!("{stem}.png")))?;
+        }
+    }
 
     for (s, label) in sets.iter().enumerate() {
         let suffix = if sets.len() == 1 {
@@ -436,6 +462,28 @@ impl Row<'_> {
     fn length(&self) -> u32 {
         self.extra("length").parse().unwrap_or(1)
     }
+
+    /// A field of the recorded lane-change rules, empty with one road lane.
+    fn lane_rule(&self, k: &str) -> String {
+        self.run
+            .config
+            .as_ref()
+            .and_then(|c| c.get("extra"))
+            .and_then(|e| e.get("lane_change"))
+            .and_then(|l| l.get(k))
+            .map(value_label)
+            .unwrap_or_default()
+    }
+
+    /// A value of a multi-lane recording, empty for a single-lane one.
+    fn lanes(&self, f: impl Fn(&RoadLanes) -> String) -> String {
+        self.run.lanes.as_ref().map(f).unwrap_or_default()
+    }
+
+    /// The length of a cell in metres (7.5 m / L).
+    fn cell_metres(&self) -> f64 {
+        CELL_METRES / f64::from(self.length().max(1))
+    }
 }
 
 macro_rules! columns {
@@ -483,6 +531,106 @@ fn columns<'a>() -> [Column<Row<'a>>; 26] {
     ]
 }
 
+/// The columns a batch's `fundamental.csv` adds after [`columns`] when
+/// it holds a multi-lane recording (as `tca sweep --lanes` writes them;
+/// empty, and `lanes` 1, for single-lane recordings).
+fn lane_columns<'a>() -> [Column<Row<'a>>; 13] {
+    columns![
+        "lanes" => |r| r.run.lanes.as_ref().map_or(1, |l| l.lanes).to_string(),
+        "lane_change" => |r| r.lane_rule("mode"),
+        "ell_plus" => |r| r.lane_rule("ell_plus"),
+        "ell_o_back" => |r| r.lane_rule("ell_o_back"),
+        "p_change" => |r| {
+            let p = r.run.config.as_ref().and_then(|c| c["extra"]["lane_change"]["p_change"].as_f64());
+            optional(p)
+        },
+        "lane_densities" => |r| r.lanes(|l| per_lane(&l.densities)),
+        "lane_flows" => |r| r.lanes(|l| per_lane(&l.flows)),
+        "lane_mean_speeds" => |r| r.lanes(|l| per_lane(&l.mean_speeds)),
+        "lane_usage" => |r| r.lanes(|l| per_lane(&l.usage())),
+        "lane_changes" => |r| r.lanes(|l| l.changes.total.to_string()),
+        "lane_changes_per_step" => |r| r.lanes(|l| l.per_step().to_string()),
+        "lane_changes_per_vehicle" => |r| r.lanes(|l| l.per_vehicle().to_string()),
+        "lane_changes_per_km_h" => |r| r.lanes(|l| l.per_km_h(r.run.cells, r.cell_metres()).to_string()),
+    ]
+}
+
+/// The diagrams of a batch with multi-lane recordings, by file stem:
+/// `lane_usage` (each road lane's share of the vehicles against the
+/// density, one curve per parameter set and road lane), `lane_changes`
+/// (per vehicle and step) and `lane_changes_km_h` (per kilometre of road
+/// and hour), one curve per parameter set, points in order of density.
+fn lane_diagrams(
+    runs: &[&RecordingResult],
+    run_set: &[usize],
+    sets: &[String],
+) -> Vec<(&'static str, Lines)> {
+    let mut usage: Vec<Curve> = Vec::new();
+    let mut per_vehicle: Vec<Curve> = Vec::new();
+    let mut per_km: Vec<Curve> = Vec::new();
+    fn add(curves: &mut Vec<Curve>, label: String, point: (f64, f64)) {
+        match curves.iter_mut().find(|c| c.label == label) {
+            Some(c) => c.points.push(point),
+            None => curves.push(Curve {
+                label,
+                points: vec![point],
+                errors: Vec::new(),
+            }),
+        }
+    }
+    for (r, &set) in runs.iter().zip(run_set) {
+        let Some(lanes) = &r.lanes else { continue };
+        let k = r.global.density;
+        let label = &sets[set];
+        let count = lanes.densities.len();
+        for (l, share) in lanes.usage().into_iter().enumerate() {
+            let name = match l {
+                0 => "right lane".to_string(),
+                l if l + 1 == count => "left lane".to_string(),
+                l => format!("lane {}", l + 1),
+            };
+            add(&mut usage, format!("{label}, {name}"), (k, share));
+        }
+        add(&mut per_vehicle, label.clone(), (k, lanes.per_vehicle()));
+        let row = Row { run: r, set };
+        let km_h = lanes.per_km_h(r.cells, row.cell_metres());
+        add(&mut per_km, label.clone(), (k, km_h));
+    }
+    for c in usage.iter_mut().chain(&mut per_vehicle).chain(&mut per_km) {
+        c.points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    let density = "Density k [vehicles/cell, per road lane]".to_string();
+    vec![
+        (
+            "lane_usage",
+            Lines {
+                title: "Lane usage".into(),
+                x_label: density.clone(),
+                y_label: "Share of the vehicles N_l / N".into(),
+                curves: usage,
+            },
+        ),
+        (
+            "lane_changes",
+            Lines {
+                title: "Lane changes per vehicle and step".into(),
+                x_label: density.clone(),
+                y_label: "Lane changes [1/(vehicle s)]".into(),
+                curves: per_vehicle,
+            },
+        ),
+        (
+            "lane_changes_km_h",
+            Lines {
+                title: "Lane changes per kilometre and hour".into(),
+                x_label: density,
+                y_label: "Lane changes [1/(km h)]".into(),
+                curves: per_km,
+            },
+        ),
+    ]
+}
+
 /// The file listing the recordings a batch skipped, and why.
 pub const SKIPPED: &str = "skipped.csv";
 
@@ -499,14 +647,25 @@ fn write_skipped(path: &Path, skipped: &[&SkippedRecording]) -> io::Result<()> {
     f.commit()
 }
 
-fn write_fundamental(path: &Path, runs: &[&RecordingResult], run_set: &[usize]) -> io::Result<()> {
+fn write_fundamental(
+    path: &Path,
+    runs: &[&RecordingResult],
+    run_set: &[usize],
+    lanes: bool,
+) -> io::Result<()> {
     let rows: Vec<Row> = runs
         .iter()
         .zip(run_set)
         .map(|(&run, &set)| Row { run, set })
         .collect();
+    let text = if lanes {
+        let layout: Vec<Column<Row>> = columns().into_iter().chain(lane_columns()).collect();
+        write_csv(&layout, &rows)
+    } else {
+        write_csv(&columns(), &rows)
+    };
     let mut f = AtomicFile::create(path)?;
-    f.write_all(write_csv(&columns(), &rows).as_bytes())?;
+    f.write_all(text.as_bytes())?;
     f.commit()
 }
 
@@ -686,6 +845,7 @@ mod tests {
                 },
             },
             hist,
+            lanes: None,
         };
         let text = serde_json::to_string(&r).unwrap();
         let back: RecordingResult = serde_json::from_str(&text).unwrap();

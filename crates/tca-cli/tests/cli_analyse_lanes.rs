@@ -237,3 +237,124 @@ fn a_full_road_windows_and_replacing_an_analysis() {
     analyse(&full, &out, &["--force"]);
     assert!(!out.join("lane-2").exists());
 }
+
+/// The values of column NAME of a CSV without quoted fields, row by row.
+fn column<'a>(csv: &'a str, name: &str) -> Vec<&'a str> {
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let i = header
+        .iter()
+        .position(|h| *h == name)
+        .unwrap_or_else(|| panic!("{name}"));
+    csv.lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(i).unwrap())
+        .collect()
+}
+
+/// A batch over `tca run --lanes` recordings writes the lane columns of
+/// `tca sweep --lanes` for the same points, to the last digit, draws the
+/// lane usage and lane-change diagrams, and its shards merge into the
+/// local bytes; single-lane recordings alone keep the single-lane layout.
+#[test]
+fn a_batch_of_multi_lane_recordings_has_the_sweeps_lane_columns() {
+    let dir = tempfile::tempdir().unwrap();
+    let runs = dir.path().join("runs");
+    std::fs::create_dir(&runs).unwrap();
+    for (name, n) in [("a", 10), ("b", 40), ("c", 120)] {
+        record(
+            &runs,
+            name,
+            &format!(
+                "--model stca --p 0.5 --lanes 2 --lane-change asymmetric --cells 100 --vehicles {n} --warmup 50 --steps 200 --ring-every 0 --spacetime-every 0"
+            ),
+        );
+    }
+    let swept = common::sweep(
+        &dir.path().join("sweep"),
+        &args(
+            "--models stca --p 0.5 --lanes 2 --lane-change asymmetric --cells 100 --densities 0.05,0.2,0.6 --warmup 50 --steps 200",
+        ),
+    );
+    let out = dir.path().join("batch");
+    ok(tca()
+        .args(["analyse", "--batch"])
+        .arg(&runs)
+        .arg("--out")
+        .arg(&out));
+    let batch = read(&out.join("fundamental.csv"));
+    for name in [
+        "lanes",
+        "lane_change",
+        "ell_plus",
+        "ell_o_back",
+        "p_change",
+        "lane_densities",
+        "lane_flows",
+        "lane_mean_speeds",
+        "lane_usage",
+        "lane_changes",
+        "lane_changes_per_step",
+        "lane_changes_per_vehicle",
+        "lane_changes_per_km_h",
+        "flow",
+        "mean_speed",
+    ] {
+        assert_eq!(column(&batch, name), column(&swept, name), "{name}");
+    }
+    assert!(
+        batch
+            .lines()
+            .next()
+            .unwrap()
+            .ends_with(",lane_changes_per_km_h")
+    );
+    for stem in ["lane_usage", "lane_changes", "lane_changes_km_h"] {
+        for ext in ["png", "svg"] {
+            assert!(out.join(format!("{stem}.{ext}")).is_file(), "{stem}.{ext}");
+        }
+    }
+    // Shards and their merge.
+    let sharded = dir.path().join("sharded");
+    for extra in ["--shard 0/2", "--shard 1/2", "--merge 2"] {
+        ok(tca()
+            .args(["analyse", "--batch"])
+            .arg(&runs)
+            .arg("--out")
+            .arg(&sharded)
+            .args(args(extra)));
+    }
+    assert_eq!(read(&sharded.join("fundamental.csv")), batch);
+    for f in ["lane_usage.png", "lane_changes_km_h.svg"] {
+        assert!(
+            std::fs::read(sharded.join(f)).unwrap() == std::fs::read(out.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    // A single-lane recording beside them: lanes 1, its lane cells empty.
+    record(
+        &runs,
+        "d",
+        "--cells 100 --vehicles 20 --warmup 10 --steps 50",
+    );
+    let mixed = dir.path().join("mixed");
+    ok(tca()
+        .args(["analyse", "--batch"])
+        .arg(&runs)
+        .arg("--out")
+        .arg(&mixed));
+    let csv = read(&mixed.join("fundamental.csv"));
+    assert_eq!(column(&csv, "lanes"), ["2", "2", "2", "1"]);
+    assert_eq!(column(&csv, "lane_usage")[3], "");
+    let alone = dir.path().join("alone");
+    ok(tca()
+        .args(["analyse", "--batch"])
+        .arg(runs.join("d.mcap"))
+        .arg("--out")
+        .arg(&alone));
+    let one = read(&alone.join("fundamental.csv"));
+    assert!(
+        one.lines().next().unwrap().ends_with(",security_gap"),
+        "{one}"
+    );
+    assert!(!alone.join("lane_usage.png").exists());
+}
