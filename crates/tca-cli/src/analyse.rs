@@ -28,11 +28,18 @@ pub enum ColourArg {
 /// Arguments of `tca analyse`.
 #[derive(Debug, Clone, Args)]
 pub struct AnalyseArgs {
-    /// The recording (.mcap) to analyse.
+    /// The recording (.mcap) to analyse. A ring of several road lanes is
+    /// analysed as a whole road (OUT/summary.json with each road lane's
+    /// density, flow, speed and share of the vehicles and the lane changes;
+    /// OUT/lane_changes.csv; the histograms of every road lane together)
+    /// and per road lane in OUT/lane-L/ (L = 0 the rightmost: series,
+    /// histograms, space-time diagram, order parameters, detectors; no jams).
     #[arg(required_unless_present = "batch", conflicts_with = "batch")]
     pub input: Option<PathBuf>,
     /// Analyse many recordings (files or directories of .mcap files) into
-    /// fundamental.csv, fundamental diagrams and density-resolved heat maps.
+    /// fundamental.csv, fundamental diagrams and density-resolved heat maps;
+    /// multi-lane recordings add the lane columns of `tca sweep --lanes` and
+    /// the lane_usage, lane_changes and lane_changes_km_h diagrams.
     #[arg(long, num_args = 1.., value_name = "DIR_OR_FILES")]
     pub batch: Option<Vec<PathBuf>>,
     /// Output directory.
@@ -344,6 +351,13 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
         format!(
             "open road, N = {}..{}, {} in, {} out",
             r.vehicles_range.0, r.vehicles_range.1, r.entered, r.left
+        )
+    } else if let Some(l) = &rep.lanes {
+        format!(
+            "N = {} on {} road lanes, {}",
+            r.vehicles,
+            l.lanes,
+            crate::words::count(l.changes.total, "lane change")
         )
     } else {
         format!("N = {}", r.vehicles)
