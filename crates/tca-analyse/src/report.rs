@@ -299,6 +299,15 @@ pub fn analyse(
     let (from, to) = window(path, &records, &run, opts)?;
     let aopts = analysis_options(&run, opts, (from, to));
     let road_lanes = run.meta.as_ref().map_or(1, |m| m.config.road_lanes());
+    if road_lanes > tca_sim::multilane::MAX_ROAD_LANES {
+        return Err(AnalyseError::Source(SourceError::RunMetadata {
+            path: path.to_path_buf(),
+            reason: format!(
+                "{road_lanes} road lanes, more than the {} tca simulates",
+                tca_sim::multilane::MAX_ROAD_LANES
+            ),
+        }));
+    }
     if road_lanes > 1 {
         return crate::road::analyse_road(path, opts, out, (records, run), aopts, road_lanes);
     }
