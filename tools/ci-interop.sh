@@ -98,6 +98,18 @@ node "$checks/validate_json.js" "$work/json-lanes" "$root/schemas/json"
 "$py" "$checks/check_rerun.py" "$work/lanes.rrd"
 echo "ok: three road lanes"
 
+say "the brake-light model on two road lanes (look-back 4, so that lanes change): bodies of 5 cells, lights and road lanes in both encodings"
+bargs=(--model brake-light --lanes 2 --ell-o-back 4 --cells 400 --vehicles 40 --warmup 5 --steps 150 --seed 3
+       --ring-every 5 --quiet)
+"$tca" run "${bargs[@]}" --dump-states "$work/bl-lanes.jsonl" >/dev/null
+for enc in protobuf json; do
+    "$tca" run "${bargs[@]}" --encoding "$enc" --out "$work/bl-lanes-$enc.mcap" >/dev/null
+    "$py" "$checks/check_mcap.py" "$work/bl-lanes-$enc.mcap" "$work/bl-lanes.jsonl"
+    "$tca" check "$work/bl-lanes-$enc.mcap" >/dev/null \
+        || { echo "FAIL: tca check on the two-lane brake-light recording ($enc)" >&2; exit 1; }
+done
+echo "ok: long vehicles on two road lanes"
+
 say "an open road with a traffic light: identities, leavers, both encodings"
 oargs=(--cells 600 --vehicles 40 --open 0.5:0.6 --light 300:20:10 --warmup 10 --steps 400 --seed 5 --quiet)
 "$tca" run "${oargs[@]}" --dump-states "$work/open.jsonl" >/dev/null
@@ -129,6 +141,13 @@ largs=(--cells 200 --density 0.2 --warmup 0 --seed 11 --quiet)
 timeout 60 "$py" "$checks/check_live.py" "$tca" "$work/live.jsonl" "$work/live.mcap" -- \
     "${largs[@]}" --steps 100000000 --rate 200
 "$py" "$checks/check_mcap.py" "$work/live.mcap" "$work/live.jsonl" --interrupted
+
+say "live view of two road lanes: each state's road lanes arrive and match --dump-states"
+largs=(--lanes 2 --cells 200 --density 0.2 --warmup 0 --seed 11 --quiet)
+"$tca" run "${largs[@]}" --steps 4000 --dump-states "$work/live-lanes.jsonl" >/dev/null
+timeout 60 "$py" "$checks/check_live.py" "$tca" "$work/live-lanes.jsonl" "$work/live-lanes.mcap" -- \
+    "${largs[@]}" --steps 100000000 --rate 200
+"$py" "$checks/check_mcap.py" "$work/live-lanes.mcap" "$work/live-lanes.jsonl" --interrupted
 
 long=(--cells 20000 --density 0.2 --warmup 0 --steps 100000000 --quiet)
 

@@ -2,7 +2,8 @@
 (the `websockets` package, not the SDK that serves it): the channels
 advertised with their schemas, a subscription, message data frames whose
 tca.State payloads decode through the advertised FileDescriptorSet to the
-simulator's own states, a second client after the first has gone, then a
+simulator's own states (with --lanes above 1, each vehicle's road lane
+too, field 10, in identity order), a second client after the first has gone, then a
 SIGINT that stops the run.
 
 usage: check_live.py TCA DUMP OUT.mcap -- RUN_ARGS...
@@ -109,6 +110,8 @@ def main():
     tca, dump_path, out = sys.argv[1:sep]
     run_args = sys.argv[sep + 1:]
     dump = read_dump(dump_path)
+    lanes = "--lanes" in run_args and run_args[run_args.index("--lanes") + 1] != "1"
+    lane_steps = []
     port = free_port()
     proc = subprocess.Popen(
         [tca, "run", "--live", f"127.0.0.1:{port}", "--out", out, *run_args],
@@ -134,6 +137,12 @@ def main():
                     x = positions(st.cells, st.first_position, list(st.gap))
                     check(x == dump[st.step][0], f"positions differ at step {st.step}")
                     check(list(st.speed) == dump[st.step][1], f"speeds differ at step {st.step}")
+                    # Several road lanes: each vehicle's road lane (field
+                    # 10), vehicles in identity order as in the dump.
+                    check(list(st.lane) == dump[st.step][5], f"road lanes differ at step {st.step}")
+                    check(bool(st.lane) == lanes, f"road lanes {'missing' if lanes else 'given'} at step {st.step}")
+                    if lanes:
+                        lane_steps.append(st.step)
                     steps.append(st.step)
                 elif sub == 2:
                     metrics.append(Metrics.FromString(payload).step)
@@ -171,7 +180,8 @@ def main():
         except subprocess.TimeoutExpired:
             fail("the run did not stop on SIGINT")
         check(proc.returncode != 0 and "interrupted at step" in err, f"exit {proc.returncode}: {err}")
-        print(f"ok: {len(steps)} states from step {steps[0]}, {len(clouds)} point clouds, "
+        lanes_said = f" with road lanes ({len(lane_steps)} states)" if lanes else ""
+        print(f"ok: {len(steps)} states from step {steps[0]}{lanes_said}, {len(clouds)} point clouds, "
               f"stopped by SIGINT")
     finally:
         if proc.poll() is None:

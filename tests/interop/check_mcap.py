@@ -70,28 +70,36 @@ def drawn(x, v, ids, lights, length, cells, is_open, lanes=()):
 LANE_SPACING = 8.0
 
 
-def lane_invariants(states, lanes_of, cells, road_lanes):
+def bodies(x, lanes, length, cells):
+    """The cells every vehicle's body covers, as (road lane, cell): its
+    front cell x and the length - 1 behind it."""
+    return [(l, (c - j) % cells) for c, l in zip(x, lanes) for j in range(length)]
+
+
+def lane_invariants(states, lanes_of, cells, road_lanes, length=1):
     """Independent of the recorder's code: on a ring of several road lanes
     (vehicles in identity order) every road lane holds each cell at most
-    once, and from step to step a vehicle changes at most one road lane,
-    into a cell that was empty there, and moves by its speed."""
+    once (no two bodies of `length` cells overlap), and from step to step
+    a vehicle changes at most one road lane, into cells that were empty
+    there (beside no body), and moves by its speed."""
     changes = 0
     for t in sorted(states):
         x, v = states[t][0], states[t][1]
         lanes = lanes_of[t]
         check(len(lanes) == len(x), f"step {t}: {len(lanes)} road lanes for {len(x)} vehicles")
         check(all(0 <= l < road_lanes for l in lanes), f"step {t}: road lane out of range")
-        taken = set(zip(lanes, x))
-        check(len(taken) == len(x), f"step {t}: two vehicles in one cell of a road lane")
+        taken = bodies(x, lanes, length, cells)
+        check(len(set(taken)) == len(taken), f"step {t}: two vehicles in one cell of a road lane")
         if t - 1 in states:
             px, before = states[t - 1][0], lanes_of[t - 1]
-            was = set(zip(before, px))
+            was = set(bodies(px, before, length, cells))
             for i in range(len(x)):
                 check(abs(lanes[i] - before[i]) <= 1, f"step {t}: vehicle {i} changed more than one road lane")
                 check((px[i] + v[i]) % cells == x[i], f"step {t}: vehicle {i} did not move by its speed")
                 if lanes[i] != before[i]:
                     changes += 1
-                    check((lanes[i], px[i]) not in was, f"step {t}: vehicle {i} changed into a taken cell")
+                    check(not set(bodies([px[i]], [lanes[i]], length, cells)) & was,
+                          f"step {t}: vehicle {i} changed into a taken cell")
     return changes
 
 
@@ -195,7 +203,7 @@ def main():
 
         lane_changes = 0
         if road_lanes > 1:
-            lane_changes = lane_invariants(states, lanes_of, cells, road_lanes)
+            lane_changes = lane_invariants(states, lanes_of, cells, road_lanes, length)
         else:
             check(all(not l for l in lanes_of.values()), "road lanes in a recording of one road lane")
 

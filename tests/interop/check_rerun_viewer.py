@@ -1,7 +1,7 @@
 """Opens a recording in rerun's real viewer (headless, software renderer)
 exactly as the README says, and checks what a user would see.
 
-usage: check_rerun_viewer.py RECORDING.rrd BLUEPRINT.rbl SHOT_DIR VMAX [--open | --lanes R]
+usage: check_rerun_viewer.py RECORDING.rrd BLUEPRINT.rbl SHOT_DIR VMAX [--open | --lanes R] [--lights]
 
 The .rrd is what `rerun mcap convert --timeline-type duration
 --application-id tca` made of a default `tca run --out` recording; the
@@ -16,7 +16,9 @@ that make it headless), blueprint first as the README says. Checks:
   middle); the space-time view shows both road and vehicles;
 * with --lanes R, the coloured points lie on R concentric circles (road
   lane l at radius 100 - 8 l scene units): the radii of the coloured
-  pixels around the picture's centre fall into R separate bands.
+  pixels around the picture's centre fall into R separate bands;
+* with --lights (the brake-light model), lit brake lights show as magenta
+  rear points.
 Screenshots of the whole viewer and of each view are kept in SHOT_DIR.
 """
 
@@ -31,6 +33,7 @@ from PIL import Image
 from common import check, fail
 
 STOPPED = (230, 25, 25)
+BRAKE = (255, 0, 220)
 VIRIDIS = [(68, 1, 84), (71, 44, 122), (59, 82, 139), (44, 114, 142), (33, 145, 140),
            (39, 173, 129), (92, 200, 99), (170, 220, 50), (253, 231, 37)]
 PORT = 9877
@@ -80,6 +83,7 @@ def main():
     rrd, rbl, shots, vmax = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
     open_road = "--open" in sys.argv[5:]
     lanes = int(sys.argv[sys.argv.index("--lanes") + 1]) if "--lanes" in sys.argv else 1
+    lights = "--lights" in sys.argv[5:]
     os.makedirs(shots, exist_ok=True)
     viewer = rr.Viewer.spawn(headless=True, port=PORT, hide_welcome_screen=True,
                              extra_args=[os.path.abspath(rbl), os.path.abspath(rrd)])
@@ -126,6 +130,11 @@ def main():
                         quadrants.add((2 * x // w, 2 * y // h))
                         coloured.append((x, y))
                         break
+        if lights:
+            # The brake-light model: the rear point of a lit vehicle magenta.
+            lit = sum(1 for y in range(h) for x in range(w) if near(img.getpixel((x, y)), BRAKE))
+            check(lit >= 6, f"ring view shows {lit} brake-light pixels")
+            print(f"brake lights: {lit} magenta pixels")
         seen = [v for v, n in counts.items() if n >= 6]
         check(len(seen) >= 3, f"ring view shows speed colours of speeds {seen} only (pixel counts {counts})")
         if open_road:

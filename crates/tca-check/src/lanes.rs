@@ -25,40 +25,66 @@ pub(crate) fn sorted(positions: &[u32], lanes: &[u8], count: usize) -> Vec<Lane>
     out
 }
 
-/// The first two vehicles of one road lane in one cell, if any.
-pub(crate) fn shared_cell(lanes: &[Lane]) -> Option<(usize, u32, u32, u32)> {
+/// The first two vehicles of one road lane whose bodies of `len` cells
+/// overlap (one-cell vehicles: share a cell), if any: (road lane, the
+/// follower's front cell, the follower, the leader, the cells from the
+/// follower's front to the leader's).
+pub(crate) fn overlap(lanes: &[Lane], cells: u32, len: u32) -> Option<(usize, u32, u32, u32, u32)> {
+    let k = u64::from(cells);
     lanes.iter().enumerate().find_map(|(l, lane)| {
-        lane.windows(2)
-            .find(|w| w[0].0 == w[1].0)
-            .map(|w| (l, w[0].0, w[0].1, w[1].1))
+        let m = lane.len();
+        if m < 2 {
+            return None;
+        }
+        (0..m).find_map(|j| {
+            let ((x, a), (next, b)) = (lane[j], lane[(j + 1) % m]);
+            let d = ((u64::from(next) + k - u64::from(x)) % k) as u32;
+            (d < len).then_some((l, x, a, b, d))
+        })
     })
 }
 
-/// Empty cells ahead of and behind cell `x` in `lane` (K - 1 both ways on
-/// an empty road lane), and whether `x` itself is taken.
-fn around(lane: &[(u32, u32)], x: u32, cells: u32) -> (u32, u32, bool) {
+/// Cells from `from` forward to `to` on a ring of `cells` cells, in
+/// `1..=cells` (a vehicle's own front lies a whole ring ahead).
+fn ahead_of(from: u32, to: u32, cells: u32) -> u32 {
+    let k = u64::from(cells);
+    let d = ((u64::from(to) + k - u64::from(from)) % k) as u32;
+    if d == 0 { cells } else { d }
+}
+
+/// The empty cells ahead of a vehicle of `len` cells whose front is at
+/// `x` in its own road lane `lane` (sorted fronts, holding it), up to the
+/// rear of the vehicle ahead: K - L for a vehicle alone in its road lane,
+/// as the simulation counts it.
+fn own_gap(lane: &[(u32, u32)], x: u32, cells: u32, len: u32) -> u32 {
     let m = lane.len();
     if m == 0 {
-        return (cells - 1, cells - 1, false);
+        return cells.saturating_sub(len);
     }
-    let k = u64::from(cells);
-    let p = lane.partition_point(|&(q, _)| q < x);
-    let taken = p < m && lane[p].0 == x;
-    let ahead = if taken {
-        lane[(p + 1) % m].0
-    } else {
-        lane[p % m].0
-    };
-    let behind = lane[(p + m - 1) % m].0;
-    let dist = |from: u32, to: u32| ((u64::from(to) + k - u64::from(from)) % k) as u32;
-    // A lone vehicle in its own cell sees the whole ring but that cell.
-    let gap_ahead = if taken && m == 1 {
-        cells - 1
-    } else {
-        dist(x, ahead).wrapping_sub(1).min(cells - 1)
-    };
-    let gap_behind = dist(behind, x).wrapping_sub(1).min(cells - 1);
-    (gap_ahead, gap_behind, taken)
+    let p = lane.partition_point(|&(q, _)| q <= x);
+    ahead_of(x, lane[p % m].0, cells).saturating_sub(len)
+}
+
+/// What a vehicle of `len` cells with its front at `x` sees of another
+/// road lane `lane` (sorted fronts), as the simulation's lane-change
+/// sub-step does: `None` if a body there overlaps one of the cells its own
+/// would take (`x - len + 1` to `x`), else the empty cells ahead (up to the
+/// rear of the vehicle ahead there) and behind (from its own rear back to
+/// the front of the vehicle behind); K - L both ways on an empty road lane.
+fn beside(lane: &[(u32, u32)], x: u32, cells: u32, len: u32) -> Option<(u32, u32)> {
+    let n = lane.len();
+    let (k, l, h) = (i64::from(cells), i64::from(len), i64::from(x));
+    if n == 0 {
+        let all = (k - l).max(0) as u32;
+        return Some((all, all));
+    }
+    let at = |i: usize| i64::from(lane[i].0);
+    let lo = h - l + 1;
+    let wrap = if lo < 0 { k } else { 0 };
+    let r = lane.partition_point(|&(q, _)| i64::from(q) < lo + wrap);
+    let ahead = if r < n { at(r) } else { at(0) + k } - wrap;
+    let behind = if r > 0 { at(r - 1) } else { at(n - 1) - k } - wrap;
+    (ahead >= h + l).then(|| ((ahead - l - h) as u32, (h - l - behind) as u32))
 }
 
 /// What is wrong with one step of a road of several road lanes: for each
@@ -102,12 +128,13 @@ impl Fault {
 }
 
 /// The step from `prev` (positions, speeds, road lanes, in identity order)
-/// to `cur` on a ring of `cells` cells and `count` road lanes under
+/// to `cur` on a ring of `cells` cells and `count` road lanes of vehicles
+/// `len` cells long (positions are front cells) under
 /// `rules` (`None`: not recorded, so only the rules' safety is checked
 /// with the look-back `vmax`). `gap_rule`: whether a vehicle's move is
 /// bounded by its gap (not for a model that anticipates its leader).
 pub(crate) fn step(
-    (cells, count): (u32, usize),
+    (cells, count, len): (u32, usize, u32),
     prev: (&[u32], &[u8], &[u8]),
     cur: (&[u32], &[u8], &[u8]),
     rules: Option<LaneChangeRules>,
@@ -139,12 +166,19 @@ pub(crate) fn step(
                     format!("changed from road lane {a} to {b} under lane-change rules none")
                 });
             }
-            let (gap_o, gap_o_back, taken) = around(&before[b], x, cells);
-            if taken {
+            let Some((gap_o, gap_o_back)) = beside(&before[b], x, cells, len) else {
                 f.unsafe_.add(id, || {
-                    format!("changed from road lane {a} to {b} into cell {x}, which was taken")
+                    if len == 1 {
+                        format!("changed from road lane {a} to {b} into cell {x}, which was taken")
+                    } else {
+                        format!(
+                            "changed from road lane {a} to {b} with its front at cell {x}, beside a vehicle there ({len} cells long)"
+                        )
+                    }
                 });
-            } else if gap_o_back <= ell_o_back {
+                continue;
+            };
+            if gap_o_back <= ell_o_back {
                 f.unsafe_.add(id, || {
                     format!(
                         "changed from road lane {a} to {b} at cell {x} with {} behind it there, not more than the look-back {ell_o_back}",
@@ -152,7 +186,7 @@ pub(crate) fn step(
                     )
                 });
             } else if let Some(r) = rules {
-                let (gap, _, _) = around(&before[a], x, cells);
+                let gap = own_gap(&before[a], x, cells, len);
                 let look = v_was + r.ell_plus;
                 let left = b > a;
                 let needs_incentive = left || r.mode == LaneChangeMode::Symmetric;
@@ -178,8 +212,9 @@ pub(crate) fn step(
             });
         }
     }
-    // Each road lane after the sub-step: one vehicle per cell, then every
-    // vehicle within its gap and behind its leader.
+    // Each road lane after the sub-step: bodies apart (one-cell vehicles:
+    // one per cell), then every vehicle within its gap and behind its
+    // leader's rear.
     let moved = |i: u32| {
         let i = i as usize;
         (u64::from(cx[i]) + k - u64::from(px[i])) % k
@@ -191,13 +226,20 @@ pub(crate) fn step(
                 break;
             }
             let (next, leader) = lane[(j + 1) % m];
-            if next == x {
+            let ahead = (u64::from(next) + k - u64::from(x)) % k;
+            if ahead < u64::from(len) {
                 f.conflict.add(id, || {
-                    format!("ended in cell {x} of its road lane together with vehicle {leader}")
+                    if ahead == 0 {
+                        format!("ended in cell {x} of its road lane together with vehicle {leader}")
+                    } else {
+                        format!(
+                            "ended with its front at cell {x}, {ahead} behind the front of vehicle {leader} in its road lane, their bodies ({len} cells) overlapping"
+                        )
+                    }
                 });
                 continue;
             }
-            let g = (u64::from(next) + k - u64::from(x)) % k - 1;
+            let g = ahead - u64::from(len);
             let d = moved(id);
             if gap_rule && d > g {
                 f.gap.add(id, || {
@@ -222,15 +264,48 @@ mod tests {
     use super::*;
 
     #[test]
-    fn around_a_cell_counts_the_empty_cells_both_ways() {
+    fn beside_and_ahead_count_the_empty_cells_as_the_simulation() {
         let lane = vec![(2, 0), (5, 1), (9, 2)];
-        assert_eq!(around(&lane, 3, 10), (1, 0, false));
-        assert_eq!(around(&lane, 5, 10), (3, 2, true));
-        assert_eq!(around(&lane, 0, 10), (1, 0, false));
-        assert_eq!(around(&lane, 9, 10), (2, 3, true));
-        assert_eq!(around(&[], 4, 10), (9, 9, false));
-        assert_eq!(around(&[(4, 0)], 4, 10), (9, 9, true));
-        assert_eq!(around(&[(4, 0)], 6, 10), (7, 1, false));
+        assert_eq!(beside(&lane, 3, 10, 1), Some((1, 0)));
+        assert_eq!(beside(&lane, 5, 10, 1), None);
+        assert_eq!(beside(&lane, 0, 10, 1), Some((1, 0)));
+        assert_eq!(beside(&[], 4, 10, 1), Some((9, 9)));
+        assert_eq!(beside(&[(4, 0)], 6, 10, 1), Some((7, 1)));
+        assert_eq!(own_gap(&lane, 5, 10, 1), 3);
+        assert_eq!(own_gap(&lane, 9, 10, 1), 2);
+        assert_eq!(own_gap(&[(4, 0)], 4, 10, 1), 9);
+        // Vehicles of 3 cells on 20: fronts at 4 (body 2..4) and 12
+        // (10..12). A front at 8 takes 6..8: 1 empty cell ahead (to 10), 1
+        // behind (5); at 10 or 6 a body would overlap one of theirs.
+        let long = vec![(4, 0), (12, 1)];
+        assert_eq!(beside(&long, 8, 20, 3), Some((1, 1)));
+        assert_eq!(beside(&long, 9, 20, 3), Some((0, 2)));
+        assert_eq!(beside(&long, 10, 20, 3), None);
+        assert_eq!(beside(&long, 6, 20, 3), None);
+        assert_eq!(beside(&long, 7, 20, 3), Some((2, 0)));
+        // Across cell 0: a front at 1 takes 19, 0, 1; the front at 12 is
+        // 6 empty cells behind its rear, the body at 2..4 none ahead.
+        assert_eq!(beside(&long, 1, 20, 3), Some((0, 6)));
+        assert_eq!(beside(&long, 2, 20, 3), None);
+        assert_eq!(beside(&[(12, 1)], 1, 20, 3), Some((8, 6)));
+        assert_eq!(beside(&[], 1, 20, 3), Some((17, 17)));
+        assert_eq!(own_gap(&long, 4, 20, 3), 5);
+        assert_eq!(own_gap(&long, 12, 20, 3), 9);
+        assert_eq!(own_gap(&[(12, 1)], 12, 20, 3), 17);
+        // Overlaps within a road lane, across cell 0 too.
+        assert_eq!(overlap(&[long.clone()], 20, 3), None);
+        assert_eq!(
+            overlap(&[vec![(4, 0), (6, 1)]], 20, 3),
+            Some((0, 4, 0, 1, 2))
+        );
+        assert_eq!(
+            overlap(&[vec![(1, 0), (19, 1)]], 20, 3),
+            Some((0, 19, 1, 0, 2))
+        );
+        assert_eq!(
+            overlap(&[vec![(3, 0), (3, 1)]], 20, 1),
+            Some((0, 3, 0, 1, 0))
+        );
     }
 
     const RULES: LaneChangeRules = LaneChangeRules {
@@ -246,8 +321,9 @@ mod tests {
     fn a_lawful_change_passes_and_corruptions_are_named() {
         let prev = (&[3, 4, 15][..], &[2, 0, 0][..], &[0, 0, 0][..]);
         let cur = (&[6, 4, 15][..], &[3, 0, 0][..], &[1, 0, 0][..]);
-        let check =
-            |cur: (&[u32], &[u8], &[u8]), rules| step((20, 3), prev, cur, Some(rules), (5, true));
+        let check = |cur: (&[u32], &[u8], &[u8]), rules| {
+            step((20, 3, 1), prev, cur, Some(rules), (5, true))
+        };
         let f = check(cur, RULES);
         assert_eq!(
             [
@@ -274,7 +350,7 @@ mod tests {
         let prev_busy = (&[3, 4, 15][..], &[2, 0, 0][..], &[0, 0, 1][..]);
         let cur_busy = (&[6, 4, 17][..], &[3, 0, 2][..], &[1, 0, 1][..]);
         let f = step(
-            (20, 3),
+            (20, 3, 1),
             prev_busy,
             cur_busy,
             Some(LaneChangeRules {
@@ -290,7 +366,7 @@ mod tests {
         // A vehicle that was not hindered (gap 10, speed 0).
         let prev_free = (&[3, 14, 15][..], &[0, 0, 0][..], &[0, 0, 0][..]);
         let f = step(
-            (20, 3),
+            (20, 3, 1),
             prev_free,
             (&[3, 14, 15], &[0, 0, 0], &[1, 0, 0]),
             Some(RULES),

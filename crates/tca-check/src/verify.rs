@@ -729,9 +729,11 @@ impl Verifier {
             return false;
         }
         // Vehicles of L cells: every gap but an open road's last (which
-        // reaches the road's end) must leave room for the leader's body.
+        // reaches the road's end) must leave room for the leader's body
+        // (on several road lanes, whose states list vehicles in identity
+        // order, within each road lane below).
         let length = self.length();
-        if length > 1 {
+        if length > 1 && road_lanes == 1 {
             let led = if s.open { n.saturating_sub(1) } else { n };
             let mut short = s.gap[..led]
                 .iter()
@@ -787,8 +789,14 @@ impl Verifier {
         if road_lanes > 1 {
             let lanes =
                 crate::lanes::sorted(&frame.positions, &frame.state.lane, road_lanes as usize);
-            if let Some((l, x, a, b)) = crate::lanes::shared_cell(&lanes) {
-                let msg = format!("vehicles {a} and {b} share cell {x} of road lane {l}");
+            if let Some((l, x, a, b, d)) = crate::lanes::overlap(&lanes, s.cells, length) {
+                let msg = if d == 0 {
+                    format!("vehicles {a} and {b} share cell {x} of road lane {l}")
+                } else {
+                    format!(
+                        "vehicles {a} and {b} overlap in road lane {l}, fronts {d} apart (cells {x} and on), vehicles being {length} cells long"
+                    )
+                };
                 self.problem(Some(step), Kind::Ring, msg);
                 return false;
             }
@@ -853,7 +861,7 @@ impl Verifier {
             return;
         }
         let f = crate::lanes::step(
-            (cs.cells, self.road_lanes() as usize),
+            (cs.cells, self.road_lanes() as usize, self.length()),
             (&prev.positions, &ps.speed, &ps.lane),
             (&cur.positions, &cs.speed, &cs.lane),
             rules,

@@ -249,3 +249,111 @@ fn two_vehicles_changing_into_one_cell_are_named() {
         r.problems
     );
 }
+
+/// Recordings of vehicles longer than one cell on two road lanes (VDR's
+/// of 2 cells; of 3 under a traffic light, asymmetric rules) check clean,
+/// lane changes included; the brake-light model's own L = 5 is checked
+/// end to end by the CLI's resume tests.
+#[test]
+fn real_recordings_of_long_vehicles_are_clean() {
+    for (lanes, mode, length, light) in [
+        (2, LaneChange::Symmetric, 2, false),
+        (2, LaneChange::Asymmetric, 3, true),
+    ] {
+        let mut config = road(300, 50 * u64::from(lanes), lanes, mode, 1.0);
+        config.extra.length = length;
+        if light {
+            config.extra.light = Some(tca_sim::TrafficLight {
+                cell: 150,
+                green: 9,
+                red: 5,
+            });
+        }
+        let bytes = config
+            .clone()
+            .with_road(Rec {
+                config: config.clone(),
+                encoding: Encoding::Protobuf,
+            })
+            .unwrap();
+        let r = report(&bytes);
+        assert!(r.is_clean(), "L = {length}: {:?}", r.problems);
+        assert_eq!(r.states, 101);
+    }
+}
+
+/// `tca.run` of a 3-lane ring of 20 cells with 4 vehicles 3 cells long.
+fn long_meta() -> std::collections::BTreeMap<String, String> {
+    let mut c = road(20, 4, 3, LaneChange::Symmetric, 1.0);
+    c.extra.length = 3;
+    run_meta_of(c)
+}
+
+/// Vehicles of 3 cells (fronts given): step 0, vehicle 0 at 6 (speed 2)
+/// right behind vehicle 1 (9, standing) in road lane 0, vehicle 3 at 13
+/// there too, vehicle 2 at 17 of road lane 1. Step 1: vehicle 0 changed to
+/// road lane 1 (its body 4..6 free there, 6 empty cells behind its rear,
+/// 8 ahead of its front) and drove on 3 cells.
+fn long_lawful() -> Vec<tca_schema::State> {
+    vec![
+        lanes_state(0, &[6, 9, 17, 13], &[2, 0, 0, 0], &[0, 0, 1, 0]),
+        lanes_state(1, &[9, 9, 17, 13], &[3, 0, 0, 0], &[1, 0, 1, 0]),
+    ]
+}
+
+#[test]
+fn long_vehicles_are_held_to_their_bodies() {
+    let crafted = |states| {
+        report(&craft(&Craft {
+            run: Some(long_meta()),
+            states,
+            summary: true,
+        }))
+    };
+    let r = crafted(long_lawful());
+    assert!(r.is_clean(), "{:?}", r.problems);
+    let cases: Vec<(&str, Vec<tca_schema::State>, Kind, &str)> = vec![
+        (
+            "a change beside a body: vehicle 2's 6..8 overlaps cell 6",
+            vec![
+                lanes_state(0, &[6, 9, 8, 13], &[2, 0, 0, 0], &[0, 0, 1, 0]),
+                lanes_state(1, &[6, 9, 13, 13], &[0, 0, 5, 0], &[1, 0, 1, 0]),
+            ],
+            Kind::LaneChange,
+            "with its front at cell 6, beside a vehicle there (3 cells long)",
+        ),
+        (
+            "a change with 5 empty cells behind its rear (look-back 5)",
+            vec![
+                lanes_state(0, &[6, 9, 18, 13], &[2, 0, 0, 0], &[0, 0, 1, 0]),
+                lanes_state(1, &[9, 9, 18, 13], &[3, 0, 0, 0], &[1, 0, 1, 0]),
+            ],
+            Kind::LaneChange,
+            "5 empty cells behind it there, not more than the look-back 5",
+        ),
+        (
+            "bodies overlapping in road lane 0: fronts 9 and 11",
+            vec![
+                lanes_state(0, &[6, 9, 17, 13], &[2, 0, 0, 0], &[0, 0, 1, 0]),
+                lanes_state(1, &[9, 9, 17, 11], &[3, 0, 0, 0], &[1, 0, 1, 0]),
+            ],
+            Kind::Ring,
+            "vehicles 1 and 3 overlap in road lane 0, fronts 2 apart",
+        ),
+        (
+            "a move past the leader's rear: vehicle 1 drives 3 with 2 empty cells to 12..14",
+            vec![
+                lanes_state(0, &[6, 9, 17, 14], &[2, 0, 0, 0], &[0, 0, 1, 0]),
+                lanes_state(1, &[9, 12, 17, 15], &[3, 3, 0, 1], &[1, 0, 1, 0]),
+            ],
+            Kind::Gap,
+            "moved 3 with a gap of 2 in its road lane",
+        ),
+    ];
+    for (what, states, kind, says) in cases {
+        let r = crafted(states);
+        assert!(kinds(&r).contains(&kind), "{what}: {:?}", r.problems);
+        let p = r.problems.iter().find(|p| p.kind == kind).unwrap();
+        assert!(p.message.contains(says), "{what}: {p}");
+    }
+}

@@ -336,14 +336,15 @@ impl RingVisitor for Dump<'_> {
 struct DumpRoad<'a> {
     w: &'a mut BufWriter<File>,
     steps: u64,
+    start: Option<(&'a Start, &'a Config)>,
 }
 
 impl RoadVisitor for DumpRoad<'_> {
     type Output = std::io::Result<()>;
 
-    fn visit<R: RuleSet>(self, mut road: MultiLane<R>) -> std::io::Result<()> {
+    fn visit<R: RuleSet>(self, road: MultiLane<R>) -> std::io::Result<()> {
         let w = self.w;
-        let mut ids = tca_record::Identities::new(&road);
+        let (mut road, mut ids) = road_from_start(road, self.start);
         let mut line = |ids: &tca_record::Identities| -> std::io::Result<()> {
             let v = ids.view();
             write!(w, "{{\"step\":{},\"x\":", v.step)?;
@@ -379,6 +380,27 @@ struct RecordAny<'a, W: Write + Seek + Send + 'static> {
     /// Paces a live run.
     pacer: Option<Pacer>,
     start: Option<&'a Start>,
+}
+
+/// `road` moved to the recorded start of as many road lanes, if there is
+/// one, with its identities (the recorded ones), else as it is with the
+/// identities of a fresh road.
+pub fn road_from_start<R: RuleSet>(
+    road: MultiLane<R>,
+    start: Option<(&Start, &Config)>,
+) -> (MultiLane<R>, tca_record::Identities) {
+    match start {
+        Some((s, c)) => {
+            let (road, ids) = s.apply_road(road, c);
+            let ids = tca_record::Identities::with_ids(&road, ids)
+                .expect("a recorded start numbers every vehicle once");
+            (road, ids)
+        }
+        None => {
+            let ids = tca_record::Identities::new(&road);
+            (road, ids)
+        }
+    }
 }
 
 /// `ring` moved to the recorded start, if there is one.
@@ -418,6 +440,7 @@ impl<W: Write + Seek + Send + 'static> RingVisitor for RecordAny<'_, W> {
 /// Records a multi-lane road of any model.
 struct RecordRoad<'a, W: Write + Seek + Send + 'static> {
     recorder: &'a mut Recorder<W>,
+    start: Option<(&'a Start, &'a Config)>,
     warmup: u64,
     steps: u64,
     pool: &'a rayon::ThreadPool,
@@ -429,14 +452,16 @@ struct RecordRoad<'a, W: Write + Seek + Send + 'static> {
 impl<W: Write + Seek + Send + 'static> RoadVisitor for RecordRoad<'_, W> {
     type Output = Result<RoadOutcome, tca_record::RecordError>;
 
-    fn visit<R: RuleSet>(self, mut road: MultiLane<R>) -> Self::Output {
+    fn visit<R: RuleSet>(self, road: MultiLane<R>) -> Self::Output {
+        let (mut road, ids) = road_from_start(road, self.start);
         road.set_parallel(self.pool.current_num_threads() > 1);
         let progress = self.progress;
         let mut pacer = self.pacer;
         self.pool.install(|| {
-            tca_record::record_road(
+            tca_record::record_road_from(
                 self.recorder,
                 &mut road,
+                ids,
                 (self.warmup, self.steps),
                 &STOP,
                 |s| {
@@ -465,6 +490,7 @@ fn dump_states(
         config.with_road(DumpRoad {
             w: &mut w,
             steps: warmup + steps,
+            start: start.map(|s| (s, config)),
         })
     } else {
         config.with_ring(Dump {
@@ -642,6 +668,7 @@ impl Task<'_> {
             self.config
                 .with_road(RecordRoad {
                     recorder: &mut recorder,
+                    start: self.start.map(|s| (s, self.config)),
                     warmup,
                     steps,
                     pool: &self.job.pool,

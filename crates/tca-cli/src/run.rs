@@ -533,6 +533,8 @@ pub struct RunArgs {
     /// its last step). With --vehicles/--density different from its N, vehicles are added at
     /// rest in the middle of the largest gaps or removed evenly; without them N is the
     /// recording's. --cells must match its ring; every other parameter comes from the flags.
+    /// A recording of several road lanes starts a run of as many (--lanes), each vehicle in
+    /// its recorded road lane and keeping its identity, with its N.
     #[arg(long, value_name = "FILE[@STEP]")]
     pub init_from: Option<String>,
     /// Continue a killed or interrupted recording to the steps first asked for, from its last
@@ -617,12 +619,14 @@ struct SimulateRoad<'a> {
     pool: &'a rayon::ThreadPool,
     warmup: u64,
     steps: u64,
+    start: Option<(&'a Start, &'a Config)>,
 }
 
 impl RoadVisitor for SimulateRoad<'_> {
     type Output = (Averages, LaneAverages);
 
-    fn visit<R: RuleSet>(self, mut road: MultiLane<R>) -> Self::Output {
+    fn visit<R: RuleSet>(self, road: MultiLane<R>) -> Self::Output {
+        let (mut road, _) = crate::record::road_from_start(road, self.start);
         road.set_parallel(self.pool.current_num_threads() > 1);
         self.pool
             .install(|| tca_sim::run_road(&mut road, self.warmup, self.steps, |_, _| true))
@@ -630,33 +634,14 @@ impl RoadVisitor for SimulateRoad<'_> {
 }
 
 /// What `tca run` cannot do on more than one road lane yet, as a usage
-/// error naming the flag: start from a recorded configuration, and record
-/// open roads or vehicles longer than one cell (the recording's identities
-/// are followed through lane changes on rings only, and its check holds
-/// one-cell vehicles per road lane).
+/// error naming the flag: record open roads (a recording follows
+/// identities through lane changes from the configurations alone, which
+/// entries and exits break).
 fn refuse_lanes(args: &RunArgs, config: &Config) -> CliResult {
-    if args.init_from.is_some() {
-        return Err(usage(format!(
-            "--init-from does not support --lanes above 1 yet, got --lanes {}",
-            args.sim.lanes
-        )));
-    }
-    if args.record.active() {
-        let unsupported = if config.extra.open.is_some() {
-            Some("an open road (--open)".to_string())
-        } else if config.extra.length > 1 {
-            Some(format!(
-                "vehicles {} cells long (--length)",
-                config.extra.length
-            ))
-        } else {
-            None
-        };
-        if let Some(what) = unsupported {
-            return Err(usage(format!(
-                "recording (--out, --live, --dump-states) {what} on more than one road lane is not supported yet"
-            )));
-        }
+    if args.record.active() && config.extra.open.is_some() {
+        return Err(usage(
+            "recording (--out, --live, --dump-states) an open road (--open) on more than one road lane is not supported yet",
+        ));
     }
     Ok(())
 }
@@ -701,10 +686,13 @@ pub fn run(args: &RunArgs) -> CliResult {
                 config.vehicles = start.x.len() as u64;
             }
             Some(start.fit(
-                config.cells,
-                config.vmax,
-                config.vehicles,
-                config.extra.length,
+                (
+                    config.cells,
+                    config.vmax,
+                    config.vehicles,
+                    config.extra.length,
+                ),
+                config.extra.road_lanes.max(1),
             )?)
         }
     };
@@ -734,6 +722,7 @@ pub fn run(args: &RunArgs) -> CliResult {
                 pool: &pool,
                 warmup: args.sim.warmup,
                 steps: args.sim.steps,
+                start: start.as_ref().map(|s| (s, &config)),
             })
             .map_err(|e| args.sim.param_error(e))?;
         (averages, Some(lanes))

@@ -228,3 +228,143 @@ fn bad_sources_are_one_line_errors() {
         );
     }
 }
+
+/// Step `step` of a multi-lane `--dump-states` file: positions, speeds
+/// and road lanes in identity order.
+fn dumped_lanes(path: &Path, step: u64) -> Vec<Vec<u64>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let line: Value = text
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap())
+        .find(|l| l["step"] == step)
+        .unwrap();
+    ["x", "v", "lane"]
+        .iter()
+        .map(|k| {
+            line[*k]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|n| n.as_u64().unwrap())
+                .collect()
+        })
+        .collect()
+}
+
+/// A ring of two road lanes starts from a recorded step with its road
+/// lanes and identities: vehicle i of the recording is vehicle i of the
+/// new run, in its road lane, at its cell and speed; a recording and a
+/// run that differ in road lanes, K or N are refused in one line.
+#[test]
+fn a_multi_lane_recording_starts_a_multi_lane_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (mcap, dump) = (dir.path().join("two.mcap"), dir.path().join("two.jsonl"));
+    let base = ["--lanes", "2", "--cells", "200", "--warmup", "0"];
+    let mut first = base.to_vec();
+    first.extend([
+        "--seed",
+        "4",
+        "--vehicles",
+        "130",
+        "--steps",
+        "120",
+        "--out",
+        mcap.to_str().unwrap(),
+        "--dump-states",
+        dump.to_str().unwrap(),
+    ]);
+    summary(&first);
+    let at = format!("{}@80", mcap.to_str().unwrap());
+    let recorded = dumped_lanes(&dump, 80);
+    // Lanes did change by step 80, so identity order is not lane order.
+    assert!(recorded[2].windows(2).any(|w| w[0] > w[1]));
+    let next = dir.path().join("next.jsonl");
+    let mut again = base.to_vec();
+    again.extend([
+        "--init-from",
+        &at,
+        "--steps",
+        "3",
+        "--seed",
+        "8",
+        "--dump-states",
+        next.to_str().unwrap(),
+    ]);
+    let mut dump_run = vec!["run"];
+    dump_run.extend_from_slice(&again);
+    common::succeeds(&dump_run);
+    assert_eq!(dumped_lanes(&next, 0), recorded);
+    // Recorded too, from the same start, and it checks clean.
+    let rec = dir.path().join("next.mcap");
+    let mut recd = again.clone();
+    recd.truncate(recd.len() - 2);
+    recd.extend(["--out", rec.to_str().unwrap()]);
+    let s = summary(&recd);
+    assert_eq!(s["vehicles"], 130);
+    assert_eq!(s["init_from"]["step"], 80);
+    let check = tca().arg("check").arg(&rec).output().unwrap();
+    assert!(check.status.success(), "{check:?}");
+    let with = |extra: &[&str]| {
+        let mut a = vec!["run", "--cells", "200", "--init-from", &at, "--steps", "1"];
+        a.extend_from_slice(extra);
+        a.iter().map(|s| s.to_string()).collect::<Vec<_>>()
+    };
+    for (extra, reason) in [
+        (
+            &["--lanes", "3"][..],
+            "--init-from: the recording is a ring of 2 road lanes, the run a ring of 3 road lanes (pass --lanes 2)",
+        ),
+        (
+            &[][..],
+            "--init-from: the recording is a ring of 2 road lanes, the run a single-lane ring (pass --lanes 2)",
+        ),
+        (
+            &["--lanes", "2", "--vehicles", "100"][..],
+            "--init-from: adding or removing vehicles on several road lanes is not supported; pass --vehicles 130",
+        ),
+    ] {
+        let a = with(extra);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        common::refused(&a, reason);
+    }
+    common::refused(
+        &[
+            "run",
+            "--lanes",
+            "2",
+            "--cells",
+            "300",
+            "--init-from",
+            &at,
+            "--steps",
+            "1",
+        ],
+        "the recording's ring has K = 200 cells, the run 300",
+    );
+    // A single-lane recording does not start a run of two road lanes.
+    let one = dir.path().join("one.mcap");
+    summary(&[
+        "--cells",
+        "200",
+        "--vehicles",
+        "50",
+        "--steps",
+        "5",
+        "--out",
+        one.to_str().unwrap(),
+    ]);
+    common::refused(
+        &[
+            "run",
+            "--lanes",
+            "2",
+            "--cells",
+            "200",
+            "--init-from",
+            one.to_str().unwrap(),
+            "--steps",
+            "1",
+        ],
+        "--init-from: the recording is a single-lane ring, the run a ring of 2 road lanes (pass --lanes 1)",
+    );
+}

@@ -187,6 +187,34 @@ fn multi_lane_recordings_resume_exactly() {
     resumes_exactly(&args, 0.4, &[]);
 }
 
+/// Vehicles longer than one cell on a ring of two road lanes: the
+/// brake-light model's own L = 5 with its lights, and VDR's vehicles of 3
+/// cells under a traffic light and the asymmetric rules, resume exactly
+/// too.
+#[test]
+fn long_vehicles_on_several_road_lanes_resume_exactly() {
+    let mut args = vec![
+        "--lanes",
+        "2",
+        "--model",
+        "brake-light",
+        "--cells",
+        "400",
+        "--vehicles",
+        "90",
+        "--warmup",
+        "10",
+        "--steps",
+        "250",
+        "--ring-every",
+        "5",
+    ];
+    resumes_exactly(&args, 0.5, &[]);
+    args.splice(2..4, ["--length", "3", "--light", "200:9:5"]);
+    args.extend(["--lane-change", "asymmetric"]);
+    resumes_exactly(&args, 0.6, &["--threads", "2"]);
+}
+
 /// A run of a few seconds killed with SIGKILL part way, resumed.
 #[test]
 fn a_killed_run_resumes_into_the_uninterrupted_file() {

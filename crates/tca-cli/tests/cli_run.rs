@@ -296,15 +296,11 @@ fn multi_lane_runs_and_their_per_lane_summary() {
         &args("run --lanes 2 --p-change 1.5 --steps 1"),
         "--p-change must be within [0, 1]",
     );
-    // Recordings follow identities through lane changes on rings of
-    // one-cell vehicles only; the rest is refused before any file exists.
+    // Recordings follow identities through lane changes on rings only;
+    // an open road is refused before any file exists.
     let (_dir, out) = common::temp("two.mcap");
     let out = out.to_str().unwrap();
-    for (extra, reason) in [
-        ("--open 0.4:0.9", "an open road (--open)"),
-        ("--length 2", "vehicles 2 cells long (--length)"),
-        ("--model brake-light", "vehicles 5 cells long (--length)"),
-    ] {
+    for (extra, reason) in [("--open 0.4:0.9", "an open road (--open)")] {
         refused(
             &args(&format!("run --lanes 2 {extra} --steps 1 --out {out}")),
             &format!(

@@ -288,6 +288,20 @@ pub fn record_road<W: Write + Seek + Send + 'static, R: RuleSet>(
     progress: impl FnMut(u64),
 ) -> Result<RoadOutcome, RecordError> {
     let ids = Identities::new(road);
+    record_road_from(rec, road, ids, (warmup, steps), stop, progress)
+}
+
+/// [`record_road`] of a road at step 0 whose vehicles already have
+/// identities (`ids`, of `road`: a run started from a recorded
+/// configuration keeps the recording's).
+pub fn record_road_from<W: Write + Seek + Send + 'static, R: RuleSet>(
+    rec: &mut Recorder<W>,
+    road: &mut MultiLane<R>,
+    ids: Identities,
+    (warmup, steps): (u64, u64),
+    stop: &AtomicBool,
+    progress: impl FnMut(u64),
+) -> Result<RoadOutcome, RecordError> {
     let m = road.measure();
     rec.record_road(road, &ids, &m)?;
     let acc = Accumulator::starting_at(&m);
