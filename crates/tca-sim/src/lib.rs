@@ -47,7 +47,8 @@ pub use catalogue::{
 pub use family::{Bjh, BrakeLight, EmmerichRank, Fi, Hs, Kkw, T2, T2Modified, Tasep, Toca};
 pub use model::{Config, ExtraParams, Model, RingVisitor, RoadVisitor};
 pub use multilane::{
-    LaneAccumulator, LaneAverages, LaneChange, LaneChangeRules, MultiLane, SavedLane, run_road,
+    LaneAccumulator, LaneAverages, LaneChange, LaneChangeRules, MultiLane, SavedLane, SavedOpen,
+    run_road,
 };
 pub use params::{Init, InitSpeed, OpenRoad, Schedule, TrafficLight, vehicles_for_density};
 pub use ring::{Generators, Isa, Measurement, Ring, SEGMENT, StateError, View};

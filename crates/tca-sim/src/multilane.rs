@@ -130,6 +130,33 @@ impl SavedLane {
     }
 }
 
+/// What a checkpoint saves of an open road lane beyond [`SavedLane`]: on
+/// a multi-lane open road identities move with the vehicles across road
+/// lanes, so a road lane's are not a range counting down from its next
+/// identity as on a single lane.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SavedOpen {
+    /// Each vehicle's identity, in ring order ([`Ring::ids`]).
+    pub ids: Vec<u64>,
+    /// The identity its next entrant gets ([`Ring::next_id`]).
+    pub next_id: u64,
+    /// Speeds of the vehicles that left it in the latest step
+    /// ([`Ring::exited`]).
+    pub exited: Vec<u8>,
+}
+
+impl SavedOpen {
+    /// What a checkpoint saves of `ring` beyond [`SavedLane::of`]; `None`
+    /// on a ring.
+    pub fn of<R: RuleSet>(ring: &Ring<R>) -> Option<Self> {
+        Some(Self {
+            ids: ring.ids()?.to_vec(),
+            next_id: ring.next_id(),
+            exited: ring.exited().to_vec(),
+        })
+    }
+}
+
 /// Which lane-change rules a multi-lane road follows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -707,12 +734,43 @@ impl<R: RuleSet> MultiLane<R> {
         lanes: Vec<SavedLane>,
         lane_change: [u64; 4],
     ) -> Result<(), StateError> {
+        self.restore_lanes(step, lanes, None, lane_change)
+    }
+
+    /// [`MultiLane::restore`] of an open road: each road lane also gets
+    /// its identities, next identity and latest leavers back
+    /// ([`SavedOpen::of`]). Refused on a ring, as `restore` refuses an
+    /// open road.
+    pub fn restore_open(
+        &mut self,
+        step: u64,
+        lanes: Vec<SavedLane>,
+        open: Vec<SavedOpen>,
+        lane_change: [u64; 4],
+    ) -> Result<(), StateError> {
+        self.restore_lanes(step, lanes, Some(open), lane_change)
+    }
+
+    fn restore_lanes(
+        &mut self,
+        step: u64,
+        lanes: Vec<SavedLane>,
+        open: Option<Vec<SavedOpen>>,
+        lane_change: [u64; 4],
+    ) -> Result<(), StateError> {
         let bad = |streams: usize, vehicles: usize| StateError::Generators { streams, vehicles };
         if lanes.len() != self.lanes.len() {
             return Err(bad(lanes.len(), self.lanes.len()));
         }
+        let road = |next_id: u64, vehicles: usize| StateError::Road { next_id, vehicles };
+        let mut open = match open {
+            Some(o) if self.open && o.len() == lanes.len() => o.into_iter().map(Some).collect(),
+            Some(o) => return Err(road(0, o.len())),
+            None if self.open => return Err(road(0, lanes.len())),
+            None => vec![None; lanes.len()],
+        };
         let rng = Scalar::from_state(lane_change).ok_or_else(|| bad(0, 0))?;
-        for (ring, saved) in self.lanes.iter_mut().zip(lanes) {
+        for ((ring, saved), open) in self.lanes.iter_mut().zip(lanes).zip(&mut open) {
             let (x, v, generators) = (saved.positions, saved.speeds, saved.generators);
             let n = x.len();
             // The configuration through the single-lane restore's checks,
@@ -723,10 +781,17 @@ impl<R: RuleSet> MultiLane<R> {
             if first.streams.len() < needed {
                 return Err(bad(generators.streams.len(), n));
             }
-            ring.restore(step, (x, v), (0, Vec::new()), &first)?;
+            let ends = open.as_mut().map_or((0, Vec::new()), |o| {
+                (o.next_id, std::mem::take(&mut o.exited))
+            });
+            ring.restore(step, (x, v), ends, &first)?;
             ring.set_streams(&generators)
                 .ok_or_else(|| bad(generators.streams.len(), n))?;
             ring.restore_states(saved.states)?;
+            if let Some(o) = open.take() {
+                let next_id = o.next_id;
+                ring.set_ids(o.ids).ok_or_else(|| road(next_id, n))?;
+            }
         }
         self.rng = rng;
         self.measured = self.lanes.iter().map(Ring::measure).collect();

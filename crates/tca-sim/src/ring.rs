@@ -706,6 +706,20 @@ impl<R: RuleSet> Ring<R> {
         }
     }
 
+    /// Puts back the identities of an open road lane of a multi-lane road
+    /// after [`Ring::restore`] (which numbers them down from the next
+    /// identity, as on a single lane): one per vehicle, none twice (a road
+    /// lane holds identities of every road lane's range). `None`
+    /// otherwise, or on a ring.
+    pub(crate) fn set_ids(&mut self, ids: Vec<u64>) -> Option<()> {
+        let mut sorted = ids.clone();
+        sorted.sort_unstable();
+        let fits = self.open.is_some()
+            && ids.len() == self.x.len()
+            && sorted.windows(2).all(|w| w[0] < w[1]);
+        fits.then(|| self.ids = ids)
+    }
+
     /// Puts back streams saved by [`Ring::generators`] for a lane of a
     /// multi-lane road, whose lane may hold fewer vehicles now than its
     /// streams once served (see [`Ring::swap_vehicles`]); the checks of

@@ -3,7 +3,7 @@
 //! and lane-change none against single-lane rings, the invariants of
 //! random runs, threads and instruction sets, and restore.
 
-use tca_sim::multilane::{Beside, Criteria, SavedLane, road_lane_config};
+use tca_sim::multilane::{Beside, Criteria, SavedLane, SavedOpen, road_lane_config};
 use tca_sim::{
     Config, ExtraParams, Isa, LaneChange, LaneChangeRules, Measurement, Model, MultiLane, Ring,
     RingVisitor, RoadVisitor, RuleSet, Schedule, Vdr,
@@ -510,13 +510,55 @@ impl RoadVisitor for Restore {
             road.step();
         }
         let saved = road.lanes().iter().map(SavedLane::of).collect();
-        fresh
-            .restore(self.cut as u64, saved, road.lane_change_state())
-            .expect("a configuration of the run restores");
+        let open: Option<Vec<_>> = road.lanes().iter().map(SavedOpen::of).collect();
+        let ids = |r: &MultiLane<R>| {
+            r.lanes()
+                .iter()
+                .map(|l| l.ids().map(<[u64]>::to_vec))
+                .collect::<Vec<_>>()
+        };
+        match open {
+            Some(open) => {
+                // Lane changes moved identities across road lanes.
+                assert!(ids(&road).iter().flatten().flatten().any(|&id| {
+                    let l = road
+                        .lanes()
+                        .iter()
+                        .position(|r| r.ids().unwrap().contains(&id));
+                    l != Some((id >> tca_sim::multilane::ID_LANE_SHIFT) as usize)
+                }));
+                // Not as a ring.
+                assert!(
+                    fresh
+                        .clone()
+                        .restore(
+                            self.cut as u64,
+                            road.lanes().iter().map(SavedLane::of).collect(),
+                            road.lane_change_state()
+                        )
+                        .is_err()
+                );
+                fresh
+                    .restore_open(self.cut as u64, saved, open, road.lane_change_state())
+                    .expect("a configuration of the run restores");
+            }
+            None => fresh
+                .restore(self.cut as u64, saved, road.lane_change_state())
+                .expect("a configuration of the run restores"),
+        }
+        assert_eq!(ids(&road), ids(&fresh));
         for _ in self.cut..self.total {
             let (a, b) = (road.step(), fresh.step());
             assert_eq!(a, b);
             assert_eq!(lanes_of(&road), lanes_of(&fresh));
+            assert_eq!(ids(&road), ids(&fresh));
+            let exited = |r: &MultiLane<R>| {
+                r.lanes()
+                    .iter()
+                    .map(|l| l.exited().to_vec())
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(exited(&road), exited(&fresh));
             let states = |r: &MultiLane<R>| {
                 r.lanes()
                     .iter()
@@ -534,6 +576,30 @@ fn a_restored_road_steps_on_exactly() {
     for model in [Model::Vdr, Model::Kkw, Model::BrakeLight] {
         let c = config(model, 3, LaneChange::Asymmetric, 0.5);
         c.with_road(Restore { cut: 17, total: 40 }).unwrap();
+    }
+}
+
+/// Open roads of long vehicles: identities, next identities and leavers
+/// of every road lane come back too (`MultiLane::restore_open`), so the
+/// restored road is the run's.
+#[test]
+fn a_restored_open_road_steps_on_exactly() {
+    for (model, length) in [(Model::Vdr, 1), (Model::Vdr, 3), (Model::BrakeLight, 5)] {
+        let mut c = config(model, 3, LaneChange::Symmetric, 0.8);
+        c.cells = 200;
+        c.vehicles = 30;
+        c.extra.length = length;
+        // A jam from the exit and a short look-back: lanes change often.
+        c.extra.lane_change.ell_o_back = Some(2);
+        c.extra.open = Some(tca_sim::OpenRoad {
+            alpha: 0.9,
+            beta: 0.4,
+        });
+        c.with_road(Restore {
+            cut: 80,
+            total: 140,
+        })
+        .unwrap();
     }
 }
 
