@@ -293,7 +293,7 @@ mod tests {
         assert_eq!(own_gap(&long, 12, 20, 3), 9);
         assert_eq!(own_gap(&[(12, 1)], 12, 20, 3), 17);
         // Overlaps within a road lane, across cell 0 too.
-        assert_eq!(overlap(&[long.clone()], 20, 3), None);
+        assert_eq!(overlap(std::slice::from_ref(&long), 20, 3), None);
         assert_eq!(
             overlap(&[vec![(4, 0), (6, 1)]], 20, 3),
             Some((0, 4, 0, 1, 2))

@@ -300,12 +300,14 @@ fn multi_lane_runs_and_their_per_lane_summary() {
     // an open road is refused before any file exists.
     let (_dir, out) = common::temp("two.mcap");
     let out = out.to_str().unwrap();
-    for (extra, reason) in [("--open 0.4:0.9", "an open road (--open)")] {
+    for record in [
+        format!("--out {out}"),
+        format!("--dump-states {out}"),
+        "--live 127.0.0.1:0".to_string(),
+    ] {
         refused(
-            &args(&format!("run --lanes 2 {extra} --steps 1 --out {out}")),
-            &format!(
-                "recording (--out, --live, --dump-states) {reason} on more than one road lane"
-            ),
+            &args(&format!("run --lanes 2 --open 0.4:0.9 --steps 1 {record}")),
+            "recording (--out, --live, --dump-states) an open road (--open) on more than one road lane",
         );
         assert!(!std::path::Path::new(out).exists());
     }
