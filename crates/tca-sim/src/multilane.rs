@@ -331,10 +331,18 @@ pub struct MultiLane<R: RuleSet> {
     open: bool,
     /// Vehicle length L in cells (one for every road lane).
     len: u32,
-    /// Each road lane's movers this step: the vehicle's place from cell 0
-    /// up and its side (+1 left, -1 right, 0 a move cancelled by a
-    /// conflict), in order of position (scratch).
-    movers: Vec<Vec<(u32, i8)>>,
+    /// Each road lane's movers this step, in order of position (scratch).
+    movers: Vec<Vec<Wish>>,
+    /// Each road lane's vehicles from cell 0 up for the next lane-change
+    /// sub-step (scratch): filled right after its single-lane step.
+    sorted: Vec<SortedLane>,
+    /// Each road lane's movers found by each stream of the decisions
+    /// (scratch, joined into `movers`).
+    parts: Vec<[Vec<Wish>; STREAMS]>,
+    /// The window of the decisions' fast path, when the road allows it.
+    fast: Option<Window>,
+    /// The instruction set of the decisions (that of the road lanes).
+    isa: Isa,
     /// Index of each road lane's vehicle nearest cell 0 (scratch).
     start: Vec<usize>,
     /// Each road lane's new vehicles (scratch, swapped with the ring's).
@@ -342,20 +350,6 @@ pub struct MultiLane<R: RuleSet> {
     new_v: Vec<Vec<u8>>,
     new_s: Vec<Vec<u8>>,
     new_id: Vec<Vec<u64>>,
-    /// Each road lane's vehicle fronts as bits with their ranks, of the
-    /// configuration at the start of the next lane-change sub-step: filled
-    /// right after each road lane's single-lane step, while its positions
-    /// are still in cache (and on the same thread).
-    occupancy: Vec<Occupancy>,
-    /// The bit windows of the candidate filter: cells behind and ahead of
-    /// a vehicle's front that must hold no front in the other road lane
-    /// for T2 and S to hold at any speed; `None` when they do not fit a
-    /// 64-bit shift (then every vehicle is looked at exactly).
-    window: Option<(u32, u32)>,
-    /// The reach of the incentive filter: T1 can hold at any speed only
-    /// with a front within this many cells ahead in the vehicle's own road
-    /// lane; `None` when it does not fit a 64-bit shift.
-    reach: Option<u32>,
     /// Per road lane: whether a vehicle left or entered it this step.
     touched: Vec<bool>,
     /// The latest step's measurements per road lane.
@@ -391,19 +385,12 @@ impl<R: RuleSet> MultiLane<R> {
         };
         let criteria = Criteria::new(rules, vmax);
         let cells = lanes.first().map_or(1, Ring::cells);
-        let back = u64::from(criteria.ell_o_back) + u64::from(len);
-        let ahead = u64::from(criteria.ell_plus) + u64::from(len);
-        let fits = back <= Occupancy::MAX_SHIFT && ahead <= Occupancy::MAX_SHIFT;
-        // T1: the next front at most L + vmax + ell_plus - 1 cells ahead.
-        let reach = u64::from(len) + u64::from(vmax) + u64::from(criteria.ell_plus) - 1;
-        // Bits only where lanes change: K / 64 words and ranks per road lane.
-        let changing = count > 1 && rules.mode != LaneChange::None;
+        let isa = lanes.first().map_or_else(Isa::detect, Ring::isa);
         let mut road = Self {
-            occupancy: (0..count)
-                .map(|_| Occupancy::new(if changing { cells } else { 0 }))
-                .collect(),
-            window: fits.then_some((back as u32, ahead as u32)),
-            reach: (fits && (1..=Occupancy::MAX_SHIFT).contains(&reach)).then_some(reach as u32),
+            sorted: (0..count).map(|_| SortedLane::default()).collect(),
+            parts: (0..count).map(|_| Default::default()).collect(),
+            fast: Window::new(&criteria, vmax, len, cells),
+            isa,
             criteria,
             p_change: Threshold::new(rules.p_change),
             rng: Scalar::new(seed, LANE_CHANGE_STREAM),
@@ -424,7 +411,7 @@ impl<R: RuleSet> MultiLane<R> {
             total_changes: 0,
             lanes,
         };
-        road.fill_all();
+        road.sort_all();
         road
     }
 
@@ -433,13 +420,14 @@ impl<R: RuleSet> MultiLane<R> {
         self.lanes.len() > 1 && self.criteria.mode != LaneChange::None
     }
 
-    /// Fills every road lane's occupancy from its configuration now.
-    fn fill_all(&mut self) {
+    /// Sorts every road lane's vehicles for the next sub-step.
+    fn sort_all(&mut self) {
         if !self.changing() {
             return;
         }
-        for (o, lane) in self.occupancy.iter_mut().zip(&self.lanes) {
-            o.fill_from(lane);
+        let fast = self.fast;
+        for (s, lane) in self.sorted.iter_mut().zip(&self.lanes) {
+            s.fill(lane, fast.is_some());
         }
     }
 
@@ -488,6 +476,7 @@ impl<R: RuleSet> MultiLane<R> {
         for lane in &mut self.lanes {
             lane.set_isa(isa)?;
         }
+        self.isa = isa;
         Some(())
     }
 
@@ -504,26 +493,27 @@ impl<R: RuleSet> MultiLane<R> {
     pub fn step(&mut self) -> Measurement {
         self.changes = self.change_lanes();
         self.total_changes += self.changes;
-        let fill = self.changing();
-        // Each road lane's step, then at once its occupancy for the next
-        // lane-change sub-step.
-        let one = |((lane, m), o): ((&mut Ring<R>, &mut Measurement), &mut Occupancy)| {
+        let (fill, fast) = (self.changing(), self.fast.is_some());
+        // Each road lane's step, then at once (while its vehicles are in
+        // cache, on the same thread) its vehicles from cell 0 up for the
+        // next lane-change sub-step.
+        let one = |((lane, m), s): ((&mut Ring<R>, &mut Measurement), &mut SortedLane)| {
             *m = lane.step();
             if fill {
-                o.fill_from(lane);
+                s.fill(lane, fast);
             }
         };
         if self.parallel && self.lanes.len() > 1 {
             self.lanes
                 .par_iter_mut()
                 .zip(self.measured.par_iter_mut())
-                .zip(self.occupancy.par_iter_mut())
+                .zip(self.sorted.par_iter_mut())
                 .for_each(one);
         } else {
             self.lanes
                 .iter_mut()
                 .zip(&mut self.measured)
-                .zip(&mut self.occupancy)
+                .zip(&mut self.sorted)
                 .for_each(one);
         }
         combine(self.measured.iter().copied())
@@ -544,22 +534,23 @@ impl<R: RuleSet> MultiLane<R> {
         // fixed order (road lane 0 first, each from cell 0 up).
         let near = Near {
             lanes: &self.lanes,
-            occupancy: &self.occupancy,
+            sorted: &self.sorted,
             start: &self.start,
             criteria: self.criteria,
-            window: self.window,
-            reach: self.reach,
+            fast: self.fast,
+            isa: self.isa,
             open: self.open,
             len: self.len,
         };
         if self.parallel {
             self.movers
                 .par_iter_mut()
+                .zip(self.parts.par_iter_mut())
                 .enumerate()
-                .for_each(|(l, m)| near.decide(l, m));
+                .for_each(|(l, (m, parts))| near.decide(l, m, parts));
         } else {
-            for (l, m) in self.movers.iter_mut().enumerate() {
-                near.decide(l, m);
+            for (l, (m, parts)) in self.movers.iter_mut().zip(&mut self.parts).enumerate() {
+                near.decide(l, m, parts);
             }
         }
         if !self.p_change.always {
@@ -567,38 +558,46 @@ impl<R: RuleSet> MultiLane<R> {
                 m.retain(|_| self.p_change.hit(self.rng.next_u64() as u32) == 1);
             }
         }
-        // Conflicts: one cell wanted from both sides; neither changes.
+        // Conflicts: two vehicles, one from either side, wanting cells of
+        // one road lane that overlap (the same cell, for one-cell
+        // vehicles); neither changes. Found ones are marked +-2 first,
+        // since one vehicle may overlap two from the other side.
+        let len = i64::from(self.len);
         for t in 1..count.saturating_sub(1) {
             let (from_right, from_left) = (t - 1, t + 1);
             let a = Sorted::of(&self.lanes[from_right], self.start[from_right]);
             let b = Sorted::of(&self.lanes[from_left], self.start[from_left]);
             let (ma, mb) = self.movers.split_at_mut(from_left);
             let (ma, mb) = (&mut ma[from_right], &mut mb[0]);
-            let (mut ia, mut ib) = (0, 0);
-            while ia < ma.len() && ib < mb.len() {
-                if ma[ia].1 != 1 {
-                    ia += 1;
-                } else if mb[ib].1 != -1 {
-                    ib += 1;
-                } else {
-                    let (xa, xb) = (a.at(ma[ia].0 as usize), b.at(mb[ib].0 as usize));
-                    if xa < xb {
-                        ia += 1;
-                    } else if xb < xa {
-                        ib += 1;
-                    } else {
-                        ma[ia].1 = 0;
-                        mb[ib].1 = 0;
-                        ia += 1;
-                        ib += 1;
+            let mut lo = 0;
+            for ia in 0..ma.len() {
+                if ma[ia].side <= 0 {
+                    continue;
+                }
+                let xa = a.at(ma[ia].k as usize);
+                while lo < mb.len() && (mb[lo].side >= 0 || b.at(mb[lo].k as usize) <= xa - len) {
+                    lo += 1;
+                }
+                for w in &mut mb[lo..] {
+                    if w.side < 0 {
+                        if b.at(w.k as usize) >= xa + len {
+                            break;
+                        }
+                        ma[ia].side = 2;
+                        w.side = -2;
                     }
+                }
+            }
+            for w in ma.iter_mut().chain(mb.iter_mut()) {
+                if w.side.abs() == 2 {
+                    w.side = 0;
                 }
             }
         }
         let changes: u64 = self
             .movers
             .iter()
-            .map(|m| m.iter().filter(|&&(_, w)| w != 0).count() as u64)
+            .map(|m| m.iter().filter(|w| w.side != 0).count() as u64)
             .sum();
         if changes == 0 {
             return 0;
@@ -610,11 +609,11 @@ impl<R: RuleSet> MultiLane<R> {
         let all: usize = self.lanes.iter().map(Ring::vehicles).sum();
         for t in 0..count {
             let lane = Sorted::of(&self.lanes[t], self.start[t]);
-            let leaves = self.movers[t].iter().any(|&(_, w)| w != 0);
+            let leaves = self.movers[t].iter().any(|w| w.side != 0);
             let from_right = t
                 .checked_sub(1)
-                .is_some_and(|r| self.movers[r].iter().any(|&(_, w)| w == 1));
-            let from_left = t + 1 < count && self.movers[t + 1].iter().any(|&(_, w)| w == -1);
+                .is_some_and(|r| self.movers[r].iter().any(|w| w.side == 1));
+            let from_left = t + 1 < count && self.movers[t + 1].iter().any(|w| w.side == -1);
             self.touched[t] = leaves || from_right || from_left;
             if !self.touched[t] {
                 continue;
@@ -667,17 +666,16 @@ impl<R: RuleSet> MultiLane<R> {
             );
             let mut leavers = self.movers[t]
                 .iter()
-                .filter(|&&(_, w)| w != 0)
-                .map(|&(k, _)| k as usize);
+                .filter(|w| w.side != 0)
+                .map(|w| w.k as usize);
             let n = view.positions.len();
-            let occupancy = &self.occupancy[t];
             let (mut cur, mut leaver) = (0, leavers.next());
             loop {
                 let next_in = incoming.peek();
                 // Where the next incomer goes: before the first stayer
                 // beyond its cell (which no vehicle of this road lane
                 // held), the count of this road lane's fronts below it.
-                let k_in = next_in.map(|m| occupancy.rank(m.x) as usize);
+                let k_in = next_in.map(|m| m.rank as usize);
                 match (k_in, leaver) {
                     (Some(k_in), l) if l.is_none_or(|l| k_in <= l) => {
                         copy(cur, k_in, &mut out);
@@ -806,25 +804,139 @@ impl<R: RuleSet> MultiLane<R> {
             b.reserve(n);
         }
         self.changes = 0;
-        self.fill_all();
+        self.sort_all();
         Ok(())
     }
 }
 
+/// Cells plus `BIAS` are the positions of the decisions' arrays, so that
+/// the cells a ring repeats before its cell 0 stay positive.
+const BIAS: i32 = 128;
+/// Vehicles decided together, counted against one window of a
+/// neighbour's fronts.
+const BLOCK: usize = 8;
+/// The neighbour's fronts a block is counted against.
+const WINDOW: usize = 16;
+/// Runs through a road lane, each over its own stretch of blocks, taken
+/// in turns so that their chains of loads overlap.
+const STREAMS: usize = 4;
+
+/// The window of the decisions' fast path: a vehicle of speed v with its
+/// front at cell h may change into a neighbouring road lane (T2, S and
+/// the cells beside its body free) exactly when that road lane has no
+/// front in cells `h - back ..= h + ahead + v`. With `gap_o` counted to
+/// the first front at or past the vehicle's rear cell `h - L + 1` and
+/// `gap_o,back` back from the front before it: T2 and no overlap need no
+/// front in `h - L + 1 ..= h + L + ℓ_o`, S none in `h - L - ℓ_o,back ..=
+/// h - L`; so `back = L + ℓ_o,back`, `ahead = L + ell_plus`.
+#[derive(Debug, Clone, Copy)]
+struct Window {
+    back: i32,
+    ahead: i32,
+}
+
+impl Window {
+    /// The window of a road of `cells` cells, if its windows fit the
+    /// arrays: at most 64 cells either way (so a ring repeats no more
+    /// than `BIAS` cells beyond either end), a ring of at least `2 BIAS`
+    /// cells, positions within `i32`.
+    fn new(criteria: &Criteria, vmax: u32, len: u32, cells: u32) -> Option<Self> {
+        let back = u64::from(len) + u64::from(criteria.ell_o_back);
+        let ahead = u64::from(len) + u64::from(criteria.ell_plus);
+        let bias = BIAS as u64;
+        let fits = back <= 64
+            && ahead + u64::from(vmax) <= 64
+            && u64::from(cells) >= 2 * bias
+            && u64::from(cells) + 4 * bias + u64::from(len) <= i32::MAX as u64;
+        fits.then_some(Self {
+            back: back as i32,
+            ahead: ahead as i32,
+        })
+    }
+}
+
+/// A road lane's vehicles from cell 0 up, for the decisions' fast path.
+#[derive(Debug, Clone, Default)]
+struct SortedLane {
+    /// Fronts plus `BIAS`, increasing: first `pre` fronts before cell 0
+    /// (on a ring its fronts of the last `BIAS` cells less K; on an open
+    /// road one at cell -1, since nothing lies behind its start), then the
+    /// road lane's `n` own, then those beyond its last cell (on a ring its
+    /// fronts of the first `BIAS` cells plus K; on an open road one at
+    /// K - 1 + L, the rear of a leader just past its end), then `WINDOW`
+    /// times `i32::MAX`, so that every window read stays inside.
+    x: Vec<i32>,
+    pre: usize,
+    n: usize,
+    /// The own vehicles' speeds, from cell 0 up.
+    v: Vec<u8>,
+}
+
+impl SortedLane {
+    /// The vehicles of `ring` now (nothing unless `fast`).
+    fn fill<R: RuleSet>(&mut self, ring: &Ring<R>, fast: bool) {
+        self.x.clear();
+        self.v.clear();
+        self.n = 0;
+        self.pre = 0;
+        if !fast {
+            return;
+        }
+        let view = ring.view();
+        let (x, v) = (view.positions, view.speeds);
+        let (n, start) = (x.len(), rotation(x));
+        let (cells, len) = (ring.cells() as i32, ring.length() as i32);
+        let at = |k: usize| x[index(start, n, k)] as i32;
+        if ring.is_open() {
+            self.x.push(BIAS - 1);
+        } else {
+            let wrapped = (0..n).rev().take_while(|&k| at(k) >= cells - BIAS).count();
+            self.x
+                .extend((n - wrapped..n).map(|k| at(k) - cells + BIAS));
+        }
+        self.pre = self.x.len();
+        self.n = n;
+        for part in [&x[start..], &x[..start]] {
+            self.x.extend(part.iter().map(|&p| p as i32 + BIAS));
+        }
+        for part in [&v[start..], &v[..start]] {
+            self.v.extend_from_slice(part);
+        }
+        if ring.is_open() {
+            self.x.push(cells - 1 + len + BIAS);
+        } else {
+            self.x.extend(
+                (0..n)
+                    .map(at)
+                    .take_while(|&p| p < BIAS)
+                    .map(|p| p + cells + BIAS),
+            );
+        }
+        self.x.extend([i32::MAX; WINDOW]);
+    }
+}
+
 /// What the decisions of a lane-change sub-step read: the road lanes
-/// before the change, their fronts as bits and the rules.
+/// before the change, their vehicles from cell 0 up and the rules.
 struct Near<'a, R: RuleSet> {
     lanes: &'a [Ring<R>],
-    occupancy: &'a [Occupancy],
+    sorted: &'a [SortedLane],
     start: &'a [usize],
     criteria: Criteria,
-    window: Option<(u32, u32)>,
-    reach: Option<u32>,
+    fast: Option<Window>,
+    isa: Isa,
     open: bool,
     len: u32,
 }
 
 impl<R: RuleSet> Near<'_, R> {
+    /// The fronts of road lane `o` in cells below `c`.
+    fn rank(&self, o: usize, c: u32) -> u32 {
+        let (x, s) = (self.lanes[o].view().positions, self.start[o]);
+        // From cell 0 up: x[s..] first, then x[..s].
+        (x[s..].partition_point(|&p| p < c) + x[..s].partition_point(|&p| p < c)) as u32
+    }
+
     /// What a vehicle at `here` sees of road lane `o` beside it (`None`
     /// if a vehicle there overlaps the cells its body would take), from
     /// the rank of the cell its rear would take among that road lane's
@@ -832,7 +944,6 @@ impl<R: RuleSet> Near<'_, R> {
     /// ahead of the front vehicle runs to the road's last cell, the gap
     /// behind the last vehicle to cell 0, and a vehicle whose rear is not
     /// on the road yet sees no room.
-    #[inline]
     fn beside(&self, o: usize, here: u32) -> Option<Beside> {
         let lane = Sorted::of(&self.lanes[o], self.start[o]);
         let (n, cells, len) = (lane.x.len(), lane.cells, i64::from(self.len));
@@ -842,7 +953,7 @@ impl<R: RuleSet> Near<'_, R> {
             if lo < 0 {
                 return None;
             }
-            let r = self.occupancy[o].rank(lo as u32) as usize;
+            let r = self.rank(o, lo as u32) as usize;
             let ahead = if r < n { lane.at(r) } else { cells - 1 + len };
             let behind = if r > 0 { lane.at(r - 1) } else { -1 };
             (ahead, behind)
@@ -855,7 +966,7 @@ impl<R: RuleSet> Near<'_, R> {
         } else {
             // The first front at or past the rear's cell, cyclically.
             let wrap = if lo < 0 { cells } else { 0 };
-            let r = self.occupancy[o].rank((lo + wrap) as u32) as usize;
+            let r = self.rank(o, (lo + wrap) as u32) as usize;
             let ahead = if r < n {
                 lane.at(r)
             } else {
@@ -874,103 +985,230 @@ impl<R: RuleSet> Near<'_, R> {
         })
     }
 
-    /// Road lane `l`'s wishes before `p_change`, in order of position,
-    /// into `movers`.
-    fn decide(&self, l: usize, movers: &mut Vec<(u32, i8)>) {
-        movers.clear();
-        let count = self.lanes.len();
+    /// The wish of road lane `l`'s `k`-th vehicle from cell 0 up, before
+    /// `p_change`, by the criteria one by one (no window): the rule that
+    /// the fast path must give, and its answer where that path cannot.
+    fn exact(&self, l: usize, k: usize) -> Option<Wish> {
         let symmetric = self.criteria.mode == LaneChange::Symmetric;
-        let (open, len) = (self.open, self.len);
         let ring = &self.lanes[l];
         let view = ring.view();
         let (x, v, n) = (view.positions, view.speeds, view.positions.len());
-        let (start, cells) = (self.start[l], ring.cells());
-        let own = &self.occupancy[l];
-        let (has_right, has_left) = (l > 0, l + 1 < count);
-        // 64 cells at a time: the fronts of this road lane whose cells
-        // beside are free enough in a neighbour for T2 and S at speed 0
-        // (bit-parallel over the neighbour's fronts), then only those
-        // vehicles exactly.
-        for m in 0..(cells as usize).div_ceil(64) {
-            let first = 64 * m as u32;
-            let valid = if cells - first >= 64 {
-                !0
-            } else {
-                (1u64 << (cells - first)) - 1
-            };
-            let fronts = own.word(m) & valid;
-            if fronts == 0 {
-                continue;
+        let (cells, len) = (ring.cells(), self.len);
+        let i = index(self.start[l], n, k);
+        let (here, vi) = (x[i], u32::from(v[i]));
+        let gap = if i + 1 < n {
+            gap_to(here, x[i + 1], cells, len)
+        } else if self.open {
+            // No gap beyond the road's end.
+            cells - 1 - here
+        } else {
+            gap_to(here, x[0], cells, len)
+        };
+        let t1 = self.criteria.incentive(vi, gap);
+        if symmetric && !t1 {
+            return None;
+        }
+        let r = (l > 0).then(|| self.beside(l - 1, here)).flatten();
+        // The asymmetric rules change left only under T1.
+        let lf = (l + 1 < self.lanes.len() && t1)
+            .then(|| self.beside(l + 1, here))
+            .flatten();
+        let side = self.criteria.wish(vi, gap, r, lf);
+        let to = if side > 0 { l + 1 } else { l.wrapping_sub(1) };
+        (side != 0).then(|| Wish {
+            k: k as u32,
+            side,
+            rank: self.rank(to, here),
+        })
+    }
+
+    /// Road lane `l`'s wishes before `p_change`, in order of position,
+    /// into `movers` (`parts`: scratch of the fast path's streams).
+    fn decide(&self, l: usize, movers: &mut Vec<Wish>, parts: &mut [Vec<Wish>; STREAMS]) {
+        movers.clear();
+        let Some(window) = self.fast else {
+            for k in 0..self.lanes[l].vehicles() {
+                movers.extend(self.exact(l, k));
             }
-            let (free_r, free_l) = match self.window {
-                Some((back, ahead)) => (
-                    if has_right {
-                        !self.occupancy[l - 1].near(m, back, ahead)
-                    } else {
-                        0
-                    },
-                    if has_left {
-                        !self.occupancy[l + 1].near(m, back, ahead)
-                    } else {
-                        0
-                    },
-                ),
-                None => (
-                    if has_right { !0 } else { 0 },
-                    if has_left { !0 } else { 0 },
-                ),
-            };
-            // Those that can be hindered at all: a front of their own road
-            // lane within reach. (On an open road the front vehicle may be
-            // hindered by the road's end alone, but then the neighbour's
-            // gap ahead, which ends there too, is no larger: T2 fails.)
-            let hindered = match self.reach {
-                Some(reach) => own.ahead(m, reach),
-                None => !0,
-            };
-            let free_l = if symmetric || !has_left {
-                free_l
-            } else {
-                free_l & hindered
-            };
-            let mut candidates = if symmetric {
-                fronts & hindered & (free_r | free_l)
-            } else {
-                fronts & (free_r | free_l)
-            };
-            let base = own.rank_of_word(m);
-            while candidates != 0 {
-                let b = candidates.trailing_zeros();
-                candidates &= candidates - 1;
-                let here = first + b;
-                let k = base + (fronts & ((1u64 << b) - 1)).count_ones();
-                let i = index(start, n, k as usize);
-                let vi = u32::from(v[i]);
-                let gap = if i + 1 < n {
-                    gap_to(here, x[i + 1], cells, len)
-                } else if open {
-                    // No gap beyond the road's end.
-                    cells - 1 - here
-                } else {
-                    gap_to(here, x[0], cells, len)
-                };
-                let t1 = self.criteria.incentive(vi, gap);
-                if symmetric && !t1 {
-                    continue;
-                }
-                let r = (free_r >> b & 1 == 1)
-                    .then(|| self.beside(l - 1, here))
-                    .flatten();
-                // The asymmetric rules change left only under T1.
-                let lf = (free_l >> b & 1 == 1 && t1)
-                    .then(|| self.beside(l + 1, here))
-                    .flatten();
-                let w = self.criteria.wish(vi, gap, r, lf);
-                if w != 0 {
-                    movers.push((k, w));
+            return;
+        };
+        match self.isa {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `MultiLane::set_isa` and `Isa::detect` only select
+            // instruction sets the running CPU reports.
+            Isa::Avx2 | Isa::Avx512 => unsafe { simd::decide_avx2(self, l, window, movers, parts) },
+            _ => self.decide_fast(l, window, movers, parts),
+        }
+    }
+
+    /// [`Near::decide`] through the window: road lane `l`'s vehicles from
+    /// cell 0 up in blocks of `BLOCK`, in `STREAMS` stretches taken in
+    /// turns; each block's `gap_o` ranks counted at once against `WINDOW`
+    /// fronts of each neighbour from where the stretch's previous block
+    /// ended (no search, no branch per vehicle). The blocks' vehicles
+    /// whose rules need more (a symmetric choice between two sides, a
+    /// neighbour denser than the window), the last vehicle (whose gap
+    /// wraps or ends at the road's end) and those after the last whole
+    /// stretch go through [`Near::exact`].
+    #[inline(always)]
+    fn decide_fast(
+        &self,
+        l: usize,
+        window: Window,
+        movers: &mut Vec<Wish>,
+        parts: &mut [Vec<Wish>; STREAMS],
+    ) {
+        let own = &self.sorted[l];
+        let n = own.n;
+        if n == 0 {
+            return;
+        }
+        let count = self.lanes.len();
+        let sides = [
+            (l > 0).then(|| &self.sorted[l - 1]),
+            (l + 1 < count).then(|| &self.sorted[l + 1]),
+        ];
+        let per = (n - 1) / BLOCK / STREAMS;
+        let mut at = [[0usize; 2]; STREAMS];
+        for (s, (at, part)) in at.iter_mut().zip(parts.iter_mut()).enumerate() {
+            part.clear();
+            let q = own.x[own.pre + s * per * BLOCK] - window.back;
+            for (a, side) in at.iter_mut().zip(&sides) {
+                if let Some(o) = side {
+                    *a = o.x.partition_point(|&e| e < q);
                 }
             }
         }
+        for b in 0..per {
+            for (s, (at, part)) in at.iter_mut().zip(parts.iter_mut()).enumerate() {
+                self.block(l, window, &sides, (s * per + b) * BLOCK, at, part);
+            }
+        }
+        for part in parts.iter() {
+            movers.extend_from_slice(part);
+        }
+        for k in STREAMS * per * BLOCK..n {
+            movers.extend(self.exact(l, k));
+        }
+    }
+
+    /// The wishes of road lane `l`'s vehicles `k0..k0 + BLOCK` from cell
+    /// 0 up into `movers`, each neighbour's fronts read from `at` on
+    /// (moved on past the block).
+    #[inline(always)]
+    fn block(
+        &self,
+        l: usize,
+        window: Window,
+        sides: &[Option<&SortedLane>; 2],
+        k0: usize,
+        at: &mut [usize; 2],
+        movers: &mut Vec<Wish>,
+    ) {
+        let own = &self.sorted[l];
+        let base = own.pre + k0;
+        let h: [i32; BLOCK] = own.x[base..base + BLOCK].try_into().expect("a block");
+        let next: [i32; BLOCK] = own.x[base + 1..base + 1 + BLOCK]
+            .try_into()
+            .expect("a block");
+        let v: [u8; BLOCK] = own.v[k0..k0 + BLOCK].try_into().expect("a block");
+        let (len, ell) = (self.len as i32, self.criteria.ell_plus as i32);
+        let (mut q, mut t, mut t1) = ([0i32; BLOCK], [0i32; BLOCK], [false; BLOCK]);
+        for u in 0..BLOCK {
+            let vu = i32::from(v[u]);
+            t1[u] = next[u] - h[u] - len < vu + ell;
+            q[u] = h[u] - window.back;
+            t[u] = h[u] + window.ahead + vu;
+        }
+        // Per side: the neighbour's fronts below each q (counted in its
+        // window), whether the first front at or past q lies beyond t.
+        let mut counts = [[0u32; BLOCK]; 2];
+        let mut dense = false;
+        for ((c, side), &a) in counts.iter_mut().zip(sides).zip(at.iter()) {
+            if let Some(o) = side {
+                let w: &[i32; WINDOW] = o.x[a..a + WINDOW].try_into().expect("a window");
+                for &e in w {
+                    for u in 0..BLOCK {
+                        c[u] += u32::from(e < q[u]);
+                    }
+                }
+                dense |= c[BLOCK - 1] as usize == WINDOW;
+            }
+        }
+        if dense {
+            // More neighbour fronts between two blocks than the window
+            // holds: this block one by one, then the windows from its end.
+            for k in k0..k0 + BLOCK {
+                movers.extend(self.exact(l, k));
+            }
+            for (a, side) in at.iter_mut().zip(sides) {
+                if let Some(o) = side {
+                    *a = o.x.partition_point(|&e| e < q[BLOCK - 1]);
+                }
+            }
+            return;
+        }
+        let (mut ok, mut rank) = ([[false; BLOCK]; 2], [[0u32; BLOCK]; 2]);
+        for d in 0..2 {
+            if let Some(o) = sides[d] {
+                let w: &[i32; WINDOW] = o.x[at[d]..at[d] + WINDOW].try_into().expect("a window");
+                for u in 0..BLOCK {
+                    let c = counts[d][u] as usize;
+                    ok[d][u] = w[c & (WINDOW - 1)] > t[u];
+                    // The fronts of o below q; below its own cell too
+                    // where it may change (none lies between). Elsewhere
+                    // unused (it may count fronts before cell 0).
+                    rank[d][u] = (at[d] + c).wrapping_sub(o.pre) as u32;
+                }
+                at[d] += counts[d][BLOCK - 1] as usize;
+            }
+        }
+        let symmetric = self.criteria.mode == LaneChange::Symmetric;
+        let (mut any, mut both) = (0u32, 0u32);
+        let mut side = [0i8; BLOCK];
+        for u in 0..BLOCK {
+            // On an open road a vehicle whose rear is not on the road yet
+            // does not change.
+            let on = !self.open | (h[u] >= BIAS + len - 1);
+            let right = ok[0][u] & on & (t1[u] | !symmetric);
+            let left = ok[1][u] & on & t1[u];
+            // Under the asymmetric rules left wins; a symmetric vehicle
+            // free on both sides compares its gaps (below).
+            side[u] = i8::from(left) - i8::from(right & !left);
+            any |= u32::from(left | right) << u;
+            both |= u32::from(symmetric & left & right) << u;
+        }
+        while any != 0 {
+            let u = any.trailing_zeros() as usize;
+            any &= any - 1;
+            if both >> u & 1 == 1 {
+                movers.extend(self.exact(l, k0 + u));
+            } else {
+                movers.push(Wish {
+                    k: (k0 + u) as u32,
+                    side: side[u],
+                    rank: rank[usize::from(side[u] > 0)][u],
+                });
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod simd {
+    use super::*;
+
+    /// [`Near::decide_fast`] compiled for AVX2 (a block's counts are one
+    /// vector of eight).
+    #[target_feature(enable = "avx2")]
+    pub(super) fn decide_avx2<R: RuleSet>(
+        near: &Near<'_, R>,
+        l: usize,
+        window: Window,
+        movers: &mut Vec<Wish>,
+        parts: &mut [Vec<Wish>; STREAMS],
+    ) {
+        near.decide_fast(l, window, movers, parts);
     }
 }
 
@@ -1003,175 +1241,6 @@ fn rotation(x: &[u32]) -> usize {
 fn index(start: usize, n: usize, k: usize) -> usize {
     let j = start + k;
     if j >= n { j - n } else { j }
-}
-
-/// The vehicle fronts of a road lane as bits, cell c at bit c + 64, with
-/// the 64 cells beyond either end of a ring repeated there (an open
-/// road's stay empty), so that a window across cell 0 reads as one; and
-/// each word's rank, the fronts below its first cell.
-#[derive(Debug, Clone)]
-struct Occupancy {
-    words: Vec<u64>,
-    ranks: Vec<u32>,
-}
-
-impl Occupancy {
-    /// Cells repeated beyond each end.
-    const PAD: i64 = 64;
-    /// The longest look-back or look-ahead [`Occupancy::near`] takes.
-    const MAX_SHIFT: u64 = 63;
-
-    fn new(cells: u32) -> Self {
-        let words = (cells as usize + 2 * Self::PAD as usize) / 64 + 2;
-        Self {
-            words: vec![0; words],
-            ranks: vec![0; words],
-        }
-    }
-
-    /// The fronts of `ring`'s vehicles now.
-    fn fill_from<R: RuleSet>(&mut self, ring: &Ring<R>) {
-        let x = ring.view().positions;
-        self.fill(x, rotation(x), ring.cells(), !ring.is_open());
-    }
-
-    /// The bits of the vehicles at `x` (ring order, `start` the one nearest
-    /// cell 0) on a road of `cells` cells, a ring when `ring`.
-    fn fill(&mut self, x: &[u32], start: usize, cells: u32, ring: bool) {
-        self.words.iter_mut().for_each(|w| *w = 0);
-        let pad = Self::PAD as usize;
-        // In order of position each word's fronts come one after another:
-        // the last store to a word holds all of them (no read-modify-write
-        // chain through memory).
-        let (mut acc, mut prev) = (0u64, usize::MAX);
-        let words = &mut self.words[..];
-        for part in [&x[start..], &x[..start]] {
-            for &p in part {
-                let b = p as usize + pad;
-                let (w, bit) = (b / 64, 1u64 << (b % 64));
-                acc = if w == prev { acc | bit } else { bit };
-                prev = w;
-                words[w] = acc;
-            }
-        }
-        let mut rank = 0u32;
-        for (w, r) in self.ranks.iter_mut().enumerate() {
-            *r = rank;
-            if w >= 1 {
-                rank += self.words[w].count_ones();
-            }
-        }
-        if !ring {
-            return;
-        }
-        let k = i64::from(cells);
-        if k >= Self::PAD {
-            // The cells beyond either end, copied 64 at a time.
-            let (first, last) = (self.read(pad), self.read(cells as usize));
-            self.or(cells as usize + pad, first);
-            self.or(0, last);
-            return;
-        }
-        // A ring shorter than the padding repeats several times.
-        let mut set = |c: i64| {
-            let b = (c + Self::PAD) as usize;
-            self.words[b / 64] |= 1 << (b % 64);
-        };
-        for &p in x {
-            let p = i64::from(p);
-            let mut c = p - k;
-            while c >= -Self::PAD {
-                set(c);
-                c -= k;
-            }
-            let mut c = p + k;
-            while c < k + Self::PAD {
-                set(c);
-                c += k;
-            }
-        }
-    }
-
-    /// The 64 bits from bit `b` on.
-    fn read(&self, b: usize) -> u64 {
-        let (w, o) = (b / 64, b % 64);
-        let hi = if o == 0 {
-            0
-        } else {
-            self.words[w + 1] << (64 - o)
-        };
-        (self.words[w] >> o) | hi
-    }
-
-    /// Sets the bits of `bits` from bit `b` on.
-    fn or(&mut self, b: usize, bits: u64) {
-        let (w, o) = (b / 64, b % 64);
-        self.words[w] |= bits << o;
-        if o != 0 {
-            self.words[w + 1] |= bits >> (64 - o);
-        }
-    }
-
-    /// The fronts in cells `64 m .. 64 m + 64` (bits beyond a ring's last
-    /// cell repeat its first cells).
-    #[inline(always)]
-    fn word(&self, m: usize) -> u64 {
-        self.words[m + 1]
-    }
-
-    /// The fronts below cell `64 m`.
-    #[inline(always)]
-    fn rank_of_word(&self, m: usize) -> u32 {
-        self.ranks[m + 1]
-    }
-
-    /// The fronts in cells below `c` (`c` below K).
-    #[inline(always)]
-    fn rank(&self, c: u32) -> u32 {
-        let b = c as usize + Self::PAD as usize;
-        let (w, o) = (b / 64, b % 64);
-        self.ranks[w] + (self.words[w] & ((1u64 << o) - 1)).count_ones()
-    }
-
-    /// Bit j: whether a front lies in cells `64 m + j + 1 ..= 64 m + j +
-    /// reach` (`reach` in `1..=`[`Occupancy::MAX_SHIFT`]).
-    #[inline(always)]
-    fn ahead(&self, m: usize, reach: u32) -> u64 {
-        let (mid, hi) = (self.words[m + 1], self.words[m + 2]);
-        let w = (u128::from(mid) | u128::from(hi) << 64) >> 1;
-        spread(w, reach - 1, |w, s| w >> (s & 63)) as u64
-    }
-
-    /// Bit j: whether a front lies in cells `64 m + j - back ..= 64 m + j +
-    /// ahead` (each at most [`Occupancy::MAX_SHIFT`]), for the 64 cells of
-    /// word m at once: shifted copies or-ed in log2 steps.
-    #[inline(always)]
-    fn near(&self, m: usize, back: u32, ahead: u32) -> u64 {
-        let (lo, mid, hi) = (self.words[m], self.words[m + 1], self.words[m + 2]);
-        // Every shift is below 64 (the mask tells the compiler so).
-        let fwd = spread(u128::from(mid) | u128::from(hi) << 64, ahead, |w, s| {
-            w >> (s & 63)
-        });
-        let bwd = spread(u128::from(lo) | u128::from(mid) << 64, back, |w, s| {
-            w << (s & 63)
-        });
-        fwd as u64 | (bwd >> 64) as u64
-    }
-}
-
-/// `w` or-ed with `shift(w, d)` for every d in `1..=by`, in log2(by)
-/// shifts.
-#[inline(always)]
-fn spread(mut w: u128, by: u32, shift: impl Fn(u128, u32) -> u128) -> u128 {
-    let mut span = 1;
-    while 2 * span <= by + 1 {
-        w |= shift(w, span);
-        span *= 2;
-    }
-    if span < by + 1 {
-        w |= shift(w, by + 1 - span);
-    }
-    w
 }
 
 /// Empty cells between a front at `x` and the rear of a leader of `len`
@@ -1238,6 +1307,18 @@ struct Mover {
     v: u8,
     state: u8,
     id: u64,
+    /// The fronts of the road lane it changes into below its cell.
+    rank: u32,
+}
+
+/// A vehicle that wants to change lanes: its place from cell 0 up in its
+/// road lane, its side (+1 left, -1 right, 0 a move cancelled by a
+/// conflict) and the fronts below its cell in the road lane of that side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Wish {
+    k: u32,
+    side: i8,
+    rank: u32,
 }
 
 /// The vehicles coming into a road lane from its right and its left
@@ -1250,7 +1331,7 @@ struct Incoming<'a, R: RuleSet> {
 struct Side<'a, R: RuleSet> {
     lane: Sorted<'a>,
     ring: &'a Ring<R>,
-    movers: &'a [(u32, i8)],
+    movers: &'a [Wish],
     /// The direction that brings a mover here.
     want: i8,
     next: usize,
@@ -1260,8 +1341,8 @@ impl<'a, R: RuleSet> Side<'a, R> {
     /// The next mover this way.
     fn peek(&mut self) -> Option<Mover> {
         while self.next < self.movers.len() {
-            let (k, w) = self.movers[self.next];
-            if w == self.want {
+            let Wish { k, side, rank } = self.movers[self.next];
+            if side == self.want {
                 let n = self.lane.x.len();
                 let i = index(self.lane.start, n, k as usize);
                 let view = self.ring.view();
@@ -1274,6 +1355,7 @@ impl<'a, R: RuleSet> Side<'a, R> {
                         .ids()
                         .and_then(|ids| ids.get(i).copied())
                         .unwrap_or(0),
+                    rank,
                 });
             }
             self.next += 1;
@@ -1282,7 +1364,7 @@ impl<'a, R: RuleSet> Side<'a, R> {
     }
 }
 
-type SideOf<'a, R> = Option<(Sorted<'a>, &'a Ring<R>, &'a [(u32, i8)])>;
+type SideOf<'a, R> = Option<(Sorted<'a>, &'a Ring<R>, &'a [Wish])>;
 
 impl<'a, R: RuleSet> Incoming<'a, R> {
     /// From the right neighbour (moving left, +1) and the left one (-1).
@@ -1437,76 +1519,101 @@ pub fn run_road<R: RuleSet>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::{Schedule, Vdr};
 
-    /// The occupancy's windows and ranks are the brute-force answers,
-    /// across cell 0 and on rings shorter than the padding alike, and on
-    /// open roads, where nothing lies beyond either end.
+    /// The wishes of every road lane by the fast path and by the criteria
+    /// one by one ([`Near::exact`]) on random roads: rings (their ring
+    /// order wrapping) and open roads, one- and three-cell vehicles, both
+    /// rule sets, look-aheads and look-backs of several lengths, road
+    /// lanes far denser than their neighbours (the window's overflow),
+    /// empty ones, and every instruction set.
     #[test]
-    fn the_occupancy_is_the_brute_force_answer() {
-        let mut seed = 12345u64;
-        for cells in [9u32, 20, 63, 64, 65, 130, 200] {
-            for fill in [2u64, 3, 5] {
-                let x: Vec<u32> = (0..cells)
-                    .filter(|_| {
-                        seed = seed
-                            .wrapping_mul(6364136223846793005)
-                            .wrapping_add(1442695040888963407);
-                        (seed >> 33).is_multiple_of(fill)
-                    })
-                    .collect();
-                for ring in [true, false] {
-                    // Ring order with a wrap: the vehicle nearest cell 0
-                    // last but two.
-                    let s = x.len().saturating_sub(2);
-                    let rotated: Vec<u32> = x[s..].iter().chain(&x[..s]).copied().collect();
-                    let (xs, start) = if ring {
-                        (rotated, x.len() - s)
-                    } else {
-                        (x.clone(), 0)
-                    };
-                    let mut o = Occupancy::new(cells);
-                    o.fill(&xs, start % xs.len().max(1), cells, ring);
-                    let taken = |c: i64| {
-                        if ring {
-                            x.contains(&(c.rem_euclid(i64::from(cells)) as u32))
+    fn the_fast_path_decides_as_the_criteria_one_by_one() {
+        let mut seed = 99u64;
+        let mut draw = |m: u64| {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 33) % m
+        };
+        let mut fast_paths = 0;
+        for case in 0..160 {
+            let cells = [256u32, 300, 1000, 4099][case % 4];
+            let lanes = 2 + case % 3;
+            let len = [1u32, 1, 3][case / 4 % 3];
+            let open = case / 12 % 2 == 1;
+            let mode = [LaneChange::Symmetric, LaneChange::Asymmetric][case / 24 % 2];
+            let rules = LaneChangeRules {
+                mode,
+                ell_plus: [1, 0, 3][case / 48 % 3],
+                ell_o_back: [None, Some(0), Some(20)][case % 3],
+                p_change: 1.0,
+            };
+            let rings: Vec<Ring<Vdr>> = (0..lanes)
+                .map(|l| {
+                    // Fill from 0 (empty) to every cell a vehicle can take.
+                    let fill = [0u64, 2, 10, 40, 100][(case + 3 * l) % 5];
+                    let mut x = Vec::new();
+                    let mut c = draw(u64::from(len)) as u32;
+                    while c + len <= cells {
+                        if draw(100) < fill {
+                            x.push(c + len - 1);
+                            c += len;
                         } else {
-                            (0..i64::from(cells)).contains(&c) && x.contains(&(c as u32))
-                        }
-                    };
-                    for here in 0..cells {
-                        let below = x.iter().filter(|&&p| p < here).count() as u32;
-                        assert_eq!(o.rank(here), below, "K {cells} x {x:?} rank {here}");
-                    }
-                    for m in 0..(cells as usize).div_ceil(64) {
-                        for reach in [1u32, 2, 6, 63] {
-                            let bits = o.ahead(m, reach);
-                            for j in 0..64u32 {
-                                let h = 64 * m as i64 + i64::from(j);
-                                if h >= i64::from(cells) {
-                                    break;
-                                }
-                                let brute = (h + 1..=h + i64::from(reach)).any(taken);
-                                assert_eq!(bits >> j & 1 == 1, brute, "K {cells} at {h} {reach}");
-                            }
-                        }
-                        for (back, ahead) in [(0, 0), (0, 1), (3, 2), (6, 7), (1, 1), (63, 63)] {
-                            let bits = o.near(m, back, ahead);
-                            for j in 0..64u32 {
-                                let h = 64 * m as i64 + i64::from(j);
-                                if h >= i64::from(cells) {
-                                    break;
-                                }
-                                let brute = (h - i64::from(back)..=h + i64::from(ahead)).any(taken);
-                                assert_eq!(
-                                    bits >> j & 1 == 1,
-                                    brute,
-                                    "K {cells} ring {ring} x {x:?} at {h} ({back}, {ahead})"
-                                );
-                            }
+                            c += 1;
                         }
                     }
+                    let v: Vec<u8> = x.iter().map(|_| draw(6) as u8).collect();
+                    let (mut x, mut v) = (x, v);
+                    if !open && !x.is_empty() {
+                        let s = draw(x.len() as u64) as usize;
+                        x.rotate_left(s);
+                        v.rotate_left(s);
+                    }
+                    let rule = Vdr::new(5, Schedule::constant(0.0), Schedule::constant(0.0), false);
+                    let mut ring = Ring::new(u64::from(cells), x, v, rule, 1).expect("a lane");
+                    if open {
+                        ring.set_open(crate::OpenRoad {
+                            alpha: 0.0,
+                            beta: 0.0,
+                        })
+                        .unwrap();
+                    }
+                    ring.set_length(len).expect("vehicles that fit");
+                    ring
+                })
+                .collect();
+            let road = MultiLane::new(rings, &rules, 5);
+            let start: Vec<usize> = road
+                .lanes
+                .iter()
+                .map(|r| rotation(r.view().positions))
+                .collect();
+            fast_paths += usize::from(road.fast.is_some());
+            for isa in Isa::available() {
+                let near = Near {
+                    lanes: &road.lanes,
+                    sorted: &road.sorted,
+                    start: &start,
+                    criteria: road.criteria,
+                    fast: road.fast,
+                    isa,
+                    open: road.open,
+                    len: road.len,
+                };
+                for l in 0..lanes {
+                    let (mut got, mut parts) = (Vec::new(), Default::default());
+                    near.decide(l, &mut got, &mut parts);
+                    let want: Vec<Wish> = (0..road.lanes[l].vehicles())
+                        .filter_map(|k| near.exact(l, k))
+                        .collect();
+                    assert_eq!(
+                        got, want,
+                        "case {case}: K {cells}, road lane {l} of {lanes}, L {len}, open {open}, {rules:?}, {isa:?}"
+                    );
                 }
             }
         }
+        assert!(fast_paths >= 150, "{fast_paths}");
     }
 }

@@ -680,6 +680,46 @@ fn lanes_crossing_a_segment_boundary_stay_exact() {
     c.with_road(Restore { cut: 5, total: 12 }).unwrap();
 }
 
+/// Long vehicles on three road lanes never overlap: two changing into
+/// overlapping cells of the middle road lane from either side (fronts at
+/// 8 and 9 here, two cells long) both stay, as two one-cell vehicles
+/// wanting one cell do; and in random runs of long vehicles on rings and
+/// open roads no two fronts of a road lane lie closer than L.
+#[test]
+fn long_vehicles_wanting_overlapping_cells_both_stay() {
+    let lanes: [&[(u32, u8)]; 3] = [&[(9, 2), (11, 0)], &[], &[(8, 2), (10, 0)]];
+    assert_eq!(changes_of(&lanes, 2, false), 0);
+    // One of them alone changes.
+    assert_eq!(changes_of(&[lanes[0], &[], &[]], 2, false), 1);
+    assert_eq!(changes_of(&[&[], &[], lanes[2]], 2, false), 1);
+    for (mode, open) in [
+        (LaneChange::Asymmetric, true),
+        (LaneChange::Symmetric, true),
+        (LaneChange::Asymmetric, false),
+    ] {
+        let mut c = config(Model::Stca, 3, mode, 0.8);
+        if open {
+            c.extra.open = Some(tca_sim::OpenRoad {
+                alpha: 0.7,
+                beta: 0.9,
+            });
+        } else {
+            c.vehicles = 60;
+        }
+        c.extra.length = 2;
+        c.cells = 200;
+        for (step, (lanes, _, _)) in run_road(&c, 200).iter().enumerate() {
+            for lane in lanes {
+                let mut x: Vec<u32> = lane.iter().map(|&(x, _)| x).collect();
+                x.sort_unstable();
+                let close = x.windows(2).any(|w| w[1] - w[0] < 2)
+                    || (!open && x.len() > 1 && x[0] + 200 - x[x.len() - 1] < 2);
+                assert!(!close, "{mode:?} open {open} step {step}: {x:?}");
+            }
+        }
+    }
+}
+
 /// FNV-1a over a trace: every road lane's positions and speeds, the
 /// measurements and the lane changes of every step.
 fn fingerprint(trace: &Trace) -> u64 {
@@ -764,10 +804,14 @@ fn lane_change_outcomes_are_those_of_before() {
         c.vehicles = 10;
         add(c, 40, 0xa646b0139e3dd779);
         // Open roads and long vehicles (fingerprints of the first version
-        // that ran them, kept as the later speed-ups change nothing).
+        // that ran them, kept as the later speed-ups change nothing; the
+        // asymmetric one's since two long vehicles changing into
+        // overlapping cells of one road lane from either side conflict,
+        // as two one-cell vehicles wanting one cell do: before, both
+        // changed and overlapped).
         for (mode, want) in [
             (LaneChange::Symmetric, 0xacfbb97d9863c13c),
-            (LaneChange::Asymmetric, 0x938216c84c8ddf95),
+            (LaneChange::Asymmetric, 0xe4c83c73dc82d44f),
         ] {
             let mut c = config(Model::Stca, 3, mode, 0.8);
             c.extra.open = Some(tca_sim::OpenRoad {
