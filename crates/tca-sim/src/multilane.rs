@@ -868,7 +868,7 @@ struct SortedLane {
     x: Vec<i32>,
     pre: usize,
     n: usize,
-    /// The own vehicles' speeds, from cell 0 up.
+    /// The own vehicles' speeds, from cell 0 up, then `BLOCK` zeros.
     v: Vec<u8>,
 }
 
@@ -902,6 +902,8 @@ impl SortedLane {
         for part in [&v[start..], &v[..start]] {
             self.v.extend_from_slice(part);
         }
+        // A last block's missing vehicles read these.
+        self.v.extend([0; BLOCK]);
         if ring.is_open() {
             self.x.push(cells - 1 + len + BIAS);
         } else {
@@ -1037,21 +1039,20 @@ impl<R: RuleSet> Near<'_, R> {
             // SAFETY: `MultiLane::set_isa` and `Isa::detect` only select
             // instruction sets the running CPU reports.
             Isa::Avx2 | Isa::Avx512 => unsafe { simd::decide_avx2(self, l, window, movers, parts) },
-            _ => self.decide_fast(l, window, movers, parts),
+            _ => self.decide_fast::<false>(l, window, movers, parts),
         }
     }
 
     /// [`Near::decide`] through the window: road lane `l`'s vehicles from
     /// cell 0 up in blocks of `BLOCK`, in `STREAMS` stretches taken in
-    /// turns; each block's `gap_o` ranks counted at once against `WINDOW`
-    /// fronts of each neighbour from where the stretch's previous block
-    /// ended (no search, no branch per vehicle). The blocks' vehicles
-    /// whose rules need more (a symmetric choice between two sides, a
-    /// neighbour denser than the window), the last vehicle (whose gap
-    /// wraps or ends at the road's end) and those after the last whole
-    /// stretch go through [`Near::exact`].
+    /// turns (then the blocks left over); each block's vehicles counted at
+    /// once against `WINDOW` fronts of each neighbour from where the
+    /// stretch's previous block ended (no search, no branch per vehicle).
+    /// A symmetric choice between two free sides goes through
+    /// [`Near::exact`]. `AVX2`: count with AVX2 (only where the CPU has
+    /// it).
     #[inline(always)]
-    fn decide_fast(
+    fn decide_fast<const AVX2: bool>(
         &self,
         l: usize,
         window: Window,
@@ -1068,35 +1069,42 @@ impl<R: RuleSet> Near<'_, R> {
             (l > 0).then(|| &self.sorted[l - 1]),
             (l + 1 < count).then(|| &self.sorted[l + 1]),
         ];
-        let per = (n - 1) / BLOCK / STREAMS;
+        // Where the counts of the block starting at vehicle k begin.
+        let from = |k: usize| {
+            let q = own.x[own.pre + k] - window.back;
+            sides.map(|side| side.map_or(0, |o| o.x.partition_point(|&e| e < q)))
+        };
+        let blocks = n.div_ceil(BLOCK);
+        let per = blocks / STREAMS;
         let mut at = [[0usize; 2]; STREAMS];
         for (s, (at, part)) in at.iter_mut().zip(parts.iter_mut()).enumerate() {
             part.clear();
-            let q = own.x[own.pre + s * per * BLOCK] - window.back;
-            for (a, side) in at.iter_mut().zip(&sides) {
-                if let Some(o) = side {
-                    *a = o.x.partition_point(|&e| e < q);
-                }
+            if per > 0 {
+                *at = from(s * per * BLOCK);
             }
         }
         for b in 0..per {
             for (s, (at, part)) in at.iter_mut().zip(parts.iter_mut()).enumerate() {
-                self.block(l, window, &sides, (s * per + b) * BLOCK, at, part);
+                self.block::<AVX2>(l, window, &sides, (s * per + b) * BLOCK, at, part);
             }
         }
         for part in parts.iter() {
             movers.extend_from_slice(part);
         }
-        for k in STREAMS * per * BLOCK..n {
-            movers.extend(self.exact(l, k));
+        let rest = STREAMS * per;
+        if rest < blocks {
+            let mut at = from(rest * BLOCK);
+            for b in rest..blocks {
+                self.block::<AVX2>(l, window, &sides, b * BLOCK, &mut at, movers);
+            }
         }
     }
 
     /// The wishes of road lane `l`'s vehicles `k0..k0 + BLOCK` from cell
-    /// 0 up into `movers`, each neighbour's fronts read from `at` on
-    /// (moved on past the block).
+    /// 0 up (fewer in its last block) into `movers`, each neighbour's
+    /// fronts read from `at` on (moved on past the block).
     #[inline(always)]
-    fn block(
+    fn block<const AVX2: bool>(
         &self,
         l: usize,
         window: Window,
@@ -1107,99 +1115,130 @@ impl<R: RuleSet> Near<'_, R> {
     ) {
         let own = &self.sorted[l];
         let base = own.pre + k0;
-        let h: [i32; BLOCK] = own.x[base..base + BLOCK].try_into().expect("a block");
-        let next: [i32; BLOCK] = own.x[base + 1..base + 1 + BLOCK]
+        let mut h: [i32; BLOCK] = own.x[base..base + BLOCK].try_into().expect("a block");
+        let mut next: [i32; BLOCK] = own.x[base + 1..base + 1 + BLOCK]
             .try_into()
             .expect("a block");
-        let v: [u8; BLOCK] = own.v[k0..k0 + BLOCK].try_into().expect("a block");
+        let mut v: [u8; BLOCK] = own.v[k0..k0 + BLOCK].try_into().expect("a block");
+        let valid = (own.n - k0).min(BLOCK);
+        if valid < BLOCK {
+            // The last block: its last vehicle stands in for the missing.
+            for u in valid..BLOCK {
+                (h[u], next[u], v[u]) = (h[valid - 1], next[valid - 1], v[valid - 1]);
+            }
+        }
         let (len, ell) = (self.len as i32, self.criteria.ell_plus as i32);
-        let (mut q, mut t, mut t1) = ([0i32; BLOCK], [0i32; BLOCK], [false; BLOCK]);
+        // Everything per vehicle as 0 or 1 in lanes of i32, so that the
+        // block stays one vector. The last vehicle's leader lies beyond
+        // the road lane's last cell: on a ring the front repeated there
+        // (or, with none in the first BIAS cells, i32::MAX: then its gap
+        // exceeds any look-ahead, as the true one does), on an open road
+        // the leader just past its end.
+        let (mut q, mut t, mut t1) = ([0i32; BLOCK], [0i32; BLOCK], [0i32; BLOCK]);
         for u in 0..BLOCK {
             let vu = i32::from(v[u]);
-            t1[u] = next[u] - h[u] - len < vu + ell;
+            t1[u] = i32::from(next[u] - h[u] - len < vu + ell);
             q[u] = h[u] - window.back;
-            t[u] = h[u] + window.ahead + vu;
+            t[u] = h[u] + window.ahead + vu + 1;
         }
-        // Per side: the neighbour's fronts below each q (counted in its
-        // window), whether the first front at or past q lies beyond t.
-        let mut counts = [[0u32; BLOCK]; 2];
-        let mut dense = false;
-        for ((c, side), &a) in counts.iter_mut().zip(sides).zip(at.iter()) {
-            if let Some(o) = side {
-                let w: &[i32; WINDOW] = o.x[a..a + WINDOW].try_into().expect("a window");
-                for &e in w {
-                    for u in 0..BLOCK {
-                        c[u] += u32::from(e < q[u]);
-                    }
-                }
-                dense |= c[BLOCK - 1] as usize == WINDOW;
-            }
-        }
-        if dense {
-            // More neighbour fronts between two blocks than the window
-            // holds: this block one by one, then the windows from its end.
-            for k in k0..k0 + BLOCK {
-                movers.extend(self.exact(l, k));
-            }
-            for (a, side) in at.iter_mut().zip(sides) {
-                if let Some(o) = side {
-                    *a = o.x.partition_point(|&e| e < q[BLOCK - 1]);
-                }
-            }
-            return;
-        }
-        let (mut ok, mut rank) = ([[false; BLOCK]; 2], [[0u32; BLOCK]; 2]);
+        // Per side: the neighbour's fronts below q from `at` on, and
+        // whether the first at or past q lies at or past t (cells q..t
+        // free): counted in its window, or, where the window runs out
+        // below q (more fronts than it holds), one vehicle after the other.
+        let (mut below, mut free) = ([[0i32; BLOCK]; 2], [[0i32; BLOCK]; 2]);
+        let start = *at;
         for d in 0..2 {
-            if let Some(o) = sides[d] {
-                let w: &[i32; WINDOW] = o.x[at[d]..at[d] + WINDOW].try_into().expect("a window");
+            let Some(o) = sides[d] else { continue };
+            let w: &[i32; WINDOW] = o.x[at[d]..at[d] + WINDOW].try_into().expect("a window");
+            (below[d], free[d]) = counts::<AVX2>(w, &q, &t);
+            if below[d][BLOCK - 1] as usize == WINDOW {
+                let mut j = at[d];
                 for u in 0..BLOCK {
-                    let c = counts[d][u] as usize;
-                    ok[d][u] = w[c & (WINDOW - 1)] > t[u];
-                    // The fronts of o below q; below its own cell too
-                    // where it may change (none lies between). Elsewhere
-                    // unused (it may count fronts before cell 0).
-                    rank[d][u] = (at[d] + c).wrapping_sub(o.pre) as u32;
+                    // The fronts end with i32::MAX, above every q.
+                    while o.x[j] < q[u] {
+                        j += 1;
+                    }
+                    below[d][u] = (j - at[d]) as i32;
+                    free[d][u] = i32::from(o.x[j] >= t[u]);
                 }
-                at[d] += counts[d][BLOCK - 1] as usize;
             }
+            at[d] += below[d][BLOCK - 1] as usize;
         }
-        let symmetric = self.criteria.mode == LaneChange::Symmetric;
-        let (mut any, mut both) = (0u32, 0u32);
-        let mut side = [0i8; BLOCK];
+        let symmetric = i32::from(self.criteria.mode == LaneChange::Symmetric);
+        let (open, rear) = (i32::from(self.open), BIAS + len - 1);
+        let (mut right, mut left) = ([0i32; BLOCK], [0i32; BLOCK]);
+        let mut any = 0;
         for u in 0..BLOCK {
             // On an open road a vehicle whose rear is not on the road yet
             // does not change.
-            let on = !self.open | (h[u] >= BIAS + len - 1);
-            let right = ok[0][u] & on & (t1[u] | !symmetric);
-            let left = ok[1][u] & on & t1[u];
-            // Under the asymmetric rules left wins; a symmetric vehicle
-            // free on both sides compares its gaps (below).
-            side[u] = i8::from(left) - i8::from(right & !left);
-            any |= u32::from(left | right) << u;
-            both |= u32::from(symmetric & left & right) << u;
+            let on = (open ^ 1) | i32::from(h[u] >= rear);
+            right[u] = free[0][u] & on & (t1[u] | (symmetric ^ 1));
+            left[u] = free[1][u] & on & t1[u];
+            any |= right[u] | left[u];
         }
-        while any != 0 {
-            let u = any.trailing_zeros() as usize;
-            any &= any - 1;
-            if both >> u & 1 == 1 {
-                movers.extend(self.exact(l, k0 + u));
-            } else {
-                movers.push(Wish {
-                    k: (k0 + u) as u32,
-                    side: side[u],
-                    rank: rank[usize::from(side[u] > 0)][u],
-                });
+        if any == 0 {
+            return;
+        }
+        for u in 0..valid {
+            if right[u] | left[u] == 0 {
+                continue;
             }
+            if symmetric & right[u] & left[u] == 1 {
+                // Free on both sides: the larger gap_o decides.
+                movers.extend(self.exact(l, k0 + u));
+                continue;
+            }
+            // Under the asymmetric rules left wins.
+            let d = left[u] as usize;
+            let o = sides[d].expect("a neighbour where it is free");
+            // The neighbour's fronts below q, so below the vehicle's own
+            // cell (none lies between).
+            movers.push(Wish {
+                k: (k0 + u) as u32,
+                side: if d == 1 { 1 } else { -1 },
+                rank: (start[d] + below[d][u] as usize - o.pre) as u32,
+            });
         }
     }
+}
+
+/// For each vehicle u of a block: the fronts of `w` (a neighbour's,
+/// increasing) below `q[u]`, and 1 if the first front at or past `q[u]`
+/// lies at or past `t[u]` (0 if before). `AVX2`: with AVX2 instructions,
+/// only inside [`simd::decide_avx2`].
+#[inline(always)]
+fn counts<const AVX2: bool>(
+    w: &[i32; WINDOW],
+    q: &[i32; BLOCK],
+    t: &[i32; BLOCK],
+) -> ([i32; BLOCK], [i32; BLOCK]) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        // SAFETY: `AVX2` is true only in the instantiation that
+        // `simd::decide_avx2` compiles, which runs only where AVX2 is.
+        return unsafe { simd::counts_avx2(w, q, t) };
+    }
+    let mut below = [0i32; BLOCK];
+    for &e in w {
+        for u in 0..BLOCK {
+            below[u] += i32::from(e < q[u]);
+        }
+    }
+    let mut free = [0i32; BLOCK];
+    for u in 0..BLOCK {
+        // Past the window when all of it lies below q: the caller then
+        // counts one vehicle after the other.
+        free[u] = i32::from(w[below[u] as usize & (WINDOW - 1)] >= t[u]);
+    }
+    (below, free)
 }
 
 #[cfg(target_arch = "x86_64")]
 mod simd {
     use super::*;
+    use core::arch::x86_64::*;
 
-    /// [`Near::decide_fast`] compiled for AVX2 (a block's counts are one
-    /// vector of eight).
+    /// [`Near::decide_fast`] compiled for AVX2.
     #[target_feature(enable = "avx2")]
     pub(super) fn decide_avx2<R: RuleSet>(
         near: &Near<'_, R>,
@@ -1208,7 +1247,47 @@ mod simd {
         movers: &mut Vec<Wish>,
         parts: &mut [Vec<Wish>; STREAMS],
     ) {
-        near.decide_fast(l, window, movers, parts);
+        near.decide_fast::<true>(l, window, movers, parts);
+    }
+
+    /// [`counts`] in AVX2 registers: the eight vehicles in one vector,
+    /// each front broadcast and compared with all of them, the first
+    /// front at or past q picked by its count from the two halves of the
+    /// window.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub(super) fn counts_avx2(
+        w: &[i32; WINDOW],
+        q: &[i32; BLOCK],
+        t: &[i32; BLOCK],
+    ) -> ([i32; BLOCK], [i32; BLOCK]) {
+        const { assert!(BLOCK == 8 && WINDOW == 16) };
+        // SAFETY: every load and store is of 8 i32s inside the arrays
+        // given (lengths fixed by their types); AVX2 is enabled here.
+        unsafe {
+            let qv = _mm256_loadu_si256(q.as_ptr().cast());
+            let tv = _mm256_loadu_si256(t.as_ptr().cast());
+            let mut below = _mm256_setzero_si256();
+            for &e in w {
+                // q > e: -1, so subtracting counts it.
+                below = _mm256_sub_epi32(below, _mm256_cmpgt_epi32(qv, _mm256_set1_epi32(e)));
+            }
+            let lo = _mm256_loadu_si256(w.as_ptr().cast());
+            let hi = _mm256_loadu_si256(w.as_ptr().add(8).cast());
+            let from_hi = _mm256_cmpgt_epi32(below, _mm256_set1_epi32(7));
+            let first = _mm256_blendv_epi8(
+                _mm256_permutevar8x32_epi32(lo, below),
+                _mm256_permutevar8x32_epi32(hi, below),
+                from_hi,
+            );
+            // first >= t: not t > first.
+            let before = _mm256_cmpgt_epi32(tv, first);
+            let free = _mm256_andnot_si256(before, _mm256_set1_epi32(1));
+            let (mut b, mut f) = ([0i32; BLOCK], [0i32; BLOCK]);
+            _mm256_storeu_si256(b.as_mut_ptr().cast(), below);
+            _mm256_storeu_si256(f.as_mut_ptr().cast(), free);
+            (b, f)
+        }
     }
 }
 
