@@ -84,9 +84,9 @@ pub struct SweepArgs {
     /// out, each model's own [default: 1; brake-light: 5]
     #[arg(long)]
     pub length: Option<u32>,
-    /// Road lanes side by side on every ring (as tca run --lanes; parallel-update models,
-    /// one-cell vehicles): densities are then per cell of the road, and fundamental.csv gets
-    /// the lane columns [default: 1]
+    /// Road lanes side by side on every ring or open road (as tca run --lanes; parallel-update
+    /// models): densities are then per cell of the road, and fundamental.csv (phase_diagram.csv)
+    /// gets the lane columns [default: 1]
     #[arg(long)]
     pub lanes: Option<u32>,
     /// Lane-change rules with --lanes 2 or more, comma separated, each a set of points (none,
@@ -104,7 +104,8 @@ pub struct SweepArgs {
     pub p_change: Option<f64>,
     /// Open-road sweep: entry probabilities alpha, FROM:TO:STEP (inclusive) or a
     /// comma list; every point then runs on an open road of --cells cells (as
-    /// `tca run --open`), starting empty unless --densities is given.
+    /// `tca run --open`; with --lanes, every road lane its own entrance and exit),
+    /// starting empty unless --densities is given.
     #[arg(
         long,
         value_name = "LIST",
@@ -269,14 +270,6 @@ impl SweepArgs {
         }
         if let Some(list) = &self.betas {
             s.betas = tca_study::probability_list(list, "--betas", max)?;
-        }
-        if s.lanes > 1 && !s.alphas.is_empty() {
-            // The open-road sweep's rows have no per-lane columns and count
-            // the entrance and exit of one road lane.
-            return Err(usage(format!(
-                "--alphas does not support --lanes above 1 yet, got --lanes {}",
-                s.lanes
-            )));
         }
         if let Some(list) = &self.profiles {
             s.profiles = parse_profiles(list)?;

@@ -116,11 +116,87 @@ fn lane_sweeps_keep_single_lane_outputs_and_merge_their_shards() {
         "--record does not support --lanes above 1 yet",
     );
     refused(
-        &args("sweep --lanes 2 --alphas 0.5 --betas 0.5 --out x"),
-        "--alphas does not support --lanes above 1 yet",
-    );
-    refused(
         &args("sweep --lanes 2 --p-change 2 --out x"),
         "--p-change must be within [0, 1], got 2",
     );
+}
+
+/// Open-road sweeps with lanes: without lane changes road lane 0 is the
+/// single-lane open road of the run's seed (its entries, exits, density
+/// and profile), the whole road's rates are the road lanes' means; with
+/// them the lane columns and maps are written, and shares add up to 1.
+#[test]
+fn open_road_sweeps_take_lanes() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = "--models stca --vmax 2 --p 0.2 --cells 40 --alphas 0.3,0.9 --betas 0.7 \
+                --profiles 0.9:0.7 --warmup 20 --steps 300";
+    let run = |name: &str, extra: &str| {
+        let out = dir.path().join(name);
+        ok(tca()
+            .arg("sweep")
+            .args(args(&format!("{base} {extra}")))
+            .args(["--out", out.to_str().unwrap(), "--quiet"]));
+        let read = |f: &str| std::fs::read_to_string(out.join(f)).unwrap();
+        (read("phase_diagram.csv"), read("profiles.csv"), out)
+    };
+    let (one, one_profiles, _) = run("one", "");
+    let (two, two_profiles, _) = run("two", "--lanes 2 --lane-change none");
+    let num =
+        |csv: &str, name: &str, row: usize| -> f64 { values(csv, name)[row].parse().unwrap() };
+    let lane0 = |csv: &str, name: &str, row: usize| -> f64 {
+        values(csv, name)[row]
+            .split(';')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    for row in 0..2 {
+        assert_eq!(lane0(&two, "lane_inflows", row), num(&one, "inflow", row));
+        assert_eq!(lane0(&two, "lane_outflows", row), num(&one, "outflow", row));
+        let d = lane0(&two, "lane_densities", row) - num(&one, "density", row);
+        assert!(d.abs() < 1e-12, "{two}");
+        let mean = |name: &str| -> f64 {
+            let v: Vec<f64> = values(&two, name)[row]
+                .split(';')
+                .map(|x| x.parse().unwrap())
+                .collect();
+            v.iter().sum::<f64>() / v.len() as f64
+        };
+        assert!((num(&two, "inflow", row) - mean("lane_inflows")).abs() < 1e-12);
+        assert!((num(&two, "outflow", row) - mean("lane_outflows")).abs() < 1e-12);
+    }
+    assert_eq!(values(&two, "lane_changes"), ["0", "0"]);
+    // The profile of road lane 0 is the single lane's, line for line.
+    let lane0_profile: Vec<String> = two_profiles
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').nth(4) == Some("0"))
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            [&f[..4], &f[5..]].concat().join(",")
+        })
+        .collect();
+    let single: Vec<&str> = one_profiles.lines().skip(1).collect();
+    assert_eq!(lane0_profile, single);
+    // With lane changes: the columns, the maps, shares adding up to 1.
+    let (sym, _, out) = run("sym", "--lanes 2");
+    assert!(
+        values(&sym, "lane_changes").iter().any(|c| *c != "0"),
+        "{sym}"
+    );
+    for usage in values(&sym, "lane_usage") {
+        let sum: f64 = usage.split(';').map(|u| u.parse::<f64>().unwrap()).sum();
+        assert!((sum - 1.0).abs() < 1e-12, "{usage}");
+    }
+    for stem in [
+        "phase_diagram",
+        "lane_usage_0",
+        "lane_usage_1",
+        "lane_changes",
+        "profiles",
+    ] {
+        let bytes = std::fs::read(out.join(format!("{stem}.png"))).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{stem}");
+    }
 }

@@ -5,16 +5,26 @@
 //! parameter set, and the profiles as curves. Like a ring sweep's, every
 //! one of them is a function of the rows alone, so a local run and the
 //! merge of its shards write the same bytes.
+//!
+//! A multi-lane study's roads (`lanes` above 1) run through
+//! `Config::with_road`, each road lane with its own entrance and exit:
+//! `inflow`, `outflow`, `density` and `flow` are then per road lane on
+//! average (so a road lane without lane changes obeys the single-lane
+//! laws), the table adds each road lane's values after the single-lane
+//! layout ([`LANE_COLUMNS`]), `profiles.csv` gets a `lane` column (one
+//! profile per road lane), and the diagrams add heat maps of each road
+//! lane's share of the vehicles and of the lane changes.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
 use tca_analyse::fundamental::{Column, optional, write_csv};
 use tca_analyse::plot::{ColourGrid, Curve, Lines, colour_grid_png_svg, lines_png_svg};
-use tca_sim::Averages;
+use tca_sim::{Averages, LaneAverages};
 
 use crate::grid::{Study, distinct};
 use crate::points::{OpenMeasure, PointParams, PointResult};
+use crate::sweep::{changes_per_km_h, lane_usage, per_lane};
 use crate::{Result, failed};
 
 /// One row of `phase_diagram.csv`: an open-road point and what it measured.
@@ -32,6 +42,8 @@ pub struct OpenRow {
     pub averages: Averages,
     /// Entries, exits and the profile over the measured steps.
     pub measure: OpenMeasure,
+    /// Each road lane's averages on a multi-lane road.
+    pub lanes: Option<LaneAverages>,
 }
 
 impl OpenRow {
@@ -47,17 +59,50 @@ impl OpenRow {
             length: c.extra.length,
             averages: r.averages,
             measure: r.open.clone().unwrap_or_default(),
+            lanes: r.lanes.clone(),
         })
     }
 
-    /// Vehicles entering per step over the measured steps.
-    pub fn inflow(&self) -> f64 {
-        per_step(self.measure.entered, self.averages.steps)
+    /// Road lanes side by side.
+    fn road_lanes(&self) -> u32 {
+        self.params.lanes.max(1)
     }
 
-    /// Vehicles leaving per step over the measured steps: the current J.
+    /// Vehicles entering per step over the measured steps (per road lane
+    /// on average on a multi-lane road).
+    pub fn inflow(&self) -> f64 {
+        self.per_lane(per_step(self.measure.entered, self.averages.steps))
+    }
+
+    /// Vehicles leaving per step over the measured steps: the current J
+    /// (per road lane on average on a multi-lane road).
     pub fn outflow(&self) -> f64 {
-        per_step(self.measure.left, self.averages.steps)
+        self.per_lane(per_step(self.measure.left, self.averages.steps))
+    }
+
+    /// A whole road's rate per road lane on average (one road lane: as it
+    /// is, so single-lane rows keep their bytes).
+    fn per_lane(&self, rate: f64) -> f64 {
+        match self.road_lanes() {
+            1 => rate,
+            r => rate / f64::from(r),
+        }
+    }
+
+    /// Each road lane's entries per step, rightmost first (empty on one
+    /// road lane).
+    pub fn lane_inflows(&self) -> Vec<f64> {
+        let steps = self.averages.steps;
+        let lanes = &self.measure.lanes;
+        lanes.iter().map(|l| per_step(l.entered, steps)).collect()
+    }
+
+    /// Each road lane's exits per step, rightmost first (empty on one road
+    /// lane).
+    pub fn lane_outflows(&self) -> Vec<f64> {
+        let steps = self.averages.steps;
+        let lanes = &self.measure.lanes;
+        lanes.iter().map(|l| per_step(l.left, steps)).collect()
     }
 
     /// Everything that tells the row's parameter set apart but alpha, beta
@@ -124,15 +169,82 @@ pub const COLUMNS: [Column<OpenRow>; 31] = columns![
     "security_gap" => |r| optional(r.params.security_gap.map(f64::from)),
 ];
 
-/// `phase_diagram.csv` of rows in point order.
-pub fn phase_diagram_csv(rows: &[OpenRow]) -> String {
-    write_csv(&COLUMNS, rows)
+/// The lane columns of a multi-lane open-road sweep's
+/// `phase_diagram.csv`, after [`COLUMNS`]: the rules, then each road
+/// lane's entries and exits per step, density, flow, mean speed and share
+/// of the vehicles (`a;b;...`, rightmost first), and the lane changes.
+pub const LANE_COLUMNS: [Column<OpenRow>; 15] = columns![
+    "lanes" => |r| r.params.lanes.to_string(),
+    "lane_change" => |r| r.params.lane_change.map(|c| c.mode.name()).unwrap_or_default().to_string(),
+    "ell_plus" => |r| optional(r.params.lane_change.map(|c| f64::from(c.ell_plus))),
+    "ell_o_back" => |r| {
+        let c = r.params.lane_change;
+        optional(c.map(|c| f64::from(c.ell_o_back.unwrap_or(r.params.vmax))))
+    },
+    "p_change" => |r| optional(r.params.lane_change.map(|c| c.p_change)),
+    "lane_inflows" => |r| per_lane(&r.lane_inflows()),
+    "lane_outflows" => |r| per_lane(&r.lane_outflows()),
+    "lane_densities" => |r| r.lanes.as_ref().map(|l| per_lane(&l.densities)).unwrap_or_default(),
+    "lane_flows" => |r| r.lanes.as_ref().map(|l| per_lane(&l.flows)).unwrap_or_default(),
+    "lane_mean_speeds" => |r| r.lanes.as_ref().map(|l| per_lane(&l.mean_speeds)).unwrap_or_default(),
+    "lane_usage" => |r| r.lanes.as_ref().map(|l| per_lane(&lane_usage(l))).unwrap_or_default(),
+    "lane_changes" => |r| r.lanes.as_ref().map(|l| l.lane_changes.to_string()).unwrap_or_default(),
+    "lane_changes_per_step" => |r| optional(r.lanes.as_ref().map(|l| l.lane_changes_per_step)),
+    "lane_changes_per_vehicle" => |r| optional(r.lanes.as_ref().map(|l| l.lane_changes_per_vehicle)),
+    "lane_changes_per_km_h" => |r| optional(r.lanes.as_ref().map(|l| {
+        changes_per_km_h(l.lane_changes_per_step, r.params.cells)
+    })),
+];
+
+/// The layout of a study's `phase_diagram.csv`: [`COLUMNS`], and
+/// [`LANE_COLUMNS`] after them for a multi-lane study.
+pub fn layout(study: &Study) -> Vec<Column<OpenRow>> {
+    let copy = |c: &Column<OpenRow>| Column {
+        name: c.name,
+        cell: c.cell,
+    };
+    let lanes: &[Column<OpenRow>] = if study.lanes > 1 { &LANE_COLUMNS } else { &[] };
+    COLUMNS.iter().chain(lanes).map(copy).collect()
+}
+
+/// `phase_diagram.csv` of rows in point order, in a layout.
+pub fn phase_diagram_csv(layout: &[Column<OpenRow>], rows: &[OpenRow]) -> String {
+    write_csv(layout, rows)
 }
 
 /// The density in each bin of a row's profile: vehicle fronts per cell and
 /// step, with the cells `[from, to)` of the bin. Empty without a profile.
 pub fn profile_of(row: &OpenRow) -> Vec<(u64, u64, f64)> {
-    let counts = &row.measure.profile;
+    binned(row, &row.measure.profile)
+}
+
+/// The profiles of a row, each with its road lane (`None` on one road
+/// lane): the road's own, or each road lane's on a multi-lane road.
+fn profiles_of(row: &OpenRow) -> Vec<(Option<usize>, Vec<(u64, u64, f64)>)> {
+    if row.measure.lanes.is_empty() {
+        let p = profile_of(row);
+        return if p.is_empty() {
+            vec![]
+        } else {
+            vec![(None, p)]
+        };
+    }
+    row.measure
+        .lanes
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| !l.profile.is_empty())
+        .map(|(l, m)| (Some(l), binned(row, &m.profile)))
+        .collect()
+}
+
+/// Whether a row has a profile (of its road or of its road lanes).
+fn has_profile(row: &OpenRow) -> bool {
+    !row.measure.profile.is_empty() || row.measure.lanes.iter().any(|l| !l.profile.is_empty())
+}
+
+/// Bins of fronts per cell and step from a profile's counts.
+fn binned(row: &OpenRow, counts: &[u64]) -> Vec<(u64, u64, f64)> {
     let bins = counts.len() as u64;
     let steps = row.averages.steps;
     counts
@@ -156,19 +268,25 @@ pub fn profile_of(row: &OpenRow) -> Vec<(u64, u64, f64)> {
 
 /// `profiles.csv`: `row` numbers the row of `phase_diagram.csv` (1 for
 /// the first after the header), one line per bin of cells `[cell_from,
-/// cell_to)`; `density` is vehicles per cell.
+/// cell_to)`; `density` is vehicles per cell. Rows of a multi-lane road
+/// have one profile per road lane, named in a `lane` column after `seed`
+/// (0 the rightmost), which a single-lane sweep does not write.
 pub fn profiles_csv(rows: &[OpenRow]) -> String {
-    let mut csv = String::from("row,alpha,beta,seed,cell_from,cell_to,density\n");
+    let lanes = rows.iter().any(|r| !r.measure.lanes.is_empty());
+    let mut csv = String::from(if lanes {
+        "row,alpha,beta,seed,lane,cell_from,cell_to,density\n"
+    } else {
+        "row,alpha,beta,seed,cell_from,cell_to,density\n"
+    });
     for (i, r) in rows.iter().enumerate() {
-        for (from, to, density) in profile_of(r) {
-            let _ = writeln!(
-                csv,
-                "{},{},{},{},{from},{to},{density}",
-                i + 1,
-                r.alpha,
-                r.beta,
-                r.params.seed
-            );
+        for (lane, bins) in profiles_of(r) {
+            for (from, to, density) in bins {
+                let _ = write!(csv, "{},{},{},{},", i + 1, r.alpha, r.beta, r.params.seed);
+                if let Some(l) = lane {
+                    let _ = write!(csv, "{l},");
+                }
+                let _ = writeln!(csv, "{from},{to},{density}");
+            }
         }
     }
     csv
@@ -178,6 +296,65 @@ pub fn profiles_csv(rows: &[OpenRow]) -> String {
 /// outflow over (alpha, beta), the mean over seeds where a point has
 /// several.
 pub fn heat_maps(study: &Study, rows: &[OpenRow]) -> Vec<ColourGrid> {
+    let (title, key) = if study.lanes > 1 {
+        ("Outflow J per road lane", "J [vehicles/s per road lane]")
+    } else {
+        ("Outflow J", "J [vehicles/s]")
+    };
+    grids(study, rows, |r| Some(r.outflow()), title, key)
+}
+
+/// The heat maps of a multi-lane study, by file stem (before a set's
+/// suffix): each road lane's share of the vehicles (`lane_usage_L`, L = 0
+/// the rightmost) and the lane changes per vehicle and step
+/// (`lane_changes`) over (alpha, beta), one map per parameter set; none
+/// for a single-lane study.
+pub fn lane_maps(study: &Study, rows: &[OpenRow]) -> Vec<(String, Vec<ColourGrid>)> {
+    if study.lanes <= 1 {
+        return Vec::new();
+    }
+    let mut maps = Vec::new();
+    for l in 0..study.lanes as usize {
+        let name = match l {
+            0 => "the right lane".to_string(),
+            l if l + 1 == study.lanes as usize => "the left lane".to_string(),
+            l => format!("lane {}", l + 1),
+        };
+        let share = move |r: &OpenRow| {
+            r.lanes
+                .as_ref()
+                .and_then(|lanes| crate::sweep::lane_usage(lanes).get(l).copied())
+        };
+        let title = format!("Share of the vehicles in {name} (road lane {l})");
+        maps.push((
+            format!("lane_usage_{l}"),
+            grids(study, rows, share, &title, "N_l / N"),
+        ));
+    }
+    let changes = |r: &OpenRow| r.lanes.as_ref().map(|l| l.lane_changes_per_vehicle);
+    maps.push((
+        "lane_changes".to_string(),
+        grids(
+            study,
+            rows,
+            changes,
+            "Lane changes per vehicle and step",
+            "lane changes [1/(vehicle s)]",
+        ),
+    ));
+    maps
+}
+
+/// Per parameter set (in order of first appearance) a heat map of
+/// `value` over (alpha, beta), the mean over seeds where a point has
+/// several, titled `title: SET`.
+fn grids(
+    study: &Study,
+    rows: &[OpenRow],
+    value: impl Fn(&OpenRow) -> Option<f64>,
+    title: &str,
+    key: &str,
+) -> Vec<ColourGrid> {
     // Per set: its label and, per (alpha, beta), the sum of outflows and
     // how many seeds gave one.
     type Sums = Vec<Vec<(f64, u32)>>;
@@ -195,16 +372,16 @@ pub fn heat_maps(study: &Study, rows: &[OpenRow]) -> Vec<ColourGrid> {
         };
         let a = alphas.iter().position(|&a| a == r.alpha);
         let b = betas.iter().position(|&b| b == r.beta);
-        if let (Some(a), Some(b)) = (a, b) {
+        if let (Some(a), Some(b), Some(v)) = (a, b, value(r)) {
             let cell = &mut sets[i].1[a][b];
-            cell.0 += r.outflow();
+            cell.0 += v;
             cell.1 += 1;
         }
     }
     let seeds = study.seeds.len();
     sets.into_iter()
         .map(|(label, cells)| ColourGrid {
-            title: format!("Outflow J over (alpha, beta): {label}"),
+            title: format!("{title} over (alpha, beta): {label}"),
             x_label: "Entry probability alpha".into(),
             y_label: "Exit probability beta".into(),
             xs: alphas.clone(),
@@ -218,9 +395,9 @@ pub fn heat_maps(study: &Study, rows: &[OpenRow]) -> Vec<ColourGrid> {
                 })
                 .collect(),
             key_label: if seeds > 1 {
-                format!("J [vehicles/s], mean of {seeds} seeds")
+                format!("{key}, mean of {seeds} seeds")
             } else {
-                "J [vehicles/s]".into()
+                key.into()
             },
         })
         .collect()
@@ -241,16 +418,19 @@ pub fn profile_lines(rows: &[OpenRow]) -> Lines {
     };
     let curves = rows
         .iter()
-        .filter(|r| !r.measure.profile.is_empty())
-        .map(|r| {
+        .flat_map(|r| profiles_of(r).into_iter().map(move |p| (r, p)))
+        .map(|(r, (lane, bins))| {
             let mut label = format!("alpha={} beta={} seed {}", r.alpha, r.beta, r.params.seed);
+            if let Some(l) = lane {
+                let _ = write!(label, " road lane {l}");
+            }
             if sets.len() > 1 {
                 let set = sets.iter().position(|s| *s == r.set_label()).unwrap_or(0);
                 let _ = write!(label, " (set {})", set + 1);
             }
             Curve {
                 label,
-                points: profile_of(r)
+                points: bins
                     .into_iter()
                     .map(|(from, to, d)| ((from + to) as f64 / 2.0, d))
                     .collect(),
@@ -270,10 +450,15 @@ pub fn profile_lines(rows: &[OpenRow]) -> Lines {
 /// of its output set): `phase_diagram.csv`, `study.toml`, the heat maps
 /// (`phase_diagram.png/.svg`, suffixed `_set1`, `_set2`, ... with several
 /// parameter sets) and, when the study names profile points,
-/// `profiles.csv` and `profiles.png/.svg`.
+/// `profiles.csv` and `profiles.png/.svg`; a multi-lane study also the
+/// maps of [`lane_maps`], suffixed alike.
 pub fn write_outputs(dir: &Path, study: &Study, rows: &[OpenRow]) -> Result {
     let write = |name: &str, bytes: &[u8]| tca_output::write_file(&dir.join(name), bytes, true);
-    write("phase_diagram.csv", phase_diagram_csv(rows).as_bytes())?;
+    let layout = layout(study);
+    write(
+        "phase_diagram.csv",
+        phase_diagram_csv(&layout, rows).as_bytes(),
+    )?;
     write("study.toml", study.to_toml()?.as_bytes())?;
     let cannot = |stem: &str, e: std::io::Error| {
         failed(format!("cannot draw {}: {e}", dir.join(stem).display()))
@@ -287,7 +472,17 @@ pub fn write_outputs(dir: &Path, study: &Study, rows: &[OpenRow]) -> Result {
         };
         colour_grid_png_svg(dir, &stem, map).map_err(|e| cannot(&stem, e))?;
     }
-    if rows.iter().any(|r| !r.measure.profile.is_empty()) {
+    for (name, maps) in lane_maps(study, rows) {
+        for (i, map) in maps.iter().enumerate() {
+            let stem = if maps.len() == 1 {
+                name.clone()
+            } else {
+                format!("{name}_set{}", i + 1)
+            };
+            colour_grid_png_svg(dir, &stem, map).map_err(|e| cannot(&stem, e))?;
+        }
+    }
+    if rows.iter().any(has_profile) {
         write("profiles.csv", profiles_csv(rows).as_bytes())?;
         lines_png_svg(dir, "profiles", &profile_lines(rows)).map_err(|e| cannot("profiles", e))?;
     }
@@ -391,6 +586,104 @@ mod tests {
         );
     }
 
+    /// Without lane changes each road lane of a multi-lane open road is
+    /// the single-lane open road of its configuration (same alpha, beta
+    /// and seed streams): its entries, exits and profile to the vehicle,
+    /// its density and flow; and the row's whole-road rates are the means
+    /// of the road lanes'.
+    #[test]
+    fn without_lane_changes_each_road_lane_is_a_single_lane_open_road() {
+        let study = Study {
+            models: vec![tca_sim::Model::Stca],
+            cells: 80,
+            densities: Some("0".into()),
+            vmax: Some(vec![3]),
+            p: Some(vec![0.2]),
+            alphas: vec![0.3, 0.9],
+            betas: vec![0.6],
+            profiles: vec![[0.9, 0.6]],
+            lanes: 3,
+            lane_change: vec![tca_sim::LaneChange::None],
+            warmup: 30,
+            steps: 400,
+            ..Study::default()
+        };
+        let points = study.points(100).unwrap();
+        assert_eq!(points.len(), 2);
+        for p in &points {
+            let road = crate::points::run_point(p, study.warmup, study.steps, None, false).unwrap();
+            let m = road.open.clone().unwrap();
+            let lanes = road.lanes.clone().unwrap();
+            assert_eq!(m.lanes.len(), 3);
+            assert_eq!(lanes.lane_changes, 0);
+            for (l, lane) in m.lanes.iter().enumerate() {
+                let single = crate::grid::Point {
+                    index: 0,
+                    config: tca_sim::multilane::road_lane_config(&p.config, l as u32),
+                    profile: p.profile,
+                };
+                let one = crate::points::run_point(&single, study.warmup, study.steps, None, false)
+                    .unwrap();
+                let o = one.open.unwrap();
+                assert_eq!((lane.entered, lane.left), (o.entered, o.left), "lane {l}");
+                assert_eq!(lane.profile, o.profile, "lane {l}");
+                assert!(lane.entered > 0 && lane.left > 0);
+                assert!((lanes.densities[l] - one.averages.density).abs() < 1e-12);
+                assert!((lanes.flows[l] - one.averages.flow).abs() < 1e-12);
+            }
+            assert_eq!(m.entered, m.lanes.iter().map(|l| l.entered).sum::<u64>());
+            let row = OpenRow::new(&road, study.warmup).unwrap();
+            let mean = |v: Vec<f64>| v.iter().sum::<f64>() / v.len() as f64;
+            assert!((row.inflow() - mean(row.lane_inflows())).abs() < 1e-12);
+            assert!((row.outflow() - mean(row.lane_outflows())).abs() < 1e-12);
+            assert_eq!(profiles_of(&row).len(), if p.profile { 3 } else { 0 });
+        }
+        // The table: the single-lane layout, then the lane columns; the
+        // profiles with their road lane.
+        let results: Vec<PointResult> = points
+            .iter()
+            .map(|p| crate::points::run_point(p, study.warmup, study.steps, None, false).unwrap())
+            .collect();
+        let rows: Vec<OpenRow> = results
+            .iter()
+            .filter_map(|r| OpenRow::new(r, study.warmup))
+            .collect();
+        let csv = phase_diagram_csv(&layout(&study), &rows);
+        let header = csv.lines().next().unwrap();
+        assert!(
+            header.ends_with(
+                ",security_gap,lanes,lane_change,ell_plus,ell_o_back,p_change,lane_inflows,\
+                 lane_outflows,lane_densities,lane_flows,lane_mean_speeds,lane_usage,\
+                 lane_changes,lane_changes_per_step,lane_changes_per_vehicle,\
+                 lane_changes_per_km_h"
+            ),
+            "{header}"
+        );
+        let profiles = profiles_csv(&rows);
+        assert!(profiles.starts_with("row,alpha,beta,seed,lane,cell_from,cell_to,density\n"));
+        assert_eq!(profiles.lines().count(), 1 + 3 * 80);
+        assert!(
+            profiles
+                .lines()
+                .nth(81)
+                .unwrap()
+                .starts_with("2,0.9,0.6,1,1,0,1,")
+        );
+        // Lane maps: one per road lane's share, and the lane changes.
+        let maps = lane_maps(&study, &rows);
+        let names: Vec<&str> = maps.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "lane_usage_0",
+                "lane_usage_1",
+                "lane_usage_2",
+                "lane_changes"
+            ]
+        );
+        assert!(lane_maps(&Study::default(), &rows).is_empty());
+    }
+
     #[test]
     fn a_binned_profile_covers_every_cell_once() {
         // 450 cells in 200 bins of 2 or 3 cells; bin b holds x * 200 / 450 == b.
@@ -406,6 +699,7 @@ mod tests {
                     entered: 3,
                     left: 2,
                     profile: vec![0; 200],
+                    lanes: Vec::new(),
                 }),
             },
             5,

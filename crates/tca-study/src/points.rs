@@ -175,9 +175,15 @@ pub struct OpenMeasure {
     /// Vehicles that drove off its end.
     pub left: u64,
     /// Vehicle fronts in each bin of cells ([`profile_bins`]), summed over
-    /// the measured steps; empty unless the point's profile was asked for.
+    /// the measured steps; empty unless the point's profile was asked for
+    /// (and on a multi-lane road, whose profiles are its road lanes').
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub profile: Vec<u64>,
+    /// On a multi-lane road, each road lane's own counts, rightmost first
+    /// (`entered` and `left` above are their sums); empty on one road
+    /// lane, whose partials read as before.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub lanes: Vec<OpenMeasure>,
 }
 
 /// Counts entries, exits and the profile of an open road after each step
@@ -327,17 +333,41 @@ impl RingVisitor for Simulate<'_> {
 }
 
 /// Runs a freshly built multi-lane road of any model: the whole road's
-/// averages and each road lane's.
+/// averages and each road lane's; on open roads also each road lane's
+/// entries, exits (and profile when `profile`), counted as on one lane.
 struct SimulateRoad {
     warmup: u64,
     steps: u64,
+    profile: bool,
 }
 
 impl RoadVisitor for SimulateRoad {
-    type Output = (Averages, LaneAverages);
+    type Output = (Averages, LaneAverages, Option<OpenMeasure>);
 
     fn visit<R: RuleSet>(self, mut road: MultiLane<R>) -> Self::Output {
-        tca_sim::run_road(&mut road, self.warmup, self.steps, |_, _| true)
+        let mut open: Option<Vec<OpenObserver>> = road
+            .lanes()
+            .iter()
+            .map(|ring| OpenObserver::new(ring, self.warmup, self.profile))
+            .collect();
+        let (averages, lanes) = tca_sim::run_road(&mut road, self.warmup, self.steps, |road, _| {
+            if let Some(observers) = &mut open {
+                for (o, ring) in observers.iter_mut().zip(road.lanes()) {
+                    o.observe(ring);
+                }
+            }
+            true
+        });
+        let open = open.map(|observers| {
+            let lanes: Vec<OpenMeasure> = observers.into_iter().map(|o| o.measure).collect();
+            OpenMeasure {
+                entered: lanes.iter().map(|l| l.entered).sum(),
+                left: lanes.iter().map(|l| l.left).sum(),
+                profile: Vec::new(),
+                lanes,
+            }
+        });
+        (averages, lanes, open)
     }
 }
 
@@ -418,13 +448,18 @@ pub fn run_point(
                 config.extra.road_lanes
             )));
         }
-        let (averages, lanes) = config
-            .with_road(SimulateRoad { warmup, steps })
+        let visit = SimulateRoad {
+            warmup,
+            steps,
+            profile: point.profile,
+        };
+        let (averages, lanes, open) = config
+            .with_road(visit)
             .map_err(|e| usage(format!("sweep: {e}")))?;
         return Ok(PointResult {
             point: point.clone(),
             averages,
-            open: None,
+            open,
             lanes: Some(lanes),
         });
     }

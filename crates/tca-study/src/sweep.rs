@@ -96,7 +96,7 @@ pub const COLUMNS: [Column<SweepRow>; 27] = columns![
 ];
 
 /// Values per road lane, rightmost first, as one CSV field: `a;b;c`.
-fn per_lane(values: &[f64]) -> String {
+pub(crate) fn per_lane(values: &[f64]) -> String {
     let cells: Vec<String> = values.iter().map(f64::to_string).collect();
     cells.join(";")
 }
@@ -115,7 +115,13 @@ pub fn lane_usage(lanes: &LaneAverages) -> Vec<f64> {
 /// together) on cells of 7.5 m (multi-lane roads carry one-cell vehicles).
 pub fn lane_changes_per_km_h(row: &SweepRow) -> f64 {
     let per_step = row.lanes.as_ref().map_or(0.0, |l| l.lane_changes_per_step);
-    let km = row.params.cells as f64 * tca_analyse::report::CELL_METRES / 1000.0;
+    changes_per_km_h(per_step, row.params.cells)
+}
+
+/// Lane changes per hour and kilometre from lane changes per step on a
+/// road of `cells` cells of 7.5 m.
+pub(crate) fn changes_per_km_h(per_step: f64, cells: u64) -> f64 {
+    let km = cells as f64 * tca_analyse::report::CELL_METRES / 1000.0;
     per_step * 3600.0 / km
 }
 
