@@ -53,11 +53,12 @@
 //!    upwards.
 //!
 //!    Conflicts: with three or more road lanes two vehicles may want the
-//!    same empty cell, one from the left and one from the right. Then
-//!    neither changes (no side has priority, and the outcome is still a
-//!    function of the pre-change configuration and the draws). Nothing
-//!    else can collide: a vehicle only moves sideways, into cells that
-//!    were empty, and a road lane holds one vehicle per cell.
+//!    same empty cell, one from the left and one from the right (vehicles
+//!    L cells long: cells their bodies would share, fronts less than L
+//!    apart). Then neither changes (no side has priority, and the outcome
+//!    is still a function of the pre-change configuration and the draws).
+//!    Nothing else can collide: a vehicle only moves sideways, into cells
+//!    that were empty, and a road lane holds one vehicle per cell.
 //!
 //! 2. The single-lane rules, each road lane on its own ([`Ring::step`]),
 //!    with its own random streams: a road lane's draws are those of a
@@ -73,17 +74,22 @@
 //!
 //! # Speed
 //!
-//! The sub-step reads each road lane's vehicle fronts as bits
-//! (`Occupancy`), filled right after the road lane's single-lane step
-//! (on the thread that stepped it, while its positions are in cache), with
-//! the rank of every 64-cell word. For 64 cells at a time a few shifts and
-//! ors of the neighbour's bits give the vehicles beside which T2 and S can
-//! hold at any speed, and of the own road lane's those that T1 can hold
-//! for (a front within reach ahead); only those are looked at exactly, their `gap_o` and
-//! `gap_o,back` from the rank of the cell in the neighbour's bits (no
-//! search), and a changed road lane is rebuilt from runs of stayers, each
-//! incomer placed by the rank of its cell. The sub-step allocates nothing
-//! once its buffers hold every vehicle of the road.
+//! Each road lane's vehicles are copied from cell 0 up right after its
+//! single-lane step (on the thread that stepped it, while they are in
+//! cache; five bytes a vehicle, nothing per cell, so memory and work
+//! follow N, not K). A vehicle of speed v at cell h may change into a
+//! neighbour exactly when that road lane has no front in cells `h - L -
+//! ℓ_o,back ..= h + L + ℓ_o` (see `Window`): eight vehicles at a time
+//! are counted against the next sixteen fronts of each neighbour (in AVX2
+//! registers where the CPU has them), which gives each its rank there and
+//! the first front past its look-back, with no search and no branch per
+//! vehicle; a road lane is taken in four stretches in turns, so that
+//! their chains of loads overlap. Where the window does not fit (look-backs
+//! or look-aheads beyond 64 cells, rings below 256 cells, roads near 2^31
+//! cells) every vehicle goes through the criteria one by one. A changed
+//! road lane is rebuilt from runs of stayers, each incomer placed by the
+//! rank its decision counted. The sub-step allocates nothing once its
+//! buffers hold every vehicle of the road.
 
 use rand_core::RngCore;
 use rayon::prelude::*;
@@ -570,11 +576,11 @@ impl<R: RuleSet> MultiLane<R> {
             let (ma, mb) = self.movers.split_at_mut(from_left);
             let (ma, mb) = (&mut ma[from_right], &mut mb[0]);
             let mut lo = 0;
-            for ia in 0..ma.len() {
-                if ma[ia].side <= 0 {
+            for wa in ma.iter_mut() {
+                if wa.side <= 0 {
                     continue;
                 }
-                let xa = a.at(ma[ia].k as usize);
+                let xa = a.at(wa.k as usize);
                 while lo < mb.len() && (mb[lo].side >= 0 || b.at(mb[lo].k as usize) <= xa - len) {
                     lo += 1;
                 }
@@ -583,7 +589,7 @@ impl<R: RuleSet> MultiLane<R> {
                         if b.at(w.k as usize) >= xa + len {
                             break;
                         }
-                        ma[ia].side = 2;
+                        wa.side = 2;
                         w.side = -2;
                     }
                 }

@@ -218,9 +218,12 @@ pub fn profile_of(row: &OpenRow) -> Vec<(u64, u64, f64)> {
     binned(row, &row.measure.profile)
 }
 
+/// One bin of a profile: its cells `[from, to)` and density.
+type Bin = (u64, u64, f64);
+
 /// The profiles of a row, each with its road lane (`None` on one road
 /// lane): the road's own, or each road lane's on a multi-lane road.
-fn profiles_of(row: &OpenRow) -> Vec<(Option<usize>, Vec<(u64, u64, f64)>)> {
+fn profiles_of(row: &OpenRow) -> Vec<(Option<usize>, Vec<Bin>)> {
     if row.measure.lanes.is_empty() {
         let p = profile_of(row);
         return if p.is_empty() {
@@ -325,7 +328,7 @@ pub fn lane_maps(study: &Study, rows: &[OpenRow]) -> Vec<(String, Vec<ColourGrid
                 .as_ref()
                 .and_then(|lanes| crate::sweep::lane_usage(lanes).get(l).copied())
         };
-        let title = format!("Share of the vehicles in {name} (road lane {l})");
+        let title = format!("Share in {name} (road lane {l})");
         maps.push((
             format!("lane_usage_{l}"),
             grids(study, rows, share, &title, "N_l / N"),
