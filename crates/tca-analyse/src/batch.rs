@@ -26,7 +26,7 @@ use crate::fundamental::{
 use crate::hist::{JointHistogram, class_of};
 use crate::output::AtomicFile;
 use crate::plot::{self, HeatMap};
-use crate::plot::{Curve, Lines};
+use crate::plot::{LanePoint, Lines};
 use crate::report::{self, AnalyseError, CELL_METRES, RunOptions, RunReport, SECONDS_PER_HOUR};
 use crate::road::{RoadLanes, per_lane};
 
@@ -565,70 +565,18 @@ fn lane_diagrams(
     run_set: &[usize],
     sets: &[String],
 ) -> Vec<(&'static str, Lines)> {
-    let mut usage: Vec<Curve> = Vec::new();
-    let mut per_vehicle: Vec<Curve> = Vec::new();
-    let mut per_km: Vec<Curve> = Vec::new();
-    fn add(curves: &mut Vec<Curve>, label: String, point: (f64, f64)) {
-        match curves.iter_mut().find(|c| c.label == label) {
-            Some(c) => c.points.push(point),
-            None => curves.push(Curve {
-                label,
-                points: vec![point],
-                errors: Vec::new(),
-            }),
-        }
-    }
-    for (r, &set) in runs.iter().zip(run_set) {
-        let Some(lanes) = &r.lanes else { continue };
-        let k = r.global.density;
-        let label = &sets[set];
-        let count = lanes.densities.len();
-        for (l, share) in lanes.usage().into_iter().enumerate() {
-            let name = match l {
-                0 => "right lane".to_string(),
-                l if l + 1 == count => "left lane".to_string(),
-                l => format!("lane {}", l + 1),
-            };
-            add(&mut usage, format!("{label}, {name}"), (k, share));
-        }
-        add(&mut per_vehicle, label.clone(), (k, lanes.per_vehicle()));
-        let row = Row { run: r, set };
-        let km_h = lanes.per_km_h(r.cells, row.cell_metres());
-        add(&mut per_km, label.clone(), (k, km_h));
-    }
-    for c in usage.iter_mut().chain(&mut per_vehicle).chain(&mut per_km) {
-        c.points.sort_by(|a, b| a.0.total_cmp(&b.0));
-    }
-    let density = "Density k [vehicles/cell, per road lane]".to_string();
-    vec![
-        (
-            "lane_usage",
-            Lines {
-                title: "Lane usage".into(),
-                x_label: density.clone(),
-                y_label: "Share of the vehicles N_l / N".into(),
-                curves: usage,
-            },
-        ),
-        (
-            "lane_changes",
-            Lines {
-                title: "Lane changes per vehicle and step".into(),
-                x_label: density.clone(),
-                y_label: "Lane changes [1/(vehicle s)]".into(),
-                curves: per_vehicle,
-            },
-        ),
-        (
-            "lane_changes_km_h",
-            Lines {
-                title: "Lane changes per kilometre and hour".into(),
-                x_label: density,
-                y_label: "Lane changes [1/(km h)]".into(),
-                curves: per_km,
-            },
-        ),
-    ]
+    let points = runs.iter().zip(run_set).filter_map(|(r, &set)| {
+        let lanes = r.lanes.as_ref()?;
+        let km_h = lanes.per_km_h(r.cells, Row { run: r, set }.cell_metres());
+        Some(LanePoint {
+            set: sets[set].clone(),
+            density: r.global.density,
+            usage: lanes.usage(),
+            per_vehicle: lanes.per_vehicle(),
+            per_km_h: km_h,
+        })
+    });
+    plot::lane_diagrams(points)
 }
 
 /// The file listing the recordings a batch skipped, and why.

@@ -318,6 +318,91 @@ pub struct Lines {
     pub curves: Vec<Curve>,
 }
 
+/// One point of a multi-lane study (a sweep point or an analysed
+/// recording), as its lane diagrams draw it.
+#[derive(Debug, Clone)]
+pub struct LanePoint {
+    /// Legend label of the point's parameter set.
+    pub set: String,
+    /// Density k per cell of the whole road.
+    pub density: f64,
+    /// Each road lane's share N_l / N of the vehicles, rightmost first.
+    pub usage: Vec<f64>,
+    /// Lane changes per vehicle and step.
+    pub per_vehicle: f64,
+    /// Lane changes per kilometre of road and hour.
+    pub per_km_h: f64,
+}
+
+/// The lane diagrams of multi-lane points, by file stem: `lane_usage`
+/// (each road lane's share against the density, one curve per set and
+/// road lane), `lane_changes` (per vehicle and step) and
+/// `lane_changes_km_h` (per kilometre and hour), one curve per set; each
+/// curve's points in order of density. Sweeps and batch analyses draw the
+/// same diagrams from this one place.
+pub fn lane_diagrams(points: impl IntoIterator<Item = LanePoint>) -> Vec<(&'static str, Lines)> {
+    let mut usage: Vec<Curve> = Vec::new();
+    let mut per_vehicle: Vec<Curve> = Vec::new();
+    let mut per_km: Vec<Curve> = Vec::new();
+    fn add(curves: &mut Vec<Curve>, label: String, point: (f64, f64)) {
+        match curves.iter_mut().find(|c| c.label == label) {
+            Some(c) => c.points.push(point),
+            None => curves.push(Curve {
+                label,
+                points: vec![point],
+                errors: Vec::new(),
+            }),
+        }
+    }
+    for p in points {
+        let count = p.usage.len();
+        for (l, &share) in p.usage.iter().enumerate() {
+            let name = match l {
+                0 => "right lane".to_string(),
+                l if l + 1 == count => "left lane".to_string(),
+                l => format!("lane {}", l + 1),
+            };
+            add(&mut usage, format!("{}, {name}", p.set), (p.density, share));
+        }
+        add(&mut per_vehicle, p.set.clone(), (p.density, p.per_vehicle));
+        add(&mut per_km, p.set, (p.density, p.per_km_h));
+    }
+    // Stable: points of one density keep their order.
+    for c in usage.iter_mut().chain(&mut per_vehicle).chain(&mut per_km) {
+        c.points.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    let density = "Density k [vehicles/cell, per road lane]".to_string();
+    vec![
+        (
+            "lane_usage",
+            Lines {
+                title: "Lane usage".into(),
+                x_label: density.clone(),
+                y_label: "Share of the vehicles N_l / N".into(),
+                curves: usage,
+            },
+        ),
+        (
+            "lane_changes",
+            Lines {
+                title: "Lane changes per vehicle and step".into(),
+                x_label: density.clone(),
+                y_label: "Lane changes [1/(vehicle s)]".into(),
+                curves: per_vehicle,
+            },
+        ),
+        (
+            "lane_changes_km_h",
+            Lines {
+                title: "Lane changes per kilometre and hour".into(),
+                x_label: density,
+                y_label: "Lane changes [1/(km h)]".into(),
+                curves: per_km,
+            },
+        ),
+    ]
+}
+
 /// Distinguishable colours for curves.
 fn palette(i: usize) -> RGBColor {
     const P: [RGBColor; 8] = [

@@ -409,6 +409,34 @@ fn analysis_options(
     }
 }
 
+/// Streams the states of PATH from step FROM (to TO) into CONSUME, naming
+/// PATH in every error; a recording without a state is an error. The one
+/// pass of single-lane and multi-lane analyses alike.
+pub(crate) fn stream_window(
+    path: &Path,
+    from: u64,
+    to: Option<u64>,
+    pipeline: bool,
+    consume: impl FnMut(&tca_schema::State) -> Result<Flow, crate::analysis::FrameError>,
+) -> Result<StreamStats, AnalyseError> {
+    let decoding = if pipeline {
+        Decoding::Pipelined
+    } else {
+        Decoding::Inline
+    };
+    let outcome = source::stream_states(path, from, to, decoding, consume)?;
+    let stats = outcome.map_err(|source| AnalyseError::Frame {
+        path: path.to_path_buf(),
+        cause: source,
+    })?;
+    if stats.decoded == 0 && stats.skipped == 0 {
+        return Err(AnalyseError::NoStates {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(stats)
+}
+
 fn run_stream(
     path: &Path,
     analysis: &mut Analysis,
@@ -425,21 +453,7 @@ fn run_stream(
             .push(&Frame::from_state(state), obs)
             .map(|()| Flow::Continue)
     };
-    let decoding = if pipeline {
-        Decoding::Pipelined
-    } else {
-        Decoding::Inline
-    };
-    let outcome = source::stream_states(path, from, to, decoding, consume)?;
-    let stats = outcome.map_err(|source| AnalyseError::Frame {
-        path: path.to_path_buf(),
-        cause: source,
-    })?;
-    if stats.decoded == 0 && stats.skipped == 0 {
-        return Err(AnalyseError::NoStates {
-            path: path.to_path_buf(),
-        });
-    }
+    let stats = stream_window(path, from, to, pipeline, consume)?;
     if stats.decoded == 0 {
         return Err(AnalyseError::WindowNotReached {
             path: path.to_path_buf(),

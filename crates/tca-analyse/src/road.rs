@@ -28,10 +28,10 @@ use crate::frame::Frame;
 use crate::hist::JointHistogram;
 use crate::output::AtomicFile;
 use crate::report::{
-    AnalyseError, CsvObserver, RunOptions, RunReport, SECONDS_PER_HOUR, out_err, summary_json,
-    write_outputs_of,
+    self, AnalyseError, CsvObserver, RunOptions, RunReport, SECONDS_PER_HOUR, out_err,
+    summary_json, write_outputs_of,
 };
-use crate::source::{self, Decoding, Flow, MetadataRecords, RunInfo, StreamStats};
+use crate::source::{Flow, MetadataRecords, RunInfo, StreamStats};
 
 /// The folder of road lane `l`'s outputs inside an analysis's folder.
 pub fn lane_dir(l: usize) -> String {
@@ -614,21 +614,7 @@ fn run_road<O: Observer>(
         }
         Ok(Flow::Continue)
     };
-    let decoding = if opts.pipeline {
-        Decoding::Pipelined
-    } else {
-        Decoding::Inline
-    };
-    let outcome = source::stream_states(path, from, to, decoding, consume)?;
-    let stats = outcome.map_err(|source| AnalyseError::Frame {
-        path: path.to_path_buf(),
-        cause: source,
-    })?;
-    if stats.decoded == 0 && stats.skipped == 0 {
-        return Err(AnalyseError::NoStates {
-            path: path.to_path_buf(),
-        });
-    }
+    let stats = report::stream_window(path, from, to, opts.pipeline, consume)?;
     if analysis.first_step.is_none() {
         return Err(AnalyseError::WindowNotReached {
             path: path.to_path_buf(),

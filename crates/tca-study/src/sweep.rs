@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use tca_analyse::fundamental::{
     Column, DiagramCurve, DiagramPoint, draw_fundamental, optional, push_row, write_csv,
 };
-use tca_analyse::plot::{Curve, Lines, lines_png_svg};
+use tca_analyse::plot::{LanePoint, Lines, lines_png_svg};
 use tca_sim::{Averages, LaneAverages};
 
 use crate::grid::Study;
@@ -394,67 +394,16 @@ pub fn write_outputs(dir: &Path, study: &Study, rows: &[SweepRow]) -> Result {
 /// parameter set. Points of several seeds are drawn as they come (one
 /// curve per set and seed).
 pub fn lane_diagrams(rows: &[SweepRow]) -> Vec<(&'static str, Lines)> {
-    let mut usage: Vec<Curve> = Vec::new();
-    let mut per_vehicle: Vec<Curve> = Vec::new();
-    let mut per_km: Vec<Curve> = Vec::new();
-    fn add(curves: &mut Vec<Curve>, label: String, point: (f64, f64)) {
-        match curves.iter_mut().find(|c| c.label == label) {
-            Some(c) => c.points.push(point),
-            None => curves.push(Curve {
-                label,
-                points: vec![point],
-                errors: Vec::new(),
-            }),
-        }
-    }
-    for r in rows {
-        let Some(lanes) = &r.lanes else { continue };
-        let set = format!("{} seed {}", r.label(), r.params.seed);
-        for (l, share) in lane_usage(lanes).into_iter().enumerate() {
-            let name = match l {
-                0 => "right lane".to_string(),
-                l if l + 1 == lanes.densities.len() => "left lane".to_string(),
-                l => format!("lane {}", l + 1),
-            };
-            add(&mut usage, format!("{set}, {name}"), (r.density, share));
-        }
-        add(
-            &mut per_vehicle,
-            set.clone(),
-            (r.density, lanes.lane_changes_per_vehicle),
-        );
-        add(&mut per_km, set, (r.density, lane_changes_per_km_h(r)));
-    }
-    let density = "Density k [vehicles/cell, per road lane]".to_string();
-    vec![
-        (
-            "lane_usage",
-            Lines {
-                title: "Lane usage".into(),
-                x_label: density.clone(),
-                y_label: "Share of the vehicles N_l / N".into(),
-                curves: usage,
-            },
-        ),
-        (
-            "lane_changes",
-            Lines {
-                title: "Lane changes per vehicle and step".into(),
-                x_label: density.clone(),
-                y_label: "Lane changes [1/(vehicle s)]".into(),
-                curves: per_vehicle,
-            },
-        ),
-        (
-            "lane_changes_km_h",
-            Lines {
-                title: "Lane changes per kilometre and hour".into(),
-                x_label: density,
-                y_label: "Lane changes [1/(km h)]".into(),
-                curves: per_km,
-            },
-        ),
-    ]
+    tca_analyse::plot::lane_diagrams(rows.iter().filter_map(|r| {
+        let lanes = r.lanes.as_ref()?;
+        Some(LanePoint {
+            set: format!("{} seed {}", r.label(), r.params.seed),
+            density: r.density,
+            usage: lane_usage(lanes),
+            per_vehicle: lanes.lane_changes_per_vehicle,
+            per_km_h: lane_changes_per_km_h(r),
+        })
+    }))
 }
 
 /// Writes the outputs of a sweep's results (point order) into `dir`: a ring
