@@ -8,14 +8,18 @@ use std::path::Path;
 use common::{summary, tca};
 use serde_json::Value;
 
-/// Step `step` of a `--dump-states` file: (positions, speeds).
-fn dumped(path: &Path, step: u64) -> (Vec<u64>, Vec<u64>) {
+/// The line of step `step` of a `--dump-states` file.
+fn dumped_step(path: &Path, step: u64) -> Value {
     let text = std::fs::read_to_string(path).unwrap();
-    let line: Value = text
-        .lines()
+    text.lines()
         .map(|l| serde_json::from_str::<Value>(l).unwrap())
         .find(|l| l["step"] == step)
-        .unwrap();
+        .unwrap()
+}
+
+/// Step `step` of a `--dump-states` file: (positions, speeds).
+fn dumped(path: &Path, step: u64) -> (Vec<u64>, Vec<u64>) {
+    let line = dumped_step(path, step);
     let nums = |k: &str| {
         line[k]
             .as_array()
@@ -232,12 +236,7 @@ fn bad_sources_are_one_line_errors() {
 /// Step `step` of a multi-lane `--dump-states` file: positions, speeds
 /// and road lanes in identity order.
 fn dumped_lanes(path: &Path, step: u64) -> Vec<Vec<u64>> {
-    let text = std::fs::read_to_string(path).unwrap();
-    let line: Value = text
-        .lines()
-        .map(|l| serde_json::from_str::<Value>(l).unwrap())
-        .find(|l| l["step"] == step)
-        .unwrap();
+    let line = dumped_step(path, step);
     ["x", "v", "lane"]
         .iter()
         .map(|k| {
