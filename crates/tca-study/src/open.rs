@@ -11,7 +11,7 @@
 //! `inflow`, `outflow`, `density` and `flow` are then per road lane on
 //! average (so a road lane without lane changes obeys the single-lane
 //! laws), the table adds each road lane's values after the single-lane
-//! layout ([`LANE_COLUMNS`]), `profiles.csv` gets a `lane` column (one
+//! layout ([`crate::sweep::lane_columns`], with each road lane's entries and exits), `profiles.csv` gets a `lane` column (one
 //! profile per road lane), and the diagrams add heat maps of each road
 //! lane's share of the vehicles and of the lane changes.
 
@@ -24,7 +24,7 @@ use tca_sim::{Averages, LaneAverages};
 
 use crate::grid::{Study, distinct};
 use crate::points::{OpenMeasure, PointParams, PointResult};
-use crate::sweep::{changes_per_km_h, lane_usage, per_lane};
+use crate::sweep::{LaneRow, lane_columns, per_lane};
 use crate::{Result, failed};
 
 /// One row of `phase_diagram.csv`: an open-road point and what it measured.
@@ -169,42 +169,39 @@ pub const COLUMNS: [Column<OpenRow>; 31] = columns![
     "security_gap" => |r| optional(r.params.security_gap.map(f64::from)),
 ];
 
-/// The lane columns of a multi-lane open-road sweep's
-/// `phase_diagram.csv`, after [`COLUMNS`]: the rules, then each road
-/// lane's entries and exits per step, density, flow, mean speed and share
-/// of the vehicles (`a;b;...`, rightmost first), and the lane changes.
-pub const LANE_COLUMNS: [Column<OpenRow>; 15] = columns![
-    "lanes" => |r| r.params.lanes.to_string(),
-    "lane_change" => |r| r.params.lane_change.map(|c| c.mode.name()).unwrap_or_default().to_string(),
-    "ell_plus" => |r| optional(r.params.lane_change.map(|c| f64::from(c.ell_plus))),
-    "ell_o_back" => |r| {
-        let c = r.params.lane_change;
-        optional(c.map(|c| f64::from(c.ell_o_back.unwrap_or(r.params.vmax))))
-    },
-    "p_change" => |r| optional(r.params.lane_change.map(|c| c.p_change)),
-    "lane_inflows" => |r| per_lane(&r.lane_inflows()),
-    "lane_outflows" => |r| per_lane(&r.lane_outflows()),
-    "lane_densities" => |r| r.lanes.as_ref().map(|l| per_lane(&l.densities)).unwrap_or_default(),
-    "lane_flows" => |r| r.lanes.as_ref().map(|l| per_lane(&l.flows)).unwrap_or_default(),
-    "lane_mean_speeds" => |r| r.lanes.as_ref().map(|l| per_lane(&l.mean_speeds)).unwrap_or_default(),
-    "lane_usage" => |r| r.lanes.as_ref().map(|l| per_lane(&lane_usage(l))).unwrap_or_default(),
-    "lane_changes" => |r| r.lanes.as_ref().map(|l| l.lane_changes.to_string()).unwrap_or_default(),
-    "lane_changes_per_step" => |r| optional(r.lanes.as_ref().map(|l| l.lane_changes_per_step)),
-    "lane_changes_per_vehicle" => |r| optional(r.lanes.as_ref().map(|l| l.lane_changes_per_vehicle)),
-    "lane_changes_per_km_h" => |r| optional(r.lanes.as_ref().map(|l| {
-        changes_per_km_h(l.lane_changes_per_step, r.params.cells)
-    })),
-];
+impl LaneRow for OpenRow {
+    fn params(&self) -> &PointParams {
+        &self.params
+    }
+    fn lanes(&self) -> Option<&LaneAverages> {
+        self.lanes.as_ref()
+    }
+}
 
 /// The layout of a study's `phase_diagram.csv`: [`COLUMNS`], and
-/// [`LANE_COLUMNS`] after them for a multi-lane study.
+/// [`lane_columns`] after them for a multi-lane study.
 pub fn layout(study: &Study) -> Vec<Column<OpenRow>> {
     let copy = |c: &Column<OpenRow>| Column {
         name: c.name,
         cell: c.cell,
     };
-    let lanes: &[Column<OpenRow>] = if study.lanes > 1 { &LANE_COLUMNS } else { &[] };
-    COLUMNS.iter().chain(lanes).map(copy).collect()
+    // The lane columns of a ring sweep, with each road lane's entries and exits
+    // per step after the rules.
+    let lanes = if study.lanes > 1 {
+        lane_columns(vec![
+            Column {
+                name: "lane_inflows",
+                cell: |r: &OpenRow| per_lane(&r.lane_inflows()),
+            },
+            Column {
+                name: "lane_outflows",
+                cell: |r: &OpenRow| per_lane(&r.lane_outflows()),
+            },
+        ])
+    } else {
+        Vec::new()
+    };
+    COLUMNS.iter().map(copy).chain(lanes).collect()
 }
 
 /// `phase_diagram.csv` of rows in point order, in a layout.

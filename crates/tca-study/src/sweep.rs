@@ -125,36 +125,98 @@ pub(crate) fn changes_per_km_h(per_step: f64, cells: u64) -> f64 {
     per_step * 3600.0 / km
 }
 
-/// The lane columns of a multi-lane sweep's `fundamental.csv`, after
-/// [`COLUMNS`] (a single-lane sweep writes [`COLUMNS`] alone).
-pub const LANE_COLUMNS: [Column<SweepRow>; 13] = columns![
-    "lanes" => |r| r.params.lanes.to_string(),
-    "lane_change" => |r| r.params.lane_change.map(|c| c.mode.name()).unwrap_or_default().to_string(),
-    "ell_plus" => |r| optional(r.params.lane_change.map(|c| f64::from(c.ell_plus))),
-    "ell_o_back" => |r| {
-        let c = r.params.lane_change;
-        optional(c.map(|c| f64::from(c.ell_o_back.unwrap_or(r.params.vmax))))
-    },
-    "p_change" => |r| optional(r.params.lane_change.map(|c| c.p_change)),
-    "lane_densities" => |r| r.lanes.as_ref().map(|l| per_lane(&l.densities)).unwrap_or_default(),
-    "lane_flows" => |r| r.lanes.as_ref().map(|l| per_lane(&l.flows)).unwrap_or_default(),
-    "lane_mean_speeds" => |r| r.lanes.as_ref().map(|l| per_lane(&l.mean_speeds)).unwrap_or_default(),
-    "lane_usage" => |r| r.lanes.as_ref().map(|l| per_lane(&lane_usage(l))).unwrap_or_default(),
-    "lane_changes" => |r| r.lanes.as_ref().map(|l| l.lane_changes.to_string()).unwrap_or_default(),
-    "lane_changes_per_step" => |r| optional(r.lanes.as_ref().map(|l| l.lane_changes_per_step)),
-    "lane_changes_per_vehicle" => |r| optional(r.lanes.as_ref().map(|l| l.lane_changes_per_vehicle)),
-    "lane_changes_per_km_h" => |r| optional(r.lanes.as_ref().map(|_| lane_changes_per_km_h(r))),
-];
+/// What the lane columns of ring and open-road sweeps read of a row: its
+/// point's parameters and, on a multi-lane road, each road lane's averages.
+pub trait LaneRow {
+    /// The point's parameters.
+    fn params(&self) -> &PointParams;
+    /// Each road lane's averages (`None` on one road lane).
+    fn lanes(&self) -> Option<&LaneAverages>;
+}
+
+impl LaneRow for SweepRow {
+    fn params(&self) -> &PointParams {
+        &self.params
+    }
+    fn lanes(&self) -> Option<&LaneAverages> {
+        self.lanes.as_ref()
+    }
+}
+
+/// The lane columns of a multi-lane sweep, after its single-lane columns:
+/// the lane-change rules, then `between` (an open road's entries and exits
+/// per road lane; nothing on a ring), each road lane's density, flow, mean
+/// speed and share of the vehicles (`a;b;...`, rightmost first), and the
+/// lane changes. Ring and open-road sweeps write them from this one list.
+pub fn lane_columns<R: LaneRow>(between: Vec<Column<R>>) -> Vec<Column<R>> {
+    fn col<R>(name: &'static str, cell: fn(&R) -> String) -> Column<R> {
+        Column { name, cell }
+    }
+    fn of_lanes<R: LaneRow>(r: &R, cell: impl Fn(&LaneAverages) -> String) -> String {
+        r.lanes().map(cell).unwrap_or_default()
+    }
+    let mut columns = vec![
+        col("lanes", |r: &R| r.params().lanes.to_string()),
+        col("lane_change", |r: &R| {
+            let c = r.params().lane_change;
+            c.map(|c| c.mode.name()).unwrap_or_default().to_string()
+        }),
+        col("ell_plus", |r: &R| {
+            optional(r.params().lane_change.map(|c| f64::from(c.ell_plus)))
+        }),
+        col("ell_o_back", |r: &R| {
+            let (c, vmax) = (r.params().lane_change, r.params().vmax);
+            optional(c.map(|c| f64::from(c.ell_o_back.unwrap_or(vmax))))
+        }),
+        col("p_change", |r: &R| {
+            optional(r.params().lane_change.map(|c| c.p_change))
+        }),
+    ];
+    columns.extend(between);
+    columns.extend([
+        col("lane_densities", |r: &R| {
+            of_lanes(r, |l| per_lane(&l.densities))
+        }),
+        col("lane_flows", |r: &R| of_lanes(r, |l| per_lane(&l.flows))),
+        col("lane_mean_speeds", |r: &R| {
+            of_lanes(r, |l| per_lane(&l.mean_speeds))
+        }),
+        col("lane_usage", |r: &R| {
+            of_lanes(r, |l| per_lane(&lane_usage(l)))
+        }),
+        col("lane_changes", |r: &R| {
+            of_lanes(r, |l| l.lane_changes.to_string())
+        }),
+        col("lane_changes_per_step", |r: &R| {
+            optional(r.lanes().map(|l| l.lane_changes_per_step))
+        }),
+        col("lane_changes_per_vehicle", |r: &R| {
+            optional(r.lanes().map(|l| l.lane_changes_per_vehicle))
+        }),
+        col("lane_changes_per_km_h", |r: &R| {
+            let cells = r.params().cells;
+            optional(
+                r.lanes()
+                    .map(|l| changes_per_km_h(l.lane_changes_per_step, cells)),
+            )
+        }),
+    ]);
+    columns
+}
 
 /// The layout of a study's `fundamental.csv`: [`COLUMNS`], and
-/// [`LANE_COLUMNS`] after them for a multi-lane study.
+/// [`lane_columns`] after them for a multi-lane study.
 pub fn layout(study: &Study) -> Vec<Column<SweepRow>> {
     let copy = |c: &Column<SweepRow>| Column {
         name: c.name,
         cell: c.cell,
     };
-    let lanes: &[Column<SweepRow>] = if study.lanes > 1 { &LANE_COLUMNS } else { &[] };
-    COLUMNS.iter().chain(lanes).map(copy).collect()
+    let lanes = if study.lanes > 1 {
+        lane_columns(Vec::new())
+    } else {
+        Vec::new()
+    };
+    COLUMNS.iter().map(copy).chain(lanes).collect()
 }
 
 /// The columns that name a point apart from its seed: a point of
