@@ -347,6 +347,14 @@ pub struct MultiLane<R: RuleSet> {
     parts: Vec<[Vec<Wish>; STREAMS]>,
     /// The window of the decisions' fast path, when the road allows it.
     fast: Option<Window>,
+    /// Whether the window also fits one word of a bitmap (`FrontBits`).
+    bits_fit: bool,
+    /// Whether the next sub-step decides by bitmaps (`FrontBits`, at
+    /// densities of at least `1 / DENSE`) rather than the sorted arrays.
+    dense: bool,
+    /// Each road lane's fronts as bits (scratch, for the dense path):
+    /// filled right after its single-lane step.
+    bits: Vec<FrontBits>,
     /// The instruction set of the decisions (that of the road lanes).
     isa: Isa,
     /// Index of each road lane's vehicle nearest cell 0 (scratch).
@@ -392,10 +400,14 @@ impl<R: RuleSet> MultiLane<R> {
         let criteria = Criteria::new(rules, vmax);
         let cells = lanes.first().map_or(1, Ring::cells);
         let isa = lanes.first().map_or_else(Isa::detect, Ring::isa);
+        let fast = Window::new(&criteria, vmax, len, cells);
         let mut road = Self {
             sorted: (0..count).map(|_| SortedLane::default()).collect(),
             parts: (0..count).map(|_| Default::default()).collect(),
-            fast: Window::new(&criteria, vmax, len, cells),
+            fast,
+            bits_fit: fast.is_some_and(|w| w.width(vmax) <= BITS_WIDTH),
+            dense: false,
+            bits: (0..count).map(|_| FrontBits::default()).collect(),
             isa,
             criteria,
             p_change: Threshold::new(rules.p_change),
@@ -426,14 +438,24 @@ impl<R: RuleSet> MultiLane<R> {
         self.lanes.len() > 1 && self.criteria.mode != LaneChange::None
     }
 
+    /// Whether the next sub-step takes the dense path: the window fits a
+    /// bitmap's word and the road holds a vehicle per `DENSE` cells or
+    /// more, so that the bitmaps (one bit a cell) take at most `DENSE / 8`
+    /// bytes a vehicle.
+    fn dense_now(&self) -> bool {
+        let cells = self.lanes.first().map_or(0, |r| u64::from(r.cells()));
+        self.bits_fit && cells * self.lanes.len() as u64 <= DENSE * self.vehicles() as u64
+    }
+
     /// Sorts every road lane's vehicles for the next sub-step.
     fn sort_all(&mut self) {
         if !self.changing() {
             return;
         }
-        let fast = self.fast;
-        for (s, lane) in self.sorted.iter_mut().zip(&self.lanes) {
-            s.fill(lane, fast.is_some());
+        self.dense = self.dense_now();
+        let (fast, dense) = (self.fast, self.dense);
+        for ((s, b), lane) in self.sorted.iter_mut().zip(&mut self.bits).zip(&self.lanes) {
+            fill(s, b, lane, fast.is_some(), dense);
         }
     }
 
@@ -499,14 +521,20 @@ impl<R: RuleSet> MultiLane<R> {
     pub fn step(&mut self) -> Measurement {
         self.changes = self.change_lanes();
         self.total_changes += self.changes;
-        let (fill, fast) = (self.changing(), self.fast.is_some());
+        let changing = self.changing();
+        self.dense = changing && self.dense_now();
+        let (fast, dense) = (self.fast.is_some(), self.dense);
         // Each road lane's step, then at once (while its vehicles are in
-        // cache, on the same thread) its vehicles from cell 0 up for the
-        // next lane-change sub-step.
-        let one = |((lane, m), s): ((&mut Ring<R>, &mut Measurement), &mut SortedLane)| {
+        // cache, on the same thread) its vehicles for the next lane-change
+        // sub-step: as bits on the dense path, else from cell 0 up.
+        type Job<'a, R> = (
+            ((&'a mut Ring<R>, &'a mut Measurement), &'a mut SortedLane),
+            &'a mut FrontBits,
+        );
+        let one = |(((lane, m), s), b): Job<'_, R>| {
             *m = lane.step();
-            if fill {
-                s.fill(lane, fast);
+            if changing {
+                fill(s, b, lane, fast, dense);
             }
         };
         if self.parallel && self.lanes.len() > 1 {
@@ -514,12 +542,14 @@ impl<R: RuleSet> MultiLane<R> {
                 .par_iter_mut()
                 .zip(self.measured.par_iter_mut())
                 .zip(self.sorted.par_iter_mut())
+                .zip(self.bits.par_iter_mut())
                 .for_each(one);
         } else {
             self.lanes
                 .iter_mut()
                 .zip(&mut self.measured)
                 .zip(&mut self.sorted)
+                .zip(&mut self.bits)
                 .for_each(one);
         }
         combine(self.measured.iter().copied())
@@ -544,6 +574,7 @@ impl<R: RuleSet> MultiLane<R> {
             start: &self.start,
             criteria: self.criteria,
             fast: self.fast,
+            bits: self.dense.then_some(&self.bits[..]),
             isa: self.isa,
             open: self.open,
             len: self.len,
@@ -859,6 +890,141 @@ impl Window {
             ahead: ahead as i32,
         })
     }
+
+    /// The cells a vehicle of speed `v` needs free beside it.
+    fn width(&self, v: u32) -> u32 {
+        (self.back + self.ahead) as u32 + v + 1
+    }
+}
+
+/// The dense path of the decisions: at a vehicle per `DENSE` cells or more.
+const DENSE: u64 = 64;
+/// The widest window the dense path reads (one word of bits).
+const BITS_WIDTH: u32 = 63;
+/// Stretches of a road lane whose bits are set in turns.
+const BITS_STREAMS: usize = 2;
+/// The cells a road lane's bitmap holds before cell 0 (so beyond it).
+const PAD: usize = 64;
+
+/// A road lane's fronts as bits, for the decisions' dense path: bit
+/// `c + PAD` is set when a vehicle has its front at cell c, for cells
+/// `-PAD..K + PAD`; on a ring the fronts of its last and first `PAD`
+/// cells repeat before cell 0 and past its end, on an open road one front
+/// stands at cell -1 and one at `K - 1 + L`, as in [`SortedLane`].
+#[derive(Debug, Clone, Default)]
+struct FrontBits {
+    words: Vec<u64>,
+}
+
+impl FrontBits {
+    /// The fronts of `ring` now.
+    fn fill<R: RuleSet>(&mut self, ring: &Ring<R>) {
+        let x = ring.view().positions;
+        let (cells, len) = (ring.cells() as usize, ring.length() as usize);
+        let words = (cells + 2 * PAD) / 64 + 3;
+        self.words.clear();
+        self.words.resize(words, 0);
+        let start = rotation(x);
+        let n = x.len();
+        // In ring order, in BITS_STREAMS stretches taken in turns (so that
+        // their chains overlap), each word written whole from a register
+        // (no chain through memory): a stretch's last write of a word holds
+        // all of its bits of that word. A word that two stretches share
+        // (where one ends and the next begins, or where the ring order's
+        // last vehicle lies in the word of its first) gets the bits of the
+        // later stretch's first run again at the end.
+        let streams = if n >= 1024 { BITS_STREAMS } else { 1 };
+        let per = n / streams;
+        let words = &mut self.words[..];
+        #[inline(always)]
+        fn put(words: &mut [u64], cur: &mut usize, acc: &mut u64, p: u32) {
+            let b = p as usize + PAD;
+            let w = b >> 6;
+            let bit = 1u64 << (b & 63);
+            *acc = if w == *cur { *acc | bit } else { bit };
+            *cur = w;
+            words[w] = *acc;
+        }
+        let (mut c0, mut c1) = (usize::MAX, usize::MAX);
+        let (mut a0, mut a1) = (0u64, 0u64);
+        if streams == BITS_STREAMS {
+            let (s0, s1) = x.split_at(per);
+            for (&p0, &p1) in s0.iter().zip(s1) {
+                put(words, &mut c0, &mut a0, p0);
+                put(words, &mut c1, &mut a1, p1);
+            }
+            for &p in &s1[per..] {
+                put(words, &mut c1, &mut a1, p);
+            }
+        } else {
+            for &p in x {
+                put(words, &mut c0, &mut a0, p);
+            }
+        }
+        for s in 0..streams {
+            let first = x.get(s * per).map(|&p| (p as usize + PAD) >> 6);
+            for &p in x[s * per..].iter() {
+                let b = p as usize + PAD;
+                if Some(b >> 6) != first {
+                    break;
+                }
+                self.words[b >> 6] |= 1 << (b & 63);
+            }
+        }
+        if ring.is_open() {
+            self.set(PAD - 1);
+            self.set(cells - 1 + len + PAD);
+        } else {
+            for &p in x[..start].iter().rev().chain(x[start..].iter().rev()) {
+                if (p as usize) < cells - PAD {
+                    break;
+                }
+                self.set(p as usize + PAD - cells);
+            }
+            for &p in x[start..].iter().chain(&x[..start]) {
+                if p as usize >= PAD {
+                    break;
+                }
+                self.set(p as usize + PAD + cells);
+            }
+        }
+    }
+
+    fn set(&mut self, b: usize) {
+        self.words[b >> 6] |= 1 << (b & 63);
+    }
+}
+
+/// What the dense path's vectors need of a road lane and the rules.
+struct BitsScan {
+    cells: u32,
+    len: u32,
+    ell: u32,
+    asymmetric: bool,
+    /// The lowest front that may change (an open road's `L - 1`).
+    rear: u32,
+    /// Bit of the first cell of a vehicle's window, less its front's.
+    shift: u32,
+    /// The window's width at speed 0.
+    base: u32,
+}
+
+/// Fills a road lane's `sorted` (the window's path, when `fast`) or its
+/// `bits` (the dense path, when `dense`) from `ring` for the next
+/// sub-step.
+fn fill<R: RuleSet>(
+    sorted: &mut SortedLane,
+    bits: &mut FrontBits,
+    ring: &Ring<R>,
+    fast: bool,
+    dense: bool,
+) {
+    if dense {
+        sorted.fill(ring, false);
+        bits.fill(ring);
+    } else {
+        sorted.fill(ring, fast);
+    }
 }
 
 /// A road lane's vehicles from cell 0 up, for the decisions' fast path.
@@ -932,6 +1098,8 @@ struct Near<'a, R: RuleSet> {
     start: &'a [usize],
     criteria: Criteria,
     fast: Option<Window>,
+    /// Every road lane's fronts as bits, on the dense path.
+    bits: Option<&'a [FrontBits]>,
     isa: Isa,
     open: bool,
     len: u32,
@@ -1040,6 +1208,10 @@ impl<R: RuleSet> Near<'_, R> {
             }
             return;
         };
+        if let Some(bits) = self.bits {
+            self.decide_bits(l, window, bits, movers);
+            return;
+        }
         match self.isa {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `MultiLane::set_isa` and `Isa::detect` only select
@@ -1047,6 +1219,147 @@ impl<R: RuleSet> Near<'_, R> {
             Isa::Avx2 | Isa::Avx512 => unsafe { simd::decide_avx2(self, l, window, movers, parts) },
             _ => self.decide_fast::<false>(l, window, movers, parts),
         }
+    }
+
+    /// [`Near::decide`] by bitmaps: each of road lane `l`'s vehicles from
+    /// cell 0 up (read where they are, in the ring's order) changes to a
+    /// side whose cells of its window hold no front (one word read), under
+    /// T1 where the rules ask for it. A symmetric choice between two free
+    /// sides goes through [`Near::exact`]; a mover's rank is searched.
+    fn decide_bits(&self, l: usize, window: Window, bits: &[FrontBits], movers: &mut Vec<Wish>) {
+        let count = self.lanes.len();
+        let none: &[u64] = &[];
+        let right = if l > 0 { &bits[l - 1].words[..] } else { none };
+        let left = if l + 1 < count {
+            &bits[l + 1].words[..]
+        } else {
+            none
+        };
+        let sides = [right, left];
+        #[cfg(target_arch = "x86_64")]
+        if matches!(self.isa, Isa::Avx2 | Isa::Avx512) {
+            // SAFETY: `MultiLane::set_isa` and `Isa::detect` only select
+            // instruction sets the running CPU reports.
+            unsafe { simd::decide_bits_avx2(self, l, window, sides, movers) };
+            return;
+        }
+        self.decide_bits_with::<false>(l, window, sides, movers);
+    }
+
+    /// [`Near::decide_bits`] with AVX2 when `AVX2` (only where the CPU has
+    /// it).
+    #[inline(always)]
+    fn decide_bits_with<const AVX2: bool>(
+        &self,
+        l: usize,
+        window: Window,
+        sides: [&[u64]; 2],
+        movers: &mut Vec<Wish>,
+    ) {
+        let count = self.lanes.len();
+        match (l > 0, l + 1 < count) {
+            (true, true) => self.scan_bits::<true, true, AVX2>(l, window, sides, movers),
+            (true, false) => self.scan_bits::<true, false, AVX2>(l, window, sides, movers),
+            (false, true) => self.scan_bits::<false, true, AVX2>(l, window, sides, movers),
+            (false, false) => {}
+        }
+    }
+
+    /// [`Near::decide_bits`] with a right neighbour when `RIGHT`, a left
+    /// one when `LEFT` (`sides`: their bitmaps' words).
+    #[inline(always)]
+    fn scan_bits<const RIGHT: bool, const LEFT: bool, const AVX2: bool>(
+        &self,
+        l: usize,
+        window: Window,
+        sides: [&[u64]; 2],
+        movers: &mut Vec<Wish>,
+    ) {
+        let ring = &self.lanes[l];
+        let view = ring.view();
+        let (x, v, n) = (view.positions, view.speeds, view.positions.len());
+        if n == 0 {
+            return;
+        }
+        let (cells, len, ell) = (ring.cells(), self.len, self.criteria.ell_plus);
+        let asymmetric = self.criteria.mode != LaneChange::Symmetric;
+        // A vehicle whose rear is not on an open road yet does not change.
+        let rear = if self.open { len - 1 } else { 0 };
+        // Bit of the first cell of a vehicle's window, less its front's.
+        let shift = PAD as u32 - window.back as u32;
+        let base = window.width(0);
+        let start = self.start[l];
+        // Whether no front of `words` lies in the `width` cells from bit b.
+        let free = |words: &[u64], b: usize, width: u32| {
+            let (w, s) = (b >> 6, (b & 63) as u32);
+            let word = (words[w] >> s) | ((words[w + 1] << 1) << (63 - s));
+            word & (u64::MAX >> (64 - width)) == 0
+        };
+        let one = |i: usize, k: usize, leader: u32, movers: &mut Vec<Wish>| {
+            let (h, vi) = (x[i], u32::from(v[i]));
+            let t1 = gap_to(h, leader, cells, len) < vi + ell;
+            let on = h >= rear;
+            let (b, width) = ((h + shift) as usize, base + vi);
+            let r = RIGHT && (on & (t1 | asymmetric)) & free(sides[0], b, width);
+            let lf = LEFT && (on & t1) & free(sides[1], b, width);
+            if r | lf {
+                self.mover(l, k, h, r, lf, movers);
+            }
+        };
+        // From cell 0 up: x[start..] then x[..start]; every vehicle but the
+        // last in ring order has its leader next to it.
+        let last = n - 1;
+        let scan = BitsScan {
+            cells,
+            len,
+            ell,
+            asymmetric,
+            rear,
+            shift,
+            base,
+        };
+        for (i0, i1, k0) in [(start, n, 0), (0, start, n - start)] {
+            let end = i1.min(last);
+            let mut from = i0;
+            #[cfg(target_arch = "x86_64")]
+            if AVX2 && scan.base + ring.rule().vmax() <= 25 {
+                // SAFETY: `AVX2` only where `Near::decide` found the CPU has
+                // it; the widths fit the gathered words.
+                from = unsafe {
+                    simd::scan_bits_avx2::<RIGHT, LEFT>(&scan, x, v, i0, end, sides, |i, r, lf| {
+                        self.mover(l, k0 + i - i0, x[i], r, lf, movers)
+                    })
+                };
+            }
+            for i in from..end {
+                one(i, k0 + i - i0, x[i + 1], movers);
+            }
+            if (i0..i1).contains(&last) {
+                // On an open road nothing lies beyond the end: a leader
+                // whose rear is just past it gives the gap K - 1 - x.
+                let leader = if self.open { cells - 1 + len } else { x[0] };
+                one(last, k0 + last - i0, leader, movers);
+            }
+        }
+    }
+
+    /// The wish of road lane `l`'s `k`-th vehicle from cell 0 up, at cell
+    /// `h`, free to change right when `right`, left when `left`.
+    #[cold]
+    #[inline(never)]
+    fn mover(&self, l: usize, k: usize, h: u32, right: bool, left: bool, movers: &mut Vec<Wish>) {
+        if right && left && self.criteria.mode == LaneChange::Symmetric {
+            // Free on both sides: the larger gap_o decides.
+            movers.extend(self.exact(l, k));
+            return;
+        }
+        // Under the asymmetric rules left wins.
+        let to = if left { l + 1 } else { l - 1 };
+        movers.push(Wish {
+            k: k as u32,
+            side: if left { 1 } else { -1 },
+            rank: self.rank(to, h),
+        });
     }
 
     /// [`Near::decide`] through the window: road lane `l`'s vehicles from
@@ -1256,6 +1569,118 @@ mod simd {
         near.decide_fast::<true>(l, window, movers, parts);
     }
 
+    /// [`Near::decide_bits`] compiled for AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn decide_bits_avx2<R: RuleSet>(
+        near: &Near<'_, R>,
+        l: usize,
+        window: Window,
+        sides: [&[u64]; 2],
+        movers: &mut Vec<Wish>,
+    ) {
+        near.decide_bits_with::<true>(l, window, sides, movers);
+    }
+
+    /// The dense path's test for the vehicles `i0..end` of a road lane in
+    /// ring order (each with its leader at the next index), eight at a
+    /// time: each vehicle's window of the neighbours' bits gathered as a
+    /// 32-bit word from its byte (windows of at most 25 cells). Calls
+    /// `mover(i, right, left)` for every vehicle free to change, in order;
+    /// returns where the vehicles left for one by one begin.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub(super) fn scan_bits_avx2<const RIGHT: bool, const LEFT: bool>(
+        scan: &BitsScan,
+        x: &[u32],
+        v: &[u8],
+        i0: usize,
+        end: usize,
+        sides: [&[u64]; 2],
+        mut mover: impl FnMut(usize, bool, bool),
+    ) -> usize {
+        let mut i = i0;
+        // SAFETY: loads of x[i..i + 9] and v[i..i + 8] with i + 8 <= end < x.len()
+        // (v as long); the gathers read 4 bytes from byte (front + shift) / 8,
+        // the shuffles' loads 16 bytes from the first vehicle's, of bitmaps
+        // of (K + 2 PAD) / 64 + 3 words, with fronts below K and shift at
+        // most PAD.
+        unsafe {
+            let cells = _mm256_set1_epi32(scan.cells as i32);
+            let len = _mm256_set1_epi32(scan.len as i32);
+            let ell = _mm256_set1_epi32(scan.ell as i32);
+            let rear = _mm256_set1_epi32(scan.rear as i32 - 1);
+            let shift = _mm256_set1_epi32(scan.shift as i32);
+            let top = _mm256_set1_epi32(32 - scan.base as i32);
+            let seven = _mm256_set1_epi32(7);
+            let ones = _mm256_set1_epi32(-1);
+            let asym = _mm256_set1_epi32(-i32::from(scan.asymmetric));
+            let zero = _mm256_setzero_si256();
+            let twelve = _mm256_set1_epi32(12);
+            // Each dword's low byte into all four of its bytes, then + 0..3.
+            let spread = _mm256_set_epi8(
+                12, 12, 12, 12, 8, 8, 8, 8, 4, 4, 4, 4, 0, 0, 0, 0, 12, 12, 12, 12, 8, 8, 8, 8, 4,
+                4, 4, 4, 0, 0, 0, 0,
+            );
+            let steps = _mm256_set1_epi32(0x0302_0100);
+            let bytes = |d: usize| sides[d].as_ptr().cast::<i32>();
+            while i + 8 <= end {
+                let h = _mm256_loadu_si256(x.as_ptr().add(i).cast());
+                let next = _mm256_loadu_si256(x.as_ptr().add(i + 1).cast());
+                let vv = _mm256_cvtepu8_epi32(_mm_loadl_epi64(v.as_ptr().add(i).cast()));
+                // gap = next - h - L, plus K where the leader wrapped.
+                let wrapped = _mm256_andnot_si256(_mm256_cmpgt_epi32(next, h), cells);
+                let gap =
+                    _mm256_add_epi32(_mm256_sub_epi32(_mm256_sub_epi32(next, h), len), wrapped);
+                let t1 = _mm256_cmpgt_epi32(_mm256_add_epi32(vv, ell), gap);
+                let on = _mm256_cmpgt_epi32(h, rear);
+                let b = _mm256_add_epi32(h, shift);
+                let byte = _mm256_srli_epi32::<3>(b);
+                let sh = _mm256_and_si256(b, seven);
+                // The window's mask: its width's low bits.
+                let mask = _mm256_srlv_epi32(ones, _mm256_sub_epi32(top, vv));
+                // Where every window's word lies in the 16 bytes from the
+                // first one's, its bytes are shuffled out of them, else
+                // gathered.
+                let first = (*x.get_unchecked(i) + scan.shift) as usize >> 3;
+                let rel = _mm256_sub_epi32(byte, _mm256_set1_epi32(first as i32));
+                let out = _mm256_or_si256(
+                    _mm256_cmpgt_epi32(rel, twelve),
+                    _mm256_cmpgt_epi32(zero, rel),
+                );
+                let near = _mm256_testz_si256(out, out) == 1;
+                let pick = _mm256_add_epi32(_mm256_shuffle_epi8(rel, spread), steps);
+                let free = |d: usize| {
+                    let w = if near {
+                        let src = _mm_loadu_si128(bytes(d).cast::<u8>().add(first).cast());
+                        _mm256_shuffle_epi8(_mm256_broadcastsi128_si256(src), pick)
+                    } else {
+                        _mm256_i32gather_epi32::<1>(bytes(d), byte)
+                    };
+                    let w = _mm256_and_si256(_mm256_srlv_epi32(w, sh), mask);
+                    _mm256_cmpeq_epi32(w, zero)
+                };
+                let (mut right, mut left) = (zero, zero);
+                if RIGHT {
+                    right =
+                        _mm256_and_si256(_mm256_and_si256(on, _mm256_or_si256(t1, asym)), free(0));
+                }
+                if LEFT {
+                    left = _mm256_and_si256(_mm256_and_si256(on, t1), free(1));
+                }
+                let r = _mm256_movemask_ps(_mm256_castsi256_ps(right)) as u32;
+                let lf = _mm256_movemask_ps(_mm256_castsi256_ps(left)) as u32;
+                let mut any = r | lf;
+                while any != 0 {
+                    let u = any.trailing_zeros();
+                    mover(i + u as usize, r >> u & 1 == 1, lf >> u & 1 == 1);
+                    any &= any - 1;
+                }
+                i += 8;
+            }
+        }
+        i
+    }
+
     /// [`counts`] in AVX2 registers: the eight vehicles in one vector,
     /// each front broadcast and compared with all of them, the first
     /// front at or past q picked by its count from the two halves of the
@@ -1273,11 +1698,20 @@ mod simd {
         unsafe {
             let qv = _mm256_loadu_si256(q.as_ptr().cast());
             let tv = _mm256_loadu_si256(t.as_ptr().cast());
-            let mut below = _mm256_setzero_si256();
-            for &e in w {
-                // q > e: -1, so subtracting counts it.
-                below = _mm256_sub_epi32(below, _mm256_cmpgt_epi32(qv, _mm256_set1_epi32(e)));
+            // q > e: -1, so subtracting counts it; four sums side by side,
+            // so that no chain runs through all sixteen.
+            let mut sums = [_mm256_setzero_si256(); 4];
+            for (j, &e) in w.iter().enumerate() {
+                let c = _mm256_cmpgt_epi32(qv, _mm256_set1_epi32(e));
+                sums[j % 4] = _mm256_add_epi32(sums[j % 4], c);
             }
+            let below = _mm256_sub_epi32(
+                _mm256_setzero_si256(),
+                _mm256_add_epi32(
+                    _mm256_add_epi32(sums[0], sums[1]),
+                    _mm256_add_epi32(sums[2], sums[3]),
+                ),
+            );
             let lo = _mm256_loadu_si256(w.as_ptr().cast());
             let hi = _mm256_loadu_si256(w.as_ptr().add(8).cast());
             let from_hi = _mm256_cmpgt_epi32(below, _mm256_set1_epi32(7));
@@ -1621,7 +2055,7 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             (seed >> 33) % m
         };
-        let mut fast_paths = 0;
+        let (mut fast_paths, mut dense_paths) = (0, 0);
         for case in 0..160 {
             let cells = [256u32, 300, 1000, 4099][case % 4];
             let lanes = 2 + case % 3;
@@ -1675,13 +2109,28 @@ mod tests {
                 .map(|r| rotation(r.view().positions))
                 .collect();
             fast_paths += usize::from(road.fast.is_some());
-            for isa in Isa::available() {
+            dense_paths += usize::from(road.bits_fit);
+            // Both paths' arrays, whichever the road took.
+            let (mut sorted, mut bits) = (Vec::new(), Vec::new());
+            for r in &road.lanes {
+                let (mut s, mut b) = (SortedLane::default(), FrontBits::default());
+                s.fill(r, road.fast.is_some());
+                b.fill(r);
+                sorted.push(s);
+                bits.push(b);
+            }
+            let paths = Isa::available().into_iter().flat_map(|isa| {
+                let dense = road.bits_fit.then_some((isa, Some(&bits[..])));
+                [(isa, None)].into_iter().chain(dense)
+            });
+            for (isa, bits) in paths {
                 let near = Near {
                     lanes: &road.lanes,
-                    sorted: &road.sorted,
+                    sorted: &sorted,
                     start: &start,
                     criteria: road.criteria,
                     fast: road.fast,
+                    bits,
                     isa,
                     open: road.open,
                     len: road.len,
@@ -1693,12 +2142,82 @@ mod tests {
                         .filter_map(|k| near.exact(l, k))
                         .collect();
                     assert_eq!(
-                        got, want,
-                        "case {case}: K {cells}, road lane {l} of {lanes}, L {len}, open {open}, {rules:?}, {isa:?}"
+                        got,
+                        want,
+                        "case {case}: K {cells}, road lane {l} of {lanes}, L {len}, open {open}, {rules:?}, {isa:?}, bits {}",
+                        bits.is_some()
                     );
                 }
             }
         }
         assert!(fast_paths >= 150, "{fast_paths}");
+        assert!(dense_paths >= 150, "{dense_paths}");
+    }
+
+    /// Whole runs by the dense path (bitmaps) and by the window's path
+    /// (sorted arrays) are the same trajectory: rings and open roads of
+    /// two and three road lanes, one- and two-cell vehicles, both rule
+    /// sets, with `p_change` below 1 (so the draws follow the wishes too),
+    /// on every instruction set.
+    #[test]
+    fn the_dense_path_runs_as_the_window_path() {
+        for case in 0..8 {
+            let lanes = 2 + case % 2;
+            let len = 1 + (case / 2 % 2) as u32;
+            let open = case / 4 == 1;
+            let cells = 600u32;
+            let rules = LaneChangeRules {
+                mode: [LaneChange::Symmetric, LaneChange::Asymmetric][case % 2],
+                p_change: 0.7,
+                ..LaneChangeRules::default()
+            };
+            let rings: Vec<Ring<Vdr>> = (0..lanes)
+                .map(|l| {
+                    let n = [90u32, 40, 130][l] / len;
+                    let x: Vec<u32> = (0..n).map(|i| i * (cells / n) + len - 1).collect();
+                    let v = vec![0u8; x.len()];
+                    let rule = Vdr::new(5, Schedule::constant(0.3), Schedule::constant(0.2), false);
+                    let mut ring =
+                        Ring::new(u64::from(cells), x, v, rule, 7 + l as u64).expect("a lane");
+                    if open {
+                        ring.set_open(crate::OpenRoad {
+                            alpha: 0.4,
+                            beta: 0.6,
+                        })
+                        .unwrap();
+                    }
+                    ring.set_length(len).expect("vehicles that fit");
+                    ring
+                })
+                .collect();
+            let dense = MultiLane::new(rings, &rules, 11);
+            assert!(dense.dense_now(), "case {case}");
+            let mut window = dense.clone();
+            window.bits_fit = false;
+            for isa in Isa::available() {
+                let (mut a, mut b) = (dense.clone(), window.clone());
+                a.set_isa(isa).unwrap();
+                b.set_isa(isa).unwrap();
+                let mut changes = 0;
+                for step in 0..300 {
+                    a.step();
+                    b.step();
+                    assert!(a.dense && !b.dense, "case {case}");
+                    changes += a.lane_changes();
+                    assert_eq!(
+                        a.lane_changes(),
+                        b.lane_changes(),
+                        "case {case} step {step}"
+                    );
+                    for (ra, rb) in a.lanes().iter().zip(b.lanes()) {
+                        let (va, vb) = (ra.view(), rb.view());
+                        assert_eq!(va.positions, vb.positions, "case {case} step {step}");
+                        assert_eq!(va.speeds, vb.speeds, "case {case} step {step}");
+                        assert_eq!(ra.ids(), rb.ids(), "case {case} step {step}");
+                    }
+                }
+                assert!(changes > 10, "case {case}: {changes} lane changes");
+            }
+        }
     }
 }
