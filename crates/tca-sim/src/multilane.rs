@@ -914,6 +914,9 @@ const PAD: usize = 64;
 #[derive(Debug, Clone, Default)]
 struct FrontBits {
     words: Vec<u64>,
+    /// Per word, the fronts of the road lane's own cells in the words
+    /// before it (which gives a mover's rank without a search).
+    below: Vec<u32>,
 }
 
 impl FrontBits {
@@ -988,11 +991,39 @@ impl FrontBits {
                 self.set(p as usize + PAD + cells);
             }
         }
+        self.below.clear();
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("popcnt") {
+            // SAFETY: the CPU has the instruction.
+            unsafe { simd::counts_below_popcnt(&self.words, &mut self.below) };
+            return;
+        }
+        counts_below(&self.words, &mut self.below);
+    }
+
+    /// The fronts in cells `0..c` (`c` below K).
+    fn rank(&self, c: u32) -> u32 {
+        let b = c as usize + PAD;
+        let (w, s) = (b >> 6, b & 63);
+        self.below[w] + (self.words[w] & ((1u64 << s) - 1)).count_ones()
     }
 
     fn set(&mut self, b: usize) {
         self.words[b >> 6] |= 1 << (b & 63);
     }
+}
+
+/// Per word of `words` (a road lane's bits), the fronts in the words
+/// before it from cell 0 on (word 0 holds cells before cell 0 only, PAD
+/// being one word), into `below`.
+#[inline(always)]
+fn counts_below(words: &[u64], below: &mut Vec<u32>) {
+    let mut sum = 0u32.wrapping_sub(words[0].count_ones());
+    below.extend(words.iter().map(|w| {
+        let b = sum;
+        sum = sum.wrapping_add(w.count_ones());
+        b
+    }));
 }
 
 /// What the dense path's vectors need of a road lane and the rules.
@@ -1358,7 +1389,9 @@ impl<R: RuleSet> Near<'_, R> {
         movers.push(Wish {
             k: k as u32,
             side: if left { 1 } else { -1 },
-            rank: self.rank(to, h),
+            rank: self
+                .bits
+                .map_or_else(|| self.rank(to, h), |b| b[to].rank(h)),
         });
     }
 
@@ -1567,6 +1600,12 @@ mod simd {
         parts: &mut [Vec<Wish>; STREAMS],
     ) {
         near.decide_fast::<true>(l, window, movers, parts);
+    }
+
+    /// [`counts_below`] with the popcnt instruction.
+    #[target_feature(enable = "popcnt")]
+    pub(super) fn counts_below_popcnt(words: &[u64], below: &mut Vec<u32>) {
+        counts_below(words, below);
     }
 
     /// [`Near::decide_bits`] compiled for AVX2.
