@@ -74,22 +74,34 @@
 //!
 //! # Speed
 //!
-//! Each road lane's vehicles are copied from cell 0 up right after its
-//! single-lane step (on the thread that stepped it, while they are in
-//! cache; five bytes a vehicle, nothing per cell, so memory and work
-//! follow N, not K). A vehicle of speed v at cell h may change into a
+//! Right after each road lane's single-lane step (on the thread that
+//! stepped it, while its vehicles are in cache) its vehicles are taken for
+//! the next sub-step. A vehicle of speed v at cell h may change into a
 //! neighbour exactly when that road lane has no front in cells `h - L -
-//! ℓ_o,back ..= h + L + ℓ_o` (see `Window`): eight vehicles at a time
-//! are counted against the next sixteen fronts of each neighbour (in AVX2
-//! registers where the CPU has them), which gives each its rank there and
-//! the first front past its look-back, with no search and no branch per
-//! vehicle; a road lane is taken in four stretches in turns, so that
-//! their chains of loads overlap. Where the window does not fit (look-backs
-//! or look-aheads beyond 64 cells, rings below 256 cells, roads near 2^31
-//! cells) every vehicle goes through the criteria one by one. A changed
-//! road lane is rebuilt from runs of stayers, each incomer placed by the
-//! rank its decision counted. The sub-step allocates nothing once its
-//! buffers hold every vehicle of the road.
+//! ℓ_o,back ..= h + L + ℓ_o` (see `Window`), and the decisions test that
+//! in one of two ways, with the same outcome:
+//!
+//! - the dense path, at a vehicle per 64 cells of the road or more (and
+//!   windows of at most 63 cells): each road lane's fronts as bits, one a
+//!   cell (`FrontBits`, at most 8 bytes a vehicle), and each vehicle's
+//!   window read as one word of its neighbour's bits, in ring order where
+//!   its vehicles lie (AVX2: eight vehicles at a time, their words
+//!   shuffled out of 16 bytes of bits or, where they lie further apart,
+//!   gathered); a mover's rank from the fronts counted per word;
+//! - below that density, the window's path: each road lane's vehicles
+//!   copied from cell 0 up (`SortedLane`, five bytes a vehicle), eight
+//!   vehicles at a time counted against the next sixteen fronts of each
+//!   neighbour (in AVX2 registers where the CPU has them), which gives
+//!   each its rank there and the first front past its look-back, with no
+//!   search and no branch per vehicle; a road lane is taken in four
+//!   stretches in turns, so that their chains of loads overlap.
+//!
+//! Memory and work follow N, not K, on both. Where the window does not
+//! fit (look-backs or look-aheads beyond 64 cells, rings below 256 cells,
+//! roads near 2^31 cells) every vehicle goes through the criteria one by
+//! one. A changed road lane is rebuilt from runs of stayers, each incomer
+//! placed by the rank its decision counted. The sub-step allocates nothing
+//! once its buffers hold every vehicle of the road.
 
 use rand_core::RngCore;
 use rayon::prelude::*;
@@ -935,7 +947,9 @@ impl FrontBits {
         // all of its bits of that word. A word that two stretches share
         // (where one ends and the next begins, or where the ring order's
         // last vehicle lies in the word of its first) gets the bits of the
-        // later stretch's first run again at the end.
+        // later stretch's first run again at the end: stretches of 512
+        // vehicles or more write such a word last from the earlier one's
+        // run, a word holding at most 64 vehicles.
         let streams = if n >= 1024 { BITS_STREAMS } else { 1 };
         let per = n / streams;
         let words = &mut self.words[..];
