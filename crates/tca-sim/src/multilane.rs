@@ -933,7 +933,7 @@ struct FrontBits {
 
 impl FrontBits {
     /// The fronts of `ring` now.
-    fn fill<R: RuleSet>(&mut self, ring: &Ring<R>) {
+    fn fill<R: RuleSet>(&mut self, ring: &Ring<R>, avx2: bool) {
         let x = ring.view().positions;
         let (cells, len) = (ring.cells() as usize, ring.length() as usize);
         let words = (cells + 2 * PAD) / 64 + 3;
@@ -950,21 +950,24 @@ impl FrontBits {
         // later stretch's first run again at the end: stretches of 512
         // vehicles or more write such a word last from the earlier one's
         // run, a word holding at most 64 vehicles.
-        let streams = if n >= 1024 { BITS_STREAMS } else { 1 };
+        // AVX2: one stretch, eight fronts at a time.
+        let vectors = cfg!(target_arch = "x86_64") && avx2;
+        let streams = if n >= 1024 && !vectors {
+            BITS_STREAMS
+        } else {
+            1
+        };
         let per = n / streams;
         let words = &mut self.words[..];
-        #[inline(always)]
-        fn put(words: &mut [u64], cur: &mut usize, acc: &mut u64, p: u32) {
-            let b = p as usize + PAD;
-            let w = b >> 6;
-            let bit = 1u64 << (b & 63);
-            *acc = if w == *cur { *acc | bit } else { bit };
-            *cur = w;
-            words[w] = *acc;
-        }
         let (mut c0, mut c1) = (usize::MAX, usize::MAX);
         let (mut a0, mut a1) = (0u64, 0u64);
-        if streams == BITS_STREAMS {
+        if vectors {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `avx2` only where the CPU has it.
+            unsafe {
+                simd::put_bits_avx2(words, x)
+            };
+        } else if streams == BITS_STREAMS {
             let (s0, s1) = x.split_at(per);
             for (&p0, &p1) in s0.iter().zip(s1) {
                 put(words, &mut c0, &mut a0, p0);
@@ -1027,6 +1030,20 @@ impl FrontBits {
     }
 }
 
+/// Sets the bit of front `p` in `words`, `cur` being the word of the
+/// previous front set and `acc` its bits so far: each word is written whole
+/// from a register (no chain through memory), so that of a run of fronts
+/// in one word the last write holds all of its bits.
+#[inline(always)]
+fn put(words: &mut [u64], cur: &mut usize, acc: &mut u64, p: u32) {
+    let b = p as usize + PAD;
+    let w = b >> 6;
+    let bit = 1u64 << (b & 63);
+    *acc = if w == *cur { *acc | bit } else { bit };
+    *cur = w;
+    words[w] = *acc;
+}
+
 /// Per word of `words` (a road lane's bits), the fronts in the words
 /// before it from cell 0 on (word 0 holds cells before cell 0 only, PAD
 /// being one word), into `below`.
@@ -1066,7 +1083,7 @@ fn fill<R: RuleSet>(
 ) {
     if dense {
         sorted.fill(ring, false);
-        bits.fill(ring);
+        bits.fill(ring, matches!(ring.isa(), Isa::Avx2 | Isa::Avx512));
     } else {
         sorted.fill(ring, fast);
     }
@@ -1614,6 +1631,61 @@ mod simd {
         parts: &mut [Vec<Wish>; STREAMS],
     ) {
         near.decide_fast::<true>(l, window, movers, parts);
+    }
+
+    /// The fronts `x` (in ring order) into `words`, which are zero, as
+    /// [`put`] sets them one by one, eight fronts at a time: where their
+    /// words are one or two neighbours, each word's bits are joined in a
+    /// vector and written once, else one by one.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn put_bits_avx2(words: &mut [u64], x: &[u32]) {
+        let (mut cur, mut acc) = (usize::MAX, 0u64);
+        let n = x.len();
+        let mut i = 0;
+        // SAFETY: loads of x[i..i + 8] with i + 8 <= n.
+        unsafe {
+            let pad = _mm256_set1_epi32(PAD as i32);
+            let low = _mm256_set1_epi32(63);
+            let one = _mm256_set1_epi64x(1);
+            while i + 8 <= n {
+                let p = _mm256_add_epi32(_mm256_loadu_si256(x.as_ptr().add(i).cast()), pad);
+                let w0 = (x[i] as usize + PAD) >> 6;
+                let w7 = (x[i + 7] as usize + PAD) >> 6;
+                let w = _mm256_srli_epi32::<6>(p);
+                let a = _mm256_cmpeq_epi32(w, _mm256_set1_epi32(w0 as i32));
+                let b = _mm256_andnot_si256(a, _mm256_cmpeq_epi32(w, _mm256_set1_epi32(w7 as i32)));
+                let all = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_or_si256(a, b)));
+                if w7.wrapping_sub(w0) > 1 || all != 0xff {
+                    for &q in &x[i..i + 8] {
+                        put(words, &mut cur, &mut acc, q);
+                    }
+                    i += 8;
+                    continue;
+                }
+                let s = _mm256_and_si256(p, low);
+                let lo = _mm256_sllv_epi64(one, _mm256_cvtepu32_epi64(_mm256_castsi256_si128(s)));
+                let hi =
+                    _mm256_sllv_epi64(one, _mm256_cvtepu32_epi64(_mm256_extracti128_si256::<1>(s)));
+                let join = |m: __m256i| {
+                    let mlo = _mm256_cvtepi32_epi64(_mm256_castsi256_si128(m));
+                    let mhi = _mm256_cvtepi32_epi64(_mm256_extracti128_si256::<1>(m));
+                    let v = _mm256_or_si256(_mm256_and_si256(lo, mlo), _mm256_and_si256(hi, mhi));
+                    let v =
+                        _mm_or_si128(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+                    (_mm_cvtsi128_si64(v) | _mm_extract_epi64::<1>(v)) as u64
+                };
+                let (bits_a, bits_b) = (join(a), join(b));
+                let at = if w0 == cur { acc | bits_a } else { bits_a };
+                words[w0] = at;
+                acc = if w7 == w0 { at } else { bits_b };
+                cur = w7;
+                words[w7] = acc;
+                i += 8;
+            }
+        }
+        for &q in &x[i..] {
+            put(words, &mut cur, &mut acc, q);
+        }
     }
 
     /// [`counts_below`] with the popcnt instruction.
@@ -2168,7 +2240,13 @@ mod tests {
             for r in &road.lanes {
                 let (mut s, mut b) = (SortedLane::default(), FrontBits::default());
                 s.fill(r, road.fast.is_some());
-                b.fill(r);
+                b.fill(r, false);
+                if Isa::available().contains(&Isa::Avx2) {
+                    let mut by_vectors = FrontBits::default();
+                    by_vectors.fill(r, true);
+                    assert_eq!(by_vectors.words, b.words, "case {case}");
+                    assert_eq!(by_vectors.below, b.below, "case {case}");
+                }
                 sorted.push(s);
                 bits.push(b);
             }
