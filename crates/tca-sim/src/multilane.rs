@@ -83,7 +83,8 @@
 //!
 //! - the dense path, at a vehicle per 64 cells of the road or more (and
 //!   windows of at most 63 cells): each road lane's fronts as bits, one a
-//!   cell (`FrontBits`, at most 8 bytes a vehicle), and each vehicle's
+//!   cell (`FrontBits`, at most 8 bytes a vehicle; AVX2 sets them eight
+//!   fronts at a time where those lie in one or two words), and each vehicle's
 //!   window read as one word of its neighbour's bits, in ring order where
 //!   its vehicles lie (AVX2: eight vehicles at a time, their words
 //!   shuffled out of 16 bytes of bits or, where they lie further apart,
