@@ -5,7 +5,7 @@ use std::path::Path;
 
 mod common;
 
-use common::read_json;
+use common::{analyse_into, read_json};
 use tca_analyse::{BatchOptions, RunOptions, analyse, batch};
 use tca_record::{Encoding, Options};
 use tca_sim::{Averages, Config, Schedule};
@@ -46,9 +46,8 @@ fn summary_agrees_with_the_recorders_in_process_averages() {
             detectors: vec!["0".parse().unwrap(), "150:30".parse().unwrap()],
             ..Default::default()
         };
-        let rep = analyse(&mcap, &opts, Some(&out)).unwrap();
+        let (rep, s) = analyse_into(&mcap, &opts, &out);
         assert_eq!(rep.window, (101, Some(400)));
-        let s = read_json(out.join("summary.json"));
         assert_eq!(s["steps"], 300);
         assert_eq!(s["vehicles"], 40);
         assert_eq!(s["cells"], 300);
@@ -324,8 +323,7 @@ fn open_road_analysis_averages_over_vehicle_steps() {
             period: 1000,
             ..Default::default()
         };
-        analyse(&mcap, &opts, Some(&out)).unwrap();
-        let s = read_json(out.join("summary.json"));
+        let (_, s) = analyse_into(&mcap, &opts, &out);
         for (key, want) in [
             ("density", avg.density),
             ("mean_speed", avg.mean_speed),
@@ -376,8 +374,7 @@ fn region_iv_jams_move_upstream_at_one_cell_per_second() {
         ..Default::default()
     };
     let out = dir.path().join("out");
-    analyse(&mcap, &opts, Some(&out)).unwrap();
-    let s = read_json(out.join("summary.json"));
+    let (_, s) = analyse_into(&mcap, &opts, &out);
     let j = &s["jams"];
     assert!(j["count"].as_u64().unwrap() > 10, "{j}");
     for front in ["upstream_front_speed", "downstream_front_speed"] {

@@ -3,18 +3,24 @@
 //! at vmax with the same gap) and a full ring (every vehicle stopped).
 
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+use tempfile::TempDir;
 
 mod common;
 
-use common::read_json;
+use common::analyse_into;
 use tca_analyse::{AnalyseError, DetectorSpec, RunOptions, analyse};
 use tca_record::Options;
 use tca_sim::{Config, Init, InitSpeed, Schedule};
 
-/// Records `config` for `warmup` + `steps` steps into `path`.
-fn record(path: &Path, config: &Config, warmup: u64, steps: u64) {
-    common::record(path, config, warmup, steps, &Options::default());
+/// A fresh temporary folder holding the recording NAME of `config` for
+/// `warmup` + `steps` steps, and that recording's path.
+fn recorded(name: &str, config: &Config, warmup: u64, steps: u64) -> (TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join(name);
+    common::record(&mcap, config, warmup, steps, &Options::default());
+    (dir, mcap)
 }
 
 /// Deterministic NaSch (p0 = p = 0) started homogeneously at vmax: on
@@ -76,9 +82,7 @@ fn quiet() -> RunOptions {
 
 #[test]
 fn free_flow_gives_every_number_exactly() {
-    let dir = tempfile::tempdir().unwrap();
-    let mcap = dir.path().join("free.mcap");
-    record(&mcap, &free_flow(), 10, 40);
+    let (dir, mcap) = recorded("free.mcap", &free_flow(), 10, 40);
     let out = dir.path().join("out");
     let opts = RunOptions {
         detectors: vec![
@@ -94,11 +98,9 @@ fn free_flow_gives_every_number_exactly() {
         period: 10,
         ..quiet()
     };
-    let rep = analyse(&mcap, &opts, Some(&out)).unwrap();
+    let (rep, s) = analyse_into(&mcap, &opts, &out);
     // The default window is the measured part: steps W + 1 ..= W + T.
     assert_eq!(rep.window, (11, Some(50)));
-
-    let s = read_json(out.join("summary.json"));
     assert_eq!(s, rep.summary, "summary.json is the report's document");
     assert_eq!(s["window"]["first_step"], 11);
     assert_eq!(s["window"]["last_step"], 50);
@@ -185,22 +187,17 @@ fn free_flow_gives_every_number_exactly() {
         assert_eq!(r[col("flow")], "0.5");
         assert_eq!(r[col("flow_vph")], "1800");
         assert_eq!(r[col("space_mean_speed")], "5");
+        let place = (r[col("cell")].as_str(), r[col("width")].as_str());
         match r[col("kind")].as_str() {
             // 5 vehicles cross the boundary in 10 steps.
             "point" => {
-                assert_eq!(
-                    (r[col("cell")].as_str(), r[col("width")].as_str()),
-                    ("50", "")
-                );
+                assert_eq!(place, ("50", ""));
                 assert_eq!(r[col("count")], "5");
                 assert_eq!(r[col("time_mean_speed")], "5");
             }
             // One vehicle in 10 cells at every step: k = 0.1, occupancy 0.1.
             "finite" => {
-                assert_eq!(
-                    (r[col("cell")].as_str(), r[col("width")].as_str()),
-                    ("20", "10")
-                );
+                assert_eq!(place, ("20", "10"));
                 assert_eq!(r[col("density")], "0.1");
                 assert_eq!(r[col("occupancy")], "0.1");
             }
@@ -227,22 +224,19 @@ fn free_flow_gives_every_number_exactly() {
 
 #[test]
 fn a_full_ring_stops_every_vehicle_and_time_gaps_are_infinite() {
-    let dir = tempfile::tempdir().unwrap();
-    let mcap = dir.path().join("full.mcap");
     let config = Config {
         cells: 20,
         vehicles: 20,
         init_speed: InitSpeed::Zero,
         ..free_flow()
     };
-    record(&mcap, &config, 0, 30);
+    let (dir, mcap) = recorded("full.mcap", &config, 0, 30);
     let out = dir.path().join("out");
     let opts = RunOptions {
         time_class: 1.0,
         ..quiet()
     };
-    analyse(&mcap, &opts, Some(&out)).unwrap();
-    let s = read_json(out.join("summary.json"));
+    let (_, s) = analyse_into(&mcap, &opts, &out);
     assert_eq!(s["steps"], 30);
     assert_eq!(s["density"], 1.0);
     assert_eq!(s["flow"], 0.0);
@@ -270,9 +264,7 @@ fn a_full_ring_stops_every_vehicle_and_time_gaps_are_infinite() {
 
 #[test]
 fn a_time_class_regroups_the_time_histograms() {
-    let dir = tempfile::tempdir().unwrap();
-    let mcap = dir.path().join("free.mcap");
-    record(&mcap, &free_flow(), 0, 10);
+    let (dir, mcap) = recorded("free.mcap", &free_flow(), 0, 10);
     let out = dir.path().join("out");
     let opts = RunOptions {
         time_class: 1.0,
@@ -289,9 +281,7 @@ fn a_time_class_regroups_the_time_histograms() {
 
 #[test]
 fn a_window_and_a_cell_range_bound_what_is_measured() {
-    let dir = tempfile::tempdir().unwrap();
-    let mcap = dir.path().join("free.mcap");
-    record(&mcap, &free_flow(), 10, 40);
+    let (dir, mcap) = recorded("free.mcap", &free_flow(), 10, 40);
     let out = dir.path().join("out");
     let opts = RunOptions {
         from: Some(3),
@@ -300,9 +290,8 @@ fn a_window_and_a_cell_range_bound_what_is_measured() {
         cells: Some((0, 20)),
         ..quiet()
     };
-    let rep = analyse(&mcap, &opts, Some(&out)).unwrap();
+    let (rep, s) = analyse_into(&mcap, &opts, &out);
     assert_eq!(rep.window, (3, Some(7)));
-    let s = read_json(out.join("summary.json"));
     assert_eq!(s["steps"], 5);
     // Global measurements cover the whole ring, the histograms the range.
     assert_eq!(s["vehicles"], 10);
@@ -320,9 +309,7 @@ fn a_window_and_a_cell_range_bound_what_is_measured() {
 
 #[test]
 fn without_an_output_folder_nothing_is_written_and_the_report_is_the_same() {
-    let dir = tempfile::tempdir().unwrap();
-    let mcap = dir.path().join("free.mcap");
-    record(&mcap, &free_flow(), 0, 10);
+    let (dir, mcap) = recorded("free.mcap", &free_flow(), 0, 10);
     let out = dir.path().join("out");
     let written = analyse(&mcap, &quiet(), Some(&out)).unwrap();
     let alone = analyse(&mcap, &quiet(), None).unwrap();
@@ -330,29 +317,32 @@ fn without_an_output_folder_nothing_is_written_and_the_report_is_the_same() {
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
 }
 
+/// The message of the usage error that analysing `mcap` with `opts`
+/// gives; any other outcome fails the test.
+fn usage_error(mcap: &Path, opts: &RunOptions) -> String {
+    match analyse(mcap, opts, None) {
+        Err(AnalyseError::Usage(m)) => m,
+        other => panic!("{other:?}"),
+    }
+}
+
 #[test]
 fn bad_windows_and_outputs_are_errors_of_their_kind() {
-    let dir = tempfile::tempdir().unwrap();
-    let mcap = dir.path().join("free.mcap");
-    record(&mcap, &free_flow(), 0, 10);
+    let (dir, mcap) = recorded("free.mcap", &free_flow(), 0, 10);
     let empty = RunOptions {
         from: Some(8),
         to: Some(3),
         ..quiet()
     };
-    match analyse(&mcap, &empty, None) {
-        Err(AnalyseError::Usage(m)) => assert!(m.contains("is empty"), "{m}"),
-        other => panic!("{other:?}"),
-    }
+    let m = usage_error(&mcap, &empty);
+    assert!(m.contains("is empty"), "{m}");
     // From alone, the window ends at the last step written: empty too.
     let late = RunOptions {
         from: Some(100),
         ..quiet()
     };
-    match analyse(&mcap, &late, None) {
-        Err(AnalyseError::Usage(m)) => assert!(m.contains("--from 100 --to 10 is empty"), "{m}"),
-        other => panic!("{other:?}"),
-    }
+    let m = usage_error(&mcap, &late);
+    assert!(m.contains("--from 100 --to 10 is empty"), "{m}");
     let beyond = RunOptions {
         from: Some(100),
         to: Some(200),

@@ -54,6 +54,20 @@ fn a_crafted_clean_file_is_clean() {
     assert!(r.is_clean(), "{:?}", r.problems);
 }
 
+/// Two stopped vehicles on 10 cells at step 0, written field by field
+/// (the first position and the gaps), so that they may break the ring's
+/// rules.
+fn raw(first_position: u32, gap: Vec<u32>) -> tca_schema::State {
+    tca_schema::State {
+        step: 0,
+        cells: 10,
+        first_position,
+        gap,
+        speed: vec![0, 0],
+        ..Default::default()
+    }
+}
+
 #[test]
 fn every_rule_broken_is_named_with_its_step() {
     let cases: Vec<(&str, Vec<tca_schema::State>, Kind, u64)> = vec![
@@ -112,40 +126,19 @@ fn every_rule_broken_is_named_with_its_step() {
         ),
         (
             "a position out of range",
-            vec![tca_schema::State {
-                step: 0,
-                cells: 10,
-                first_position: 12,
-                gap: vec![4, 4],
-                speed: vec![0, 0],
-                ..Default::default()
-            }],
+            vec![raw(12, vec![4, 4])],
             Kind::Ring,
             0,
         ),
         (
             "positions out of order (gaps that wrap twice)",
-            vec![tca_schema::State {
-                step: 0,
-                cells: 10,
-                first_position: 0,
-                gap: vec![9, 9],
-                speed: vec![0, 0],
-                ..Default::default()
-            }],
+            vec![raw(0, vec![9, 9])],
             Kind::Ring,
             0,
         ),
         (
             "fewer positions than vehicles",
-            vec![tca_schema::State {
-                step: 0,
-                cells: 10,
-                first_position: 0,
-                gap: vec![8],
-                speed: vec![0, 0],
-                ..Default::default()
-            }],
+            vec![raw(0, vec![8])],
             Kind::Ring,
             0,
         ),

@@ -44,13 +44,7 @@ fn records_then_analyses_one_run_and_a_batch() {
     let det = std::fs::read_to_string(out.join("detectors.csv")).unwrap();
     assert_eq!(det.lines().count(), 1 + 2 * 4);
     let batch = dir.path().join("batch");
-    tca()
-        .args(["analyse", "--batch"])
-        .arg(&runs)
-        .arg("--out")
-        .arg(&batch)
-        .assert()
-        .success();
+    common::analyse_batch(&runs, &batch, &[]);
     let fd = std::fs::read_to_string(batch.join("fundamental.csv")).unwrap();
     assert_eq!(fd.lines().count(), 3);
     assert!(batch.join("heatmap_time_gap.png").is_file());

@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{args, ok, tca};
+use common::{analyse_batch, args, ok, tca};
 use serde_json::Value;
 
 fn read(path: &Path) -> String {
@@ -276,11 +276,7 @@ fn a_batch_of_multi_lane_recordings_has_the_sweeps_lane_columns() {
         ),
     );
     let out = dir.path().join("batch");
-    ok(tca()
-        .args(["analyse", "--batch"])
-        .arg(&runs)
-        .arg("--out")
-        .arg(&out));
+    analyse_batch(&runs, &out, &[]);
     let batch = read(&out.join("fundamental.csv"));
     for name in [
         "lanes",
@@ -316,12 +312,7 @@ fn a_batch_of_multi_lane_recordings_has_the_sweeps_lane_columns() {
     // Shards and their merge.
     let sharded = dir.path().join("sharded");
     for extra in ["--shard 0/2", "--shard 1/2", "--merge 2"] {
-        ok(tca()
-            .args(["analyse", "--batch"])
-            .arg(&runs)
-            .arg("--out")
-            .arg(&sharded)
-            .args(args(extra)));
+        analyse_batch(&runs, &sharded, &args(extra));
     }
     assert_eq!(read(&sharded.join("fundamental.csv")), batch);
     for f in ["lane_usage.png", "lane_changes_km_h.svg"] {
@@ -337,20 +328,12 @@ fn a_batch_of_multi_lane_recordings_has_the_sweeps_lane_columns() {
         "--cells 100 --vehicles 20 --warmup 10 --steps 50",
     );
     let mixed = dir.path().join("mixed");
-    ok(tca()
-        .args(["analyse", "--batch"])
-        .arg(&runs)
-        .arg("--out")
-        .arg(&mixed));
+    analyse_batch(&runs, &mixed, &[]);
     let csv = read(&mixed.join("fundamental.csv"));
     assert_eq!(column(&csv, "lanes"), ["2", "2", "2", "1"]);
     assert_eq!(column(&csv, "lane_usage")[3], "");
     let alone = dir.path().join("alone");
-    ok(tca()
-        .args(["analyse", "--batch"])
-        .arg(runs.join("d.mcap"))
-        .arg("--out")
-        .arg(&alone));
+    analyse_batch(&runs.join("d.mcap"), &alone, &[]);
     let one = read(&alone.join("fundamental.csv"));
     assert!(
         one.lines().next().unwrap().ends_with(",security_gap"),

@@ -5,7 +5,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{summary, tca};
+use common::{args, run_into, summary, tca};
 use serde_json::Value;
 
 /// The line of step `step` of a `--dump-states` file.
@@ -31,26 +31,27 @@ fn dumped(path: &Path, step: u64) -> (Vec<u64>, Vec<u64>) {
     (nums("x"), nums("v"))
 }
 
+/// `tca run LINE`, recorded into MCAP with its states dumped into DUMP.
+fn record_and_dump(line: &str, mcap: &Path, dump: &Path) {
+    summary(
+        &[
+            &args(line)[..],
+            &["--out", mcap.to_str().unwrap()],
+            &["--dump-states", dump.to_str().unwrap()],
+        ]
+        .concat(),
+    );
+}
+
 /// Records run A (K = 300, N = 60, 200 steps) into `dir`; its dump too.
 fn record_a(dir: &Path) -> (String, std::path::PathBuf) {
     let mcap = dir.join("a.mcap");
     let dump = dir.join("a.jsonl");
-    summary(&[
-        "--cells",
-        "300",
-        "--vehicles",
-        "60",
-        "--warmup",
-        "0",
-        "--steps",
-        "200",
-        "--seed",
-        "4",
-        "--out",
-        mcap.to_str().unwrap(),
-        "--dump-states",
-        dump.to_str().unwrap(),
-    ]);
+    record_and_dump(
+        "--cells 300 --vehicles 60 --warmup 0 --steps 200 --seed 4",
+        &mcap,
+        &dump,
+    );
     (mcap.to_str().unwrap().to_string(), dump)
 }
 
@@ -98,18 +99,10 @@ fn a_recorded_step_restarts_bit_for_bit() {
     assert_eq!(s["init_from"]["step"], 200);
     // The recording of a restarted run names its source in tca.run.
     let b_mcap = dir.path().join("d.mcap");
-    summary(&[
-        "--cells",
-        "300",
-        "--warmup",
-        "0",
-        "--steps",
-        "3",
-        "--init-from",
-        &at,
-        "--out",
-        b_mcap.to_str().unwrap(),
-    ]);
+    run_into(
+        &format!("--cells 300 --warmup 0 --steps 3 --init-from {at}"),
+        &b_mcap,
+    );
     let out = dir.path().join("b-analysis");
     tca()
         .args([
@@ -259,20 +252,11 @@ fn a_multi_lane_recording_starts_a_multi_lane_run() {
     let dir = tempfile::tempdir().unwrap();
     let (mcap, dump) = (dir.path().join("two.mcap"), dir.path().join("two.jsonl"));
     let base = ["--lanes", "2", "--cells", "200", "--warmup", "0"];
-    let mut first = base.to_vec();
-    first.extend([
-        "--seed",
-        "4",
-        "--vehicles",
-        "130",
-        "--steps",
-        "120",
-        "--out",
-        mcap.to_str().unwrap(),
-        "--dump-states",
-        dump.to_str().unwrap(),
-    ]);
-    summary(&first);
+    record_and_dump(
+        &format!("{} --seed 4 --vehicles 130 --steps 120", base.join(" ")),
+        &mcap,
+        &dump,
+    );
     let at = format!("{}@80", mcap.to_str().unwrap());
     let recorded = dumped_lanes(&dump, 80);
     // Lanes did change by step 80, so identity order is not lane order.
@@ -342,16 +326,7 @@ fn a_multi_lane_recording_starts_a_multi_lane_run() {
     );
     // A single-lane recording does not start a run of two road lanes.
     let one = dir.path().join("one.mcap");
-    summary(&[
-        "--cells",
-        "200",
-        "--vehicles",
-        "50",
-        "--steps",
-        "5",
-        "--out",
-        one.to_str().unwrap(),
-    ]);
+    run_into("--cells 200 --vehicles 50 --steps 5", &one);
     common::refused(
         &[
             "run",

@@ -3,8 +3,7 @@
 
 mod common;
 
-use common::{args, csv_rows, refused, summary, sweep, tca};
-use serde_json::Value;
+use common::{analysis, args, csv_rows, refused, run_into, summary, sweep, tca};
 
 /// Deterministic NaSch with vehicles of 5 cells: q = min(vmax k, 1 - L k);
 /// the recording checks clean and the analysis sees space gaps of
@@ -12,24 +11,10 @@ use serde_json::Value;
 #[test]
 fn long_vehicles_run_record_check_and_analyse() {
     let (dir, mcap) = common::temp("long.mcap");
-    let s = summary(&[
-        "--model",
-        "stca",
-        "--p",
-        "0",
-        "--length",
-        "5",
-        "--cells",
-        "200",
-        "--vehicles",
-        "25",
-        "--warmup",
-        "400",
-        "--steps",
-        "50",
-        "--out",
-        mcap.to_str().unwrap(),
-    ]);
+    let s = run_into(
+        "--model stca --p 0 --length 5 --cells 200 --vehicles 25 --warmup 400 --steps 50",
+        &mcap,
+    );
     // k = 0.125: vmax k = 0.625, 1 - L k = 0.375.
     assert_eq!(s["flow"].as_f64(), Some(0.375), "{s}");
     let check = tca().arg("check").arg(&mcap).output().unwrap();
@@ -38,16 +23,7 @@ fn long_vehicles_run_record_check_and_analyse() {
         "{}",
         String::from_utf8_lossy(&check.stdout)
     );
-    let out = dir.path().join("a");
-    let a = tca()
-        .args(["analyse", "--from", "401", "--out"])
-        .arg(&out)
-        .arg(&mcap)
-        .output()
-        .unwrap();
-    assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
-    let an: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let an = analysis(&mcap, &dir.path().join("a"), &["--from", "401"]);
     assert_eq!(an["flow"].as_f64(), Some(0.375), "{an}");
     assert_eq!(an["space_gap"]["mean"].as_f64(), Some(3.0), "{an}");
     assert_eq!(an["space_headway"]["mean"].as_f64(), Some(8.0), "{an}");

@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{json_lines, ok, refused, succeeds, summary, tca};
+use common::{analysis, json_lines, ok, refused, run_into, succeeds, summary, tca};
 
 use serde_json::Value;
 
@@ -243,24 +243,12 @@ fn an_open_road_records_checks_and_analyses() {
     let dir = tempfile::tempdir().unwrap();
     for model in ["vdr", "toca", "emmerich-rank", "tasep", "hs", "kkw"] {
         let mcap = dir.path().join(format!("{model}.mcap"));
-        let s = summary(&[
-            "--model",
-            model,
-            "--cells",
-            "400",
-            "--vehicles",
-            "30",
-            "--open",
-            "0.4:0.6",
-            "--light",
-            "200:20:10",
-            "--warmup",
-            "100",
-            "--steps",
-            "500",
-            "--out",
-            mcap.to_str().unwrap(),
-        ]);
+        let s = run_into(
+            &format!(
+                "--model {model} --cells 400 --vehicles 30 --open 0.4:0.6 --light 200:20:10 --warmup 100 --steps 500"
+            ),
+            &mcap,
+        );
         let check = tca().arg("check").arg(&mcap).output().unwrap();
         let text = String::from_utf8_lossy(&check.stdout);
         assert!(check.status.success(), "{model}: {text}");
@@ -302,31 +290,11 @@ fn an_open_road_records_checks_and_analyses() {
 #[test]
 fn tasep_speeds_are_the_flux_in_run_and_analysis() {
     let (dir, mcap) = common::temp("tasep.mcap");
-    let s = summary(&[
-        "--model",
-        "tasep",
-        "--cells",
-        "300",
-        "--vehicles",
-        "90",
-        "--vmax",
-        "3",
-        "--warmup",
-        "50",
-        "--steps",
-        "400",
-        "--out",
-        mcap.to_str().unwrap(),
-    ]);
-    let out = dir.path().join("a");
-    tca()
-        .args(["analyse", "--no-plots", "--out"])
-        .arg(&out)
-        .arg(&mcap)
-        .assert()
-        .success();
-    let an: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s = run_into(
+        "--model tasep --cells 300 --vehicles 90 --vmax 3 --warmup 50 --steps 400",
+        &mcap,
+    );
+    let an = analysis(&mcap, &dir.path().join("a"), &["--no-plots"]);
     for key in [
         "density",
         "mean_speed",

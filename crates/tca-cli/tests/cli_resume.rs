@@ -56,6 +56,14 @@ fn states(msgs: &[Message], enc: MessageEncoding) -> Vec<State> {
         .collect()
 }
 
+/// `tca run ARGS` uninterrupted into DIR/whole.mcap: that file and the
+/// summary the run printed.
+fn uninterrupted(dir: &Path, args: &[&str]) -> (PathBuf, Vec<u8>) {
+    let whole = dir.join("whole.mcap");
+    let said = ok(tca().arg("run").args(args).arg("--out").arg(&whole)).stdout;
+    (whole, said)
+}
+
 /// Records `args` uninterrupted into DIR/whole.mcap, cuts a copy after
 /// `keep` of its bytes into the partial file a killed run would leave
 /// for DIR/cut.mcap, resumes that with `resume_args`, and checks the
@@ -221,8 +229,7 @@ fn a_killed_run_resumes_into_the_uninterrupted_file() {
     let dir = tempfile::tempdir().unwrap();
     let args =
         common::args("--cells 400 --vehicles 90 --warmup 0 --steps 60000 --quiet --chunk-size 16K");
-    let whole = dir.path().join("whole.mcap");
-    let want = ok(tca().arg("run").args(&args).arg("--out").arg(&whole)).stdout;
+    let (whole, want) = uninterrupted(dir.path(), &args);
     let out = dir.path().join("killed.mcap");
     let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("tca"))
         .arg("run")
@@ -268,8 +275,7 @@ fn a_run_resumed_twice_replaces_its_earlier_attempt() {
     let dir = tempfile::tempdir().unwrap();
     let args =
         common::args("--cells 300 --vehicles 70 --warmup 20 --steps 500 --quiet --chunk-size 4K");
-    let whole = dir.path().join("whole.mcap");
-    let want = ok(tca().arg("run").args(&args).arg("--out").arg(&whole)).stdout;
+    let (whole, want) = uninterrupted(dir.path(), &args);
     let bytes = std::fs::read(&whole).unwrap();
     let out = dir.path().join("run.mcap");
     let partial = dir.path().join(".run.mcap.partial-4194399");

@@ -206,6 +206,24 @@ fn bench_prints_one_json_object_per_case() {
     }
 }
 
+/// The summaries of `tca run BASE` with N vehicles on two road lanes
+/// without lane changes and of the single-lane run of road lane 0's share
+/// of them (the first half, rounded up), after checking that road lane 0
+/// has that run's flow and mean speed and that no vehicle changed lanes.
+fn lane_zero_is_the_single_lane_run(base: &str, vehicles: u64) -> (Value, Value) {
+    let two = summary(&args(&format!(
+        "{base} --vehicles {vehicles} --lanes 2 --lane-change none"
+    )));
+    let single = summary(&args(&format!(
+        "{base} --vehicles {}",
+        vehicles.div_ceil(2)
+    )));
+    assert_eq!(two["lane_flows"][0], single["flow"], "{two}");
+    assert_eq!(two["lane_mean_speeds"][0], single["mean_speed"], "{two}");
+    assert_eq!(two["lane_changes"]["total"], 0);
+    (two, single)
+}
+
 /// `--lanes --open`: each road lane has its own entrance and exit, so
 /// without lane changes road lane 0 is the single-lane open road of its
 /// share of the vehicles and the run's seed, to the bit; with them the
@@ -213,14 +231,8 @@ fn bench_prints_one_json_object_per_case() {
 #[test]
 fn multi_lane_open_roads() {
     let base = "--model stca --p 0.25 --cells 200 --seed 5 --warmup 50 --steps 300 --open 0.4:0.9";
-    let two = summary(&args(&format!(
-        "{base} --vehicles 41 --lanes 2 --lane-change none"
-    )));
-    let single = summary(&args(&format!("{base} --vehicles 21")));
-    assert_eq!(two["lane_flows"][0], single["flow"], "{two}");
-    assert_eq!(two["lane_mean_speeds"][0], single["mean_speed"], "{two}");
+    let (two, single) = lane_zero_is_the_single_lane_run(base, 41);
     assert_eq!(two["lane_densities"][0], single["density"], "{two}");
-    assert_eq!(two["lane_changes"]["total"], 0);
     for extra in ["", "--lane-change asymmetric --length 2"] {
         let sym = summary(&args(&format!("{base} --vehicles 41 --lanes 2 {extra}")));
         assert!(sym["lane_changes"]["total"].as_u64().unwrap() > 0, "{sym}");
@@ -237,14 +249,8 @@ fn multi_lane_open_roads() {
 #[test]
 fn multi_lane_runs_and_their_per_lane_summary() {
     let base = "--model stca --p 0.25 --cells 100 --seed 3 --warmup 50 --steps 200";
-    let two = summary(&args(&format!(
-        "{base} --vehicles 61 --lanes 2 --lane-change none"
-    )));
-    let single = summary(&args(&format!("{base} --vehicles 31")));
-    assert_eq!(two["lane_flows"][0], single["flow"], "{two}");
-    assert_eq!(two["lane_mean_speeds"][0], single["mean_speed"], "{two}");
+    let (two, _) = lane_zero_is_the_single_lane_run(base, 61);
     assert_eq!(two["lane_densities"][0].as_f64(), Some(0.31));
-    assert_eq!(two["lane_changes"]["total"], 0);
     // Density and flow per road lane on average.
     assert_eq!(two["density"].as_f64(), Some(0.305));
     let flows: Vec<f64> = (0..2)

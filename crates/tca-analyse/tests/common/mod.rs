@@ -9,6 +9,7 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 
 use serde_json::Value;
+use tca_analyse::{RunOptions, RunReport, analyse};
 use tca_record::{Options, Recorder, RunInfo, record_run};
 use tca_sim::{Averages, Config};
 
@@ -39,6 +40,13 @@ pub fn record(path: &Path, config: &Config, warmup: u64, steps: u64, opts: &Opti
     let mut w = rec.finish(&outcome.summary()).unwrap();
     std::io::Write::flush(&mut w).unwrap();
     outcome.averages
+}
+
+/// Analyses `mcap` with `opts` into the folder `out`; returns the report
+/// and the `summary.json` written there.
+pub fn analyse_into(mcap: &Path, opts: &RunOptions, out: &Path) -> (RunReport, Value) {
+    let rep = analyse(mcap, opts, Some(out)).unwrap();
+    (rep, read_json(out.join("summary.json")))
 }
 
 /// A JSON file the analyser wrote.

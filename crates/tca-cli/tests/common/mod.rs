@@ -43,6 +43,24 @@ pub fn summary(args: &[&str]) -> Value {
     serde_json::from_slice(&ok(tca().arg("run").args(args)).stdout).unwrap()
 }
 
+/// The JSON summary of `tca run LINE --out OUT` (the flags as one
+/// string, see [`args`]), after checking it succeeded.
+pub fn run_into(line: &str, out: &Path) -> Value {
+    summary(&[&args(line)[..], &["--out", out.to_str().unwrap()]].concat())
+}
+
+/// Runs `tca analyse EXTRA --out OUT RECORDING`, checks it succeeded and
+/// returns the `summary.json` it wrote.
+pub fn analysis(recording: &Path, out: &Path, extra: &[&str]) -> Value {
+    ok(tca()
+        .arg("analyse")
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .arg(recording));
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
 /// Runs `tca ARGS` and checks it failed with status CODE, one line of
 /// stderr and nothing on stdout; returns that stderr.
 pub fn fails_with(args: &[&str], code: i32) -> String {
@@ -70,6 +88,17 @@ pub fn sweep(dir: &Path, args: &[&str]) -> String {
         .args(args)
         .args(["--out", dir.to_str().unwrap(), "--quiet", "--force"]));
     std::fs::read_to_string(dir.join("fundamental.csv")).unwrap()
+}
+
+/// Runs `tca analyse --batch INPUT --out OUT EXTRA` and checks it
+/// succeeded.
+pub fn analyse_batch(input: &Path, out: &Path, extra: &[&str]) {
+    ok(tca()
+        .args(["analyse", "--batch"])
+        .arg(input)
+        .arg("--out")
+        .arg(out)
+        .args(extra));
 }
 
 /// The rows of CSV below its header, each split into its fields.
