@@ -193,6 +193,29 @@ pub enum FrameError {
     },
 }
 
+impl FrameError {
+    /// [`FrameError::Order`] unless `step` comes after `previous`, the step
+    /// of the frame before (`None`: there is none).
+    pub(crate) fn check_order(step: u64, previous: Option<u64>) -> Result<(), FrameError> {
+        match previous {
+            Some(previous) if step <= previous => Err(FrameError::Order { step, previous }),
+            _ => Ok(()),
+        }
+    }
+
+    /// [`FrameError::Changed`]: the frame at `step` has K and N `now`, the
+    /// frames before it `was`.
+    pub(crate) fn changed(step: u64, now: (u32, usize), was: (u32, usize)) -> Self {
+        FrameError::Changed {
+            step,
+            cells: now.0,
+            vehicles: now.1,
+            was_cells: was.0,
+            was_vehicles: was.1,
+        }
+    }
+}
+
 /// Time averages of the global measurements over the window, computed the
 /// same way as the simulator's in-process averages so the two agree:
 /// quotients of exact integer totals, so that on an open road, where N
@@ -524,11 +547,7 @@ impl Analysis {
         if f.has_lanes() {
             return Err(FrameError::UnexpectedLanes { step });
         }
-        if let Some(previous) = self.last_step
-            && step <= previous
-        {
-            return Err(FrameError::Order { step, previous });
-        }
+        FrameError::check_order(step, self.last_step)?;
         let what = |open: bool| if open { "an open road" } else { "a ring" };
         match self.ring {
             None => {
@@ -547,13 +566,7 @@ impl Analysis {
             Some((was_cells, was_vehicles, open))
                 if was_cells != k || (!open && !self.road_lane && was_vehicles != n) =>
             {
-                return Err(FrameError::Changed {
-                    step,
-                    cells: k,
-                    vehicles: n,
-                    was_cells,
-                    was_vehicles,
-                });
+                return Err(FrameError::changed(step, (k, n), (was_cells, was_vehicles)));
             }
             Some(_) => {}
         }

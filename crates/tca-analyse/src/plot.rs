@@ -30,19 +30,27 @@ fn err(e: impl std::fmt::Display) -> io::Error {
     io::Error::other(format!("plot: {e}"))
 }
 
+/// Draws a chart with `draw` on `root`, in the embedded font, and finishes it.
+fn render<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    draw: impl FnOnce(&DrawingArea<DB, Shift>) -> io::Result<()>,
+) -> io::Result<()> {
+    register_font();
+    draw(&root)?;
+    root.present().map_err(err)
+}
+
 /// Renders into an RGB buffer of `size`, then writes it as PNG.
 fn png_chart(
     path: &Path,
     size: (u32, u32),
     draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> io::Result<()>,
 ) -> io::Result<()> {
-    register_font();
     let mut buf = vec![255u8; size.0 as usize * size.1 as usize * 3];
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, size).into_drawing_area();
-        draw(&root)?;
-        root.present().map_err(err)?;
-    }
+    render(
+        BitMapBackend::with_buffer(&mut buf, size).into_drawing_area(),
+        draw,
+    )?;
     write_png(path, size.0, size.1, &buf)
 }
 
@@ -52,13 +60,11 @@ fn svg_chart(
     size: (u32, u32),
     draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> io::Result<()>,
 ) -> io::Result<()> {
-    register_font();
     let mut text = String::new();
-    {
-        let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
-        draw(&root)?;
-        root.present().map_err(err)?;
-    }
+    render(
+        SVGBackend::with_string(&mut text, size).into_drawing_area(),
+        draw,
+    )?;
     write_atomic(path, text.as_bytes())
 }
 

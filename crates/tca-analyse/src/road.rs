@@ -317,22 +317,10 @@ impl RoadAnalysis {
             return Ok(None);
         }
         let (step, k, n) = (f.step, f.cells, f.vehicles());
-        if let Some(previous) = self.last_step
-            && step <= previous
-        {
-            return Err(FrameError::Order { step, previous });
-        }
+        FrameError::check_order(step, self.last_step)?;
         match self.ring {
             None => self.ring = Some((k, n)),
-            Some((was_cells, was_vehicles)) if was_cells != k || was_vehicles != n => {
-                return Err(FrameError::Changed {
-                    step,
-                    cells: k,
-                    vehicles: n,
-                    was_cells,
-                    was_vehicles,
-                });
-            }
+            Some(was) if was != (k, n) => return Err(FrameError::changed(step, (k, n), was)),
             Some(_) => {}
         }
         self.split.split(f)?;

@@ -34,56 +34,79 @@ pub trait FromConfig: RuleSet {
     fn from_config(config: &Config) -> Self;
 }
 
-/// A parameter of a run, by its catalogue name ([`Param::name`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Param {
+/// Declares [`Param`] from one list of its variants, each with its
+/// catalogue name, and [`Param::ALL`] and [`Param::name`] from the same
+/// list, so that the three cannot disagree.
+macro_rules! params {
+    ($($(#[doc = $doc:literal])* $variant:ident => $name:literal,)*) => {
+        /// A parameter of a run, by its catalogue name ([`Param::name`]).
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        pub enum Param {
+            $($(#[doc = $doc])* $variant,)*
+        }
+
+        impl Param {
+            /// Every parameter.
+            pub const ALL: [Param; [$($name),*].len()] = [$(Self::$variant),*];
+
+            /// The catalogue name: the field name in [`Config`] and spec files.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(Self::$variant => $name,)*
+                }
+            }
+        }
+    };
+}
+
+params! {
     /// The model itself.
-    Model,
+    Model => "model",
     /// Ring (or road) size K in cells.
-    Cells,
+    Cells => "cells",
     /// Vehicle count N.
-    Vehicles,
+    Vehicles => "vehicles",
     /// Global density k = N / K.
-    Density,
+    Density => "density",
     /// Maximum speed vmax in cells per step.
-    Vmax,
+    Vmax => "vmax",
     /// Slowdown probability p.
-    P,
+    P => "p",
     /// Slow-to-start probability p0 of stopped vehicles (VDR).
-    P0,
+    P0 => "p0",
     /// Slow-to-start probability p_s (T2 modified, BJH).
-    Ps,
+    Ps => "ps",
     /// TOCA's acceleration probability p_ac.
-    Pac,
+    Pac => "pac",
     /// TOCA's deceleration probability p_dc.
-    Pdc,
+    Pdc => "pdc",
     /// TOCA's time headway H, in steps.
-    H,
+    H => "h",
     /// The open road's entry probability alpha.
-    Alpha,
+    Alpha => "alpha",
     /// The open road's exit probability beta.
-    Beta,
+    Beta => "beta",
     /// The traffic light (cell, green and red steps).
-    Light,
+    Light => "light",
     /// Vehicle length L in cells (every model).
-    Length,
+    Length => "length",
     /// Road lanes side by side (every parallel-update model, on a ring).
-    RoadLanes,
+    RoadLanes => "road_lanes",
     /// The lane-change rules (none, symmetric, asymmetric).
-    LaneChange,
+    LaneChange => "lane_change",
     /// `ℓ - v`, the look-ahead of the lane-change incentive (`ℓ = v + 1`).
-    EllPlus,
+    EllPlus => "ell_plus",
     /// `ℓ_o,back`, the look-back of the lane-change safety criterion.
-    EllOBack,
+    EllOBack => "ell_o_back",
     /// `p_change`, the probability of a lane change that meets the criteria.
-    PChange,
+    PChange => "p_change",
     /// The brake-light model's deceleration probability p_b behind a
     /// leader whose brake light is on.
-    Pb,
+    Pb => "pb",
     /// The brake-light model's interaction horizon h, in steps.
-    Horizon,
+    Horizon => "horizon",
     /// The brake-light model's security gap, in cells.
-    SecurityGap,
+    SecurityGap => "security_gap",
 }
 
 /// Longest vehicle, in cells: keeps every unwrapped position the engine
@@ -101,33 +124,6 @@ pub const MAX_HORIZON: u64 = 255;
 pub const MAX_SECURITY_GAP: u64 = 255;
 
 impl Param {
-    /// Every parameter.
-    pub const ALL: [Param; 23] = [
-        Self::Model,
-        Self::Cells,
-        Self::Vehicles,
-        Self::Density,
-        Self::Vmax,
-        Self::P,
-        Self::P0,
-        Self::Ps,
-        Self::Pac,
-        Self::Pdc,
-        Self::H,
-        Self::Alpha,
-        Self::Beta,
-        Self::Light,
-        Self::Length,
-        Self::RoadLanes,
-        Self::LaneChange,
-        Self::EllPlus,
-        Self::EllOBack,
-        Self::PChange,
-        Self::Pb,
-        Self::Horizon,
-        Self::SecurityGap,
-    ];
-
     /// The model-specific parameters: those a model may or may not take
     /// ([`ModelInfo::params`]). The others apply to every model.
     pub const OWN: [Param; 9] = [
@@ -142,49 +138,15 @@ impl Param {
         Self::SecurityGap,
     ];
 
-    /// The catalogue name: the field name in [`Config`] and spec files.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Model => "model",
-            Self::Cells => "cells",
-            Self::Vehicles => "vehicles",
-            Self::Density => "density",
-            Self::Vmax => "vmax",
-            Self::P => "p",
-            Self::P0 => "p0",
-            Self::Ps => "ps",
-            Self::Pac => "pac",
-            Self::Pdc => "pdc",
-            Self::H => "h",
-            Self::Alpha => "alpha",
-            Self::Beta => "beta",
-            Self::Light => "light",
-            Self::Length => "length",
-            Self::RoadLanes => "road_lanes",
-            Self::LaneChange => "lane_change",
-            Self::EllPlus => "ell_plus",
-            Self::EllOBack => "ell_o_back",
-            Self::PChange => "p_change",
-            Self::Pb => "pb",
-            Self::Horizon => "horizon",
-            Self::SecurityGap => "security_gap",
-        }
-    }
-
     /// The range of a parameter whose range does not depend on others:
     /// every one but [`Param::Vehicles`] and [`Param::Light`] (bounded by
     /// K) and [`Param::Model`].
     pub fn range(self) -> Option<Range> {
         let unit = Range::Real { min: 0.0, max: 1.0 };
+        let whole = |min, max| Range::Whole { min, max };
         Some(match self {
-            Self::Cells => Range::Whole {
-                min: 1,
-                max: MAX_CELLS,
-            },
-            Self::Vmax => Range::Whole {
-                min: 1,
-                max: u64::from(MAX_VMAX),
-            },
+            Self::Cells => whole(1, MAX_CELLS),
+            Self::Vmax => whole(1, u64::from(MAX_VMAX)),
             Self::Density | Self::P | Self::P0 | Self::Ps | Self::Pac | Self::Pdc | Self::Pb => {
                 unit
             }
@@ -193,28 +155,13 @@ impl Param {
                 min: 0.0,
                 max: MAX_H,
             },
-            Self::Length => Range::Whole {
-                min: 1,
-                max: MAX_LENGTH,
-            },
-            Self::RoadLanes => Range::Whole {
-                min: 1,
-                max: u64::from(MAX_ROAD_LANES),
-            },
+            Self::Length => whole(1, MAX_LENGTH),
+            Self::RoadLanes => whole(1, u64::from(MAX_ROAD_LANES)),
             Self::PChange => unit,
             // A look-ahead or look-back beyond any ring is the same as K.
-            Self::EllPlus | Self::EllOBack => Range::Whole {
-                min: 0,
-                max: MAX_CELLS,
-            },
-            Self::Horizon => Range::Whole {
-                min: 1,
-                max: MAX_HORIZON,
-            },
-            Self::SecurityGap => Range::Whole {
-                min: 1,
-                max: MAX_SECURITY_GAP,
-            },
+            Self::EllPlus | Self::EllOBack => whole(0, MAX_CELLS),
+            Self::Horizon => whole(1, MAX_HORIZON),
+            Self::SecurityGap => whole(1, MAX_SECURITY_GAP),
             Self::Model | Self::Vehicles | Self::Light | Self::LaneChange => return None,
         })
     }

@@ -13,7 +13,7 @@ use crate::catalogue::FromConfig;
 use crate::model::Config;
 use crate::params::Schedule;
 use crate::rng::Threshold;
-use crate::rule::{Follower, RuleSet, Scheduled, Scheme};
+use crate::rule::{Follower, RuleSet, Scheduled, Scheme, rule_accessors};
 
 /// Resolution of the time headway H of TOCA: H is used as
 /// `round(H 2^16) / 2^16`, so the comparisons `g > v H` are exact integer
@@ -49,18 +49,7 @@ impl FromConfig for Fi {
 }
 
 impl RuleSet for Fi {
-    #[inline(always)]
-    fn vmax(&self) -> u32 {
-        self.vmax
-    }
-
-    fn prepare(&mut self, t: u64) {
-        self.p.prepare(t);
-    }
-
-    fn current_p(&self) -> f64 {
-        self.p.current()
-    }
+    rule_accessors!(vmax, scheduled p);
 
     #[inline(always)]
     fn next_speed(&self, _v: u32, g: u32, xi: u32) -> u32 {
@@ -94,18 +83,13 @@ impl FromConfig for T2 {
 impl RuleSet for T2 {
     const DRAWS: usize = 0;
 
-    #[inline(always)]
-    fn vmax(&self) -> u32 {
-        self.vmax
-    }
+    rule_accessors!(vmax, no noise);
 
     /// The start rule must tell g = 1 from g >= 2 even when vmax = 1.
     #[inline(always)]
     fn gap_cap(&self) -> u32 {
         self.vmax.max(2)
     }
-
-    fn prepare(&mut self, _t: u64) {}
 
     #[inline(always)]
     fn next_speed(&self, v: u32, g: u32, _xi: u32) -> u32 {
@@ -147,23 +131,12 @@ impl FromConfig for T2Modified {
 }
 
 impl RuleSet for T2Modified {
-    #[inline(always)]
-    fn vmax(&self) -> u32 {
-        self.vmax
-    }
+    rule_accessors!(vmax, scheduled p);
 
     /// g = 1 must stay distinguishable from longer gaps when vmax = 1.
     #[inline(always)]
     fn gap_cap(&self) -> u32 {
         self.vmax.max(2)
-    }
-
-    fn prepare(&mut self, t: u64) {
-        self.p.prepare(t);
-    }
-
-    fn current_p(&self) -> f64 {
-        self.p.current()
     }
 
     #[inline(always)]
@@ -222,17 +195,12 @@ impl FromConfig for Toca {
 impl RuleSet for Toca {
     const DRAWS: usize = 2;
 
-    #[inline(always)]
-    fn vmax(&self) -> u32 {
-        self.vmax
-    }
+    rule_accessors!(vmax, no noise);
 
     #[inline(always)]
     fn gap_cap(&self) -> u32 {
         self.cap
     }
-
-    fn prepare(&mut self, _t: u64) {}
 
     #[inline(always)]
     fn next_speed(&self, v: u32, g: u32, xi: u32) -> u32 {
@@ -283,18 +251,7 @@ impl FromConfig for Bjh {
 impl RuleSet for Bjh {
     const DRAWS: usize = 2;
 
-    #[inline(always)]
-    fn vmax(&self) -> u32 {
-        self.vmax
-    }
-
-    fn prepare(&mut self, t: u64) {
-        self.p.prepare(t);
-    }
-
-    fn current_p(&self) -> f64 {
-        self.p.current()
-    }
+    rule_accessors!(vmax, scheduled p);
 
     #[inline(always)]
     fn next_speed(&self, v: u32, g: u32, xi: u32) -> u32 {
@@ -335,12 +292,7 @@ impl RuleSet for Tasep {
     const SCHEME: Scheme = Scheme::RandomSequential;
     const DRAWS: usize = 0;
 
-    #[inline(always)]
-    fn vmax(&self) -> u32 {
-        self.vmax
-    }
-
-    fn prepare(&mut self, _t: u64) {}
+    rule_accessors!(vmax, no noise);
 
     #[inline(always)]
     fn next_speed(&self, v: u32, g: u32, _xi: u32) -> u32 {
@@ -391,23 +343,12 @@ impl FromConfig for EmmerichRank {
 impl RuleSet for EmmerichRank {
     const SCHEME: Scheme = Scheme::Sequential;
 
-    #[inline(always)]
-    fn vmax(&self) -> u32 {
-        self.vmax
-    }
+    rule_accessors!(vmax, scheduled p);
 
     /// The table distinguishes gaps up to 10.
     #[inline(always)]
     fn gap_cap(&self) -> u32 {
         self.vmax.max(10)
-    }
-
-    fn prepare(&mut self, t: u64) {
-        self.p.prepare(t);
-    }
-
-    fn current_p(&self) -> f64 {
-        self.p.current()
     }
 
     #[inline(always)]
@@ -472,23 +413,12 @@ impl FromConfig for Hs {
 }
 
 impl RuleSet for Hs {
-    #[inline(always)]
-    fn vmax(&self) -> u32 {
-        self.vmax
-    }
+    rule_accessors!(vmax, scheduled p);
 
     /// The table tells gaps apart up to 37 cells.
     #[inline(always)]
     fn gap_cap(&self) -> u32 {
         self.vmax.max(HS_OPTIMAL_VELOCITY.len() as u32 - 1)
-    }
-
-    fn prepare(&mut self, t: u64) {
-        self.p.prepare(t);
-    }
-
-    fn current_p(&self) -> f64 {
-        self.p.current()
     }
 
     #[inline(always)]

@@ -197,6 +197,36 @@ impl Scheduled {
     }
 }
 
+/// The [`RuleSet`] methods that only read a rule set's fields: `vmax`,
+/// its field `vmax: u32`; with `scheduled p`, `prepare` and `current_p` of
+/// its one scheduled probability, the field `p: Scheduled`; with
+/// `no noise`, a `prepare` that has nothing to do.
+macro_rules! rule_accessors {
+    (vmax, scheduled p) => {
+        rule_accessors!(vmax);
+
+        fn prepare(&mut self, t: u64) {
+            self.p.prepare(t);
+        }
+
+        fn current_p(&self) -> f64 {
+            self.p.current()
+        }
+    };
+    (vmax, no noise) => {
+        rule_accessors!(vmax);
+
+        fn prepare(&mut self, _t: u64) {}
+    };
+    (vmax) => {
+        #[inline(always)]
+        fn vmax(&self) -> u32 {
+            self.vmax
+        }
+    };
+}
+pub(crate) use rule_accessors;
+
 /// The VDR-TCA rules R1-R3 (the engine performs R4), with the cruise-control
 /// option. STCA is `p0 = p`, deterministic NaSch `p = p0 = 0`, Rule 184
 /// `vmax = 1, p = 0`.

@@ -18,13 +18,16 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use tca_analyse::fundamental::{Column, optional, write_csv};
+use tca_analyse::fundamental::{Column, write_csv};
 use tca_analyse::plot::{ColourGrid, Curve, Lines, colour_grid_png_svg, lines_png_svg};
 use tca_sim::{Averages, LaneAverages};
 
 use crate::grid::{Study, distinct};
 use crate::points::{OpenMeasure, PointParams, PointResult};
-use crate::sweep::{LaneRow, lane_columns, per_lane};
+use crate::sweep::{
+    brake_light_columns, col, lane_columns, measured_columns, own_columns, per_lane, start_columns,
+    study_row,
+};
 use crate::{Result, failed};
 
 /// One row of `phase_diagram.csv`: an open-road point and what it measured.
@@ -128,80 +131,46 @@ fn per_step(count: u64, steps: u64) -> f64 {
     }
 }
 
-macro_rules! columns {
-    ($($name:literal => |$r:ident| $cell:expr),* $(,)?) => {
-        [$(Column { name: $name, cell: |$r: &OpenRow| $cell }),*]
-    };
+/// The layout of `phase_diagram.csv`, without the lane columns.
+pub fn columns() -> Vec<Column<OpenRow>> {
+    let mut columns = vec![
+        col("model", |r: &OpenRow| r.params.model.to_string()),
+        col("cells", |r: &OpenRow| r.params.cells.to_string()),
+        col("alpha", |r: &OpenRow| r.alpha.to_string()),
+        col("beta", |r: &OpenRow| r.beta.to_string()),
+        col("vehicles", |r: &OpenRow| r.params.vehicles.to_string()),
+        col("vmax", |r: &OpenRow| r.params.vmax.to_string()),
+        col("length", |r: &OpenRow| r.length.to_string()),
+        col("p0", |r: &OpenRow| r.params.p0.to_string()),
+        col("p", |r: &OpenRow| r.params.p.to_string()),
+    ];
+    columns.extend(start_columns());
+    columns.extend([
+        col("inflow", |r: &OpenRow| r.inflow().to_string()),
+        col("outflow", |r: &OpenRow| r.outflow().to_string()),
+        col("density", |r: &OpenRow| r.averages.density.to_string()),
+    ]);
+    columns.extend(measured_columns());
+    columns.extend(own_columns());
+    columns.extend(brake_light_columns());
+    columns
 }
 
-/// The layout of `phase_diagram.csv`.
-pub const COLUMNS: [Column<OpenRow>; 31] = columns![
-    "model" => |r| r.params.model.to_string(),
-    "cells" => |r| r.params.cells.to_string(),
-    "alpha" => |r| r.alpha.to_string(),
-    "beta" => |r| r.beta.to_string(),
-    "vehicles" => |r| r.params.vehicles.to_string(),
-    "vmax" => |r| r.params.vmax.to_string(),
-    "length" => |r| r.length.to_string(),
-    "p0" => |r| r.params.p0.to_string(),
-    "p" => |r| r.params.p.to_string(),
-    "init" => |r| r.params.init.to_string(),
-    "init_speed" => |r| r.params.init_speed.to_string(),
-    "seed" => |r| r.params.seed.to_string(),
-    "warmup" => |r| r.params.warmup.to_string(),
-    "steps" => |r| r.averages.steps.to_string(),
-    "inflow" => |r| r.inflow().to_string(),
-    "outflow" => |r| r.outflow().to_string(),
-    "density" => |r| r.averages.density.to_string(),
-    "mean_speed" => |r| r.averages.mean_speed.to_string(),
-    "mean_speed_std" => |r| r.averages.mean_speed_std.to_string(),
-    "flow" => |r| r.averages.flow.to_string(),
-    "flow_std" => |r| r.averages.flow_std.to_string(),
-    "stopped_fraction" => |r| r.averages.stopped_fraction.to_string(),
-    "ps" => |r| optional(r.params.ps),
-    "pac" => |r| optional(r.params.pac),
-    "pdc" => |r| optional(r.params.pdc),
-    "h" => |r| optional(r.params.h),
-    "flow_se" => |r| optional(r.averages.flow_se),
-    "mean_speed_se" => |r| optional(r.averages.mean_speed_se),
-    "pb" => |r| optional(r.params.pb),
-    "horizon" => |r| optional(r.params.horizon.map(f64::from)),
-    "security_gap" => |r| optional(r.params.security_gap.map(f64::from)),
-];
+study_row!(OpenRow);
 
-impl LaneRow for OpenRow {
-    fn params(&self) -> &PointParams {
-        &self.params
-    }
-    fn lanes(&self) -> Option<&LaneAverages> {
-        self.lanes.as_ref()
-    }
-}
-
-/// The layout of a study's `phase_diagram.csv`: [`COLUMNS`], and
+/// The layout of a study's `phase_diagram.csv`: [`columns`], and
 /// [`lane_columns`] after them for a multi-lane study.
 pub fn layout(study: &Study) -> Vec<Column<OpenRow>> {
-    let copy = |c: &Column<OpenRow>| Column {
-        name: c.name,
-        cell: c.cell,
-    };
+    let mut columns = columns();
     // The lane columns of a ring sweep, with each road lane's entries and exits
     // per step after the rules.
-    let lanes = if study.lanes > 1 {
-        lane_columns(vec![
-            Column {
-                name: "lane_inflows",
-                cell: |r: &OpenRow| per_lane(&r.lane_inflows()),
-            },
-            Column {
-                name: "lane_outflows",
-                cell: |r: &OpenRow| per_lane(&r.lane_outflows()),
-            },
-        ])
-    } else {
-        Vec::new()
-    };
-    COLUMNS.iter().map(copy).chain(lanes).collect()
+    if study.lanes > 1 {
+        columns.extend(lane_columns(vec![
+            col("lane_inflows", |r: &OpenRow| per_lane(&r.lane_inflows())),
+            col("lane_outflows", |r: &OpenRow| per_lane(&r.lane_outflows())),
+        ]));
+    }
+    columns
 }
 
 /// `phase_diagram.csv` of rows in point order, in a layout.

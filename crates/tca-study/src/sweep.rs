@@ -58,42 +58,86 @@ impl SweepRow {
     }
 }
 
-macro_rules! columns {
-    ($($name:literal => |$r:ident| $cell:expr),* $(,)?) => {
-        [$(Column { name: $name, cell: |$r: &SweepRow| $cell }),*]
-    };
+/// The layout of a sweep's `fundamental.csv`, without the lane columns.
+pub fn columns() -> Vec<Column<SweepRow>> {
+    let mut columns = vec![
+        col("model", |r: &SweepRow| r.params.model.to_string()),
+        col("cells", |r: &SweepRow| r.params.cells.to_string()),
+        col("vehicles", |r: &SweepRow| r.params.vehicles.to_string()),
+        col("density", |r: &SweepRow| r.density.to_string()),
+        col("vmax", |r: &SweepRow| r.params.vmax.to_string()),
+        col("p0", |r: &SweepRow| r.params.p0.to_string()),
+        col("p", |r: &SweepRow| r.params.p.to_string()),
+    ];
+    columns.extend(start_columns());
+    columns.extend(measured_columns());
+    columns.extend(own_columns());
+    columns.push(col("length", |r: &SweepRow| r.params.length.to_string()));
+    columns.extend(brake_light_columns());
+    columns
 }
 
-/// The layout of a sweep's `fundamental.csv`.
-pub const COLUMNS: [Column<SweepRow>; 27] = columns![
-    "model" => |r| r.params.model.to_string(),
-    "cells" => |r| r.params.cells.to_string(),
-    "vehicles" => |r| r.params.vehicles.to_string(),
-    "density" => |r| r.density.to_string(),
-    "vmax" => |r| r.params.vmax.to_string(),
-    "p0" => |r| r.params.p0.to_string(),
-    "p" => |r| r.params.p.to_string(),
-    "init" => |r| r.params.init.to_string(),
-    "init_speed" => |r| r.params.init_speed.to_string(),
-    "seed" => |r| r.params.seed.to_string(),
-    "warmup" => |r| r.params.warmup.to_string(),
-    "steps" => |r| r.averages.steps.to_string(),
-    "mean_speed" => |r| r.averages.mean_speed.to_string(),
-    "mean_speed_std" => |r| r.averages.mean_speed_std.to_string(),
-    "flow" => |r| r.averages.flow.to_string(),
-    "flow_std" => |r| r.averages.flow_std.to_string(),
-    "stopped_fraction" => |r| r.averages.stopped_fraction.to_string(),
-    "ps" => |r| optional(r.params.ps),
-    "pac" => |r| optional(r.params.pac),
-    "pdc" => |r| optional(r.params.pdc),
-    "h" => |r| optional(r.params.h),
-    "flow_se" => |r| optional(r.averages.flow_se),
-    "mean_speed_se" => |r| optional(r.averages.mean_speed_se),
-    "length" => |r| r.params.length.to_string(),
-    "pb" => |r| optional(r.params.pb),
-    "horizon" => |r| optional(r.params.horizon.map(f64::from)),
-    "security_gap" => |r| optional(r.params.security_gap.map(f64::from)),
-];
+/// The column `name` whose cells `cell` writes.
+pub(crate) fn col<R>(name: &'static str, cell: fn(&R) -> String) -> Column<R> {
+    Column { name, cell }
+}
+
+/// The columns of a point's start and length of run, as ring and open-road
+/// layouts write them: initial condition, seed, warm-up and measured steps.
+pub(crate) fn start_columns<R: StudyRow>() -> [Column<R>; 5] {
+    [
+        col("init", |r: &R| r.params().init.to_string()),
+        col("init_speed", |r: &R| r.params().init_speed.to_string()),
+        col("seed", |r: &R| r.params().seed.to_string()),
+        col("warmup", |r: &R| r.params().warmup.to_string()),
+        col("steps", |r: &R| r.averages().steps.to_string()),
+    ]
+}
+
+/// The columns of the averages over the measured steps (apart from the
+/// density, which ring and open-road layouts place differently).
+pub(crate) fn measured_columns<R: StudyRow>() -> [Column<R>; 5] {
+    [
+        col("mean_speed", |r: &R| r.averages().mean_speed.to_string()),
+        col("mean_speed_std", |r: &R| {
+            r.averages().mean_speed_std.to_string()
+        }),
+        col("flow", |r: &R| r.averages().flow.to_string()),
+        col("flow_std", |r: &R| r.averages().flow_std.to_string()),
+        col("stopped_fraction", |r: &R| {
+            r.averages().stopped_fraction.to_string()
+        }),
+    ]
+}
+
+/// The columns of the other models' parameters (empty where the model has
+/// none) and the standard errors of the averages.
+pub(crate) fn own_columns<R: StudyRow>() -> [Column<R>; 6] {
+    [
+        col("ps", |r: &R| optional(r.params().ps)),
+        col("pac", |r: &R| optional(r.params().pac)),
+        col("pdc", |r: &R| optional(r.params().pdc)),
+        col("h", |r: &R| optional(r.params().h)),
+        col("flow_se", |r: &R| optional(r.averages().flow_se)),
+        col("mean_speed_se", |r: &R| {
+            optional(r.averages().mean_speed_se)
+        }),
+    ]
+}
+
+/// The columns of the brake-light model's own parameters (empty for every
+/// other model).
+pub(crate) fn brake_light_columns<R: StudyRow>() -> [Column<R>; 3] {
+    [
+        col("pb", |r: &R| optional(r.params().pb)),
+        col("horizon", |r: &R| {
+            optional(r.params().horizon.map(f64::from))
+        }),
+        col("security_gap", |r: &R| {
+            optional(r.params().security_gap.map(f64::from))
+        }),
+    ]
+}
 
 /// Values per road lane, rightmost first, as one CSV field: `a;b;c`.
 pub(crate) fn per_lane(values: &[f64]) -> String {
@@ -125,34 +169,46 @@ pub(crate) fn changes_per_km_h(per_step: f64, cells: u64) -> f64 {
     per_step * 3600.0 / km
 }
 
-/// What the lane columns of ring and open-road sweeps read of a row: its
-/// point's parameters and, on a multi-lane road, each road lane's averages.
-pub trait LaneRow {
+/// What the columns ring and open-road sweeps share read of a row: its
+/// point's parameters, its averages over the measured steps and, on a
+/// multi-lane road, each road lane's averages.
+pub trait StudyRow {
     /// The point's parameters.
     fn params(&self) -> &PointParams;
+    /// The averages over the measured steps.
+    fn averages(&self) -> &Averages;
     /// Each road lane's averages (`None` on one road lane).
     fn lanes(&self) -> Option<&LaneAverages>;
 }
 
-impl LaneRow for SweepRow {
-    fn params(&self) -> &PointParams {
-        &self.params
-    }
-    fn lanes(&self) -> Option<&LaneAverages> {
-        self.lanes.as_ref()
-    }
+/// Implements [`StudyRow`] for a row type from its fields `params`,
+/// `averages` and `lanes`.
+macro_rules! study_row {
+    ($row:ty) => {
+        impl $crate::sweep::StudyRow for $row {
+            fn params(&self) -> &$crate::points::PointParams {
+                &self.params
+            }
+            fn averages(&self) -> &tca_sim::Averages {
+                &self.averages
+            }
+            fn lanes(&self) -> Option<&tca_sim::LaneAverages> {
+                self.lanes.as_ref()
+            }
+        }
+    };
 }
+pub(crate) use study_row;
+
+study_row!(SweepRow);
 
 /// The lane columns of a multi-lane sweep, after its single-lane columns:
 /// the lane-change rules, then `between` (an open road's entries and exits
 /// per road lane; nothing on a ring), each road lane's density, flow, mean
 /// speed and share of the vehicles (`a;b;...`, rightmost first), and the
 /// lane changes. Ring and open-road sweeps write them from this one list.
-pub fn lane_columns<R: LaneRow>(between: Vec<Column<R>>) -> Vec<Column<R>> {
-    fn col<R>(name: &'static str, cell: fn(&R) -> String) -> Column<R> {
-        Column { name, cell }
-    }
-    fn of_lanes<R: LaneRow>(r: &R, cell: impl Fn(&LaneAverages) -> String) -> String {
+pub fn lane_columns<R: StudyRow>(between: Vec<Column<R>>) -> Vec<Column<R>> {
+    fn of_lanes<R: StudyRow>(r: &R, cell: impl Fn(&LaneAverages) -> String) -> String {
         r.lanes().map(cell).unwrap_or_default()
     }
     let mut columns = vec![
@@ -204,19 +260,14 @@ pub fn lane_columns<R: LaneRow>(between: Vec<Column<R>>) -> Vec<Column<R>> {
     columns
 }
 
-/// The layout of a study's `fundamental.csv`: [`COLUMNS`], and
+/// The layout of a study's `fundamental.csv`: [`columns`], and
 /// [`lane_columns`] after them for a multi-lane study.
 pub fn layout(study: &Study) -> Vec<Column<SweepRow>> {
-    let copy = |c: &Column<SweepRow>| Column {
-        name: c.name,
-        cell: c.cell,
-    };
-    let lanes = if study.lanes > 1 {
-        lane_columns(Vec::new())
-    } else {
-        Vec::new()
-    };
-    COLUMNS.iter().map(copy).chain(lanes).collect()
+    let mut columns = columns();
+    if study.lanes > 1 {
+        columns.extend(lane_columns(Vec::new()));
+    }
+    columns
 }
 
 /// The columns that name a point apart from its seed: a point of
@@ -356,7 +407,7 @@ pub fn fundamental_csv(layout: &[Column<SweepRow>], rows: &[SweepRow]) -> String
 /// One row as a line of `fundamental.csv` (with its newline).
 pub fn csv_line(row: &SweepRow) -> String {
     let mut line = String::new();
-    push_row(&COLUMNS, row, &mut line);
+    push_row(&columns(), row, &mut line);
     line
 }
 
@@ -660,11 +711,11 @@ mod tests {
     fn the_layouts_keep_their_columns() {
         // The headers readers of earlier sweeps rely on.
         assert_eq!(
-            tca_analyse::fundamental::header(&COLUMNS),
+            tca_analyse::fundamental::header(&columns()),
             "model,cells,vehicles,density,vmax,p0,p,init,init_speed,seed,warmup,steps,mean_speed,mean_speed_std,flow,flow_std,stopped_fraction,ps,pac,pdc,h,flow_se,mean_speed_se,length,pb,horizon,security_gap"
         );
         assert_eq!(
-            pooled_header(&COLUMNS),
+            pooled_header(&columns()),
             "model,cells,vehicles,density,vmax,p0,p,init,init_speed,warmup,steps,ps,pac,pdc,h,length,pb,horizon,security_gap,seeds,flow_mean,flow_ci95,mean_speed_mean,mean_speed_ci95"
         );
         assert_eq!(
@@ -695,10 +746,10 @@ mod tests {
     #[test]
     fn seeds_of_one_point_pool_into_one_row() {
         let rows = [row(1, 0.2), row(2, 0.4)];
-        let pooled = pool(&COLUMNS, &rows);
+        let pooled = pool(&columns(), &rows);
         assert_eq!(pooled.len(), 1);
         assert_eq!(pooled[0].flows, vec![0.2, 0.4]);
-        let csv = pooled_csv(&COLUMNS, &pooled);
+        let csv = pooled_csv(&columns(), &pooled);
         let line = csv.lines().nth(1).unwrap();
         // Mean 0.3, half-width t(1) * s / sqrt(2) = 12.706 * 0.1.
         assert!(
