@@ -332,7 +332,8 @@ impl RingVisitor for Dump<'_> {
 }
 
 /// Writes every step of a multi-lane road as a JSON line: its vehicles in
-/// identity order (as recordings list them) with their road lanes.
+/// identity order (as recordings list them; an open road's road lane by
+/// road lane, with their identities) with their road lanes.
 struct DumpRoad<'a> {
     w: &'a mut BufWriter<File>,
     steps: u64,
@@ -353,6 +354,20 @@ impl RoadVisitor for DumpRoad<'_> {
             serde_json::to_writer(&mut *w, v.speeds)?;
             write!(w, ",\"lane\":")?;
             serde_json::to_writer(&mut *w, ids.lanes())?;
+            // An open road: the simulation's identities, each road lane's
+            // next one and the leavers, as version 7 records them.
+            if let Some(o) = ids.open_road() {
+                write!(w, ",\"ids\":")?;
+                serde_json::to_writer(&mut *w, o.ids)?;
+                write!(w, ",\"next_ids\":")?;
+                serde_json::to_writer(&mut *w, o.next_ids)?;
+                write!(w, ",\"exited\":")?;
+                serde_json::to_writer(&mut *w, o.exited)?;
+                write!(w, ",\"exit_lanes\":")?;
+                serde_json::to_writer(&mut *w, o.exit_lanes)?;
+                write!(w, ",\"exit_ids\":")?;
+                serde_json::to_writer(&mut *w, o.exit_ids)?;
+            }
             if !v.states.is_empty() {
                 write!(w, ",\"brake\":")?;
                 serde_json::to_writer(&mut *w, v.states)?;

@@ -633,19 +633,6 @@ impl RoadVisitor for SimulateRoad<'_> {
     }
 }
 
-/// What `tca run` cannot do on more than one road lane yet, as a usage
-/// error naming the flag: record open roads (a recording follows
-/// identities through lane changes from the configurations alone, which
-/// entries and exits break).
-fn refuse_lanes(args: &RunArgs, config: &Config) -> CliResult {
-    if args.record.active() && config.extra.open.is_some() {
-        return Err(usage(
-            "recording (--out, --live, --dump-states) an open road (--open) on more than one road lane is not supported yet",
-        ));
-    }
-    Ok(())
-}
-
 /// Runs `tca run`.
 pub fn run(args: &RunArgs) -> CliResult {
     if let Some(file) = &args.resume {
@@ -669,9 +656,6 @@ pub fn run(args: &RunArgs) -> CliResult {
                 "--summary and --dump-states must name different files",
             ));
         }
-    }
-    if config.extra.road_lanes > 1 {
-        refuse_lanes(args, &config)?;
     }
     let start = match &args.init_from {
         None => None,

@@ -195,6 +195,29 @@ fn multi_lane_recordings_resume_exactly() {
     resumes_exactly(&args, 0.4, &[]);
 }
 
+/// An open road of several road lanes (schema version 7): the states carry
+/// the simulation's identities, each road lane's next identity and the
+/// leavers, which the restart puts back, so a cut run resumes into the
+/// uninterrupted file in both encodings, at two threads, with long
+/// vehicles, a light and brake lights too.
+#[test]
+fn multi_lane_open_roads_resume_exactly() {
+    let mut args = common::args(
+        "--lanes 3 --open 0.6:0.8 --p-change 0.7 --cells 300 --vehicles 60 --warmup 20 --steps 300 --ring-every 9",
+    );
+    resumes_exactly(&args, 0.5, &["--threads", "2"]);
+    args.extend(common::args(
+        "--length 2 --light 150:9:5 --lane-change asymmetric",
+    ));
+    resumes_exactly(&args, 0.6, &[]);
+    args.extend(["--encoding", "json"]);
+    resumes_exactly(&args, 0.45, &[]);
+    let brake = common::args(
+        "--lanes 2 --open 0.5:0.9 --model brake-light --cells 400 --vehicles 30 --warmup 10 --steps 250 --ring-every 5",
+    );
+    resumes_exactly(&brake, 0.55, &["--threads", "2"]);
+}
+
 /// Vehicles longer than one cell on a ring of two road lanes: the
 /// brake-light model's own L = 5 with its lights, and VDR's vehicles of 3
 /// cells under a traffic light and the asymmetric rules, resume exactly

@@ -302,19 +302,36 @@ fn multi_lane_runs_and_their_per_lane_summary() {
         &args("run --lanes 2 --p-change 1.5 --steps 1"),
         "--p-change must be within [0, 1]",
     );
-    // Recordings follow identities through lane changes on rings only;
-    // an open road is refused before any file exists.
-    let (_dir, out) = common::temp("two.mcap");
-    let out = out.to_str().unwrap();
-    for record in [
-        format!("--out {out}"),
-        format!("--dump-states {out}"),
-        "--live 127.0.0.1:0".to_string(),
-    ] {
-        refused(
-            &args(&format!("run --lanes 2 --open 0.4:0.9 --steps 1 {record}")),
-            "recording (--out, --live, --dump-states) an open road (--open) on more than one road lane",
-        );
-        assert!(!std::path::Path::new(out).exists());
-    }
+    // An open road of several road lanes records (schema version 7): the
+    // recorded run's summary is the plain run's, and the dump lists the
+    // road lanes one after another with the simulation's identities.
+    let (dir, out) = common::temp("two.mcap");
+    let dump = dir.path().join("two.jsonl");
+    let open = format!("{base} --vehicles 41 --lanes 2 --open 0.4:0.9");
+    let plain = tca().arg("run").args(args(&open)).output().unwrap();
+    let recorded = tca()
+        .arg("run")
+        .args(args(&open))
+        .arg("--quiet")
+        .arg("--out")
+        .arg(&out)
+        .arg("--dump-states")
+        .arg(&dump)
+        .output()
+        .unwrap();
+    assert!(recorded.status.success(), "{recorded:?}");
+    assert_eq!(recorded.stdout, plain.stdout);
+    let text = std::fs::read_to_string(&dump).unwrap();
+    let first: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    let lanes: Vec<u64> = serde_json::from_value(first["lane"].clone()).unwrap();
+    let ids: Vec<u64> = serde_json::from_value(first["ids"].clone()).unwrap();
+    assert_eq!(lanes.len(), 41);
+    assert!(lanes.windows(2).all(|w| w[0] <= w[1]), "{lanes:?}");
+    // Road lane 1's vehicles number from 2^48, front first.
+    assert_eq!((ids[0], ids[20]), (20, 0));
+    assert_eq!((ids[21], ids[40]), ((1 << 48) + 19, 1 << 48));
+    assert_eq!(
+        first["next_ids"],
+        serde_json::json!([21, (1u64 << 48) + 20])
+    );
 }

@@ -88,6 +88,24 @@ impl<'a> Road<'a> {
     }
 }
 
+/// What an open road of several road lanes adds to a step's configuration
+/// (schema version 7; see `tca.State` in `schemas/`): its vehicles are
+/// listed road lane by road lane, each in driving order, with these.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LaneRoad<'a> {
+    /// Each vehicle's identity, in the order of the list.
+    pub ids: &'a [u64],
+    /// Per road lane, the identity its next entrant gets.
+    pub next_ids: &'a [u64],
+    /// Speeds of the vehicles that left in the step that led here, road
+    /// lane by road lane.
+    pub exited: &'a [u8],
+    /// The road lane each of them left.
+    pub exit_lanes: &'a [u8],
+    /// Their identities.
+    pub exit_ids: &'a [u64],
+}
+
 /// Message encoding of every channel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Encoding {
@@ -691,7 +709,13 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
 
     /// Encodes the `/tca/state` message of `view` (with each vehicle's
     /// road lane, `lanes`, on a ring of several) into the batch.
-    fn encode_state(&mut self, view: View<'_>, road: Option<Road<'_>>, lanes: &[u8], json: bool) {
+    fn encode_state(
+        &mut self,
+        view: View<'_>,
+        (road, lane_road): (Option<Road<'_>>, Option<LaneRoad<'_>>),
+        lanes: &[u8],
+        json: bool,
+    ) {
         let step = view.step;
         if json {
             match road {
@@ -710,9 +734,23 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
             }
             self.state.brake.extend_from_slice(view.states);
             self.state.lane.extend_from_slice(lanes);
+            if let Some(o) = lane_road {
+                self.state.open = true;
+                self.state.exit_speed.extend_from_slice(o.exited);
+                self.state.id.extend_from_slice(o.ids);
+                self.state.lane_next_id.extend_from_slice(o.next_ids);
+                self.state.exit_lane.extend_from_slice(o.exit_lanes);
+                self.state.exit_id.extend_from_slice(o.exit_ids);
+            }
             tca_schema::json::encode_state(&self.state, &mut self.batch.data);
         } else {
-            state_pb::encode(&view, road, lanes, &mut self.scratch, &mut self.batch.data);
+            state_pb::encode(
+                &view,
+                (road, lane_road),
+                lanes,
+                &mut self.scratch,
+                &mut self.batch.data,
+            );
         }
     }
 
@@ -728,7 +766,7 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         p: f64,
         p0: f64,
     ) -> Result<(), RecordError> {
-        self.record_step(view, road, &[], m, p, p0)
+        self.record_step(view, (road, None), &[], m, p, p0)
     }
 
     /// Records one step of a ring of several road lanes: `view` holds its
@@ -743,13 +781,30 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         p: f64,
         p0: f64,
     ) -> Result<(), RecordError> {
-        self.record_step(view, None, lanes, m, p, p0)
+        self.record_step(view, (None, None), lanes, m, p, p0)
+    }
+
+    /// Records one step of an open road of several road lanes (schema
+    /// version 7): `view` holds its vehicles road lane by road lane, each
+    /// in driving order, `lanes` the road lane of each, `open` their
+    /// identities and the leavers (see [`Identities`]), `m` the whole
+    /// road's measurements.
+    pub fn record_open_lanes(
+        &mut self,
+        view: View<'_>,
+        lanes: &[u8],
+        open: LaneRoad<'_>,
+        m: &Measurement,
+        p: f64,
+        p0: f64,
+    ) -> Result<(), RecordError> {
+        self.record_step(view, (None, Some(open)), lanes, m, p, p0)
     }
 
     fn record_step(
         &mut self,
         view: View<'_>,
-        road: Option<Road<'_>>,
+        (road, lane_road): (Option<Road<'_>>, Option<LaneRoad<'_>>),
         lanes: &[u8],
         m: &Measurement,
         p: f64,
@@ -767,7 +822,7 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         let before = self.batch.data.len();
 
         if want[Channel::State.index()] {
-            self.encode_state(view, road, lanes, json);
+            self.encode_state(view, (road, lane_road), lanes, json);
             self.seal(Channel::State, time);
         }
 
@@ -800,18 +855,24 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         {
             // Ring order is identity order; on an open road the front
             // vehicle entered first and has the lowest identity.
-            match road {
-                Some(r) => points.fill(
+            match (road, lane_road) {
+                (Some(r), _) => points.fill(
                     (view.positions, view.speeds),
                     (view.length, view.states),
                     (r.next_id.wrapping_sub(1), true),
-                    &[],
+                    (&[], &[]),
                 ),
-                None => points.fill(
+                (None, Some(o)) => points.fill(
                     (view.positions, view.speeds),
                     (view.length, view.states),
                     (0, false),
-                    lanes,
+                    (lanes, o.ids),
+                ),
+                (None, None) => points.fill(
+                    (view.positions, view.speeds),
+                    (view.length, view.states),
+                    (0, false),
+                    (lanes, &[]),
                 ),
             }
             let buf = &mut self.batch.data;

@@ -16,6 +16,20 @@
 //! across the road lanes none passes another sideways (a change needs the
 //! cell beside to be empty), so the i-th of them from road lane 0 up after
 //! the sub-step is the i-th before it: who went where is exact.
+//!
+//! An open road of several road lanes (schema version 7) needs none of
+//! this: entries and exits break the argument (a vehicle appears or
+//! vanishes with nothing in the configurations to say which), but the
+//! simulation numbers the vehicles of an open road itself ([`Ring::ids`],
+//! road lane l's entrants from `l << ID_LANE_SHIFT`,
+//! [`tca_sim::multilane::ID_LANE_SHIFT`]) and moves the
+//! identities with them, so [`Identities`] lists the vehicles road lane by
+//! road lane, each in driving order, with the simulation's identities, each
+//! road lane's next identity and the leavers of the step
+//! ([`Ring::exited_ids`]).
+//!
+//! [`Ring::ids`]: tca_sim::Ring::ids
+//! [`Ring::exited_ids`]: tca_sim::Ring::exited_ids
 
 use std::io::{Seek, Write};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -23,7 +37,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use tca_sim::{Accumulator, Averages, LaneAccumulator, LaneAverages, MultiLane, RuleSet, View};
 
 use crate::channels::Channel;
-use crate::{Outcome, RecordError, Recorder, log_time_of};
+use crate::{LaneRoad, Outcome, RecordError, Recorder, log_time_of};
 
 /// The identities of a multi-lane ring's vehicles and its configuration in
 /// identity order (see the module documentation).
@@ -47,6 +61,20 @@ pub struct Identities {
     v: Vec<u8>,
     s: Vec<u8>,
     lane: Vec<u8>,
+    /// An open road: the simulation's identities follow the vehicles, and
+    /// `ids` holds each road lane's indices in the list.
+    open: Option<OpenIds>,
+}
+
+/// What an open road of several road lanes records beyond a ring's
+/// configuration (see [`LaneRoad`]).
+#[derive(Debug, Clone, Default)]
+struct OpenIds {
+    id: Vec<u64>,
+    next_id: Vec<u64>,
+    exited: Vec<u8>,
+    exit_lane: Vec<u8>,
+    exit_id: Vec<u64>,
 }
 
 /// The index of `c` in `p`, positions increasing with at most one wrap.
@@ -65,6 +93,17 @@ impl Identities {
     /// The identities of a road at its start: road lane by road lane, each
     /// road lane's vehicles in its ring order.
     pub fn new<R: RuleSet>(road: &MultiLane<R>) -> Self {
+        if road.lanes().first().is_some_and(|r| r.is_open()) {
+            let count = road.lanes().len();
+            let mut me = Self {
+                ids: vec![Vec::new(); count],
+                cells: road.lanes()[0].cells(),
+                open: Some(OpenIds::default()),
+                ..Self::default()
+            };
+            me.fill_open(road);
+            return me;
+        }
         let mut next = 0u32;
         let ids = road
             .lanes()
@@ -83,6 +122,10 @@ impl Identities {
     /// vehicles in its ring order. `None` unless they number every vehicle
     /// once, from 0 up.
     pub fn with_ids<R: RuleSet>(road: &MultiLane<R>, ids: Vec<Vec<u32>>) -> Option<Self> {
+        if road.lanes().first().is_some_and(|r| r.is_open()) {
+            // The simulation's identities are the ones recorded.
+            return Some(Self::new(road));
+        }
         let n = road.vehicles();
         let lanes = road.lanes();
         if ids.len() != lanes.len() || ids.iter().zip(lanes).any(|(i, r)| i.len() != r.vehicles()) {
@@ -112,13 +155,18 @@ impl Identities {
     /// Follows the vehicles through the step `road` just made (after
     /// [`MultiLane::step`]).
     pub fn update<R: RuleSet>(&mut self, road: &MultiLane<R>) {
+        if self.open.is_some() {
+            self.fill_open(road);
+            return;
+        }
         if road.lane_changes() > 0 {
             self.follow(road);
         }
         self.fill(road);
     }
 
-    /// Per road lane, the identity of each vehicle in the ring's order.
+    /// Per road lane, the identity of each vehicle in the ring's order (on
+    /// an open road, its index in the list, [`Identities::view`]).
     pub fn ids(&self) -> &[Vec<u32>] {
         &self.ids
     }
@@ -138,6 +186,56 @@ impl Identities {
     /// Each vehicle's road lane, in identity order.
     pub fn lanes(&self) -> &[u8] {
         &self.lane
+    }
+
+    /// On an open road, what `tca.State` carries beyond the configuration
+    /// (schema version 7): identities, next identities and leavers; `None`
+    /// on a ring.
+    pub fn open_road(&self) -> Option<LaneRoad<'_>> {
+        self.open.as_ref().map(|o| LaneRoad {
+            ids: &o.id,
+            next_ids: &o.next_id,
+            exited: &o.exited,
+            exit_lanes: &o.exit_lane,
+            exit_ids: &o.exit_id,
+        })
+    }
+
+    /// The list of an open road: road lane by road lane, each in its ring
+    /// order (driving order from the entrance), with the simulation's
+    /// identities.
+    fn fill_open<R: RuleSet>(&mut self, road: &MultiLane<R>) {
+        let Some(o) = self.open.as_mut() else {
+            return;
+        };
+        self.x.clear();
+        self.v.clear();
+        self.s.clear();
+        self.lane.clear();
+        o.id.clear();
+        o.next_id.clear();
+        o.exited.clear();
+        o.exit_lane.clear();
+        o.exit_id.clear();
+        for (t, (ring, list)) in road.lanes().iter().zip(&mut self.ids).enumerate() {
+            let view = ring.view();
+            self.step = view.step;
+            self.length = view.length;
+            let from = self.x.len() as u32;
+            list.clear();
+            list.extend(from..from + view.positions.len() as u32);
+            self.x.extend_from_slice(view.positions);
+            self.v.extend_from_slice(view.speeds);
+            if R::STATEFUL {
+                self.s.extend_from_slice(view.states);
+            }
+            self.lane.resize(self.x.len(), t as u8);
+            o.id.extend_from_slice(ring.ids().unwrap_or(&[]));
+            o.next_id.push(ring.next_id());
+            o.exited.extend_from_slice(ring.exited());
+            o.exit_lane.resize(o.exited.len(), t as u8);
+            o.exit_id.extend_from_slice(ring.exited_ids());
+        }
     }
 
     /// Finds every vehicle again after a step with lane changes.
@@ -234,13 +332,11 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         m: &tca_sim::Measurement,
     ) -> Result<(), RecordError> {
         let rule = road.lanes()[0].rule();
-        self.record_lanes(
-            ids.view(),
-            ids.lanes(),
-            m,
-            rule.current_p(),
-            rule.current_p0(),
-        )
+        let (p, p0) = (rule.current_p(), rule.current_p0());
+        match ids.open_road() {
+            Some(open) => self.record_open_lanes(ids.view(), ids.lanes(), open, m, p, p0),
+            None => self.record_lanes(ids.view(), ids.lanes(), m, p, p0),
+        }
     }
 
     /// Writes a `/tca/checkpoint` message of a multi-lane road for the

@@ -5,7 +5,7 @@
 
 use tca_sim::View;
 
-use crate::Road;
+use crate::{LaneRoad, Road};
 
 /// Appends the varint encoding of `v`.
 #[inline]
@@ -51,10 +51,11 @@ fn gaps(view: &View<'_>, open: bool, scratch: &mut Vec<u8>) {
 
 /// Appends the protobuf `tca.State` of `view` (with `road`'s fields on an
 /// open road, and the road lane of each vehicle of a ring of several road
-/// lanes, `lanes`, empty otherwise) to `out`.
+/// lanes, `lanes`, empty otherwise; on an open road of several road lanes
+/// `lane_road`'s fields, version 7) to `out`.
 pub(crate) fn encode(
     view: &View<'_>,
-    road: Option<Road<'_>>,
+    (road, lane_road): (Option<Road<'_>>, Option<LaneRoad<'_>>),
     lanes: &[u8],
     scratch: &mut Vec<u8>,
     out: &mut Vec<u8>,
@@ -73,6 +74,8 @@ pub(crate) fn encode(
         varint(out, u64::from(first));
     }
     if !view.positions.is_empty() {
+        // An open road of several road lanes lists its road lanes one
+        // after another: its gaps wrap as a ring's of several road lanes.
         gaps(view, road.is_some(), scratch);
         out.push(4 << 3 | 2);
         varint(out, scratch.len() as u64);
@@ -93,6 +96,14 @@ pub(crate) fn encode(
             out.extend_from_slice(road.exited);
         }
     }
+    if let Some(o) = lane_road {
+        out.extend_from_slice(&[6 << 3, 1]);
+        if !o.exited.is_empty() {
+            out.push(8 << 3 | 2);
+            varint(out, o.exited.len() as u64);
+            out.extend_from_slice(o.exited);
+        }
+    }
     // Version 5: the brake lights, of the brake-light model only.
     if !view.states.is_empty() {
         out.push(9 << 3 | 2);
@@ -105,6 +116,32 @@ pub(crate) fn encode(
         varint(out, lanes.len() as u64);
         out.extend_from_slice(lanes);
     }
+    // Version 7: an open road of several road lanes.
+    if let Some(o) = lane_road {
+        packed(out, 11, o.ids, scratch);
+        packed(out, 12, o.next_ids, scratch);
+        if !o.exit_lanes.is_empty() {
+            out.push(13 << 3 | 2);
+            varint(out, o.exit_lanes.len() as u64);
+            out.extend_from_slice(o.exit_lanes);
+        }
+        packed(out, 14, o.exit_ids, scratch);
+    }
+}
+
+/// Appends field `tag` holding `list` as packed varints (nothing when it
+/// is empty), through `scratch`.
+fn packed(out: &mut Vec<u8>, tag: u8, list: &[u64], scratch: &mut Vec<u8>) {
+    if list.is_empty() {
+        return;
+    }
+    scratch.clear();
+    for &n in list {
+        varint(scratch, n);
+    }
+    out.push(tag << 3 | 2);
+    varint(out, scratch.len() as u64);
+    out.extend_from_slice(scratch);
 }
 
 #[cfg(test)]
@@ -124,7 +161,7 @@ mod tests {
             states: &[],
         };
         let (mut scratch, mut ours) = (Vec::new(), Vec::new());
-        encode(&view, None, &[], &mut scratch, &mut ours);
+        encode(&view, (None, None), &[], &mut scratch, &mut ours);
         let mut state = State::default();
         state.fill_from_positions(step, cells, positions, speeds);
         assert_eq!(ours, state.encode_to_vec());
@@ -146,7 +183,7 @@ mod tests {
         let (mut scratch, mut ours) = (Vec::new(), Vec::new());
         encode(
             &view,
-            Some(Road { next_id, exited }),
+            (Some(Road { next_id, exited }), None),
             &[],
             &mut scratch,
             &mut ours,
@@ -176,7 +213,7 @@ mod tests {
             states: lights,
         };
         let (mut scratch, mut ours) = (Vec::new(), Vec::new());
-        encode(&view, None, &[], &mut scratch, &mut ours);
+        encode(&view, (None, None), &[], &mut scratch, &mut ours);
         let mut state = State::default();
         state.fill_from_positions(4, 30, positions, speeds);
         let plain = state.encode_to_vec();
@@ -190,7 +227,7 @@ mod tests {
                 ..view
             },
         );
-        encode(&unlit, None, &[], &mut scratch, &mut without);
+        encode(&unlit, (None, None), &[], &mut scratch, &mut without);
         assert_eq!(without, plain);
         // And in JSON, where only a state with lights names them.
         let mut json = Vec::new();
@@ -218,7 +255,7 @@ mod tests {
             states: &[],
         };
         let (mut scratch, mut ours) = (Vec::new(), Vec::new());
-        encode(&view, None, lanes, &mut scratch, &mut ours);
+        encode(&view, (None, None), lanes, &mut scratch, &mut ours);
         let mut state = State::default();
         state.fill_from_positions(9, 200, positions, speeds);
         state.lane = lanes.to_vec();
@@ -226,6 +263,52 @@ mod tests {
         let back = State::decode(&ours[..]).unwrap();
         assert_eq!(back.positions().unwrap(), positions);
         assert_eq!(back.lane, lanes);
+    }
+
+    /// An open road of several road lanes (schema version 7): its road
+    /// lanes one after another, gaps wrapping between them, with the
+    /// identities, next identities and leavers as prost writes them.
+    #[test]
+    fn open_road_lane_bytes_equal_prosts() {
+        let one = 1u64 << 48;
+        let (positions, speeds, lanes) = (&[3, 150][..], &[1, 3][..], &[0, 1][..]);
+        let cases: [(&[u64], &[u64], &[u8], &[u8], &[u64]); 2] = [
+            (&[5, one + 9], &[6, one + 300], &[4], &[1], &[one + 2]),
+            (&[5, one + 9], &[6, one + 300], &[], &[], &[]),
+        ];
+        for (ids, next_ids, exited, exit_lanes, exit_ids) in cases {
+            let view = View {
+                cells: 200,
+                step: 9,
+                positions,
+                speeds,
+                length: 1,
+                states: &[],
+            };
+            let o = LaneRoad {
+                ids,
+                next_ids,
+                exited,
+                exit_lanes,
+                exit_ids,
+            };
+            let (mut scratch, mut ours) = (Vec::new(), Vec::new());
+            encode(&view, (None, Some(o)), lanes, &mut scratch, &mut ours);
+            let mut state = State::default();
+            state.fill_from_positions(9, 200, positions, speeds);
+            state.open = true;
+            state.exit_speed = exited.to_vec();
+            state.lane = lanes.to_vec();
+            state.id = ids.to_vec();
+            state.lane_next_id = next_ids.to_vec();
+            state.exit_lane = exit_lanes.to_vec();
+            state.exit_id = exit_ids.to_vec();
+            assert_eq!(ours, state.encode_to_vec());
+            let back = State::decode(&ours[..]).unwrap();
+            assert_eq!(back, state);
+            assert_eq!(back.validate(), Ok(()));
+            assert_eq!(back.positions().unwrap(), positions);
+        }
     }
 
     #[test]

@@ -127,13 +127,18 @@ impl RingPoints {
     /// up otherwise. Identities are stored modulo 2^32. On a ring of several
     /// road lanes, `lanes` holds each vehicle's road lane (else it is
     /// empty), and each road lane is drawn on its own circle
-    /// ([`LANE_SPACING`]).
+    /// ([`LANE_SPACING`]); on an open road of several road lanes each road
+    /// lane is a line of its own, road lane l at y = l [`LANE_SPACING`]
+    /// (the passing lanes to the left of the direction of travel, +x), and
+    /// `ids` holds each vehicle's identity (else it is empty), stored as
+    /// its entry road lane in the top four bits and its number within that
+    /// road lane's entrants below (modulo 2^28).
     pub(crate) fn fill(
         &mut self,
         (positions, speeds): (&[u32], &[u8]),
         (length, lights): (u32, &[u8]),
         (first_id, descending): (u64, bool),
-        lanes: &[u8],
+        (lanes, ids): (&[u8], &[u64]),
     ) {
         if self.table.is_empty() && !self.open && self.cells <= TABLE_CELLS {
             self.table = (0..self.cells).map(|x| self.coords(x)).collect();
@@ -164,7 +169,11 @@ impl RingPoints {
                 } else {
                     self.table[cell as usize]
                 };
-                if let Some(&l) = lanes.get(i) {
+                if self.open
+                    && let Some(&l) = lanes.get(i)
+                {
+                    py = (f64::from(l) * LANE_SPACING) as f32;
+                } else if let Some(&l) = lanes.get(i) {
                     let scale = (1.0 - f64::from(l) * LANE_SPACING / RING_RADIUS) as f32;
                     px *= scale;
                     py *= scale;
@@ -178,6 +187,10 @@ impl RingPoints {
                 self.data.extend_from_slice(&py.to_le_bytes());
                 self.data.extend_from_slice(&0f32.to_le_bytes());
                 self.data.extend_from_slice(&f32::from(v).to_le_bytes());
+                let id = ids.get(i).map_or(id, |&id| {
+                    let lane = (id >> tca_sim::multilane::ID_LANE_SHIFT) as u32;
+                    lane << 28 | (id as u32 & 0x0FFF_FFFF)
+                });
                 self.data.extend_from_slice(&id.to_le_bytes());
                 self.data.extend_from_slice(&[r, g, b, 255]);
             }
@@ -423,7 +436,7 @@ mod tests {
     #[test]
     fn points_lie_on_the_circle_with_speeds_identities_and_colours() {
         let mut r = RingPoints::new(400, false, 5);
-        r.fill((&[0, 100], &[3, 0]), (1, &[]), (0, false), &[]);
+        r.fill((&[0, 100], &[3, 0]), (1, &[]), (0, false), (&[], &[]));
         assert_eq!(r.data.len(), 2 * POINT_STRIDE as usize);
         let radius = RING_RADIUS as f32;
         assert!((f32_at(&r.data, 0, 0) - radius).abs() < 1e-3);
@@ -443,7 +456,7 @@ mod tests {
     #[test]
     fn long_vehicles_are_drawn_cell_by_cell_with_their_brake_lights() {
         let mut r = RingPoints::new(400, false, 5);
-        r.fill((&[1, 100], &[3, 0]), (3, &[0, 1]), (0, false), &[]);
+        r.fill((&[1, 100], &[3, 0]), (3, &[0, 1]), (0, false), (&[], &[]));
         assert_eq!(r.data.len(), 6 * POINT_STRIDE as usize);
         let at = |r: &RingPoints, p: usize| {
             let o = p * POINT_STRIDE as usize;
@@ -467,7 +480,7 @@ mod tests {
         assert_eq!((at(&r, 5).2, at(&r, 5).3), (1, BRAKE_RGB));
         assert_eq!([at(&r, 5).0, at(&r, 5).1], cell(98));
         let mut road = RingPoints::new(400, true, 5);
-        road.fill((&[1, 50], &[0, 2]), (3, &[1, 0]), (9, true), &[]);
+        road.fill((&[1, 50], &[0, 2]), (3, &[1, 0]), (9, true), (&[], &[]));
         // The entrant at cell 1 shows cells 1 and 0 only, unlit drawn.
         assert_eq!(road.data.len(), 5 * POINT_STRIDE as usize);
         assert_eq!(at(&road, 1).3, stopped);
@@ -484,7 +497,7 @@ mod tests {
             (&[100, 100, 0], &[5, 0, 3]),
             (1, &[]),
             (0, false),
-            &[0, 2, 1],
+            (&[0, 2, 1], &[]),
         );
         assert_eq!(r.data.len(), 3 * POINT_STRIDE as usize);
         let radius = |p: usize| f32_at(&r.data, p, 0).hypot(f32_at(&r.data, p, 4));
@@ -502,10 +515,42 @@ mod tests {
         assert_eq!(r.data[44..47], STOPPED_RGB);
     }
 
+    /// On an open road of several road lanes each road lane is a line
+    /// parallel to the first, road lane l at y = l [`LANE_SPACING`]; a
+    /// point's identity is its entry road lane and number; a long vehicle
+    /// keeps its lit rear.
+    #[test]
+    fn open_road_lanes_are_parallel_lines() {
+        let mut r = RingPoints::new(400, true, 5);
+        let one = 1u64 << tca_sim::multilane::ID_LANE_SHIFT;
+        r.fill(
+            (&[200, 0, 200], &[5, 0, 2]),
+            (2, &[0, 0, 1]),
+            (0, false),
+            (&[0, 1, 2], &[3, one + 7, 1]),
+        );
+        // The entrant at cell 0 shows its front only.
+        assert_eq!(r.data.len(), 5 * POINT_STRIDE as usize);
+        let spacing = LANE_SPACING as f32;
+        let xy = |p: usize| (f32_at(&r.data, p, 0), f32_at(&r.data, p, 4));
+        assert_eq!(xy(0), (0.0, 0.0));
+        assert_eq!(xy(1), (-0.5, 0.0));
+        assert_eq!(xy(2), (-100.0, spacing));
+        assert_eq!(xy(3), (0.0, 2.0 * spacing));
+        assert_eq!(xy(4), (-0.5, 2.0 * spacing));
+        assert_eq!(
+            (0..5).map(|p| u32_at(&r.data, p, 16)).collect::<Vec<_>>(),
+            [3, 3, 1 << 28 | 7, 1, 1]
+        );
+        assert_eq!(r.data[20..23], speed_rgb(5, 5));
+        let o = 4 * POINT_STRIDE as usize;
+        assert_eq!(r.data[o + 20..o + 23], BRAKE_RGB);
+    }
+
     #[test]
     fn open_road_points_lie_on_a_line_front_vehicle_first_in() {
         let mut r = RingPoints::new(400, true, 5);
-        r.fill((&[0, 200], &[0, 5]), (1, &[]), (7, true), &[]);
+        r.fill((&[0, 200], &[0, 5]), (1, &[]), (7, true), (&[], &[]));
         assert_eq!(
             (0..4)
                 .map(|o| f32_at(&r.data, 0, o * 4))

@@ -70,7 +70,30 @@ pub fn encode_state(s: &State, out: &mut Vec<u8>) {
         base64::encode_base64(&s.lane, out);
         out.push(b'"');
     }
+    // Version 7: only open roads of several road lanes write them.
+    if s.open && !s.lane.is_empty() {
+        for (field, list) in [("id", &s.id), ("lane_next_id", &s.lane_next_id)] {
+            let _ = write!(out, r#","{field}":"#);
+            numbers(list, out);
+        }
+        out.extend_from_slice(br#","exit_lane":""#);
+        base64::encode_base64(&s.exit_lane, out);
+        out.extend_from_slice(br#"","exit_id":"#);
+        numbers(&s.exit_id, out);
+    }
     out.push(b'}');
+}
+
+/// Appends `list` as a JSON array of numbers.
+fn numbers(list: &[u64], out: &mut Vec<u8>) {
+    out.push(b'[');
+    for (i, n) in list.iter().enumerate() {
+        if i > 0 {
+            out.push(b',');
+        }
+        let _ = write!(out, "{n}");
+    }
+    out.push(b']');
 }
 
 /// Appends the JSON encoding of `m` to `out`.
@@ -257,6 +280,29 @@ pub fn decode_state_into(bytes: &[u8], out: &mut State) -> Result<(), JsonError>
             }
         }
     }
+    // Version 7: open roads of several road lanes only.
+    out.exit_lane.clear();
+    if let Some(t) = v.get("exit_lane").filter(|t| !t.is_null()) {
+        let t = t.as_str().ok_or(JsonError::Field("exit_lane"))?;
+        base64::decode_base64(t.as_bytes(), &mut out.exit_lane).map_err(|source| {
+            JsonError::Base64 {
+                field: "exit_lane",
+                source,
+            }
+        })?;
+    }
+    for (field, list) in [
+        ("id", &mut out.id),
+        ("lane_next_id", &mut out.lane_next_id),
+        ("exit_id", &mut out.exit_id),
+    ] {
+        list.clear();
+        if let Some(items) = v.get(field).filter(|t| !t.is_null()) {
+            for n in items.as_array().ok_or(JsonError::Field(field))? {
+                list.push(n.as_u64().ok_or(JsonError::Field(field))?);
+            }
+        }
+    }
     out.step = uint(&v, "step")?;
     out.cells = uint32(&v, "cells")?;
     out.first_position = uint32(&v, "first_position")?;
@@ -285,6 +331,24 @@ pub fn decode_metrics(bytes: &[u8]) -> Result<Metrics, JsonError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Version 7: an open road of several road lanes with its identities.
+    #[test]
+    fn open_road_lane_state_round_trips() {
+        let mut s = State::default();
+        s.fill_open(9, 50, &[1, 4], &[1, 2], 0, &[3]);
+        s.lane = vec![0, 1];
+        s.id = vec![7, (1 << 48) + 2];
+        s.lane_next_id = vec![8, (1 << 48) + 5];
+        s.exit_lane = vec![1];
+        s.exit_id = vec![(1 << 48) + 1];
+        let mut out = Vec::new();
+        encode_state(&s, &mut out);
+        assert_eq!(decode_state(&out).unwrap(), s);
+        let v: Value = serde_json::from_slice(&out).unwrap();
+        assert_eq!(v["id"], serde_json::json!([7, 281_474_976_710_658_u64]));
+        assert_eq!(v["exit_lane"], "AQ==");
+    }
 
     #[test]
     fn state_round_trips() {

@@ -70,7 +70,16 @@ pub use proto::{Checkpoint, Metrics, State};
 ///   lane. [`Checkpoint`] gains `lane_change`, `road_lane_streams` and
 ///   `road_lane_first` for such roads. Single-lane messages and keys are
 ///   unchanged.
-pub const SCHEMA_VERSION: u32 = 6;
+/// - 7: open roads of several road lanes. [`State`] of such a road (`open`
+///   and `lane` both present) lists its vehicles road lane by road lane,
+///   each in driving order, with each one's identity (`id`, field 11; road
+///   lane l's entrants count from l 2^48, and a vehicle keeps its identity
+///   across lane changes), each road lane's next identity (`lane_next_id`,
+///   field 12, instead of `next_id`) and the leavers' road lanes and
+///   identities (`exit_lane`, field 13, and `exit_id`, field 14, beside
+///   `exit_speed`). Positions decode as in version 6. Every other road's
+///   messages and keys are those of version 6.
+pub const SCHEMA_VERSION: u32 = 7;
 
 /// The oldest schema version readers of this crate still accept.
 pub const OLDEST_READABLE_VERSION: u32 = 1;
@@ -248,8 +257,18 @@ pub struct StateView<'a> {
     pub brake: &'a [u8],
     /// Each vehicle's road lane on a ring of several road lanes (schema
     /// version 6), one byte per vehicle; empty with one road lane. When
-    /// present, vehicles are in identity order, not driving order.
+    /// present, vehicles are in identity order, not driving order (on an
+    /// open road, version 7: road lane by road lane, each in driving order).
     pub lanes: &'a [u8],
+    /// Open road of several road lanes (version 7): each vehicle's identity.
+    pub ids: &'a [u64],
+    /// Open road of several road lanes: each road lane's next identity.
+    pub lane_next_ids: &'a [u64],
+    /// Open road of several road lanes: the road lane each leaver of
+    /// `exit_speeds` left.
+    pub exit_lanes: &'a [u8],
+    /// Open road of several road lanes: the identity of each leaver.
+    pub exit_ids: &'a [u64],
 }
 
 impl<'a> StateView<'a> {
@@ -266,6 +285,10 @@ impl<'a> StateView<'a> {
             next_id: s.next_id,
             brake: &s.brake,
             lanes: &s.lane,
+            ids: &s.id,
+            lane_next_ids: &s.lane_next_id,
+            exit_lanes: &s.exit_lane,
+            exit_ids: &s.exit_id,
         }
     }
 
@@ -310,7 +333,7 @@ impl<'a> StateView<'a> {
                 cells: self.cells,
             });
         }
-        if self.open {
+        if self.open && self.lanes.is_empty() {
             if self.next_id < self.gaps.len() as u64 {
                 return Err(StateError::Identities {
                     step,
@@ -318,8 +341,17 @@ impl<'a> StateView<'a> {
                     vehicles: self.gaps.len(),
                 });
             }
-        } else if self.next_id != 0 || !self.exit_speeds.is_empty() {
+        } else if !self.open && (self.next_id != 0 || !self.exit_speeds.is_empty()) {
             return Err(StateError::RingWithRoadFields { step });
+        }
+        let lane_road = self.open && !self.lanes.is_empty();
+        if !lane_road
+            && (!self.ids.is_empty()
+                || !self.lane_next_ids.is_empty()
+                || !self.exit_lanes.is_empty()
+                || !self.exit_ids.is_empty())
+        {
+            return Err(StateError::LaneRoadFields { step });
         }
         if !self.brake.is_empty() && self.brake.len() != self.speeds.len() {
             return Err(StateError::Brake {
@@ -335,15 +367,30 @@ impl<'a> StateView<'a> {
                 value: self.brake[index],
             });
         }
-        if !self.lanes.is_empty() {
-            if self.open {
-                return Err(StateError::LanesOnOpenRoad { step });
-            }
-            if self.lanes.len() != self.speeds.len() {
-                return Err(StateError::Lanes {
+        if !self.lanes.is_empty() && self.lanes.len() != self.speeds.len() {
+            return Err(StateError::Lanes {
+                step,
+                lanes: self.lanes.len(),
+                vehicles: self.speeds.len(),
+            });
+        }
+        if lane_road {
+            if self.ids.len() != self.speeds.len() {
+                return Err(StateError::LaneIds {
                     step,
-                    lanes: self.lanes.len(),
+                    ids: self.ids.len(),
                     vehicles: self.speeds.len(),
+                });
+            }
+            if self.next_id != 0
+                || self.exit_lanes.len() != self.exit_speeds.len()
+                || self.exit_ids.len() != self.exit_speeds.len()
+            {
+                return Err(StateError::LaneExits {
+                    step,
+                    speeds: self.exit_speeds.len(),
+                    lanes: self.exit_lanes.len(),
+                    ids: self.exit_ids.len(),
                 });
             }
         }
@@ -650,11 +697,47 @@ pub enum StateError {
         /// Number of vehicles.
         vehicles: usize,
     },
-    /// Road lanes on an open road, which has one.
+    /// Road lanes on an open road, which has one (schema version 6; no
+    /// longer reported from version 7 on, where open roads may have
+    /// several).
     #[error("step {step}: an open road with road lanes")]
     LanesOnOpenRoad {
         /// Step of the message.
         step: u64,
+    },
+    /// Identities, next identities or leavers' road lanes (version 7)
+    /// anywhere but on an open road of several road lanes.
+    #[error(
+        "step {step}: fields of open roads of several road lanes (id, lane_next_id, exit_lane, exit_id) on another road"
+    )]
+    LaneRoadFields {
+        /// Step of the message.
+        step: u64,
+    },
+    /// An open road of several road lanes without one identity per vehicle.
+    #[error("step {step}: {ids} identities given but {vehicles} vehicles")]
+    LaneIds {
+        /// Step of the message.
+        step: u64,
+        /// Number of identities.
+        ids: usize,
+        /// Number of vehicles.
+        vehicles: usize,
+    },
+    /// An open road of several road lanes whose leavers lack their road
+    /// lanes or identities, or with a `next_id` of its own.
+    #[error(
+        "step {step}: {speeds} leavers' speeds but {lanes} road lanes and {ids} identities of leavers (and no next_id)"
+    )]
+    LaneExits {
+        /// Step of the message.
+        step: u64,
+        /// Leavers' speeds.
+        speeds: usize,
+        /// Leavers' road lanes.
+        lanes: usize,
+        /// Leavers' identities.
+        ids: usize,
     },
     /// A gap of a road of several road lanes that leaves the ring.
     #[error("step {step}: vehicle {index}'s gap {gap} is not below the {cells} cells of the ring")]
@@ -693,6 +776,10 @@ impl State {
         self.exit_speed.clear();
         self.brake.clear();
         self.lane.clear();
+        self.id.clear();
+        self.lane_next_id.clear();
+        self.exit_lane.clear();
+        self.exit_id.clear();
     }
 
     /// Overwrites `self` with the configuration of an open road from
@@ -721,7 +808,9 @@ impl State {
     /// it is `i` itself). Meaningful after [`State::validate`]; a state that
     /// fails it gets wrapped numbers, never a panic.
     pub fn identity(&self, i: usize) -> u64 {
-        if self.open {
+        if self.open && !self.lane.is_empty() {
+            self.id.get(i).copied().unwrap_or(u64::MAX)
+        } else if self.open {
             self.next_id.wrapping_sub(1).wrapping_sub(i as u64)
         } else {
             i as u64
@@ -912,11 +1001,52 @@ mod tests {
         s.gap[4] += 1;
         assert!(matches!(s.validate(), Err(StateError::NotClosed { .. })));
         s.gap[4] -= 1;
+        // Version 7: an open road of several road lanes carries one
+        // identity per vehicle, its leavers' road lanes and identities, and
+        // no next_id of its own.
         s.open = true;
-        s.next_id = 5;
         assert!(matches!(
             s.validate(),
-            Err(StateError::LanesOnOpenRoad { .. })
+            Err(StateError::LaneIds {
+                ids: 0,
+                vehicles: 5,
+                ..
+            })
+        ));
+        s.id = vec![3, 2, 1 << 48, (1 << 48) + 1, 0];
+        assert_eq!(s.validate(), Ok(()));
+        assert_eq!(s.identity(2), 1 << 48);
+        s.exit_speed = vec![4];
+        assert!(matches!(
+            s.validate(),
+            Err(StateError::LaneExits {
+                speeds: 1,
+                lanes: 0,
+                ids: 0,
+                ..
+            })
+        ));
+        s.exit_lane = vec![1];
+        s.exit_id = vec![(1 << 48) + 2];
+        assert_eq!(s.validate(), Ok(()));
+        s.next_id = 5;
+        assert!(matches!(s.validate(), Err(StateError::LaneExits { .. })));
+        s.next_id = 0;
+        // None of these fields on a ring, nor on an open road of one lane.
+        s.open = false;
+        s.exit_speed.clear();
+        s.exit_lane.clear();
+        s.exit_id.clear();
+        assert!(matches!(
+            s.validate(),
+            Err(StateError::LaneRoadFields { .. })
+        ));
+        let mut road = State::default();
+        road.fill_open(1, 10, &[2, 5], &[1, 1], 2, &[]);
+        road.lane_next_id = vec![2];
+        assert!(matches!(
+            road.validate(),
+            Err(StateError::LaneRoadFields { .. })
         ));
     }
 

@@ -317,6 +317,8 @@ pub struct Ring<R: RuleSet> {
     /// Speeds of the vehicles that drove off the end in the latest step
     /// (open road only; at most one under the parallel scheme).
     exits: Vec<u8>,
+    /// Identities of those vehicles, in the same order.
+    exit_ids: Vec<u64>,
     /// Where the front vehicle's leader is taken to be in this step (open
     /// road, parallel scheme): the end of the road, or beyond reach when the
     /// exit is open.
@@ -402,6 +404,7 @@ impl<R: RuleSet> Ring<R> {
             ids: Vec::new(),
             next_id: 0,
             exits: Vec::new(),
+            exit_ids: Vec::new(),
             front_leader: 0,
             exit_open: false,
             light: None,
@@ -563,6 +566,13 @@ impl<R: RuleSet> Ring<R> {
         &self.exits
     }
 
+    /// Identities of the vehicles of [`Ring::exited`], in the same order
+    /// ([`Ring::ids`] held them before the step); empty on a ring, and
+    /// after [`Ring::restore`] until the next step.
+    pub fn exited_ids(&self) -> &[u64] {
+        &self.exit_ids
+    }
+
     /// Identity the next vehicle to enter an open road will get (on a ring,
     /// N).
     pub fn next_id(&self) -> u64 {
@@ -653,6 +663,7 @@ impl<R: RuleSet> Ring<R> {
             self.next_id = next_id;
             self.ids = (0..n as u64).map(|i| next_id - 1 - i).collect();
             self.exits = exited;
+            self.exit_ids.clear();
         }
         if step > 0 {
             // The probabilities in force at `step`, as stepping there left them.
@@ -807,6 +818,7 @@ impl<R: RuleSet> Ring<R> {
         self.red_at = self.light.filter(|l| l.is_red(self.t)).map(|l| l.cell);
         let mut front_before = None;
         self.exits.clear();
+        self.exit_ids.clear();
         if let Some((_, beta)) = self.open {
             // The exit draw comes first in the step, the entry draw last.
             let exit_open = beta.hit(self.seq_rng.next_u64() as u32) == 1;
@@ -837,7 +849,7 @@ impl<R: RuleSet> Ring<R> {
             {
                 let v = self.v.pop().expect("a front vehicle");
                 self.x.pop();
-                self.ids.pop();
+                self.exit_ids.extend(self.ids.pop());
                 self.state.pop();
                 self.exits.push(v);
                 sum_speed -= u64::from(v);
@@ -1143,7 +1155,7 @@ impl<R: RuleSet> Ring<R> {
         // at least one cell, so none was counted as stopped.
         while self.x.last().is_some_and(|&x| x >= self.cells) {
             self.x.pop();
-            self.ids.pop();
+            self.exit_ids.extend(self.ids.pop());
             let v = self.v.pop().expect("one speed per position");
             self.exits.push(v);
             sum -= u64::from(v);
@@ -1188,7 +1200,7 @@ impl<R: RuleSet> Ring<R> {
                 sum -= u64::from(self.x[i] - self.before[i]);
                 self.x.pop();
                 self.v.pop();
-                self.ids.pop();
+                self.exit_ids.extend(self.ids.pop());
                 self.exits.push(vn as u8);
             }
         }

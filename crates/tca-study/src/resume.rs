@@ -25,7 +25,7 @@ use tca_schema::run::RunMetadata;
 use tca_schema::{MessageEncoding, Metrics, State, metadata, topic};
 use tca_sim::{
     Accumulator, Config, Generators, LaneAccumulator, Measurement, MultiLane, Ring, RuleSet,
-    SavedLane,
+    SavedLane, SavedOpen,
 };
 
 use crate::{Result, StudyError, failed, usage};
@@ -134,8 +134,55 @@ struct RoadRestart {
     generators: Vec<Generators>,
     /// The lane-change stream's state.
     lane_change: [u64; 4],
-    /// Per road lane, the identity its ring order starts with.
+    /// Per road lane, the identity its ring order starts with (on an open
+    /// road, the index of its first vehicle in the state).
     first: Vec<u32>,
+    /// An open road (schema version 7): what its state adds.
+    open: Option<OpenRestart>,
+}
+
+/// What the state of an open road of several road lanes adds to its
+/// configuration for a restart.
+#[derive(Debug, Clone)]
+struct OpenRestart {
+    /// Each vehicle's identity, in the state's order.
+    ids: Vec<u64>,
+    /// Per road lane, its next identity.
+    next_ids: Vec<u64>,
+    /// Leavers' speeds and road lanes.
+    exited: Vec<u8>,
+    exit_lanes: Vec<u8>,
+}
+
+/// Each road lane's identities, next identity and latest leavers of an
+/// open-road restart, the road lanes' vehicles given as indices into the
+/// state in ring order; `None` unless they fit.
+fn saved_open(open: &OpenRestart, lanes: &[Vec<u32>]) -> Option<Vec<SavedOpen>> {
+    if open.next_ids.len() != lanes.len() || open.exit_lanes.len() != open.exited.len() {
+        return None;
+    }
+    lanes
+        .iter()
+        .enumerate()
+        .map(|(l, lane)| {
+            let ids = lane
+                .iter()
+                .map(|&i| open.ids.get(i as usize).copied())
+                .collect::<Option<Vec<_>>>()?;
+            let exited = open
+                .exited
+                .iter()
+                .zip(&open.exit_lanes)
+                .filter(|&(_, &el)| usize::from(el) == l)
+                .map(|(&v, _)| v)
+                .collect();
+            Some(SavedOpen {
+                ids,
+                next_id: open.next_ids[l],
+                exited,
+            })
+        })
+        .collect()
 }
 
 /// A recording read for resuming.
@@ -361,6 +408,12 @@ impl Partial {
                                         generators,
                                         lane_change: lc,
                                         first: c.road_lane_first.clone(),
+                                        open: state.open.then(|| OpenRestart {
+                                            ids: state.id.clone(),
+                                            next_ids: state.lane_next_id.clone(),
+                                            exited: state.exit_speed.clone(),
+                                            exit_lanes: state.exit_lane.clone(),
+                                        }),
                                     }
                                 })
                             });
@@ -511,9 +564,19 @@ impl Partial {
         })?;
         let (saved, ids) = saved_lanes::<R>(restart, road_restart)
             .ok_or_else(|| unrestorable(&"its road lanes do not match its checkpoint"))?;
+        let open = match &road_restart.open {
+            Some(o) => Some(
+                saved_open(o, &ids)
+                    .ok_or_else(|| unrestorable(&"its identities do not match its road lanes"))?,
+            ),
+            None => None,
+        };
         let acc = self.copy(rec, restart)?;
-        road.restore(restart.step, saved, road_restart.lane_change)
-            .map_err(|e| unrestorable(&e))?;
+        match open {
+            Some(open) => road.restore_open(restart.step, saved, open, road_restart.lane_change),
+            None => road.restore(restart.step, saved, road_restart.lane_change),
+        }
+        .map_err(|e| unrestorable(&e))?;
         let ids = Identities::with_ids(road, ids)
             .ok_or_else(|| unrestorable(&"its vehicles are not numbered once each"))?;
         tca_record::continue_road(rec, road, ids, acc, (warmup, steps), stop, progress)
@@ -545,6 +608,10 @@ impl Partial {
         let mut lanes = LaneAccumulator::default();
         let mut per_lane = vec![Measurement::default(); road_lanes];
         let mut lane_before: Vec<u8> = Vec::new();
+        // An open road: each vehicle's identity and road lane at the
+        // step before, sorted by identity.
+        let mut id_lanes: Vec<(u64, u8)> = Vec::new();
+        let mut id_scratch: Vec<(u64, u8)> = Vec::new();
         let warmup = self.run.warmup;
         let mut topics: BTreeMap<u16, (String, Role)> = BTreeMap::new();
         let mut state = State::default();
@@ -595,15 +662,44 @@ impl Partial {
                                     m.stopped += u64::from(v == 0);
                                 }
                             }
-                            let changes = state
-                                .lane
-                                .iter()
-                                .zip(&lane_before)
-                                .filter(|(a, b)| a != b)
-                                .count();
+                            let changes = if state.open {
+                                // Identities name the vehicles; a leaver
+                                // may have changed before it left.
+                                let moved = |(id, l): (&u64, &u8)| {
+                                    id_lanes
+                                        .binary_search_by_key(id, |&(i, _)| i)
+                                        .is_ok_and(|j| id_lanes[j].1 != *l)
+                                };
+                                state
+                                    .id
+                                    .iter()
+                                    .zip(&state.lane)
+                                    .filter(|&p| moved(p))
+                                    .count()
+                                    + state
+                                        .exit_id
+                                        .iter()
+                                        .zip(&state.exit_lane)
+                                        .filter(|&p| moved(p))
+                                        .count()
+                            } else {
+                                state
+                                    .lane
+                                    .iter()
+                                    .zip(&lane_before)
+                                    .filter(|(a, b)| a != b)
+                                    .count()
+                            };
                             lanes.push_measured(&per_lane, changes as u64);
                         }
                         lane_before.clone_from(&state.lane);
+                        if state.open {
+                            id_scratch.clear();
+                            id_scratch
+                                .extend(state.id.iter().copied().zip(state.lane.iter().copied()));
+                            id_scratch.sort_unstable();
+                            std::mem::swap(&mut id_lanes, &mut id_scratch);
+                        }
                     }
                 }
                 Role::Metrics(enc) => {
