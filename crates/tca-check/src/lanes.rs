@@ -3,6 +3,13 @@
 //! every road lane a single-lane ring by itself, and lane changes that
 //! follow the rules of Rickert, Nagel, Schreckenberg and Latour as the run
 //! recorded them.
+//!
+//! Open roads of several road lanes (schema version 7) list their vehicles
+//! road lane by road lane with their identities; the verifier matches the
+//! vehicles of two steps by identity and [`open_step`] checks the same
+//! invariants with an open road's ends: nothing beyond either end, each
+//! road lane's front vehicle free up to the road's last cell, no vehicle
+//! whose rear is not on the road yet changing.
 
 use tca_schema::run::{LaneChangeMode, LaneChangeRules};
 
@@ -28,15 +35,21 @@ pub(crate) fn sorted(positions: &[u32], lanes: &[u8], count: usize) -> Vec<Lane>
 /// The first two vehicles of one road lane whose bodies of `len` cells
 /// overlap (one-cell vehicles: share a cell), if any: (road lane, the
 /// follower's front cell, the follower, the leader, the cells from the
-/// follower's front to the leader's).
-pub(crate) fn overlap(lanes: &[Lane], cells: u32, len: u32) -> Option<(usize, u32, u32, u32, u32)> {
+/// follower's front to the leader's). On an open road (`open`) the front
+/// vehicle of a road lane leads nobody.
+pub(crate) fn overlap(
+    lanes: &[Lane],
+    cells: u32,
+    len: u32,
+    open: bool,
+) -> Option<(usize, u32, u32, u32, u32)> {
     let k = u64::from(cells);
     lanes.iter().enumerate().find_map(|(l, lane)| {
         let m = lane.len();
         if m < 2 {
             return None;
         }
-        (0..m).find_map(|j| {
+        (0..m - usize::from(open)).find_map(|j| {
             let ((x, a), (next, b)) = (lane[j], lane[(j + 1) % m]);
             let d = ((u64::from(next) + k - u64::from(x)) % k) as u32;
             (d < len).then_some((l, x, a, b, d))
@@ -115,16 +128,197 @@ pub(crate) struct Faults {
 #[derive(Debug, Default)]
 pub(crate) struct Fault {
     pub count: u64,
-    pub first: Option<(u32, String)>,
+    pub first: Option<(u64, String)>,
 }
 
 impl Fault {
-    fn add(&mut self, id: u32, what: impl FnOnce() -> String) {
+    fn add(&mut self, id: impl Into<u64>, what: impl FnOnce() -> String) {
         self.count += 1;
         if self.first.is_none() {
-            self.first = Some((id, what()));
+            self.first = Some((id.into(), what()));
         }
     }
+}
+
+/// What a vehicle of an open road of several road lanes sees of another
+/// road lane `lane` (sorted fronts) from its front at `x`, as the
+/// simulation's sub-step does there: `None` if its rear is not on the road
+/// yet or a body there overlaps the cells its own would take, else the
+/// empty cells ahead (up to the rear of the vehicle ahead, or to the road's
+/// last cell) and behind (from its own rear back to the front of the
+/// vehicle behind, or to cell 0).
+fn beside_open(lane: &[(u32, u64)], x: u32, cells: u32, len: u32) -> Option<(u32, u32)> {
+    let (k, l, h) = (i64::from(cells), i64::from(len), i64::from(x));
+    let lo = h - l + 1;
+    if lo < 0 {
+        return None;
+    }
+    let r = lane.partition_point(|&(q, _)| i64::from(q) < lo);
+    let ahead = lane.get(r).map_or(k - 1 + l, |&(q, _)| i64::from(q));
+    let behind = if r > 0 { i64::from(lane[r - 1].0) } else { -1 };
+    (ahead >= h + l).then(|| ((ahead - l - h) as u32, (h - l - behind) as u32))
+}
+
+/// The empty cells ahead of a vehicle of `len` cells with its front at `x`
+/// in its own road lane of an open road (sorted fronts, holding it): up to
+/// the rear of the vehicle ahead, or K - 1 - x for the front vehicle.
+fn own_gap_open(lane: &[(u32, u64)], x: u32, cells: u32, len: u32) -> u32 {
+    let p = lane.partition_point(|&(q, _)| q <= x);
+    lane.get(p)
+        .map_or(cells - 1 - x, |&(q, _)| (q - x).saturating_sub(len))
+}
+
+/// One vehicle of an open road of several road lanes across a step, matched
+/// by identity: where it was and where it went (a leaver's front past the
+/// road's end, at its old front plus its exit speed).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Moved {
+    /// Its identity.
+    pub id: u64,
+    /// Front cell, speed and road lane at the step before.
+    pub was: (u32, u8, u8),
+    /// Front cell (K or more for a leaver), speed and road lane after the
+    /// lane-change sub-step (a leaver's: the road lane it left).
+    pub now: (u64, u8, u8),
+}
+
+/// The step of an open road of `cells` cells and `count` road lanes of
+/// vehicles `len` cells long: `moved` holds every vehicle of the step
+/// before (the survivors and the leavers), with the same rules and
+/// arguments as [`step`].
+pub(crate) fn open_step(
+    (cells, count, len): (u32, usize, u32),
+    moved: &[Moved],
+    rules: Option<LaneChangeRules>,
+    (vmax, gap_rule): (u32, bool),
+) -> Faults {
+    let mut f = Faults::default();
+    let lanes_of = |now: bool| {
+        let mut out: Vec<Vec<(u32, u64)>> = vec![Vec::new(); count];
+        for (i, m) in moved.iter().enumerate() {
+            let l = if now { m.now.2 } else { m.was.2 };
+            if let Some(lane) = out.get_mut(usize::from(l)) {
+                lane.push((m.was.0, i as u64));
+            }
+        }
+        for lane in &mut out {
+            lane.sort_unstable();
+        }
+        out
+    };
+    let before = lanes_of(false);
+    // After the sub-step: every vehicle at its old cell, in its new lane.
+    let mid = lanes_of(true);
+    let ell_o_back = rules.map_or(vmax, |r| r.ell_o_back);
+    let mode = rules.map(|r| r.mode);
+    for m in moved {
+        let id = m.id;
+        let ((x, v_was, a), (to, v, b)) = (m.was, m.now);
+        let (a, b, v_was) = (usize::from(a), usize::from(b), u32::from(v_was));
+        if a != b {
+            if a.abs_diff(b) > 1 || b >= count {
+                f.far.add(id, || {
+                    format!("changed from road lane {a} to {b} in one step")
+                });
+                continue;
+            }
+            if mode == Some(LaneChangeMode::None) {
+                f.forbidden.add(id, || {
+                    format!("changed from road lane {a} to {b} under lane-change rules none")
+                });
+            }
+            let Some((gap_o, gap_o_back)) = beside_open(&before[b], x, cells, len) else {
+                f.unsafe_.add(id, || {
+                    if x + 1 < len {
+                        format!(
+                            "changed from road lane {a} to {b} with its front at cell {x}, its rear ({len} cells long) not yet on the road"
+                        )
+                    } else if len == 1 {
+                        format!("changed from road lane {a} to {b} into cell {x}, which was taken")
+                    } else {
+                        format!(
+                            "changed from road lane {a} to {b} with its front at cell {x}, beside a vehicle there ({len} cells long)"
+                        )
+                    }
+                });
+                continue;
+            };
+            if gap_o_back <= ell_o_back {
+                f.unsafe_.add(id, || {
+                    format!(
+                        "changed from road lane {a} to {b} at cell {x} with {} behind it there, not more than the look-back {ell_o_back}",
+                        crate::words::count(u64::from(gap_o_back), "empty cell")
+                    )
+                });
+            } else if let Some(r) = rules {
+                let gap = own_gap_open(&before[a], x, cells, len);
+                let look = v_was + r.ell_plus;
+                let needs_incentive = b > a || r.mode == LaneChangeMode::Symmetric;
+                if needs_incentive && gap >= look {
+                    f.unmotivated.add(id, || {
+                        format!(
+                            "changed from road lane {a} to {b} at speed {v_was} with a gap of {gap}, not hindered (gap below {look})"
+                        )
+                    });
+                } else if gap_o <= look {
+                    f.unmotivated.add(id, || {
+                        format!(
+                            "changed from road lane {a} to {b} at speed {v_was} to a gap of {gap_o}, not more than {look}"
+                        )
+                    });
+                }
+            }
+        }
+        let d = to.checked_sub(u64::from(x));
+        if d != Some(u64::from(v)) {
+            f.motion.add(id, || match d {
+                Some(d) => format!("moved {d} cells (from {x} to {to}) at speed {v}"),
+                None => format!("went back from cell {x} to {to}"),
+            });
+        }
+    }
+    // Each road lane after the sub-step: bodies apart, every vehicle within
+    // its gap and behind its leader's rear; a road lane's front vehicle
+    // leads nobody.
+    let dist = |i: u64| {
+        let m = &moved[i as usize];
+        m.now.0.saturating_sub(u64::from(m.was.0))
+    };
+    for lane in &mid {
+        for pair in lane.windows(2) {
+            let ((x, i), (next, j)) = (pair[0], pair[1]);
+            let (id, leader) = (moved[i as usize].id, moved[j as usize].id);
+            let ahead = u64::from(next - x);
+            if ahead < u64::from(len) {
+                f.conflict.add(id, || {
+                    if ahead == 0 {
+                        format!("ended in cell {x} of its road lane together with vehicle {leader}")
+                    } else {
+                        format!(
+                            "ended with its front at cell {x}, {ahead} behind the front of vehicle {leader} in its road lane, their bodies ({len} cells) overlapping"
+                        )
+                    }
+                });
+                continue;
+            }
+            let g = ahead - u64::from(len);
+            let d = dist(i);
+            if gap_rule && d > g {
+                f.gap.add(id, || {
+                    format!("moved {d} with a gap of {g} in its road lane")
+                });
+            }
+            if d > g + dist(j) {
+                f.overtake.add(id, || {
+                    format!(
+                        "moved {d} past its leader in its road lane, vehicle {leader}, {} ahead",
+                        crate::words::count(g + dist(j), "cell")
+                    )
+                });
+            }
+        }
+    }
+    f
 }
 
 /// The step from `prev` (positions, speeds, road lanes, in identity order)
@@ -293,17 +487,17 @@ mod tests {
         assert_eq!(own_gap(&long, 12, 20, 3), 9);
         assert_eq!(own_gap(&[(12, 1)], 12, 20, 3), 17);
         // Overlaps within a road lane, across cell 0 too.
-        assert_eq!(overlap(std::slice::from_ref(&long), 20, 3), None);
+        assert_eq!(overlap(std::slice::from_ref(&long), 20, 3, false), None);
         assert_eq!(
-            overlap(&[vec![(4, 0), (6, 1)]], 20, 3),
+            overlap(&[vec![(4, 0), (6, 1)]], 20, 3, false),
             Some((0, 4, 0, 1, 2))
         );
         assert_eq!(
-            overlap(&[vec![(1, 0), (19, 1)]], 20, 3),
+            overlap(&[vec![(1, 0), (19, 1)]], 20, 3, false),
             Some((0, 19, 1, 0, 2))
         );
         assert_eq!(
-            overlap(&[vec![(3, 0), (3, 1)]], 20, 1),
+            overlap(&[vec![(3, 0), (3, 1)]], 20, 1, false),
             Some((0, 3, 0, 1, 0))
         );
     }

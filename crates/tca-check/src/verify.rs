@@ -8,6 +8,11 @@ use tca_schema::run::{RunMetadata, UpdateScheme};
 use tca_schema::{MessageEncoding, Metrics, State, encoding, metadata, schema_name, topic};
 
 use crate::read::{Ending, Pass};
+
+/// On an open road of several road lanes road lane l numbers its entrants
+/// from `l << ID_LANE_SHIFT` (tca-sim's `multilane::ID_LANE_SHIFT`, which
+/// schema version 7 fixes).
+const ID_LANE_SHIFT: u32 = 48;
 use crate::words::count;
 
 /// What kind of problem; [`Report::counts`] is keyed by [`Kind::name`].
@@ -634,6 +639,8 @@ impl Verifier {
         if consecutive && let Some(prev) = self.prev.take() {
             if frame.state.lane.is_empty() {
                 self.moves(step, &prev, &frame);
+            } else if frame.state.open {
+                self.open_lane_moves(step, &prev, &frame);
             } else if prev.state.lane.len() == prev.state.speed.len() {
                 self.lane_moves(step, &prev, &frame);
             }
@@ -786,10 +793,15 @@ impl Verifier {
             self.problem(Some(step), kind, msg);
             return false;
         }
+        if road_lanes > 1 && s.open && !self.open_lanes_listed(step, frame) {
+            return false;
+        }
+        let s = &frame.state;
         if road_lanes > 1 {
             let lanes =
                 crate::lanes::sorted(&frame.positions, &frame.state.lane, road_lanes as usize);
-            if let Some((l, x, a, b, d)) = crate::lanes::overlap(&lanes, s.cells, length) {
+            if let Some((l, x, a, b, d)) = crate::lanes::overlap(&lanes, s.cells, length, s.open) {
+                let (a, b) = (s.identity(a as usize), s.identity(b as usize));
                 let msg = if d == 0 {
                     format!("vehicles {a} and {b} share cell {x} of road lane {l}")
                 } else {
@@ -824,8 +836,16 @@ impl Verifier {
                 s.lane.len(),
                 count(n as u64, "vehicle")
             ))
-        } else if s.open {
-            Some("an open road with road lanes".to_string())
+        } else if s.open && s.lane_next_id.len() != road_lanes as usize {
+            Some(format!(
+                "an open road of {road_lanes} road lanes with {} next identities",
+                s.lane_next_id.len()
+            ))
+        } else if let Some(j) = s.exit_lane.iter().position(|&l| u32::from(l) >= road_lanes) {
+            Some(format!(
+                "a vehicle left from road lane {}, beyond the {road_lanes} road lanes",
+                s.exit_lane[j]
+            ))
         } else {
             s.lane
                 .iter()
@@ -846,27 +866,197 @@ impl Verifier {
         }
     }
 
-    /// The invariants between two consecutive states of a ring of several
-    /// road lanes (see [`crate::lanes`]), vehicles matched by identity.
-    fn lane_moves(&mut self, step: u64, prev: &Frame, cur: &Frame) {
+    /// An open road of several road lanes (schema version 7) lists its
+    /// vehicles road lane by road lane, each in driving order, each
+    /// identity once and from the range of a road lane there is; false if
+    /// not.
+    fn open_lanes_listed(&mut self, step: u64, frame: &Frame) -> bool {
+        let s = &frame.state;
+        let road_lanes = u64::from(self.road_lanes());
+        let x = &frame.positions;
+        let msg = if let Some(i) =
+            (1..s.lane.len()).find(|&i| (s.lane[i - 1], x[i - 1]) >= (s.lane[i], x[i]))
+        {
+            Some(format!(
+                "vehicle {} (road lane {}, cell {}) listed after vehicle {} (road lane {}, cell {}): not road lane by road lane in driving order",
+                s.id[i],
+                s.lane[i],
+                x[i],
+                s.id[i - 1],
+                s.lane[i - 1],
+                x[i - 1]
+            ))
+        } else if let Some(&id) = s.id.iter().find(|&&id| id >> ID_LANE_SHIFT >= road_lanes) {
+            Some(format!(
+                "identity {id} from road lane {}, beyond the {road_lanes} road lanes",
+                id >> ID_LANE_SHIFT
+            ))
+        } else {
+            let mut ids = s.id.clone();
+            ids.sort_unstable();
+            ids.windows(2)
+                .find(|w| w[0] == w[1])
+                .map(|w| format!("identity {} given to two vehicles", w[0]))
+        };
+        match msg {
+            Some(msg) => {
+                self.problem(Some(step), Kind::Vehicles, msg);
+                false
+            }
+            None => true,
+        }
+    }
+
+    /// The invariants between two consecutive states of an open road of
+    /// several road lanes, vehicles matched by identity: every vehicle of
+    /// the step before is on the road or among the leavers, a leaver left
+    /// past the end of its road lane, an entrant stands at cell 0 of the
+    /// road lane whose next identity it took, one a road lane at most; then
+    /// the lane changes and moves as on a ring ([`crate::lanes::open_step`]).
+    fn open_lane_moves(&mut self, step: u64, prev: &Frame, cur: &Frame) {
         let (ps, cs) = (&prev.state, &cur.state);
-        if ps.cells != cs.cells || prev.positions.len() != cur.positions.len() {
+        if ps.cells != cs.cells || !ps.open || ps.lane.is_empty() || self.scheme == Scheme::Unknown
+        {
             return;
+        }
+        let k = u64::from(cs.cells);
+        let index = |ids: &[u64]| {
+            let mut v: Vec<(u64, usize)> = ids.iter().copied().zip(0..).collect();
+            v.sort_unstable();
+            v
+        };
+        let find = |v: &[(u64, usize)], id: u64| {
+            v.binary_search_by_key(&id, |&(i, _)| i)
+                .ok()
+                .map(|j| v[j].1)
+        };
+        let (now, gone) = (index(&cs.id), index(&cs.exit_id));
+        let was = index(&ps.id);
+        let mut vehicles = Vec::new();
+        let mut moved = Vec::with_capacity(ps.id.len());
+        for (i, &id) in ps.id.iter().enumerate() {
+            let w = (prev.positions[i], ps.speed[i], ps.lane[i]);
+            match (find(&now, id), find(&gone, id)) {
+                (Some(j), None) => moved.push(crate::lanes::Moved {
+                    id,
+                    was: w,
+                    now: (u64::from(cur.positions[j]), cs.speed[j], cs.lane[j]),
+                }),
+                (None, Some(e)) => {
+                    let v = cs.exit_speed[e];
+                    let to = u64::from(w.0) + u64::from(v);
+                    if to < k {
+                        self.problem(
+                            Some(step),
+                            Kind::Motion,
+                            format!(
+                                "vehicle {id} left the road from cell {} at speed {v}, short of the end at cell {k}",
+                                w.0
+                            ),
+                        );
+                    }
+                    moved.push(crate::lanes::Moved {
+                        id,
+                        was: w,
+                        now: (to, v, cs.exit_lane[e]),
+                    });
+                }
+                (Some(_), Some(_)) => {
+                    vehicles.push(format!("vehicle {id} left the road but is still on it"))
+                }
+                (None, None) => vehicles.push(format!(
+                    "vehicle {id} vanished from road lane {} without leaving",
+                    w.2
+                )),
+            }
+        }
+        if let Some(&id) = cs.exit_id.iter().find(|&&id| find(&was, id).is_none()) {
+            vehicles.push(format!("vehicle {id} left the road without being on it"));
+        }
+        // Entrants: at cell 0 standing, each with its road lane's next
+        // identity, which then counts on by one.
+        let mut entered = vec![0u64; ps.lane_next_id.len().min(cs.lane_next_id.len())];
+        for (j, &id) in cs.id.iter().enumerate() {
+            if find(&was, id).is_some() {
+                continue;
+            }
+            let l = usize::from(cs.lane[j]);
+            let want = ps
+                .lane_next_id
+                .get(l)
+                .map(|&n| n + entered.get(l).copied().unwrap_or(0));
+            if want != Some(id) {
+                vehicles.push(format!(
+                    "entrant {id} in road lane {l}, whose next identity was {}",
+                    want.map_or_else(|| "none".to_string(), |n| n.to_string())
+                ));
+            }
+            if (cur.positions[j], cs.speed[j]) != (0, 0) {
+                vehicles.push(format!(
+                    "entrant {id} at cell {} of road lane {l} with speed {}, not at cell 0 standing",
+                    cur.positions[j], cs.speed[j]
+                ));
+            }
+            if let Some(e) = entered.get_mut(l) {
+                *e += 1;
+                if *e > 1 {
+                    vehicles.push(format!(
+                        "{e} vehicles entered road lane {l} in one step through one entry cell"
+                    ));
+                }
+            }
+        }
+        for (l, (&a, &b)) in ps.lane_next_id.iter().zip(&cs.lane_next_id).enumerate() {
+            if a.checked_add(entered[l]) != Some(b) {
+                vehicles.push(format!(
+                    "road lane {l}'s next identity {b} after {a}, but {} entered",
+                    entered[l]
+                ));
+            }
+        }
+        if let Some(first) = vehicles.first() {
+            let msg = if vehicles.len() == 1 {
+                first.clone()
+            } else {
+                format!("{} (and {} more)", first, vehicles.len() - 1)
+            };
+            self.problem(Some(step), Kind::Vehicles, msg);
         }
         let run = self.run.as_ref();
         let rules = run.and_then(|r| r.lane_change);
         let vmax = run.and_then(|r| r.vmax).unwrap_or(u32::MAX);
         let gap_rule = self.scheme == Scheme::Parallel && !self.has_lights();
-        if self.scheme == Scheme::Unknown {
-            return;
-        }
-        let f = crate::lanes::step(
+        let f = crate::lanes::open_step(
             (cs.cells, self.road_lanes() as usize, self.length()),
-            (&prev.positions, &ps.speed, &ps.lane),
-            (&cur.positions, &cs.speed, &cs.lane),
+            &moved,
             rules,
             (vmax, gap_rule),
         );
+        self.lane_faults(step, f);
+        if self.has_lights() && cs.brake.len() == cs.speed.len() && ps.brake.len() == ps.speed.len()
+        {
+            let mut light = Tally::default();
+            for (j, &id) in cs.id.iter().enumerate() {
+                let Some(i) = find(&was, id) else { continue };
+                let (was, v, lit) = (ps.speed[i], cs.speed[j], cs.brake[j] == 1);
+                if lit && v >= was {
+                    light.add(id, || format!("lit at {v} after {was}"));
+                } else if !lit && u32::from(v) + 1 < u32::from(was) {
+                    light.add(id, || format!("off at {v} after {was}"));
+                }
+            }
+            if let Some((i, first)) = light.first {
+                let msg = format!(
+                    "{} have brake lights their speeds contradict (first: vehicle {i} {first})",
+                    count(light.count, "vehicle")
+                );
+                self.problem(Some(step), Kind::Lights, msg);
+            }
+        }
+    }
+
+    /// Reports the faults of a step of a road of several road lanes.
+    fn lane_faults(&mut self, step: u64, f: crate::lanes::Faults) {
         for (kind, what, t) in [
             (
                 Kind::LaneChange,
@@ -901,6 +1091,30 @@ impl Verifier {
                 self.problem(Some(step), kind, msg);
             }
         }
+    }
+
+    /// The invariants between two consecutive states of a ring of several
+    /// road lanes (see [`crate::lanes`]), vehicles matched by identity.
+    fn lane_moves(&mut self, step: u64, prev: &Frame, cur: &Frame) {
+        let (ps, cs) = (&prev.state, &cur.state);
+        if ps.cells != cs.cells || prev.positions.len() != cur.positions.len() {
+            return;
+        }
+        let run = self.run.as_ref();
+        let rules = run.and_then(|r| r.lane_change);
+        let vmax = run.and_then(|r| r.vmax).unwrap_or(u32::MAX);
+        let gap_rule = self.scheme == Scheme::Parallel && !self.has_lights();
+        if self.scheme == Scheme::Unknown {
+            return;
+        }
+        let f = crate::lanes::step(
+            (cs.cells, self.road_lanes() as usize, self.length()),
+            (&prev.positions, &ps.speed, &ps.lane),
+            (&cur.positions, &cs.speed, &cs.lane),
+            rules,
+            (vmax, gap_rule),
+        );
+        self.lane_faults(step, f);
         if self.has_lights() && cs.brake.len() == cs.speed.len() && ps.brake.len() == ps.speed.len()
         {
             let mut light = Tally::default();

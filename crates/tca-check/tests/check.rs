@@ -177,7 +177,7 @@ fn metadata_problems_are_named() {
     );
 
     let mut run = run_meta(10, 2);
-    run.insert("schema_version".into(), "7".into());
+    run.insert("schema_version".into(), "8".into());
     let r = report(&craft(&Craft {
         run: Some(run),
         states: states(),
@@ -186,7 +186,7 @@ fn metadata_problems_are_named() {
     assert!(
         r.problems
             .iter()
-            .any(|p| p.message.contains("schema version 7")),
+            .any(|p| p.message.contains("schema version 8")),
         "{:?}",
         r.problems
     );
@@ -385,8 +385,8 @@ fn unreadable_run_records_are_named_by_check_and_recover() {
     let cases = [
         (
             "schema_version",
-            "7",
-            "schema version 7 is not one this tca reads",
+            "8",
+            "schema version 8 is not one this tca reads",
         ),
         (
             "scheme",

@@ -244,7 +244,7 @@ fn protobuf_recording_is_lossless_and_complete() {
     let back: Config = serde_json::from_str(&run[metadata::key::CONFIG]).unwrap();
     assert_eq!(back, config());
     assert_eq!(run[metadata::key::RNG_ALGORITHM], tca_sim::RNG_ALGORITHM);
-    assert_eq!(run[metadata::key::SCHEMA_VERSION], "6");
+    assert_eq!(run[metadata::key::SCHEMA_VERSION], "7");
     let end = &meta[metadata::SUMMARY];
     assert_eq!(end[metadata::key::INTERRUPTED], "false");
     assert_eq!(end[metadata::key::LAST_STEP], "60");
