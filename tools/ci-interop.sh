@@ -98,6 +98,22 @@ node "$checks/validate_json.js" "$work/json-lanes" "$root/schemas/json"
 "$py" "$checks/check_rerun.py" "$work/lanes.rrd"
 echo "ok: three road lanes"
 
+say "an open road of three road lanes (schema version 7): identities, next identities, leavers, lane changes in both encodings, parallel point clouds"
+olargs=(--lanes 3 --open 0.7:0.8 --cells 300 --vehicles 60 --length 2 --light 150:9:5 --warmup 5
+        --steps 200 --seed 3 --ring-every 5 --spacetime-width 200 --quiet)
+"$tca" run "${olargs[@]}" --dump-states "$work/open-lanes.jsonl" >/dev/null
+for enc in protobuf json; do
+    "$tca" run "${olargs[@]}" --encoding "$enc" --out "$work/open-lanes-$enc.mcap" >/dev/null
+    "$py" "$checks/check_mcap.py" "$work/open-lanes-$enc.mcap" "$work/open-lanes.jsonl"
+    "$tca" check "$work/open-lanes-$enc.mcap" >/dev/null \
+        || { echo "FAIL: tca check on the three-lane open road ($enc)" >&2; exit 1; }
+done
+"$py" "$checks/extract_json.py" "$work/open-lanes-json.mcap" "$work/json-open-lanes"
+node "$checks/validate_json.js" "$work/json-open-lanes" "$root/schemas/json"
+"$rerun" mcap convert "$work/open-lanes-protobuf.mcap" -o "$work/open-lanes.rrd" 2>/dev/null
+"$py" "$checks/check_rerun.py" "$work/open-lanes.rrd"
+echo "ok: an open road of three road lanes"
+
 say "the brake-light model on two road lanes (look-back 4, so that lanes change): bodies of 5 cells, lights and road lanes in both encodings"
 bargs=(--model brake-light --lanes 2 --ell-o-back 4 --cells 400 --vehicles 40 --warmup 5 --steps 150 --seed 3
        --ring-every 5 --quiet)
@@ -132,7 +148,7 @@ say "tca.run metadata against schemas/json/tca.run.json (jsonschema): new, resta
     --quiet --ring-every 0 --spacetime-every 0 --out "$work/restart.mcap" >/dev/null
 "$py" "$checks/check_run_metadata.py" "$root/schemas/json/tca.run.json" \
     "$work/rec.mcap" "$work/rec-json.mcap" "$work/open.mcap" "$work/open-tasep.mcap" \
-    "$work/open-emmerich-rank.mcap" "$work/restart.mcap" "$work/bl-protobuf.mcap" "$work/lanes-protobuf.mcap" \
+    "$work/open-emmerich-rank.mcap" "$work/restart.mcap" "$work/bl-protobuf.mcap" "$work/lanes-protobuf.mcap" "$work/open-lanes-protobuf.mcap" \
     "$root/tests/fixtures/schema-v1/ring-protobuf.mcap" "$root/tests/fixtures/schema-v1/ring-json.mcap"
 
 say "live view: a WebSocket client of tca run --live --out (channels, subscription, states, SIGINT)"

@@ -65,6 +65,11 @@ say "two road lanes: concentric circles, coloured by speed"
 (cd "$work" && "$tca" run --lanes 2 --cells 600 --density 0.2 --steps 2000 --quiet \
     --out lanes.mcap >/dev/null && convert lanes)
 (cd tests/interop && python check_rerun_viewer.py "$work/lanes.rrd" "$root/tools/tca.rbl" "$shots/lanes" 5 --lanes 2)
+say "an open road of three road lanes with a light: parallel lines, coloured by speed"
+(cd "$work" && "$tca" run --lanes 3 --cells 600 --open 0.5:0.6 --light 300:20:10 \
+    --steps 2000 --quiet --out open-lanes.mcap >/dev/null && convert open-lanes)
+(cd tests/interop && python check_rerun_viewer.py "$work/open-lanes.rrd" "$root/tools/tca.rbl" \
+    "$shots/open-lanes" 5 --open --lanes 3)
 say "the brake-light model on two road lanes: bodies of 5 cells on concentric circles, lights magenta"
 (cd "$work" && "$tca" run --model brake-light --lanes 2 --cells 600 --vehicles 120 --steps 1000 \
     --quiet --out bl-lanes.mcap >/dev/null && convert bl-lanes)

@@ -8,7 +8,10 @@ usage: check_mcap.py RECORDING [DUMP] [--interrupted]
 * /tca/state, decoded through the descriptors embedded in the file
   (mcap-protobuf-support) or as plain JSON, gives exactly the positions and
   speeds of the dump, step by step from step 0, and on an open road its
-  vehicles' identities and the speeds of those that left;
+  vehicles' identities and the speeds of those that left (of several road
+  lanes: each road lane's next identity, the leavers' road lanes and
+  identities too), and the road lanes' invariants hold by this script's
+  own reading (rings and open roads of several road lanes);
 * /tca/ring and /tca/spacetime parse with Foxglove's own protobuf classes
   (foxglove-schemas-protobuf), their timestamps equal the log times, and
   their contents agree with the states;
@@ -103,6 +106,75 @@ def lane_invariants(states, lanes_of, cells, road_lanes, length=1):
     return changes
 
 
+def open_lane_invariants(states, lanes_of, roads, cells, road_lanes, length=1):
+    """Independent of the recorder's code: on an open road of several road
+    lanes (schema version 7) the vehicles are listed road lane by road
+    lane, each in driving order, each identity once; no two bodies of a
+    road lane overlap; from step to step every vehicle is on the road or
+    among the leavers, a leaver left past the end from its cell by its exit
+    speed, a vehicle on the road changed at most one road lane, into cells
+    that were empty there (beside no body), and moved by its speed, and an
+    entrant stands at cell 0 of its road lane with that road lane's next
+    identity (road lane l's count from l * 2^48), one a road lane at most.
+    Returns the lane changes, entries and exits seen."""
+    changes = entries = exits = 0
+    for t in sorted(states):
+        x, v = states[t][0], states[t][1]
+        lanes = lanes_of[t]
+        ids, next_ids, exit_speeds, exit_lanes, exit_ids = roads[t]
+        check(len(lanes) == len(x) == len(ids), f"step {t}: {len(lanes)} road lanes, {len(ids)} identities for {len(x)} vehicles")
+        check(len(next_ids) == road_lanes, f"step {t}: {len(next_ids)} next identities")
+        check(len(exit_speeds) == len(exit_lanes) == len(exit_ids), f"step {t}: leavers")
+        order = list(zip(lanes, x))
+        check(order == sorted(set(order)), f"step {t}: not listed road lane by road lane in driving order")
+        check(len(set(ids)) == len(ids), f"step {t}: an identity given twice")
+        check(all(0 <= l < road_lanes for l in lanes), f"step {t}: road lane out of range")
+        for l in range(road_lanes):
+            fronts = [c for c, ll in zip(x, lanes) if ll == l]
+            check(all(b - a >= length for a, b in zip(fronts, fronts[1:])),
+                  f"step {t}: two bodies overlap in road lane {l}")
+        if t - 1 not in states:
+            continue
+        px, pv, before = states[t - 1][0], states[t - 1][1], lanes_of[t - 1]
+        pids, pnext = roads[t - 1][0], roads[t - 1][1]
+        was = {i: k for k, i in enumerate(pids)}
+        now = {i: k for k, i in enumerate(ids)}
+        gone = {i: k for k, i in enumerate(exit_ids)}
+        taken = set()
+        for c, l in zip(px, before):
+            taken.update((l, c - j) for j in range(length) if c - j >= 0)
+        for i, k in was.items():
+            check((i in now) != (i in gone), f"step {t}: vehicle {i} neither on the road nor among the leavers (or both)")
+            if i in gone:
+                e = gone[i]
+                check(px[k] + exit_speeds[e] >= cells, f"step {t}: vehicle {i} left short of the end")
+                to = exit_lanes[e]
+                exits += 1
+            else:
+                j = now[i]
+                check(px[k] + v[j] == x[j], f"step {t}: vehicle {i} did not move by its speed")
+                to = lanes[j]
+            check(abs(to - before[k]) <= 1, f"step {t}: vehicle {i} changed more than one road lane")
+            if to != before[k]:
+                changes += 1
+                body = {(to, px[k] - j) for j in range(length)}
+                check(px[k] - length + 1 >= 0 and not body & taken,
+                      f"step {t}: vehicle {i} changed into a taken cell")
+        per_lane = [0] * road_lanes
+        for i, j in now.items():
+            if i in was:
+                continue
+            l = lanes[j]
+            check(i == pnext[l] and (x[j], v[j]) == (0, 0) and i >> 48 == l,
+                  f"step {t}: entrant {i} not at cell 0 of road lane {l} with its next identity {pnext[l]}")
+            per_lane[l] += 1
+            entries += 1
+        check(all(n <= 1 for n in per_lane), f"step {t}: two entrants in one road lane")
+        check([a + n for a, n in zip(pnext, per_lane)] == next_ids, f"step {t}: next identities")
+        check(set(exit_ids) <= set(was), f"step {t}: a leaver that was not on the road")
+    return changes, entries, exits
+
+
 vmax_of = [1]
 
 
@@ -145,7 +217,7 @@ def main():
         config = json.loads(run["config"])
         for key in ("model", "cells", "vehicles", "vmax", "p0", "p", "init", "init_speed", "seed"):
             check(key in config, f"tca.run config lacks {key}")
-        check(run["schema_version"] == "6", f"schema version {run['schema_version']}")
+        check(run["schema_version"] == "7", f"schema version {run['schema_version']}")
         check(run["scheme"] in ("parallel", "sequential", "random-sequential"), "scheme")
         check(run["rng_algorithm"], "no RNG algorithm")
         check(json.loads(run["command_line"])[0].endswith("tca"), "command line")
@@ -155,6 +227,10 @@ def main():
         vmax_of[0] = vmax
         length = (config.get("extra") or {}).get("length", 1)
         road_lanes = (config.get("extra") or {}).get("road_lanes", 1)
+        # Version 7: an open road of several road lanes lists its road
+        # lanes one after another; its positions decode as a ring's.
+        open_lanes = road_lanes > 1 and (config.get("extra") or {}).get("open") is not None
+        roads = {}
 
         # States, decoded by an independent decoder.
         states = {}
@@ -164,8 +240,10 @@ def main():
         lanes_of = {}
         if enc == "protobuf":
             for _, channel, message, st in reader.iter_decoded_messages(topics=["/tca/state"]):
-                x = positions(st.cells, st.first_position, list(st.gap), st.open)
+                x = positions(st.cells, st.first_position, list(st.gap), st.open and not open_lanes)
                 road = (st.next_id, list(st.exit_speed)) if st.open else None
+                roads[st.step] = (list(st.id), list(st.lane_next_id), list(st.exit_speed),
+                                  list(st.exit_lane), list(st.exit_id))
                 states[st.step] = (x, list(st.speed), message.log_time, road)
                 brakes[st.step] = list(st.brake)
                 lanes_of[st.step] = list(st.lane)
@@ -173,10 +251,13 @@ def main():
             for _, channel, message in reader.iter_messages(topics=["/tca/state"]):
                 st = json.loads(message.data)
                 is_open = st.get("open", False)
-                x = positions(st["cells"], st["first_position"], st["gap"], is_open)
+                x = positions(st["cells"], st["first_position"], st["gap"], is_open and not open_lanes)
                 road = None
                 if is_open:
                     road = (st.get("next_id", 0), list(base64.b64decode(st.get("exit_speed", ""))))
+                roads[st["step"]] = (st.get("id", []), st.get("lane_next_id", []),
+                                     list(base64.b64decode(st.get("exit_speed", ""))),
+                                     list(base64.b64decode(st.get("exit_lane", ""))), st.get("exit_id", []))
                 states[st["step"]] = (x, list(base64.b64decode(st["speed"])), message.log_time, road)
                 brakes[st["step"]] = list(base64.b64decode(st.get("brake", "")))
                 lanes_of[st["step"]] = list(base64.b64decode(st.get("lane", "")))
@@ -195,14 +276,24 @@ def main():
                 check(v == dump[t][1], f"speeds differ at step {t}")
                 check(brakes[t] == dump[t][4], f"brake lights differ at step {t}")
                 check(lanes_of[t] == dump[t][5], f"road lanes differ at step {t}")
-                if road is not None:
+                if open_lanes:
+                    ids, next_ids, exited, exit_lanes, exit_ids = roads[t]
+                    check(ids == dump[t][2], f"identities differ at step {t}")
+                    check(exited == dump[t][3], f"leavers differ at step {t}")
+                    check(next_ids == dump[t][6], f"next identities differ at step {t}")
+                    check(exit_lanes == dump[t][7] and exit_ids == dump[t][8], f"leavers differ at step {t}")
+                elif road is not None:
                     next_id, exited = road
                     ids = [next_id - 1 - i for i in range(len(x))]
                     check(ids == dump[t][2], f"identities differ at step {t}")
                     check(exited == dump[t][3], f"leavers differ at step {t}")
 
         lane_changes = 0
-        if road_lanes > 1:
+        open_said = ""
+        if open_lanes:
+            lane_changes, entries, exits = open_lane_invariants(states, lanes_of, roads, cells, road_lanes, length)
+            open_said = f", {entries} entries, {exits} exits"
+        elif road_lanes > 1:
             lane_changes = lane_invariants(states, lanes_of, cells, road_lanes, length)
         else:
             check(all(not l for l in lanes_of.values()), "road lanes in a recording of one road lane")
@@ -251,7 +342,11 @@ def main():
             check(run["ring_fields"] == ",".join(f[0] for f in fields), "ring_fields metadata")
             radius = float(run["ring_radius"])
             x, v, road = states[step][0], states[step][1], states[step][3]
-            if is_open:
+            if open_lanes:
+                # The entry road lane in the top four bits, the number
+                # within its entrants below.
+                ids = [(i >> 48) << 28 | (i & 0x0FFFFFFF) for i in roads[step][0]]
+            elif is_open:
                 # An open road is drawn as a line of length 2 R centred on
                 # the origin; identities count down from next_id - 1.
                 ids = [(road[0] - 1 - i) % 2**32 for i in range(len(v))]
@@ -264,7 +359,8 @@ def main():
             check([p[5:8] for p in pts] == [w[3] for w in want], f"point colours at step {step}")
             check(all(p[8] == 255 for p in pts), "alpha")
             if is_open:
-                xy = [(radius * (2 * w[0] / cells - 1), 0.0) for w in want]
+                # Several road lanes: road lane l on the line y = 8 l.
+                xy = [(radius * (2 * w[0] / cells - 1), LANE_SPACING * w[4]) for w in want]
             else:
                 r = [radius - LANE_SPACING * w[4] for w in want]
                 xy = [(rr * math.cos(2 * math.pi * w[0] / cells), rr * math.sin(2 * math.pi * w[0] / cells))
@@ -309,7 +405,7 @@ def main():
             images += 1
         check(images == counts.get("/tca/spacetime", 0), "image messages")
 
-    lanes_said = f", {road_lanes} road lanes with {lane_changes} lane changes" if road_lanes > 1 else ""
+    lanes_said = f", {road_lanes} road lanes with {lane_changes} lane changes{open_said}" if road_lanes > 1 else ""
     print(f"ok: {path}: {sum(counts.values())} messages ({enc}), {len(states)} states match "
           f"{'the dump' if dump else 'their own invariants'}, {rings} point clouds, {images} images"
           f"{lanes_said}")

@@ -1,7 +1,7 @@
 """Opens a recording in rerun's real viewer (headless, software renderer)
 exactly as the README says, and checks what a user would see.
 
-usage: check_rerun_viewer.py RECORDING.rrd BLUEPRINT.rbl SHOT_DIR VMAX [--open | --lanes R] [--lights]
+usage: check_rerun_viewer.py RECORDING.rrd BLUEPRINT.rbl SHOT_DIR VMAX [--open] [--lanes R] [--lights]
 
 The .rrd is what `rerun mcap convert --timeline-type duration
 --application-id tca` made of a default `tca run --out` recording; the
@@ -16,13 +16,17 @@ that make it headless), blueprint first as the README says. Checks:
   middle); the space-time view shows both road and vehicles;
 * with --lanes R, the coloured points lie on R concentric circles (road
   lane l at radius 100 - 8 l scene units): the radii of the coloured
-  pixels around the picture's centre fall into R separate bands;
+  pixels around the picture's centre fall into R separate bands; with
+  --open and --lanes R, on R parallel lines (road lane l at y = 8 l scene
+  units): the coloured pixels' offsets across the road's direction fall
+  into R separate bands;
 * with --lights (the brake-light model), lit brake lights show as magenta
   rear points.
 Screenshots of the whole viewer and of each view are kept in SHOT_DIR.
 """
 
 import io
+import math
 import os
 import sys
 import time
@@ -142,7 +146,27 @@ def main():
             check(halves == {0, 1}, f"coloured points only in halves {sorted(halves)} of the road")
         else:
             check(len(quadrants) == 4, f"coloured points only in quadrants {sorted(quadrants)}")
-        if lanes > 1:
+        if lanes > 1 and open_road:
+            # The road's direction is the coloured pixels' principal axis;
+            # across it, the road lanes are bands with empty rows between.
+            xs, ys = [p[0] for p in coloured], [p[1] for p in coloured]
+            mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
+            sxx = sum((x - mx) ** 2 for x in xs)
+            syy = sum((y - my) ** 2 for y in ys)
+            sxy = sum((x - mx) * (y - my) for x, y in zip(xs, ys))
+            a = 0.5 * math.atan2(2 * sxy, sxx - syy)
+            across = sorted(-(x - mx) * math.sin(a) + (y - my) * math.cos(a) for x, y in coloured)
+            bands = [[across[0]]]
+            for d in across[1:]:
+                if d - bands[-1][-1] > 2.0:
+                    bands.append([])
+                bands[-1].append(d)
+            sizes = [len(b) for b in bands]
+            check(len(bands) == lanes and all(n >= 20 for n in sizes),
+                  f"coloured pixels across the road in {len(bands)} bands of {sizes}, not {lanes} road lanes")
+            spacing = [round(sum(b) / len(b) - sum(c) / len(c), 1) for b, c in zip(bands[1:], bands)]
+            print(f"road lanes: parallel bands of {sizes} pixels, {spacing} pixels apart")
+        elif lanes > 1:
             # The ring's centre is the middle of its coloured pixels' box.
             xs, ys = [p[0] for p in coloured], [p[1] for p in coloured]
             cx, cy = (min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2

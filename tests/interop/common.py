@@ -20,14 +20,17 @@ def read_dump(path):
     lanes) tuple per step, as `tca run --dump-states` wrote them
     (identities and leavers are None on a ring, the brake lights [] for
     models without them, the road lanes [] with one road lane; with
-    several, vehicles are in identity order)."""
+    several, vehicles are in identity order), then, on an open road of
+    several road lanes, each road lane's next identity and the leavers'
+    road lanes and identities (None otherwise)."""
     steps = []
     with open(path) as f:
         for i, line in enumerate(f):
             d = json.loads(line)
             check(d["step"] == i, f"dump line {i} has step {d['step']}")
             steps.append((d["x"], d["v"], d.get("ids"), d.get("exited"), d.get("brake", []),
-                          d.get("lane", [])))
+                          d.get("lane", []), d.get("next_ids"), d.get("exit_lanes"),
+                          d.get("exit_ids")))
     return steps
 
 

@@ -308,6 +308,12 @@ pub fn analyse(
             ),
         }));
     }
+    if road_lanes > 1 && run.meta.as_ref().is_some_and(|m| m.config.is_open()) {
+        return Err(AnalyseError::Usage(format!(
+            "{}: an open road of {road_lanes} road lanes: its analysis is not supported yet (tca check verifies the recording; tca run prints its per-lane summary)",
+            path.display()
+        )));
+    }
     if road_lanes > 1 {
         return crate::road::analyse_road(path, opts, out, (records, run), aopts, road_lanes);
     }

@@ -859,12 +859,12 @@ mod tests {
     #[test]
     fn newer_versions_and_malformed_records_are_refused_in_one_line() {
         let mut m = sample().to_metadata();
-        m.insert(key::SCHEMA_VERSION.into(), "7".into());
+        m.insert(key::SCHEMA_VERSION.into(), "8".into());
         let e = RunMetadata::from_metadata(&m).unwrap_err();
-        assert_eq!(e.unreadable_version(), Some(7));
+        assert_eq!(e.unreadable_version(), Some(8));
         assert_eq!(
             e.to_string(),
-            "schema version 7 is not one this tca reads (it reads 1 to 6); use a newer tca"
+            "schema version 8 is not one this tca reads (it reads 1 to 7); use a newer tca"
         );
         let mut m = sample().to_metadata();
         m.insert(key::CELLS.into(), "many\nlines".into());
