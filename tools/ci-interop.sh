@@ -165,6 +165,13 @@ timeout 60 "$py" "$checks/check_live.py" "$tca" "$work/live-lanes.jsonl" "$work/
     "${largs[@]}" --steps 100000000 --rate 200
 "$py" "$checks/check_mcap.py" "$work/live-lanes.mcap" "$work/live-lanes.jsonl" --interrupted
 
+say "live view of an open road of two road lanes: identities and road lanes arrive and match --dump-states"
+largs=(--lanes 2 --open 0.6:0.7 --cells 200 --vehicles 40 --warmup 0 --seed 11 --quiet)
+"$tca" run "${largs[@]}" --steps 4000 --dump-states "$work/live-open-lanes.jsonl" >/dev/null
+timeout 60 "$py" "$checks/check_live.py" "$tca" "$work/live-open-lanes.jsonl" "$work/live-open-lanes.mcap" -- \
+    "${largs[@]}" --steps 100000000 --rate 200
+"$py" "$checks/check_mcap.py" "$work/live-open-lanes.mcap" "$work/live-open-lanes.jsonl" --interrupted
+
 long=(--cells 20000 --density 0.2 --warmup 0 --steps 100000000 --quiet)
 
 # SIGINT and SIGTERM alike: a finished file, marked interrupted, and a

@@ -141,6 +141,11 @@ def main():
                     # 10), vehicles in identity order as in the dump.
                     check(list(st.lane) == dump[st.step][5], f"road lanes differ at step {st.step}")
                     check(bool(st.lane) == lanes, f"road lanes {'missing' if lanes else 'given'} at step {st.step}")
+                    # An open road of several road lanes (version 7): each
+                    # vehicle's identity, as the dump gives it.
+                    if st.open and st.lane:
+                        check(list(st.id) == dump[st.step][2], f"identities differ at step {st.step}")
+                        check(list(st.exit_id) == dump[st.step][8], f"leavers differ at step {st.step}")
                     if lanes:
                         lane_steps.append(st.step)
                     steps.append(st.step)

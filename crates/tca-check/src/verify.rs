@@ -984,7 +984,7 @@ impl Verifier {
             let want = ps
                 .lane_next_id
                 .get(l)
-                .map(|&n| n + entered.get(l).copied().unwrap_or(0));
+                .and_then(|&n| n.checked_add(entered.get(l).copied().unwrap_or(0)));
             if want != Some(id) {
                 vehicles.push(format!(
                     "entrant {id} in road lane {l}, whose next identity was {}",

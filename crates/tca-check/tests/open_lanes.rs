@@ -236,6 +236,12 @@ fn corrupted_open_road_steps_are_named() {
             "road lane 0's next identity 2 after 2, but 1 entered",
         ),
         (
+            "a next identity at the end of the range",
+            with(&|s| s[0].lane_next_id[0] = u64::MAX),
+            Kind::Vehicles,
+            "entrant 2 in road lane 0, whose next identity was 18446744073709551615",
+        ),
+        (
             "a vehicle that vanished without leaving",
             with(&|s| {
                 s[1].exit_speed.clear();

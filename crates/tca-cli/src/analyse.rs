@@ -34,6 +34,7 @@ pub struct AnalyseArgs {
     /// OUT/lane_changes.csv; the histograms of every road lane together)
     /// and per road lane in OUT/lane-L/ (L = 0 the rightmost: series,
     /// histograms, space-time diagram, order parameters, detectors; no jams).
+    /// An open road of several road lanes is refused (not analysed yet).
     #[arg(required_unless_present = "batch", conflicts_with = "batch")]
     pub input: Option<PathBuf>,
     /// Analyse many recordings (files or directories of .mcap files) into
