@@ -272,11 +272,28 @@ mod tests {
     fn open_road_lane_bytes_equal_prosts() {
         let one = 1u64 << 48;
         let (positions, speeds, lanes) = (&[3, 150][..], &[1, 3][..], &[0, 1][..]);
-        let cases: [(&[u64], &[u64], &[u8], &[u8], &[u64]); 2] = [
-            (&[5, one + 9], &[6, one + 300], &[4], &[1], &[one + 2]),
-            (&[5, one + 9], &[6, one + 300], &[], &[], &[]),
-        ];
-        for (ids, next_ids, exited, exit_lanes, exit_ids) in cases {
+        let (ids, next_ids) = (&[5, one + 9][..], &[6, one + 300][..]);
+        let left = LaneRoad {
+            ids,
+            next_ids,
+            exited: &[4],
+            exit_lanes: &[1],
+            exit_ids: &[one + 2],
+        };
+        let none = LaneRoad {
+            exited: &[],
+            exit_lanes: &[],
+            exit_ids: &[],
+            ..left
+        };
+        for o in [left, none] {
+            let LaneRoad {
+                ids,
+                next_ids,
+                exited,
+                exit_lanes,
+                exit_ids,
+            } = o;
             let view = View {
                 cells: 200,
                 step: 9,
@@ -284,13 +301,6 @@ mod tests {
                 speeds,
                 length: 1,
                 states: &[],
-            };
-            let o = LaneRoad {
-                ids,
-                next_ids,
-                exited,
-                exit_lanes,
-                exit_ids,
             };
             let (mut scratch, mut ours) = (Vec::new(), Vec::new());
             encode(&view, (None, Some(o)), lanes, &mut scratch, &mut ours);
