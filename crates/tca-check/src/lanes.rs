@@ -209,65 +209,21 @@ pub(crate) fn open_step(
     let before = lanes_of(false);
     // After the sub-step: every vehicle at its old cell, in its new lane.
     let mid = lanes_of(true);
-    let ell_o_back = rules.map_or(vmax, |r| r.ell_o_back);
-    let mode = rules.map(|r| r.mode);
+    let road = (cells, count, len);
+    let changes = Changes::new(
+        &before,
+        road,
+        (rules, vmax),
+        true,
+        beside_open,
+        own_gap_open,
+    );
     for m in moved {
         let id = m.id;
         let ((x, v_was, a), (to, v, b)) = (m.was, m.now);
         let (a, b, v_was) = (usize::from(a), usize::from(b), u32::from(v_was));
-        if a != b {
-            if a.abs_diff(b) > 1 || b >= count {
-                f.far.add(id, || {
-                    format!("changed from road lane {a} to {b} in one step")
-                });
-                continue;
-            }
-            if mode == Some(LaneChangeMode::None) {
-                f.forbidden.add(id, || {
-                    format!("changed from road lane {a} to {b} under lane-change rules none")
-                });
-            }
-            let Some((gap_o, gap_o_back)) = beside_open(&before[b], x, cells, len) else {
-                f.unsafe_.add(id, || {
-                    if x + 1 < len {
-                        format!(
-                            "changed from road lane {a} to {b} with its front at cell {x}, its rear ({len} cells long) not yet on the road"
-                        )
-                    } else if len == 1 {
-                        format!("changed from road lane {a} to {b} into cell {x}, which was taken")
-                    } else {
-                        format!(
-                            "changed from road lane {a} to {b} with its front at cell {x}, beside a vehicle there ({len} cells long)"
-                        )
-                    }
-                });
-                continue;
-            };
-            if gap_o_back <= ell_o_back {
-                f.unsafe_.add(id, || {
-                    format!(
-                        "changed from road lane {a} to {b} at cell {x} with {} behind it there, not more than the look-back {ell_o_back}",
-                        crate::words::count(u64::from(gap_o_back), "empty cell")
-                    )
-                });
-            } else if let Some(r) = rules {
-                let gap = own_gap_open(&before[a], x, cells, len);
-                let look = v_was + r.ell_plus;
-                let needs_incentive = b > a || r.mode == LaneChangeMode::Symmetric;
-                if needs_incentive && gap >= look {
-                    f.unmotivated.add(id, || {
-                        format!(
-                            "changed from road lane {a} to {b} at speed {v_was} with a gap of {gap}, not hindered (gap below {look})"
-                        )
-                    });
-                } else if gap_o <= look {
-                    f.unmotivated.add(id, || {
-                        format!(
-                            "changed from road lane {a} to {b} at speed {v_was} to a gap of {gap_o}, not more than {look}"
-                        )
-                    });
-                }
-            }
+        if a != b && !changes.check(&mut f, (id, x, v_was), (a, b)) {
+            continue;
         }
         let d = to.checked_sub(u64::from(x));
         if d != Some(u64::from(v)) {
@@ -289,33 +245,14 @@ pub(crate) fn open_step(
             let ((x, i), (next, j)) = (pair[0], pair[1]);
             let (id, leader) = (moved[i as usize].id, moved[j as usize].id);
             let ahead = u64::from(next - x);
-            if ahead < u64::from(len) {
-                f.conflict.add(id, || {
-                    if ahead == 0 {
-                        format!("ended in cell {x} of its road lane together with vehicle {leader}")
-                    } else {
-                        format!(
-                            "ended with its front at cell {x}, {ahead} behind the front of vehicle {leader} in its road lane, their bodies ({len} cells) overlapping"
-                        )
-                    }
-                });
-                continue;
-            }
-            let g = ahead - u64::from(len);
-            let d = dist(i);
-            if gap_rule && d > g {
-                f.gap.add(id, || {
-                    format!("moved {d} with a gap of {g} in its road lane")
-                });
-            }
-            if d > g + dist(j) {
-                f.overtake.add(id, || {
-                    format!(
-                        "moved {d} past its leader in its road lane, vehicle {leader}, {} ahead",
-                        crate::words::count(g + dist(j), "cell")
-                    )
-                });
-            }
+            follow(
+                &mut f,
+                (id, x, leader),
+                ahead,
+                len,
+                (dist(i), dist(j)),
+                gap_rule,
+            );
         }
     }
     f
@@ -342,62 +279,14 @@ pub(crate) fn step(
     // The configuration after the lane-change sub-step: every vehicle at
     // its old cell, in its new road lane.
     let mid = sorted(px, cl, count);
-    let ell_o_back = rules.map_or(vmax, |r| r.ell_o_back);
-    let mode = rules.map(|r| r.mode);
+    let road = (cells, count, len);
+    let changes = Changes::new(&before, road, (rules, vmax), false, beside, own_gap);
     for i in 0..px.len().min(cx.len()) {
         let id = i as u32;
         let (a, b) = (usize::from(pl[i]), usize::from(cl[i]));
         let (x, v_was) = (px[i], u32::from(pv[i]));
-        if a != b {
-            if a.abs_diff(b) > 1 || b >= count {
-                f.far.add(id, || {
-                    format!("changed from road lane {a} to {b} in one step")
-                });
-                continue;
-            }
-            if mode == Some(LaneChangeMode::None) {
-                f.forbidden.add(id, || {
-                    format!("changed from road lane {a} to {b} under lane-change rules none")
-                });
-            }
-            let Some((gap_o, gap_o_back)) = beside(&before[b], x, cells, len) else {
-                f.unsafe_.add(id, || {
-                    if len == 1 {
-                        format!("changed from road lane {a} to {b} into cell {x}, which was taken")
-                    } else {
-                        format!(
-                            "changed from road lane {a} to {b} with its front at cell {x}, beside a vehicle there ({len} cells long)"
-                        )
-                    }
-                });
-                continue;
-            };
-            if gap_o_back <= ell_o_back {
-                f.unsafe_.add(id, || {
-                    format!(
-                        "changed from road lane {a} to {b} at cell {x} with {} behind it there, not more than the look-back {ell_o_back}",
-                        crate::words::count(u64::from(gap_o_back), "empty cell")
-                    )
-                });
-            } else if let Some(r) = rules {
-                let gap = own_gap(&before[a], x, cells, len);
-                let look = v_was + r.ell_plus;
-                let left = b > a;
-                let needs_incentive = left || r.mode == LaneChangeMode::Symmetric;
-                if needs_incentive && gap >= look {
-                    f.unmotivated.add(id, || {
-                        format!(
-                            "changed from road lane {a} to {b} at speed {v_was} with a gap of {gap}, not hindered (gap below {look})"
-                        )
-                    });
-                } else if gap_o <= look {
-                    f.unmotivated.add(id, || {
-                        format!(
-                            "changed from road lane {a} to {b} at speed {v_was} to a gap of {gap_o}, not more than {look}"
-                        )
-                    });
-                }
-            }
+        if a != b && !changes.check(&mut f, (u64::from(id), x, v_was), (a, b)) {
+            continue;
         }
         let d = (u64::from(cx[i]) + k - u64::from(x)) % k;
         if d != u64::from(cv[i]) {
@@ -421,36 +310,176 @@ pub(crate) fn step(
             }
             let (next, leader) = lane[(j + 1) % m];
             let ahead = (u64::from(next) + k - u64::from(x)) % k;
-            if ahead < u64::from(len) {
-                f.conflict.add(id, || {
-                    if ahead == 0 {
-                        format!("ended in cell {x} of its road lane together with vehicle {leader}")
-                    } else {
-                        format!(
-                            "ended with its front at cell {x}, {ahead} behind the front of vehicle {leader} in its road lane, their bodies ({len} cells) overlapping"
-                        )
-                    }
-                });
-                continue;
-            }
-            let g = ahead - u64::from(len);
-            let d = moved(id);
-            if gap_rule && d > g {
-                f.gap.add(id, || {
-                    format!("moved {d} with a gap of {g} in its road lane")
-                });
-            }
-            if d > g + moved(leader) {
-                f.overtake.add(id, || {
-                    format!(
-                        "moved {d} past its leader in its road lane, vehicle {leader}, {} ahead",
-                        crate::words::count(g + moved(leader), "cell")
-                    )
-                });
-            }
+            follow(
+                &mut f,
+                (id.into(), x, leader.into()),
+                ahead,
+                len,
+                (moved(id), moved(leader)),
+                gap_rule,
+            );
         }
     }
     f
+}
+
+/// A measure of one road lane (sorted fronts with their vehicles) at a
+/// front cell, given the road's cells and the vehicles' length.
+type LaneFn<T, R> = fn(&[(u32, T)], u32, u32, u32) -> R;
+
+/// The road lanes of a road before a step (sorted fronts with their
+/// vehicles, of identity type `T`) and what a lane change on it is checked
+/// against.
+struct Changes<'a, T> {
+    before: &'a [Vec<(u32, T)>],
+    /// Cells, road lanes, vehicle length.
+    road: (u32, usize, u32),
+    /// The lane-change rules (`None`: not recorded).
+    rules: Option<LaneChangeRules>,
+    /// The look-back a change must exceed.
+    ell_o_back: u32,
+    /// Whether the road is open (a rear not yet on the road is reported
+    /// as such).
+    open: bool,
+    /// The empty cells ahead and behind a front cell in another road lane
+    /// ([`beside`], [`beside_open`]).
+    beside: LaneFn<T, Option<(u32, u32)>>,
+    /// The empty cells ahead in the vehicle's own road lane ([`own_gap`],
+    /// [`own_gap_open`]).
+    own_gap: LaneFn<T, u32>,
+}
+
+impl<'a, T> Changes<'a, T> {
+    /// The changes on the road lanes `before` of a road of `road` (cells,
+    /// road lanes, vehicle length) under `rules` (`None`: not recorded, so
+    /// only the rules' safety is checked with the look-back `vmax`), open
+    /// or not, with its measures of gaps.
+    fn new(
+        before: &'a [Vec<(u32, T)>],
+        road: (u32, usize, u32),
+        (rules, vmax): (Option<LaneChangeRules>, u32),
+        open: bool,
+        beside: LaneFn<T, Option<(u32, u32)>>,
+        own_gap: LaneFn<T, u32>,
+    ) -> Self {
+        Self {
+            before,
+            road,
+            rules,
+            ell_o_back: rules.map_or(vmax, |r| r.ell_o_back),
+            open,
+            beside,
+            own_gap,
+        }
+    }
+
+    /// The checks of a lane change of vehicle `id` from road lane `a` to
+    /// `b` with its front at cell `x` and its speed `v_was` at the step
+    /// before, as in [`step`]. Returns whether the vehicle's move is to be
+    /// checked further (false when the change itself could not be made).
+    fn check(
+        &self,
+        f: &mut Faults,
+        (id, x, v_was): (u64, u32, u32),
+        (a, b): (usize, usize),
+    ) -> bool {
+        let (cells, count, len) = self.road;
+        let (rules, ell_o_back, open) = (self.rules, self.ell_o_back, self.open);
+        if a.abs_diff(b) > 1 || b >= count {
+            f.far.add(id, || {
+                format!("changed from road lane {a} to {b} in one step")
+            });
+            return false;
+        }
+        if rules.is_some_and(|r| r.mode == LaneChangeMode::None) {
+            f.forbidden.add(id, || {
+                format!("changed from road lane {a} to {b} under lane-change rules none")
+            });
+        }
+        let Some((gap_o, gap_o_back)) = (self.beside)(&self.before[b], x, cells, len) else {
+            f.unsafe_.add(id, || {
+            if open && x + 1 < len {
+                format!(
+                    "changed from road lane {a} to {b} with its front at cell {x}, its rear ({len} cells long) not yet on the road"
+                )
+            } else if len == 1 {
+                format!("changed from road lane {a} to {b} into cell {x}, which was taken")
+            } else {
+                format!(
+                    "changed from road lane {a} to {b} with its front at cell {x}, beside a vehicle there ({len} cells long)"
+                )
+            }
+        });
+            return false;
+        };
+        if gap_o_back <= ell_o_back {
+            f.unsafe_.add(id, || {
+            format!(
+                "changed from road lane {a} to {b} at cell {x} with {} behind it there, not more than the look-back {ell_o_back}",
+                crate::words::count(u64::from(gap_o_back), "empty cell")
+            )
+        });
+        } else if let Some(r) = rules {
+            let gap = (self.own_gap)(&self.before[a], x, cells, len);
+            let look = v_was + r.ell_plus;
+            let needs_incentive = b > a || r.mode == LaneChangeMode::Symmetric;
+            if needs_incentive && gap >= look {
+                f.unmotivated.add(id, || {
+                format!(
+                    "changed from road lane {a} to {b} at speed {v_was} with a gap of {gap}, not hindered (gap below {look})"
+                )
+            });
+            } else if gap_o <= look {
+                f.unmotivated.add(id, || {
+                format!(
+                    "changed from road lane {a} to {b} at speed {v_was} to a gap of {gap_o}, not more than {look}"
+                )
+            });
+            }
+        }
+        true
+    }
+}
+
+/// The checks of vehicle `id`, with its front at cell `x` after the
+/// lane-change sub-step, against its `leader` in its road lane, whose front
+/// is `ahead` cells further: their bodies (`len` cells) apart, and its move
+/// `d` within its gap (when `gap_rule`) and not past the leader's rear
+/// after the leader's move `d_leader`.
+fn follow(
+    f: &mut Faults,
+    (id, x, leader): (u64, u32, u64),
+    ahead: u64,
+    len: u32,
+    (d, d_leader): (u64, u64),
+    gap_rule: bool,
+) {
+    if ahead < u64::from(len) {
+        f.conflict.add(id, || {
+            if ahead == 0 {
+                format!("ended in cell {x} of its road lane together with vehicle {leader}")
+            } else {
+                format!(
+                    "ended with its front at cell {x}, {ahead} behind the front of vehicle {leader} in its road lane, their bodies ({len} cells) overlapping"
+                )
+            }
+        });
+        return;
+    }
+    let g = ahead - u64::from(len);
+    if gap_rule && d > g {
+        f.gap.add(id, || {
+            format!("moved {d} with a gap of {g} in its road lane")
+        });
+    }
+    if d > g + d_leader {
+        f.overtake.add(id, || {
+            format!(
+                "moved {d} past its leader in its road lane, vehicle {leader}, {} ahead",
+                crate::words::count(g + d_leader, "cell")
+            )
+        });
+    }
 }
 
 #[cfg(test)]

@@ -5,14 +5,10 @@ mod common;
 use std::borrow::Cow;
 use std::io::Cursor;
 
-use common::{Craft, craft, recording, run_meta, state};
+use common::{Craft, craft, crafted, recording, report, run_meta, state};
 use mcap::records::{MessageHeader, Record};
 use tca_check::{Ending, Kind, Pass, Recovery, Report, Verifier, check};
 use tca_record::Compression;
-
-fn report(bytes: &[u8]) -> Report {
-    check(bytes, bytes.len() as u64, 100)
-}
 
 /// The kinds of problem found, each once.
 fn kinds(r: &Report) -> Vec<Kind> {
@@ -178,11 +174,7 @@ fn metadata_problems_are_named() {
 
     let mut run = run_meta(10, 2);
     run.insert("schema_version".into(), "8".into());
-    let r = report(&craft(&Craft {
-        run: Some(run),
-        states: states(),
-        summary: true,
-    }));
+    let r = crafted(run, states());
     assert!(
         r.problems
             .iter()
@@ -194,11 +186,7 @@ fn metadata_problems_are_named() {
     let mut run = run_meta(10, 2);
     run.insert("vmax".into(), "fast".into());
     run.insert("config".into(), "{".into());
-    let r = report(&craft(&Craft {
-        run: Some(run),
-        states: states(),
-        summary: true,
-    }));
+    let r = crafted(run, states());
     let text: Vec<String> = r.problems.iter().map(|p| p.to_string()).collect();
     assert!(text.iter().any(|t| t.contains("vmax `fast`")), "{text:?}");
     assert!(
@@ -206,11 +194,7 @@ fn metadata_problems_are_named() {
         "{text:?}"
     );
 
-    let r = report(&craft(&Craft {
-        run: Some(run_meta(10, 3)),
-        states: states(),
-        summary: true,
-    }));
+    let r = crafted(run_meta(10, 3), states());
     assert_eq!(r.problems[0].kind, Kind::Vehicles, "{:?}", r.problems);
 
     let r = report(&craft(&Craft {

@@ -7,17 +7,10 @@
 
 mod common;
 
-use std::io::Cursor;
-use std::sync::atomic::AtomicBool;
-
-use common::{Craft, craft, run_info, run_meta_of, state};
-use tca_check::{Kind, Report, check};
-use tca_record::{Encoding, Options, Recorder, RoadOutcome};
-use tca_sim::{Config, LaneChange, LaneChangeRules, MultiLane, RoadVisitor, RuleSet};
-
-fn report(bytes: &[u8]) -> Report {
-    check(bytes, bytes.len() as u64, 100)
-}
+use common::{crafted, report, road_recording, run_meta_of, state, states};
+use tca_check::{Kind, Report};
+use tca_record::Encoding;
+use tca_sim::{Config, LaneChange, LaneChangeRules};
 
 fn kinds(r: &Report) -> Vec<Kind> {
     let mut k: Vec<Kind> = r.problems.iter().map(|p| p.kind).collect();
@@ -45,29 +38,6 @@ fn road(cells: u64, vehicles: u64, lanes: u32, mode: LaneChange, p_change: f64) 
     }
 }
 
-struct Rec {
-    config: Config,
-    encoding: Encoding,
-}
-
-impl RoadVisitor for Rec {
-    type Output = Vec<u8>;
-    fn visit<R: RuleSet>(self, mut road: MultiLane<R>) -> Vec<u8> {
-        let opts = Options {
-            encoding: self.encoding,
-            chunk_size: 8 << 10,
-            ring_every: 4,
-            ..Options::default()
-        };
-        let info = run_info(self.config, 100);
-        let mut rec = Recorder::new(Cursor::new(Vec::new()), &opts, &info).unwrap();
-        let stop = AtomicBool::new(false);
-        let out: RoadOutcome =
-            tca_record::record_road(&mut rec, &mut road, (0, 100), &stop, |_| {}).unwrap();
-        rec.finish(&out.outcome.summary()).unwrap().into_inner()
-    }
-}
-
 #[test]
 fn real_multi_lane_recordings_are_clean() {
     for (lanes, mode, p_change, encoding) in [
@@ -77,34 +47,21 @@ fn real_multi_lane_recordings_are_clean() {
         (2, LaneChange::None, 1.0, Encoding::Protobuf),
     ] {
         let config = road(200, 70 * u64::from(lanes), lanes, mode, p_change);
-        let bytes = config
-            .clone()
-            .with_road(Rec {
-                config: config.clone(),
-                encoding,
-            })
-            .unwrap();
+        let bytes = road_recording(config, encoding, 100);
         let r = report(&bytes);
         assert!(r.is_clean(), "{lanes} {mode:?}: {:?}", r.problems);
         assert_eq!(r.states, 101);
         // The checks saw lane changes (none under the rules none).
-        let enc = match encoding {
-            Encoding::Protobuf => tca_schema::MessageEncoding::Protobuf,
-            Encoding::Json => tca_schema::MessageEncoding::Json,
-        };
-        let mut before: Option<Vec<u8>> = None;
-        let mut changes = 0;
-        for m in mcap::MessageStream::new(&bytes).unwrap() {
-            let m = m.unwrap();
-            if m.channel.topic == tca_schema::topic::STATE {
-                let mut s = tca_schema::State::default();
-                tca_schema::decode_state(enc, &m.data, &mut s).unwrap();
-                if let Some(b) = &before {
-                    changes += b.iter().zip(&s.lane).filter(|(a, b)| a != b).count();
-                }
-                before = Some(s.lane);
-            }
-        }
+        let changes: usize = states(&bytes, encoding)
+            .windows(2)
+            .map(|w| {
+                w[0].lane
+                    .iter()
+                    .zip(&w[1].lane)
+                    .filter(|(a, b)| a != b)
+                    .count()
+            })
+            .sum();
         if mode == LaneChange::None {
             assert_eq!(changes, 0);
         } else {
@@ -137,17 +94,9 @@ fn lawful() -> Vec<tca_schema::State> {
     ]
 }
 
-fn crafted(mode: LaneChange, states: Vec<tca_schema::State>) -> Report {
-    report(&craft(&Craft {
-        run: Some(meta(mode)),
-        states,
-        summary: true,
-    }))
-}
-
 #[test]
 fn a_lawful_crafted_lane_change_is_clean() {
-    let r = crafted(LaneChange::Symmetric, lawful());
+    let r = crafted(meta(LaneChange::Symmetric), lawful());
     assert!(r.is_clean(), "{:?}", r.problems);
 }
 
@@ -223,7 +172,7 @@ fn corrupted_lane_changes_are_named() {
         ),
     ];
     for (what, mode, states, kind, says) in cases {
-        let r = crafted(mode, states);
+        let r = crafted(meta(mode), states);
         assert!(kinds(&r).contains(&kind), "{what}: {:?}", r.problems);
         let p = r.problems.iter().find(|p| p.kind == kind).unwrap();
         assert_eq!(p.step, Some(1), "{what}: {p}");
@@ -239,7 +188,7 @@ fn two_vehicles_changing_into_one_cell_are_named() {
         lanes_state(0, &[3, 4, 3, 4], &[2, 0, 2, 0], &[0, 0, 2, 2]),
         lanes_state(1, &[6, 4, 3, 4], &[3, 0, 0, 0], &[1, 0, 1, 2]),
     ];
-    let r = crafted(LaneChange::Symmetric, states);
+    let r = crafted(meta(LaneChange::Symmetric), states);
     assert!(kinds(&r).contains(&Kind::LaneChange), "{:?}", r.problems);
     assert!(
         r.problems.iter().any(|p| p
@@ -269,13 +218,7 @@ fn real_recordings_of_long_vehicles_are_clean() {
                 red: 5,
             });
         }
-        let bytes = config
-            .clone()
-            .with_road(Rec {
-                config: config.clone(),
-                encoding: Encoding::Protobuf,
-            })
-            .unwrap();
+        let bytes = road_recording(config, Encoding::Protobuf, 100);
         let r = report(&bytes);
         assert!(r.is_clean(), "L = {length}: {:?}", r.problems);
         assert_eq!(r.states, 101);
@@ -303,14 +246,8 @@ fn long_lawful() -> Vec<tca_schema::State> {
 
 #[test]
 fn long_vehicles_are_held_to_their_bodies() {
-    let crafted = |states| {
-        report(&craft(&Craft {
-            run: Some(long_meta()),
-            states,
-            summary: true,
-        }))
-    };
-    let r = crafted(long_lawful());
+    let long = |states| crafted(long_meta(), states);
+    let r = long(long_lawful());
     assert!(r.is_clean(), "{:?}", r.problems);
     let cases: Vec<(&str, Vec<tca_schema::State>, Kind, &str)> = vec![
         (
@@ -351,7 +288,7 @@ fn long_vehicles_are_held_to_their_bodies() {
         ),
     ];
     for (what, states, kind, says) in cases {
-        let r = crafted(states);
+        let r = long(states);
         assert!(kinds(&r).contains(&kind), "{what}: {:?}", r.problems);
         let p = r.problems.iter().find(|p| p.kind == kind).unwrap();
         assert!(p.message.contains(says), "{what}: {p}");

@@ -8,21 +8,14 @@
 
 mod common;
 
-use std::io::Cursor;
-use std::sync::atomic::AtomicBool;
-
-use common::{Craft, craft, run_info, run_meta_of};
-use tca_check::{Kind, Report, check};
-use tca_record::{Encoding, Options, Recorder, RoadOutcome};
-use tca_schema::{MessageEncoding, State};
-use tca_sim::{Config, LaneChange, LaneChangeRules, MultiLane, OpenRoad, RoadVisitor, RuleSet};
+use common::{crafted, report, road_recording, run_meta_of, states};
+use tca_check::Kind;
+use tca_record::Encoding;
+use tca_schema::State;
+use tca_sim::{Config, LaneChange, LaneChangeRules, OpenRoad};
 
 /// Road lane 1's first identity.
 const S: u64 = 1 << tca_sim::multilane::ID_LANE_SHIFT;
-
-fn report(bytes: &[u8]) -> Report {
-    check(bytes, bytes.len() as u64, 100)
-}
 
 fn road(cells: u64, vehicles: u64, lanes: u32, mode: LaneChange, length: u32) -> Config {
     Config {
@@ -47,42 +40,6 @@ fn road(cells: u64, vehicles: u64, lanes: u32, mode: LaneChange, length: u32) ->
     }
 }
 
-struct Rec {
-    config: Config,
-    encoding: Encoding,
-}
-
-impl RoadVisitor for Rec {
-    type Output = Vec<u8>;
-    fn visit<R: RuleSet>(self, mut road: MultiLane<R>) -> Vec<u8> {
-        let opts = Options {
-            encoding: self.encoding,
-            chunk_size: 8 << 10,
-            ring_every: 4,
-            ..Options::default()
-        };
-        let info = run_info(self.config, 150);
-        let mut rec = Recorder::new(Cursor::new(Vec::new()), &opts, &info).unwrap();
-        let stop = AtomicBool::new(false);
-        let out: RoadOutcome =
-            tca_record::record_road(&mut rec, &mut road, (0, 150), &stop, |_| {}).unwrap();
-        rec.finish(&out.outcome.summary()).unwrap().into_inner()
-    }
-}
-
-fn states(bytes: &[u8], enc: MessageEncoding) -> Vec<State> {
-    mcap::MessageStream::new(bytes)
-        .unwrap()
-        .map(Result::unwrap)
-        .filter(|m| m.channel.topic == tca_schema::topic::STATE)
-        .map(|m| {
-            let mut s = State::default();
-            tca_schema::decode_state(enc, &m.data, &mut s).unwrap();
-            s
-        })
-        .collect()
-}
-
 #[test]
 fn real_multi_lane_open_road_recordings_are_clean() {
     for (lanes, mode, length, encoding) in [
@@ -91,13 +48,7 @@ fn real_multi_lane_open_road_recordings_are_clean() {
         (3, LaneChange::Symmetric, 3, Encoding::Protobuf),
     ] {
         let config = road(200, 30 * u64::from(lanes), lanes, mode, length);
-        let bytes = config
-            .clone()
-            .with_road(Rec {
-                config: config.clone(),
-                encoding,
-            })
-            .unwrap();
+        let bytes = road_recording(config, encoding, 150);
         let r = report(&bytes);
         assert!(
             r.is_clean(),
@@ -105,12 +56,8 @@ fn real_multi_lane_open_road_recordings_are_clean() {
             r.problems
         );
         assert_eq!(r.states, 151);
-        let enc = match encoding {
-            Encoding::Protobuf => MessageEncoding::Protobuf,
-            Encoding::Json => MessageEncoding::Json,
-        };
         // The checks saw entries, exits and lane changes in every road lane.
-        let all = states(&bytes, enc);
+        let all = states(&bytes, encoding);
         let (mut changes, mut entries, mut exits) = (0, vec![0; lanes as usize], 0);
         for w in all.windows(2) {
             let lane_of =
@@ -179,17 +126,9 @@ fn lawful() -> Vec<State> {
     ]
 }
 
-fn crafted(states: Vec<State>) -> Report {
-    report(&craft(&Craft {
-        run: Some(meta()),
-        states,
-        summary: true,
-    }))
-}
-
 #[test]
 fn a_lawful_crafted_open_road_step_is_clean() {
-    let r = crafted(lawful());
+    let r = crafted(meta(), lawful());
     assert!(r.is_clean(), "{:?}", r.problems);
 }
 
@@ -199,6 +138,11 @@ fn corrupted_open_road_steps_are_named() {
         let mut s = lawful();
         f(&mut s);
         s
+    };
+    // Steps 0 and 1 of `lawful` with other vehicles (the same next
+    // identities and leaver).
+    let step0 = |x: &[u32], v: &[u8], lanes: &[u8], ids: &[u64]| {
+        open_state(0, (x, v, lanes, ids), [2, S + 1], &[])
     };
     let step1 = |x: &[u32], v: &[u8], lanes: &[u8], ids: &[u64]| {
         open_state(1, (x, v, lanes, ids), [3, S + 1], &[(3, 1, S)])
@@ -218,14 +162,7 @@ fn corrupted_open_road_steps_are_named() {
         ),
         (
             "an entrant in road lane 1 with road lane 0's identity",
-            with(&|s| {
-                s[1] = open_state(
-                    1,
-                    (&[11, 0, 12], &[1, 0, 3], &[0, 1, 1], &[0, 2, 1]),
-                    [3, S + 1],
-                    &[(3, 1, S)],
-                )
-            }),
+            with(&|s| s[1] = step1(&[11, 0, 12], &[1, 0, 3], &[0, 1, 1], &[0, 2, 1])),
             Kind::Vehicles,
             "entrant 2 in road lane 1, whose next identity was 281474976710657",
         ),
@@ -253,14 +190,7 @@ fn corrupted_open_road_steps_are_named() {
         ),
         (
             "a vehicle that left short of the end",
-            with(&|s| {
-                s[0] = open_state(
-                    0,
-                    (&[9, 10, 14], &[2, 0, 3], &[0, 0, 1], &[1, 0, S]),
-                    [2, S + 1],
-                    &[],
-                )
-            }),
+            with(&|s| s[0] = step0(&[9, 10, 14], &[2, 0, 3], &[0, 0, 1], &[1, 0, S])),
             Kind::Motion,
             "vehicle 281474976710656 left the road from cell 14 at speed 3, short of the end at cell 20",
         ),
@@ -273,12 +203,7 @@ fn corrupted_open_road_steps_are_named() {
         (
             "an unsafe change: 4 empty cells behind, look-back 5",
             with(&|s| {
-                s[0] = open_state(
-                    0,
-                    (&[4, 5, 18], &[2, 0, 3], &[0, 0, 1], &[1, 0, S]),
-                    [2, S + 1],
-                    &[],
-                );
+                s[0] = step0(&[4, 5, 18], &[2, 0, 3], &[0, 0, 1], &[1, 0, S]);
                 s[1] = step1(&[0, 6, 7], &[0, 1, 3], &[0, 0, 1], &[2, 0, 1]);
             }),
             Kind::LaneChange,
@@ -304,7 +229,7 @@ fn corrupted_open_road_steps_are_named() {
         ),
     ];
     for (what, states, kind, says) in cases {
-        let r = crafted(states);
+        let r = crafted(meta(), states);
         let p = r.problems.iter().find(|p| p.kind == kind);
         let p = p.unwrap_or_else(|| panic!("{what}: {:?}", r.problems));
         assert_eq!(p.step, Some(1), "{what}: {p}");
@@ -320,7 +245,7 @@ fn an_overtake_within_a_road_lane_is_named() {
         open_state(0, (&[5, 7], &[1, 0], &[0, 0], &[1, 0]), [2, S], &[]),
         open_state(1, (&[8, 9], &[1, 4], &[0, 0], &[0, 1]), [2, S], &[]),
     ];
-    let r = crafted(states);
+    let r = crafted(meta(), states);
     for (kind, says) in [
         (
             Kind::Overtaking,

@@ -6,15 +6,11 @@ mod common;
 use std::io::Cursor;
 use std::sync::atomic::AtomicBool;
 
-use common::{Craft, craft, run_meta};
-use tca_check::{Kind, Report, check};
+use common::{crafted, report, run_meta};
+use tca_check::Kind;
 use tca_record::{Encoding, Options, Recorder, record_run};
 use tca_schema::State;
 use tca_sim::{Config, ExtraParams, Model, OpenRoad};
-
-fn report(bytes: &[u8]) -> Report {
-    check(bytes, bytes.len() as u64, 100)
-}
 
 fn open_run(encoding: Encoding) -> Vec<u8> {
     open_run_of(encoding, 5, 1)
@@ -124,17 +120,9 @@ fn clean_road() -> Vec<State> {
     ]
 }
 
-fn crafted(states: Vec<State>) -> Report {
-    report(&craft(&Craft {
-        run: Some(open_meta(2)),
-        states,
-        summary: true,
-    }))
-}
-
 #[test]
 fn a_crafted_open_road_is_clean() {
-    let r = crafted(clean_road());
+    let r = crafted(open_meta(2), clean_road());
     assert!(r.is_clean(), "{:?}", r.problems);
 }
 
@@ -218,7 +206,7 @@ fn every_open_road_rule_broken_is_named_with_its_step() {
         ),
     ];
     for (what, states, kind, text) in cases {
-        let r = crafted(states);
+        let r = crafted(open_meta(2), states);
         let p = r
             .problems
             .iter()
@@ -231,11 +219,7 @@ fn every_open_road_rule_broken_is_named_with_its_step() {
 
 #[test]
 fn an_open_road_under_a_ring_config_is_named() {
-    let r = report(&craft(&Craft {
-        run: Some(run_meta(10, 2)),
-        states: clean_road(),
-        summary: true,
-    }));
+    let r = crafted(run_meta(10, 2), clean_road());
     let p = r.problems.iter().find(|p| p.kind == Kind::Ring).unwrap();
     assert!(
         p.message.contains("an open road, tca.run describes a ring"),
@@ -249,14 +233,13 @@ fn an_open_road_under_a_ring_config_is_named() {
 fn several_leavers_in_a_step_are_matched_front_first() {
     let meta = || open_meta_of(Model::EmmerichRank, 2);
     let run = |exits: &[u8]| {
-        report(&craft(&Craft {
-            run: Some(meta()),
-            states: vec![
+        crafted(
+            meta(),
+            vec![
                 road(0, &[8, 9], &[2, 2], 2, &[]),
                 road(1, &[], &[], 2, exits),
             ],
-            summary: true,
-        }))
+        )
     };
     let r = run(&[2, 2]);
     assert!(r.is_clean(), "{:?}", r.problems);

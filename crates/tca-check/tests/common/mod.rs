@@ -9,9 +9,10 @@ use std::sync::atomic::AtomicBool;
 
 use mcap::records::{MessageHeader, Metadata};
 use prost::Message as _;
-use tca_record::{Compression, Options, Recorder, RunInfo, record_run};
-use tca_schema::{Metrics, State, metadata, schema_name, topic};
-use tca_sim::{Config, Model};
+use tca_check::{Report, check};
+use tca_record::{Compression, Encoding, Options, Recorder, RoadOutcome, RunInfo, record_run};
+use tca_schema::{MessageEncoding, Metrics, State, metadata, schema_name, topic};
+use tca_sim::{Config, Model, MultiLane, RoadVisitor, RuleSet};
 
 /// A finished recording of a small VDR run.
 pub fn recording(
@@ -178,4 +179,73 @@ pub fn craft(c: &Craft) -> Vec<u8> {
     }
     w.finish().unwrap();
     w.into_inner().into_inner()
+}
+
+/// The check of a whole file in memory, listing up to 100 problems.
+pub fn report(bytes: &[u8]) -> Report {
+    check(bytes, bytes.len() as u64, 100)
+}
+
+/// The check of a hand-made file with `run` as its `tca.run`, `states`
+/// and a summary.
+pub fn crafted(run: BTreeMap<String, String>, states: Vec<State>) -> Report {
+    report(&craft(&Craft {
+        run: Some(run),
+        states,
+        summary: true,
+    }))
+}
+
+/// A finished recording of `steps` steps of the road of several road
+/// lanes that `config` describes, with states in `encoding`.
+pub fn road_recording(config: Config, encoding: Encoding, steps: u64) -> Vec<u8> {
+    struct Rec {
+        config: Config,
+        encoding: Encoding,
+        steps: u64,
+    }
+    impl RoadVisitor for Rec {
+        type Output = Vec<u8>;
+        fn visit<R: RuleSet>(self, mut road: MultiLane<R>) -> Vec<u8> {
+            let opts = Options {
+                encoding: self.encoding,
+                chunk_size: 8 << 10,
+                ring_every: 4,
+                ..Options::default()
+            };
+            let info = run_info(self.config, self.steps);
+            let mut rec = Recorder::new(Cursor::new(Vec::new()), &opts, &info).unwrap();
+            let stop = AtomicBool::new(false);
+            let out: RoadOutcome =
+                tca_record::record_road(&mut rec, &mut road, (0, self.steps), &stop, |_| {})
+                    .unwrap();
+            rec.finish(&out.outcome.summary()).unwrap().into_inner()
+        }
+    }
+    config
+        .clone()
+        .with_road(Rec {
+            config,
+            encoding,
+            steps,
+        })
+        .unwrap()
+}
+
+/// The states of a recording written with `encoding`, in the file's order.
+pub fn states(bytes: &[u8], encoding: Encoding) -> Vec<State> {
+    let enc = match encoding {
+        Encoding::Protobuf => MessageEncoding::Protobuf,
+        Encoding::Json => MessageEncoding::Json,
+    };
+    mcap::MessageStream::new(bytes)
+        .unwrap()
+        .map(Result::unwrap)
+        .filter(|m| m.channel.topic == topic::STATE)
+        .map(|m| {
+            let mut s = State::default();
+            tca_schema::decode_state(enc, &m.data, &mut s).unwrap();
+            s
+        })
+        .collect()
 }
