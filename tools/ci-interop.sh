@@ -23,6 +23,33 @@ trap 'rm -rf "$work"' EXIT
 checks="$root/tests/interop"
 say() { printf -- '-- %s\n' "$*"; }
 
+# `tca run ARGS...` dumped and recorded in both encodings as NAME, each
+# recording checked against the dump and by `tca check` (WHAT names the
+# run when it fails).
+record_both() {
+    local name=$1 what=$2
+    shift 2
+    "$tca" run "$@" --dump-states "$work/$name.jsonl" >/dev/null
+    for enc in protobuf json; do
+        "$tca" run "$@" --encoding "$enc" --out "$work/$name-$enc.mcap" >/dev/null
+        "$py" "$checks/check_mcap.py" "$work/$name-$enc.mcap" "$work/$name.jsonl"
+        "$tca" check "$work/$name-$enc.mcap" >/dev/null \
+            || { echo "FAIL: tca check on $what ($enc)" >&2; exit 1; }
+    done
+}
+
+# The JSON messages of recording NAME-json.mcap against the JSON Schemas.
+json_valid() {
+    "$py" "$checks/extract_json.py" "$work/$1-json.mcap" "$work/json-$1"
+    node "$checks/validate_json.js" "$work/json-$1" "$root/schemas/json"
+}
+
+# Recording NAME-protobuf.mcap converted by rerun and its point clouds checked.
+rerun_valid() {
+    "$rerun" mcap convert "$work/$1-protobuf.mcap" -o "$work/$1.rrd" 2>/dev/null
+    "$py" "$checks/check_rerun.py" "$work/$1.rrd"
+}
+
 args=(--cells 2000 --density 0.25 --warmup 20 --steps 300 --seed 7
       --p-ramp 0.0:0.4:50:250 --ring-every 7 --spacetime-every 13 --spacetime-width 500)
 
@@ -78,52 +105,29 @@ for road in "" "--open 0.6:0.7"; do
             || { echo "FAIL: --model brake-light $road ($enc)" >&2; exit 1; }
     done
 done
-"$py" "$checks/extract_json.py" "$work/bl-json.mcap" "$work/json-bl"
-node "$checks/validate_json.js" "$work/json-bl" "$root/schemas/json"
+json_valid bl
 echo "ok: brake-light"
 
 say "a ring of three road lanes: road lanes (state field 10) and identities in both encodings, concentric point clouds"
 rargs=(--lanes 3 --lane-change symmetric --p-change 0.8 --cells 400 --density 0.25 --warmup 5
        --steps 200 --seed 3 --ring-every 5 --spacetime-width 200 --quiet)
-"$tca" run "${rargs[@]}" --dump-states "$work/lanes.jsonl" >/dev/null
-for enc in protobuf json; do
-    "$tca" run "${rargs[@]}" --encoding "$enc" --out "$work/lanes-$enc.mcap" >/dev/null
-    "$py" "$checks/check_mcap.py" "$work/lanes-$enc.mcap" "$work/lanes.jsonl"
-    "$tca" check "$work/lanes-$enc.mcap" >/dev/null \
-        || { echo "FAIL: tca check on the three-lane recording ($enc)" >&2; exit 1; }
-done
-"$py" "$checks/extract_json.py" "$work/lanes-json.mcap" "$work/json-lanes"
-node "$checks/validate_json.js" "$work/json-lanes" "$root/schemas/json"
-"$rerun" mcap convert "$work/lanes-protobuf.mcap" -o "$work/lanes.rrd" 2>/dev/null
-"$py" "$checks/check_rerun.py" "$work/lanes.rrd"
+record_both lanes "the three-lane recording" "${rargs[@]}"
+json_valid lanes
+rerun_valid lanes
 echo "ok: three road lanes"
 
 say "an open road of three road lanes (schema version 7): identities, next identities, leavers, lane changes in both encodings, parallel point clouds"
 olargs=(--lanes 3 --open 0.7:0.8 --cells 300 --vehicles 60 --length 2 --light 150:9:5 --warmup 5
         --steps 200 --seed 3 --ring-every 5 --spacetime-width 200 --quiet)
-"$tca" run "${olargs[@]}" --dump-states "$work/open-lanes.jsonl" >/dev/null
-for enc in protobuf json; do
-    "$tca" run "${olargs[@]}" --encoding "$enc" --out "$work/open-lanes-$enc.mcap" >/dev/null
-    "$py" "$checks/check_mcap.py" "$work/open-lanes-$enc.mcap" "$work/open-lanes.jsonl"
-    "$tca" check "$work/open-lanes-$enc.mcap" >/dev/null \
-        || { echo "FAIL: tca check on the three-lane open road ($enc)" >&2; exit 1; }
-done
-"$py" "$checks/extract_json.py" "$work/open-lanes-json.mcap" "$work/json-open-lanes"
-node "$checks/validate_json.js" "$work/json-open-lanes" "$root/schemas/json"
-"$rerun" mcap convert "$work/open-lanes-protobuf.mcap" -o "$work/open-lanes.rrd" 2>/dev/null
-"$py" "$checks/check_rerun.py" "$work/open-lanes.rrd"
+record_both open-lanes "the three-lane open road" "${olargs[@]}"
+json_valid open-lanes
+rerun_valid open-lanes
 echo "ok: an open road of three road lanes"
 
 say "the brake-light model on two road lanes (look-back 4, so that lanes change): bodies of 5 cells, lights and road lanes in both encodings"
 bargs=(--model brake-light --lanes 2 --ell-o-back 4 --cells 400 --vehicles 40 --warmup 5 --steps 150 --seed 3
        --ring-every 5 --quiet)
-"$tca" run "${bargs[@]}" --dump-states "$work/bl-lanes.jsonl" >/dev/null
-for enc in protobuf json; do
-    "$tca" run "${bargs[@]}" --encoding "$enc" --out "$work/bl-lanes-$enc.mcap" >/dev/null
-    "$py" "$checks/check_mcap.py" "$work/bl-lanes-$enc.mcap" "$work/bl-lanes.jsonl"
-    "$tca" check "$work/bl-lanes-$enc.mcap" >/dev/null \
-        || { echo "FAIL: tca check on the two-lane brake-light recording ($enc)" >&2; exit 1; }
-done
+record_both bl-lanes "the two-lane brake-light recording" "${bargs[@]}"
 echo "ok: long vehicles on two road lanes"
 
 say "an open road with a traffic light: identities, leavers, both encodings"
@@ -133,8 +137,7 @@ oargs=(--cells 600 --vehicles 40 --open 0.5:0.6 --light 300:20:10 --warmup 10 --
 "$py" "$checks/check_mcap.py" "$work/open.mcap" "$work/open.jsonl"
 "$tca" run "${oargs[@]}" --encoding json --out "$work/open-json.mcap" >/dev/null
 "$py" "$checks/check_mcap.py" "$work/open-json.mcap" "$work/open.jsonl"
-"$py" "$checks/extract_json.py" "$work/open-json.mcap" "$work/json-open"
-node "$checks/validate_json.js" "$work/json-open" "$root/schemas/json"
+json_valid open
 for model in toca emmerich-rank tasep; do
     "$tca" run "${oargs[@]}" --model "$model" --dump-states "$work/open-$model.jsonl" >/dev/null
     "$tca" run "${oargs[@]}" --model "$model" --out "$work/open-$model.mcap" >/dev/null

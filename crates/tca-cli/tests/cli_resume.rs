@@ -64,6 +64,16 @@ fn uninterrupted(dir: &Path, args: &[&str]) -> (PathBuf, Vec<u8>) {
     (whole, said)
 }
 
+/// [`resumes_exactly`] on the run of `base` with the flags of each stage
+/// added to those before it: (flags, `keep`, `resume_args`).
+fn resumes_exactly_in_stages(base: &str, stages: &[(&str, f64, &[&str])]) {
+    let mut args = common::args(base);
+    for &(more, keep, resume_args) in stages {
+        args.extend(common::args(more));
+        resumes_exactly(&args, keep, resume_args);
+    }
+}
+
 /// Records `args` uninterrupted into DIR/whole.mcap, cuts a copy after
 /// `keep` of its bytes into the partial file a killed run would leave
 /// for DIR/cut.mcap, resumes that with `resume_args`, and checks the
@@ -166,14 +176,14 @@ fn cut_recordings_resume_into_the_uninterrupted_file() {
 /// restore them (its own parameters too) to give the uninterrupted file.
 #[test]
 fn brake_light_recordings_resume_with_their_lights() {
-    let mut args = common::args(
+    resumes_exactly_in_stages(
         "--model brake-light --cells 400 --vehicles 45 --warmup 30 --steps 400 --pb 0.8 --horizon 5 --security-gap 6 --light 200:9:5 --ring-every 7",
+        &[
+            ("", 0.6, &[]),
+            ("--open 0.6:0.8", 0.5, &[]),
+            ("--encoding json", 0.55, &[]),
+        ],
     );
-    resumes_exactly(&args, 0.6, &[]);
-    args.extend(["--open", "0.6:0.8"]);
-    resumes_exactly(&args, 0.5, &[]);
-    args.extend(["--encoding", "json"]);
-    resumes_exactly(&args, 0.55, &[]);
 }
 
 /// A multi-lane ring: checkpoints hold every road lane's streams, the
@@ -183,16 +193,18 @@ fn brake_light_recordings_resume_with_their_lights() {
 /// summary (the lane averages rebuilt from the recorded states).
 #[test]
 fn multi_lane_recordings_resume_exactly() {
-    let mut args = common::args(
+    resumes_exactly_in_stages(
         "--lanes 3 --p-change 0.7 --cells 300 --vehicles 250 --warmup 20 --steps 300 --ring-every 9",
+        &[
+            ("", 0.5, &["--threads", "2"]),
+            (
+                "--lane-change asymmetric --model brake-light --length 1",
+                0.65,
+                &[],
+            ),
+            ("--encoding json", 0.4, &[]),
+        ],
     );
-    resumes_exactly(&args, 0.5, &["--threads", "2"]);
-    args.extend(common::args(
-        "--lane-change asymmetric --model brake-light --length 1",
-    ));
-    resumes_exactly(&args, 0.65, &[]);
-    args.extend(["--encoding", "json"]);
-    resumes_exactly(&args, 0.4, &[]);
 }
 
 /// An open road of several road lanes (schema version 7): the states carry
@@ -202,16 +214,18 @@ fn multi_lane_recordings_resume_exactly() {
 /// vehicles, a light and brake lights too.
 #[test]
 fn multi_lane_open_roads_resume_exactly() {
-    let mut args = common::args(
+    resumes_exactly_in_stages(
         "--lanes 3 --open 0.6:0.8 --p-change 0.7 --cells 300 --vehicles 60 --warmup 20 --steps 300 --ring-every 9",
+        &[
+            ("", 0.5, &["--threads", "2"]),
+            (
+                "--length 2 --light 150:9:5 --lane-change asymmetric",
+                0.6,
+                &[],
+            ),
+            ("--encoding json", 0.45, &[]),
+        ],
     );
-    resumes_exactly(&args, 0.5, &["--threads", "2"]);
-    args.extend(common::args(
-        "--length 2 --light 150:9:5 --lane-change asymmetric",
-    ));
-    resumes_exactly(&args, 0.6, &[]);
-    args.extend(["--encoding", "json"]);
-    resumes_exactly(&args, 0.45, &[]);
     let brake = common::args(
         "--lanes 2 --open 0.5:0.9 --model brake-light --cells 400 --vehicles 30 --warmup 10 --steps 250 --ring-every 5",
     );

@@ -151,17 +151,33 @@ mod tests {
 
     use super::*;
 
-    fn check(step: u64, cells: u32, positions: &[u32], speeds: &[u8]) {
-        let view = View {
+    /// A state of one-cell vehicles at `step` on `cells` cells, without
+    /// brake lights.
+    fn view<'a>(step: u64, cells: u32, positions: &'a [u32], speeds: &'a [u8]) -> View<'a> {
+        View {
             cells,
             step,
             positions,
             speeds,
             length: 1,
             states: &[],
-        };
-        let (mut scratch, mut ours) = (Vec::new(), Vec::new());
-        encode(&view, (None, None), &[], &mut scratch, &mut ours);
+        }
+    }
+
+    /// Our bytes of `view` with the open-road parts `roads` and road lanes
+    /// `lanes`.
+    fn encoded(
+        view: &View<'_>,
+        roads: (Option<Road<'_>>, Option<LaneRoad<'_>>),
+        lanes: &[u8],
+    ) -> Vec<u8> {
+        let (mut scratch, mut out) = (Vec::new(), Vec::new());
+        encode(view, roads, lanes, &mut scratch, &mut out);
+        out
+    }
+
+    fn check(step: u64, cells: u32, positions: &[u32], speeds: &[u8]) {
+        let ours = encoded(&view(step, cells, positions, speeds), (None, None), &[]);
         let mut state = State::default();
         state.fill_from_positions(step, cells, positions, speeds);
         assert_eq!(ours, state.encode_to_vec());
@@ -172,21 +188,10 @@ mod tests {
     }
 
     fn check_open(cells: u32, positions: &[u32], speeds: &[u8], next_id: u64, exited: &[u8]) {
-        let view = View {
-            cells,
-            step: 3,
-            positions,
-            speeds,
-            length: 1,
-            states: &[],
-        };
-        let (mut scratch, mut ours) = (Vec::new(), Vec::new());
-        encode(
-            &view,
+        let ours = encoded(
+            &view(3, cells, positions, speeds),
             (Some(Road { next_id, exited }), None),
             &[],
-            &mut scratch,
-            &mut ours,
         );
         let mut state = State::default();
         state.fill_open(3, cells, positions, speeds, next_id, exited);
@@ -205,30 +210,21 @@ mod tests {
     fn brake_lights_bytes_equal_prosts() {
         let (positions, speeds, lights) = (&[2, 9, 20][..], &[1, 3, 0][..], &[0, 1, 1][..]);
         let view = View {
-            cells: 30,
-            step: 4,
-            positions,
-            speeds,
-            length: 1,
             states: lights,
+            ..view(4, 30, positions, speeds)
         };
-        let (mut scratch, mut ours) = (Vec::new(), Vec::new());
-        encode(&view, (None, None), &[], &mut scratch, &mut ours);
+        let ours = encoded(&view, (None, None), &[]);
         let mut state = State::default();
         state.fill_from_positions(4, 30, positions, speeds);
         let plain = state.encode_to_vec();
         state.brake = lights.to_vec();
         assert_eq!(ours, state.encode_to_vec());
         assert_eq!(State::decode(&ours[..]).unwrap().brake, lights);
-        let (mut without, unlit) = (
-            Vec::new(),
-            View {
-                states: &[],
-                ..view
-            },
-        );
-        encode(&unlit, (None, None), &[], &mut scratch, &mut without);
-        assert_eq!(without, plain);
+        let unlit = View {
+            states: &[],
+            ..view
+        };
+        assert_eq!(encoded(&unlit, (None, None), &[]), plain);
         // And in JSON, where only a state with lights names them.
         let mut json = Vec::new();
         tca_schema::json::encode_state(&state, &mut json);
@@ -246,16 +242,7 @@ mod tests {
             &[1, 3, 0, 2, 5][..],
             &[1, 0, 1, 0, 0][..],
         );
-        let view = View {
-            cells: 200,
-            step: 9,
-            positions,
-            speeds,
-            length: 1,
-            states: &[],
-        };
-        let (mut scratch, mut ours) = (Vec::new(), Vec::new());
-        encode(&view, (None, None), lanes, &mut scratch, &mut ours);
+        let ours = encoded(&view(9, 200, positions, speeds), (None, None), lanes);
         let mut state = State::default();
         state.fill_from_positions(9, 200, positions, speeds);
         state.lane = lanes.to_vec();
@@ -294,16 +281,7 @@ mod tests {
                 exit_lanes,
                 exit_ids,
             } = o;
-            let view = View {
-                cells: 200,
-                step: 9,
-                positions,
-                speeds,
-                length: 1,
-                states: &[],
-            };
-            let (mut scratch, mut ours) = (Vec::new(), Vec::new());
-            encode(&view, (None, Some(o)), lanes, &mut scratch, &mut ours);
+            let ours = encoded(&view(9, 200, positions, speeds), (None, Some(o)), lanes);
             let mut state = State::default();
             state.fill_from_positions(9, 200, positions, speeds);
             state.open = true;
