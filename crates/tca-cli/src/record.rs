@@ -290,7 +290,39 @@ impl Progress {
     }
 }
 
-/// Writes every step of a ring as a JSON line.
+/// Writes `,"name":` and `value` in JSON.
+fn field<W: Write, T: serde::Serialize + ?Sized>(
+    w: &mut W,
+    name: &str,
+    value: &T,
+) -> std::io::Result<()> {
+    write!(w, ",\"{name}\":")?;
+    serde_json::to_writer(&mut *w, value)?;
+    Ok(())
+}
+
+/// Writes the dump line of state `v`: its step, positions and speeds,
+/// what `more` writes (with [`field`]), and the brake lights for the model
+/// that has them.
+fn dump_line<W: Write>(
+    w: &mut W,
+    v: &tca_sim::View<'_>,
+    more: impl FnOnce(&mut W) -> std::io::Result<()>,
+) -> std::io::Result<()> {
+    write!(w, "{{\"step\":{}", v.step)?;
+    field(w, "x", v.positions)?;
+    field(w, "v", v.speeds)?;
+    more(w)?;
+    if !v.states.is_empty() {
+        field(w, "brake", v.states)?;
+    }
+    writeln!(w, "}}")
+}
+
+/// Writes every step of a ring or a multi-lane road as a JSON line (a
+/// multi-lane road's vehicles in identity order, as recordings list them;
+/// an open road's road lane by road lane, with their identities, and their
+/// road lanes).
 struct Dump<'a> {
     w: &'a mut BufWriter<File>,
     steps: u64,
@@ -303,24 +335,14 @@ impl RingVisitor for Dump<'_> {
     fn visit<R: RuleSet>(self, ring: Ring<R>) -> std::io::Result<()> {
         let mut ring = from_start(ring, self.start);
         let w = self.w;
-        let mut line = |ring: &Ring<R>| -> std::io::Result<()> {
-            let v = ring.view();
-            write!(w, "{{\"step\":{},\"x\":", v.step)?;
-            serde_json::to_writer(&mut *w, v.positions)?;
-            write!(w, ",\"v\":")?;
-            serde_json::to_writer(&mut *w, v.speeds)?;
-            if let Some(ids) = ring.ids() {
-                write!(w, ",\"ids\":")?;
-                serde_json::to_writer(&mut *w, ids)?;
-                write!(w, ",\"exited\":")?;
-                serde_json::to_writer(&mut *w, ring.exited())?;
-            }
-            // The brake lights, for the model that has them.
-            if !v.states.is_empty() {
-                write!(w, ",\"brake\":")?;
-                serde_json::to_writer(&mut *w, v.states)?;
-            }
-            writeln!(w, "}}")
+        let mut line = |ring: &Ring<R>| {
+            dump_line(w, &ring.view(), |w| {
+                if let Some(ids) = ring.ids() {
+                    field(w, "ids", ids)?;
+                    field(w, "exited", ring.exited())?;
+                }
+                Ok(())
+            })
         };
         line(&ring)?;
         for _ in 0..self.steps {
@@ -331,48 +353,27 @@ impl RingVisitor for Dump<'_> {
     }
 }
 
-/// Writes every step of a multi-lane road as a JSON line: its vehicles in
-/// identity order (as recordings list them; an open road's road lane by
-/// road lane, with their identities) with their road lanes.
-struct DumpRoad<'a> {
-    w: &'a mut BufWriter<File>,
-    steps: u64,
-    start: Option<(&'a Start, &'a Config)>,
-}
-
-impl RoadVisitor for DumpRoad<'_> {
+impl RoadVisitor for Dump<'_> {
     type Output = std::io::Result<()>;
 
     fn visit<R: RuleSet>(self, road: MultiLane<R>) -> std::io::Result<()> {
         let w = self.w;
         let (mut road, mut ids) = road_from_start(road, self.start);
-        let mut line = |ids: &tca_record::Identities| -> std::io::Result<()> {
-            let v = ids.view();
-            write!(w, "{{\"step\":{},\"x\":", v.step)?;
-            serde_json::to_writer(&mut *w, v.positions)?;
-            write!(w, ",\"v\":")?;
-            serde_json::to_writer(&mut *w, v.speeds)?;
-            write!(w, ",\"lane\":")?;
-            serde_json::to_writer(&mut *w, ids.lanes())?;
-            // An open road: the simulation's identities, each road lane's
-            // next one and the leavers, as version 7 records them.
-            if let Some(o) = ids.open_road() {
-                write!(w, ",\"ids\":")?;
-                serde_json::to_writer(&mut *w, o.ids)?;
-                write!(w, ",\"next_ids\":")?;
-                serde_json::to_writer(&mut *w, o.next_ids)?;
-                write!(w, ",\"exited\":")?;
-                serde_json::to_writer(&mut *w, o.exited)?;
-                write!(w, ",\"exit_lanes\":")?;
-                serde_json::to_writer(&mut *w, o.exit_lanes)?;
-                write!(w, ",\"exit_ids\":")?;
-                serde_json::to_writer(&mut *w, o.exit_ids)?;
-            }
-            if !v.states.is_empty() {
-                write!(w, ",\"brake\":")?;
-                serde_json::to_writer(&mut *w, v.states)?;
-            }
-            writeln!(w, "}}")
+        let mut line = |ids: &tca_record::Identities| {
+            dump_line(w, &ids.view(), |w| {
+                field(w, "lane", ids.lanes())?;
+                // An open road: the simulation's identities, each road
+                // lane's next one and the leavers, as version 7 records
+                // them.
+                if let Some(o) = ids.open_road() {
+                    field(w, "ids", o.ids)?;
+                    field(w, "next_ids", o.next_ids)?;
+                    field(w, "exited", o.exited)?;
+                    field(w, "exit_lanes", o.exit_lanes)?;
+                    field(w, "exit_ids", o.exit_ids)?;
+                }
+                Ok(())
+            })
         };
         line(&ids)?;
         for _ in 0..self.steps {
@@ -501,18 +502,15 @@ fn dump_states(
 ) -> CliResult {
     let (out, file) = output::Output::create(path, job.force)?;
     let mut w = BufWriter::new(file);
+    let dump = Dump {
+        w: &mut w,
+        steps: warmup + steps,
+        start: start.map(|s| (s, config)),
+    };
     if config.extra.road_lanes > 1 {
-        config.with_road(DumpRoad {
-            w: &mut w,
-            steps: warmup + steps,
-            start: start.map(|s| (s, config)),
-        })
+        config.with_road(dump)
     } else {
-        config.with_ring(Dump {
-            w: &mut w,
-            steps: warmup + steps,
-            start: start.map(|s| (s, config)),
-        })
+        config.with_ring(dump)
     }
     .map_err(job.param_error)?
     .map_err(|e| output::io_error("cannot write", path, &e))?;

@@ -595,7 +595,9 @@ const RESUME_CONFLICTS: [&str; 43] = [
     "rate",
 ];
 
-/// Runs a ring of any model on a pool: W warm-up and T measured steps.
+/// Runs a ring or a multi-lane road of any model on a pool: W warm-up and
+/// T measured steps, from a start state if given.
+#[derive(Clone, Copy)]
 struct Simulate<'a> {
     pool: &'a rayon::ThreadPool,
     warmup: u64,
@@ -614,15 +616,7 @@ impl RingVisitor for Simulate<'_> {
     }
 }
 
-/// Runs a multi-lane road of any model on a pool.
-struct SimulateRoad<'a> {
-    pool: &'a rayon::ThreadPool,
-    warmup: u64,
-    steps: u64,
-    start: Option<(&'a Start, &'a Config)>,
-}
-
-impl RoadVisitor for SimulateRoad<'_> {
+impl RoadVisitor for Simulate<'_> {
     type Output = (Averages, LaneAverages);
 
     fn visit<R: RuleSet>(self, road: MultiLane<R>) -> Self::Output {
@@ -700,24 +694,20 @@ pub fn run(args: &RunArgs) -> CliResult {
     }
     let pool = args.sim.pool()?;
     let started = Instant::now();
+    let simulate = Simulate {
+        pool: &pool,
+        warmup: args.sim.warmup,
+        steps: args.sim.steps,
+        start: start.as_ref().map(|s| (s, &config)),
+    };
     let (averages, lanes) = if config.extra.road_lanes > 1 {
         let (averages, lanes) = config
-            .with_road(SimulateRoad {
-                pool: &pool,
-                warmup: args.sim.warmup,
-                steps: args.sim.steps,
-                start: start.as_ref().map(|s| (s, &config)),
-            })
+            .with_road(simulate)
             .map_err(|e| args.sim.param_error(e))?;
         (averages, Some(lanes))
     } else {
         let averages = config
-            .with_ring(Simulate {
-                pool: &pool,
-                warmup: args.sim.warmup,
-                steps: args.sim.steps,
-                start: start.as_ref().map(|s| (s, &config)),
-            })
+            .with_ring(simulate)
             .map_err(|e| args.sim.param_error(e))?;
         (averages, None)
     };
