@@ -209,38 +209,46 @@ pub fn read_records<R: Read>(
 /// map length that is not a whole number of entries shifts every later
 /// field, and a string length is then read from the wrong place.
 pub fn strings_fit(opcode: u8, body: &[u8]) -> bool {
+    use Field::{AttachmentData, Fixed, IntMap, Str, StrMap};
     use mcap::records::op;
-    let mut c = Walk(body);
-    let ok = match opcode {
-        op::HEADER => c.string().and_then(|()| c.string()),
-        op::SCHEMA => c
-            .skip(2)
-            .and_then(|()| c.string())
-            .and_then(|()| c.string()),
-        op::CHANNEL => c
-            .skip(4)
-            .and_then(|()| c.string())
-            .and_then(|()| c.string())
-            .and_then(|()| c.string_map()),
-        op::CHUNK_INDEX => c
-            .skip(32)
-            .and_then(|()| c.int_map(2 + 8))
-            .and_then(|()| c.skip(8))
-            .and_then(|()| c.string()),
-        op::ATTACHMENT => c
-            .skip(16)
-            .and_then(|()| c.string())
-            .and_then(|()| c.string())
-            .and_then(|()| c.attachment_data()),
-        op::ATTACHMENT_INDEX => c
-            .skip(40)
-            .and_then(|()| c.string())
-            .and_then(|()| c.string()),
-        op::METADATA => c.string().and_then(|()| c.string_map()),
-        op::METADATA_INDEX => c.skip(16).and_then(|()| c.string()),
-        _ => Some(()),
+    let layout: &[Field] = match opcode {
+        op::HEADER => &[Str, Str],
+        op::SCHEMA => &[Fixed(2), Str, Str],
+        op::CHANNEL => &[Fixed(4), Str, Str, StrMap],
+        op::CHUNK_INDEX => &[Fixed(32), IntMap(2 + 8), Fixed(8), Str],
+        op::ATTACHMENT => &[Fixed(16), Str, Str, AttachmentData],
+        op::ATTACHMENT_INDEX => &[Fixed(40), Str, Str],
+        op::METADATA => &[Str, StrMap],
+        op::METADATA_INDEX => &[Fixed(16), Str],
+        _ => &[],
     };
-    ok.is_some()
+    let mut c = Walk(body);
+    layout.iter().all(|&field| {
+        match field {
+            Fixed(n) => c.skip(n),
+            Str => c.string(),
+            StrMap => c.string_map(),
+            IntMap(entry) => c.int_map(entry),
+            AttachmentData => c.attachment_data(),
+        }
+        .is_some()
+    })
+}
+
+/// The fields of a record body, in order, as far as their declared sizes
+/// go (the fields after the last string need no check).
+#[derive(Debug, Clone, Copy)]
+enum Field {
+    /// Fixed-size fields of this many bytes in all.
+    Fixed(usize),
+    /// A string ([`Walk::string`]).
+    Str,
+    /// A map of strings ([`Walk::string_map`]).
+    StrMap,
+    /// A map of entries of this many bytes ([`Walk::int_map`]).
+    IntMap(usize),
+    /// An attachment's data and CRC ([`Walk::attachment_data`]).
+    AttachmentData,
 }
 
 /// A cursor over a record body that only checks declared sizes.
