@@ -76,6 +76,35 @@ fn real_multi_lane_open_road_recordings_are_clean() {
     }
 }
 
+#[test]
+fn empty_multi_lane_open_roads_check_clean() {
+    // One that starts empty fills up; one with no entrance drains: both
+    // record steps with no vehicle on the road, still of several road lanes.
+    let filling = road(100, 0, 2, LaneChange::Symmetric, 1);
+    let mut draining = road(100, 40, 3, LaneChange::Asymmetric, 1);
+    draining.extra.open = Some(OpenRoad {
+        alpha: 0.0,
+        beta: 1.0,
+    });
+    for (config, encoding) in [(filling, Encoding::Protobuf), (draining, Encoding::Json)] {
+        let bytes = road_recording(config.clone(), encoding, 120);
+        let r = report(&bytes);
+        assert!(r.is_clean(), "{config:?}: {:?}", r.problems);
+        assert_eq!(r.states, 121);
+        let all = states(&bytes, encoding);
+        let empty = all.iter().filter(|s| s.speed.is_empty()).count();
+        assert!(empty > 0, "no empty step");
+        assert!(
+            all.iter()
+                .all(|s| s.lane_next_id.len() == config.extra.road_lanes as usize),
+            "every step names each road lane's next identity"
+        );
+        // The vehicles that came or went were seen coming or going.
+        let (first, last) = (all[0].speed.len(), all[120].speed.len());
+        assert!(first != last, "{first} vehicles at the start and the end");
+    }
+}
+
 /// An open road of 2 road lanes of 20 cells, vmax 5, look-back 5.
 fn meta() -> std::collections::BTreeMap<String, String> {
     run_meta_of(road(20, 3, 2, LaneChange::Symmetric, 1))

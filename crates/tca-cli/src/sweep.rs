@@ -138,7 +138,8 @@ pub struct SweepArgs {
     #[arg(long)]
     pub quiet: bool,
     /// Also record every point into DIR as one .mcap per point, named from its
-    /// parameters (for `tca analyse --batch`). An existing recording is kept
+    /// parameters (multi-lane roads with `_lanes-R-<rules>`; for `tca analyse
+    /// --batch`). An existing recording is kept
     /// if it is complete and of the same point, steps, warm-up and options;
     /// others are refused, or recorded again with --force.
     #[arg(long, value_name = "DIR")]
@@ -257,12 +258,6 @@ impl SweepArgs {
             tca_sim::Param::PChange
                 .check_real(p)
                 .map_err(|e| usage(e.message("--p-change")))?;
-        }
-        if s.lanes > 1 && self.record.is_some() {
-            return Err(usage(format!(
-                "--record does not support --lanes above 1 yet, got --lanes {}",
-                s.lanes
-            )));
         }
         let max = crate::limits::MAX_GRID_POINTS;
         if let Some(list) = &self.alphas {

@@ -375,32 +375,44 @@ fn complete_recordings_missing_ones_and_conflicting_flags_are_refused() {
 
 /// `tca sweep --record` over a folder where a killed sweep left a point's
 /// partial recording continues that recording instead of starting it
-/// again, into the file the uninterrupted sweep wrote.
+/// again, into the file the uninterrupted sweep wrote: one road lane, and
+/// a ring of two road lanes (whose continuation restores the lane-change
+/// stream and the per-lane averages of the summary).
 #[test]
 fn a_sweep_resumes_its_killed_points() {
-    let (dir, runs) = common::temp("runs");
-    let grid = common::args("--cells 1000 --densities 0.1,0.5 --steps 4000 --warmup 10");
-    let rec = ["--record", runs.to_str().unwrap()];
-    let sweep = |out: &str| {
-        ok(tca().arg("sweep").args(&grid).args(rec).args([
-            "--out",
-            dir.path().join(out).to_str().unwrap(),
-            "--quiet",
-            "--force",
-        ]));
-        std::fs::read_to_string(dir.path().join(out).join("fundamental.csv")).unwrap()
-    };
-    let first = sweep("a");
-    let name = "vdr_K1000_vmax5_p0-0.5_p-0.01_random-zero_seed1_N0500.mcap";
-    let whole = dir.path().join("whole.mcap");
-    std::fs::rename(runs.join(name), &whole).unwrap();
-    let bytes = std::fs::read(&whole).unwrap();
-    let partial = runs.join(format!(".{name}.partial-4194399"));
-    std::fs::write(&partial, &bytes[..bytes.len() * 6 / 10]).unwrap();
-    assert_eq!(sweep("b"), first);
-    assert!(
-        !partial.exists(),
-        "the partial recording is gone once resumed"
-    );
-    assert!(compare(&whole, &runs.join(name), &grid) > 0);
+    for (line, name) in [
+        (
+            "--cells 1000 --densities 0.1,0.5 --steps 4000 --warmup 10",
+            "vdr_K1000_vmax5_p0-0.5_p-0.01_random-zero_seed1_N0500.mcap",
+        ),
+        (
+            "--models stca --p 0.5 --lanes 2 --cells 500 --densities 0.1,0.5 --steps 4000 --warmup 10",
+            "stca_K500_vmax5_p0-0.5_p-0.5_lanes-2-symmetric_random-zero_seed1_N0500.mcap",
+        ),
+    ] {
+        let (dir, runs) = common::temp("runs");
+        let grid = common::args(line);
+        let rec = ["--record", runs.to_str().unwrap()];
+        let sweep = |out: &str| {
+            ok(tca().arg("sweep").args(&grid).args(rec).args([
+                "--out",
+                dir.path().join(out).to_str().unwrap(),
+                "--quiet",
+                "--force",
+            ]));
+            std::fs::read_to_string(dir.path().join(out).join("fundamental.csv")).unwrap()
+        };
+        let first = sweep("a");
+        let whole = dir.path().join("whole.mcap");
+        std::fs::rename(runs.join(name), &whole).unwrap();
+        let bytes = std::fs::read(&whole).unwrap();
+        let partial = runs.join(format!(".{name}.partial-4194399"));
+        std::fs::write(&partial, &bytes[..bytes.len() * 6 / 10]).unwrap();
+        assert_eq!(sweep("b"), first, "{line}");
+        assert!(
+            !partial.exists(),
+            "{line}: the partial recording is gone once resumed"
+        );
+        assert!(compare(&whole, &runs.join(name), &grid) > 0);
+    }
 }

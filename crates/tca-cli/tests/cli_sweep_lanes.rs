@@ -112,13 +112,112 @@ fn lane_sweeps_keep_single_lane_outputs_and_merge_their_shards() {
         "lane_change needs more than one road lane",
     );
     refused(
-        &args("sweep --lanes 2 --record r --out x"),
-        "--record does not support --lanes above 1 yet",
-    );
-    refused(
         &args("sweep --lanes 2 --p-change 2 --out x"),
         "--p-change must be within [0, 1], got 2",
     );
+}
+
+/// `--record` with `--lanes`: one recording per point (rings and open
+/// roads, named by their road lanes and rules), each clean under
+/// `tca check`; the results are those of the sweep without recording, a
+/// second sweep keeps the recordings untouched, and the analyser's lane
+/// changes of each ring are the sweep's.
+#[test]
+fn lane_sweeps_record_every_point() {
+    let dir = tempfile::tempdir().unwrap();
+    for (line, table, names) in [
+        (
+            "--models stca --p 0.5 --lanes 2 --lane-change symmetric,asymmetric --cells 200 \
+             --densities 0.1,0.3 --warmup 20 --steps 200",
+            "fundamental.csv",
+            &[
+                "stca_K200_vmax5_p0-0.5_p-0.5_lanes-2-asymmetric_random-zero_seed1_N040.mcap",
+                "stca_K200_vmax5_p0-0.5_p-0.5_lanes-2-asymmetric_random-zero_seed1_N120.mcap",
+                "stca_K200_vmax5_p0-0.5_p-0.5_lanes-2-symmetric_random-zero_seed1_N040.mcap",
+                "stca_K200_vmax5_p0-0.5_p-0.5_lanes-2-symmetric_random-zero_seed1_N120.mcap",
+            ][..],
+        ),
+        (
+            "--models stca --p 0.25 --lanes 3 --lane-change asymmetric --cells 60 \
+             --alphas 0.3,0.9 --betas 0.6 --warmup 20 --steps 200",
+            "phase_diagram.csv",
+            &[
+                "stca_K60_vmax5_p0-0.25_p-0.25_alpha-0.3_beta-0.6_lanes-3-asymmetric_random-zero_seed1_N000.mcap",
+                "stca_K60_vmax5_p0-0.25_p-0.25_alpha-0.9_beta-0.6_lanes-3-asymmetric_random-zero_seed1_N000.mcap",
+            ][..],
+        ),
+    ] {
+        let runs = dir.path().join(format!("runs-{table}"));
+        let run = |out: &str, record: bool| {
+            let out = dir.path().join(format!("{out}-{table}"));
+            let mut cmd = tca();
+            cmd.arg("sweep")
+                .args(args(line))
+                .args(["--out", out.to_str().unwrap(), "--quiet"]);
+            if record {
+                cmd.args(["--record", runs.to_str().unwrap()]);
+            }
+            ok(&mut cmd);
+            std::fs::read_to_string(out.join(table)).unwrap()
+        };
+        let recorded = run("recorded", true);
+        assert_eq!(recorded, run("plain", false), "{line}");
+        let mut found: Vec<String> = std::fs::read_dir(&runs)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        found.sort();
+        assert_eq!(found, names, "{line}");
+        let stamp = |name: &str| {
+            std::fs::metadata(runs.join(name))
+                .unwrap()
+                .modified()
+                .unwrap()
+        };
+        let before: Vec<_> = names.iter().map(|n| stamp(n)).collect();
+        for name in names {
+            let path = runs.join(name);
+            let out = ok(tca().args(["check", path.to_str().unwrap()]));
+            let out = String::from_utf8_lossy(&out.stdout);
+            assert!(out.contains("ok: no problems"), "{name}: {out}");
+        }
+        assert_eq!(run("again", true), recorded, "{line}");
+        let after: Vec<_> = names.iter().map(|n| stamp(n)).collect();
+        assert_eq!(before, after, "{line}: recordings kept as they were");
+    }
+    // The analyser counts the lane changes of each recorded ring as the
+    // sweep did.
+    let rows = |csv: &str| {
+        let mut rows: Vec<String> = ["lane_change", "density", "lane_changes"]
+            .iter()
+            .map(|c| values(csv, c))
+            .fold(
+                vec![String::new(); csv.lines().count() - 1],
+                |mut rows, col| {
+                    for (row, v) in rows.iter_mut().zip(col) {
+                        row.push_str(v);
+                        row.push(' ');
+                    }
+                    rows
+                },
+            );
+        rows.sort();
+        rows
+    };
+    let swept =
+        std::fs::read_to_string(dir.path().join("recorded-fundamental.csv/fundamental.csv"))
+            .unwrap();
+    let batch = dir.path().join("batch");
+    ok(tca().args([
+        "analyse",
+        "--batch",
+        dir.path().join("runs-fundamental.csv").to_str().unwrap(),
+        "--out",
+        batch.to_str().unwrap(),
+    ]));
+    let analysed = std::fs::read_to_string(batch.join("fundamental.csv")).unwrap();
+    assert_eq!(rows(&analysed), rows(&swept));
+    assert_eq!(rows(&swept).len(), 4);
 }
 
 /// Open-road sweeps with lanes: without lane changes road lane 0 is the

@@ -396,19 +396,47 @@ pub fn record_road_from<W: Write + Seek + Send + 'static, R: RuleSet>(
     ids: Identities,
     (warmup, steps): (u64, u64),
     stop: &AtomicBool,
-    progress: impl FnMut(u64),
+    mut progress: impl FnMut(u64),
+) -> Result<RoadOutcome, RecordError> {
+    start_road(rec, road, ids, (warmup, steps), stop, |road| {
+        progress(road.step_count())
+    })
+}
+
+/// [`record_road`] that shows `each` the road after every step (its
+/// step count is the progress): a sweep counts an open road's entries
+/// and exits there.
+pub fn record_road_with<W: Write + Seek + Send + 'static, R: RuleSet>(
+    rec: &mut Recorder<W>,
+    road: &mut MultiLane<R>,
+    (warmup, steps): (u64, u64),
+    stop: &AtomicBool,
+    each: impl FnMut(&MultiLane<R>),
+) -> Result<RoadOutcome, RecordError> {
+    let ids = Identities::new(road);
+    start_road(rec, road, ids, (warmup, steps), stop, each)
+}
+
+/// Step 0 recorded, then [`continue_road_with`].
+fn start_road<W: Write + Seek + Send + 'static, R: RuleSet>(
+    rec: &mut Recorder<W>,
+    road: &mut MultiLane<R>,
+    ids: Identities,
+    (warmup, steps): (u64, u64),
+    stop: &AtomicBool,
+    each: impl FnMut(&MultiLane<R>),
 ) -> Result<RoadOutcome, RecordError> {
     let m = road.measure();
     rec.record_road(road, &ids, &m)?;
     let acc = Accumulator::starting_at(&m);
-    continue_road(
+    continue_road_with(
         rec,
         road,
         ids,
         (acc, LaneAccumulator::default()),
         (warmup, steps),
         stop,
-        progress,
+        each,
     )
 }
 
@@ -419,11 +447,26 @@ pub fn record_road_from<W: Write + Seek + Send + 'static, R: RuleSet>(
 pub fn continue_road<W: Write + Seek + Send + 'static, R: RuleSet>(
     rec: &mut Recorder<W>,
     road: &mut MultiLane<R>,
+    ids: Identities,
+    acc: (Accumulator, LaneAccumulator),
+    (warmup, steps): (u64, u64),
+    stop: &AtomicBool,
+    mut progress: impl FnMut(u64),
+) -> Result<RoadOutcome, RecordError> {
+    continue_road_with(rec, road, ids, acc, (warmup, steps), stop, |road| {
+        progress(road.step_count())
+    })
+}
+
+/// The loop of [`continue_road`], showing `each` the road after every step.
+fn continue_road_with<W: Write + Seek + Send + 'static, R: RuleSet>(
+    rec: &mut Recorder<W>,
+    road: &mut MultiLane<R>,
     mut ids: Identities,
     (mut acc, mut lanes): (Accumulator, LaneAccumulator),
     (warmup, steps): (u64, u64),
     stop: &AtomicBool,
-    mut progress: impl FnMut(u64),
+    mut each: impl FnMut(&MultiLane<R>),
 ) -> Result<RoadOutcome, RecordError> {
     let mut interrupted = false;
     let last = warmup.saturating_add(steps);
@@ -443,7 +486,7 @@ pub fn continue_road<W: Write + Seek + Send + 'static, R: RuleSet>(
                 rec.record_road_checkpoint(road, &ids)?;
             }
         }
-        progress(m.step);
+        each(road);
         if stopping {
             interrupted = true;
             break;

@@ -70,8 +70,9 @@ pub fn encode_state(s: &State, out: &mut Vec<u8>) {
         base64::encode_base64(&s.lane, out);
         out.push(b'"');
     }
-    // Version 7: only open roads of several road lanes write them.
-    if s.open && !s.lane.is_empty() {
+    // Version 7: only open roads of several road lanes write them, even
+    // while no vehicle is on the road (each road lane's next identity).
+    if s.open && (!s.lane.is_empty() || s.lane_next_id.len() > 1) {
         for (field, list) in [("id", &s.id), ("lane_next_id", &s.lane_next_id)] {
             let _ = write!(out, r#","{field}":"#);
             numbers(list, out);

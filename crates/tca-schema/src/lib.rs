@@ -333,7 +333,10 @@ impl<'a> StateView<'a> {
                 cells: self.cells,
             });
         }
-        if self.open && self.lanes.is_empty() {
+        // An open road of several road lanes names each road lane's next
+        // identity, so it is known as one even with no vehicle on it.
+        let lane_road = self.open && (!self.lanes.is_empty() || self.lane_next_ids.len() > 1);
+        if self.open && !lane_road {
             if self.next_id < self.gaps.len() as u64 {
                 return Err(StateError::Identities {
                     step,
@@ -344,7 +347,6 @@ impl<'a> StateView<'a> {
         } else if !self.open && (self.next_id != 0 || !self.exit_speeds.is_empty()) {
             return Err(StateError::RingWithRoadFields { step });
         }
-        let lane_road = self.open && !self.lanes.is_empty();
         if !lane_road
             && (!self.ids.is_empty()
                 || !self.lane_next_ids.is_empty()
@@ -367,7 +369,7 @@ impl<'a> StateView<'a> {
                 value: self.brake[index],
             });
         }
-        if !self.lanes.is_empty() && self.lanes.len() != self.speeds.len() {
+        if (lane_road || !self.lanes.is_empty()) && self.lanes.len() != self.speeds.len() {
             return Err(StateError::Lanes {
                 step,
                 lanes: self.lanes.len(),
@@ -1048,6 +1050,32 @@ mod tests {
             road.validate(),
             Err(StateError::LaneRoadFields { .. })
         ));
+        // An empty open road of several road lanes is still one: its
+        // road lanes' next identities say so, and it takes leavers.
+        let mut empty = State::default();
+        empty.fill_open(3, 10, &[], &[], 0, &[4]);
+        empty.lane_next_id = vec![7, (1 << 48) + 2];
+        empty.exit_lane = vec![1];
+        empty.exit_id = vec![(1 << 48) + 1];
+        assert_eq!(empty.validate(), Ok(()));
+        // Then vehicles without their road lanes are refused.
+        empty.fill_from_positions(3, 10, &[2], &[1]);
+        empty.open = true;
+        empty.exit_speed = vec![4];
+        empty.lane_next_id = vec![7, (1 << 48) + 2];
+        empty.exit_lane = vec![1];
+        empty.exit_id = vec![(1 << 48) + 1];
+        empty.id = vec![6];
+        assert!(matches!(
+            empty.validate(),
+            Err(StateError::Lanes {
+                lanes: 0,
+                vehicles: 1,
+                ..
+            })
+        ));
+        empty.lane = vec![0];
+        assert_eq!(empty.validate(), Ok(()));
     }
 
     #[test]

@@ -245,7 +245,8 @@ pub struct RecordTo {
 }
 
 /// The file name of a point's recording: every parameter that varies in a
-/// sweep, so names are unique within a study and sort by density. The
+/// sweep, so names are unique within a study and sort by density (a
+/// multi-lane road's road lanes and lane-change rules too). The
 /// brake-light model's p_b, horizon and security gap are named only when
 /// one of them is not its published value, so the names of its sweeps
 /// that could not vary them are what they were.
@@ -271,6 +272,14 @@ pub fn recording_name(c: &Config) -> String {
     {
         let _ = write!(own, "_pb-{pb}_horizon-{horizon}_gap-{gap}");
     }
+    if c.extra.road_lanes > 1 {
+        let _ = write!(
+            own,
+            "_lanes-{}-{}",
+            c.extra.road_lanes,
+            c.extra.lane_change.mode.name()
+        );
+    }
     format!(
         "{}_K{}_vmax{}_p0-{}_p-{}{own}_{}-{}_seed{}_N{:0width$}.mcap",
         c.model.name(),
@@ -282,7 +291,12 @@ pub fn recording_name(c: &Config) -> String {
         c.init_speed.name(),
         c.seed,
         c.vehicles,
-        width = c.cells.to_string().len()
+        // N is padded to the road's size in cells, so names sort by N.
+        width = c
+            .cells
+            .saturating_mul(u64::from(c.extra.road_lanes.max(1)))
+            .to_string()
+            .len()
     )
 }
 
@@ -293,7 +307,7 @@ struct Simulate<'a> {
     warmup: u64,
     steps: u64,
     profile: bool,
-    recorder: Option<&'a mut tca_record::Recorder<std::io::BufWriter<std::fs::File>>>,
+    recorder: Option<&'a mut Recorder>,
 }
 
 impl RingVisitor for Simulate<'_> {
@@ -332,17 +346,22 @@ impl RingVisitor for Simulate<'_> {
     }
 }
 
-/// Runs a freshly built multi-lane road of any model: the whole road's
-/// averages and each road lane's; on open roads also each road lane's
-/// entries, exits (and profile when `profile`), counted as on one lane.
-struct SimulateRoad {
+/// Runs a freshly built multi-lane road of any model, recording it when
+/// given a recorder: the whole road's averages and each road lane's; on
+/// open roads also each road lane's entries, exits (and profile when
+/// `profile`), counted as on one lane.
+struct SimulateRoad<'a> {
     warmup: u64,
     steps: u64,
     profile: bool,
+    recorder: Option<&'a mut Recorder>,
 }
 
-impl RoadVisitor for SimulateRoad {
-    type Output = (Averages, LaneAverages, Option<OpenMeasure>);
+/// What a multi-lane point measures.
+type RoadMeasured = (Averages, LaneAverages, Option<OpenMeasure>);
+
+impl RoadVisitor for SimulateRoad<'_> {
+    type Output = Result<RoadMeasured, tca_record::RecordError>;
 
     fn visit<R: RuleSet>(self, mut road: MultiLane<R>) -> Self::Output {
         let mut open: Option<Vec<OpenObserver>> = road
@@ -350,14 +369,30 @@ impl RoadVisitor for SimulateRoad {
             .iter()
             .map(|ring| OpenObserver::new(ring, self.warmup, self.profile))
             .collect();
-        let (averages, lanes) = tca_sim::run_road(&mut road, self.warmup, self.steps, |road, _| {
+        let mut observe = |road: &MultiLane<R>| {
             if let Some(observers) = &mut open {
                 for (o, ring) in observers.iter_mut().zip(road.lanes()) {
                     o.observe(ring);
                 }
             }
-            true
-        });
+        };
+        let (averages, lanes) = match self.recorder {
+            None => tca_sim::run_road(&mut road, self.warmup, self.steps, |road, _| {
+                observe(road);
+                true
+            }),
+            Some(recorder) => {
+                let never = std::sync::atomic::AtomicBool::new(false);
+                let outcome = tca_record::record_road_with(
+                    recorder,
+                    &mut road,
+                    (self.warmup, self.steps),
+                    &never,
+                    observe,
+                )?;
+                (outcome.outcome.averages, outcome.lanes)
+            }
+        };
         let open = open.map(|observers| {
             let lanes: Vec<OpenMeasure> = observers.into_iter().map(|o| o.measure).collect();
             OpenMeasure {
@@ -367,14 +402,35 @@ impl RoadVisitor for SimulateRoad {
                 lanes,
             }
         });
-        (averages, lanes, open)
+        Ok((averages, lanes, open))
     }
 }
+
+/// Continues a killed multi-lane point's recording (see [`crate::resume`]).
+struct ResumeRoad<'a> {
+    partial: &'a crate::resume::Partial,
+    recorder: &'a mut Recorder,
+}
+
+impl RoadVisitor for ResumeRoad<'_> {
+    type Output = Result<(Averages, LaneAverages)>;
+
+    fn visit<R: RuleSet>(self, mut road: MultiLane<R>) -> Self::Output {
+        let never = std::sync::atomic::AtomicBool::new(false);
+        let outcome = self
+            .partial
+            .resume_road(self.recorder, &mut road, &never, |_| {})?;
+        Ok((outcome.outcome.averages, outcome.lanes))
+    }
+}
+
+/// The recorder of a point's file.
+type Recorder = tca_record::Recorder<std::io::BufWriter<std::fs::File>>;
 
 /// Continues a killed point's recording (see [`crate::resume`]).
 struct Resume<'a> {
     partial: &'a crate::resume::Partial,
-    recorder: &'a mut tca_record::Recorder<std::io::BufWriter<std::fs::File>>,
+    recorder: &'a mut Recorder,
 }
 
 impl RingVisitor for Resume<'_> {
@@ -441,108 +497,112 @@ pub fn run_point(
     keep: bool,
 ) -> Result<PointResult> {
     let config = &point.config;
-    if config.extra.road_lanes > 1 {
-        if record.is_some() {
-            return Err(usage(format!(
-                "sweep: --record does not support lanes above 1 yet, got lanes {}",
-                config.extra.road_lanes
-            )));
-        }
-        let visit = SimulateRoad {
-            warmup,
-            steps,
-            profile: point.profile,
-        };
-        let (averages, lanes, open) = config
-            .with_road(visit)
-            .map_err(|e| usage(format!("sweep: {e}")))?;
-        return Ok(PointResult {
-            point: point.clone(),
-            averages,
-            open,
-            lanes: Some(lanes),
-        });
-    }
+    let result = |(averages, open, lanes): Measured| PointResult {
+        point: point.clone(),
+        averages,
+        open,
+        lanes,
+    };
     let target = match record {
         Some(rec) if !keep => Some((rec, rec.dir.join(recording_name(config)))),
         _ => None,
     };
     let Some((rec, path)) = target else {
-        let visit = Simulate {
-            warmup,
-            steps,
-            profile: point.profile,
-            recorder: None,
-        };
-        let (averages, open) = config
-            .with_ring(visit)
-            .map_err(|e| usage(format!("sweep: {e}")))?
-            .map_err(|e| failed(e.to_string()))?;
-        return Ok(PointResult {
-            point: point.clone(),
-            averages,
-            open,
-            lanes: None,
-        });
+        return Ok(result(simulate(point, (warmup, steps), None)?));
     };
     // A killed sweep's partial recording of the point is continued.
     let partial = resumable(&path, config, (warmup, steps), &rec.options);
     // Only a file verify_recordings found wrong is there, and only with --force.
     let (out, file) = output::Output::create(&path, rec.redo)?;
     type Failure = Box<dyn std::error::Error + Send + Sync>;
-    type Measured = (Averages, Option<OpenMeasure>);
-    let result = (|| -> std::result::Result<Measured, Failure> {
+    let measured = (|| -> std::result::Result<Measured, Failure> {
         let file = std::io::BufWriter::with_capacity(1 << 16, file);
         let info = (rec.run_info)(config, warmup, steps);
-        let averages = match &partial {
+        let (recorder, measured) = match &partial {
             Some(partial) => {
                 let mut recorder =
                     tca_record::Recorder::resuming(file, &rec.options, &info, &partial.resumed())?;
-                let visit = Resume {
-                    partial,
-                    recorder: &mut recorder,
+                let measured = if config.extra.road_lanes > 1 {
+                    let visit = ResumeRoad {
+                        partial,
+                        recorder: &mut recorder,
+                    };
+                    let (averages, lanes) = config.with_road(visit)??;
+                    (averages, None, Some(lanes))
+                } else {
+                    let visit = Resume {
+                        partial,
+                        recorder: &mut recorder,
+                    };
+                    (config.with_ring(visit)??, None, None)
                 };
-                let averages = config.with_ring(visit)??;
-                finish(recorder, averages)?;
-                (averages, None)
+                (recorder, measured)
             }
             None => {
                 let mut recorder = tca_record::Recorder::new(file, &rec.options, &info)?;
-                let visit = Simulate {
-                    warmup,
-                    steps,
-                    profile: point.profile,
-                    recorder: Some(&mut recorder),
-                };
-                let (averages, open) = config.with_ring(visit)??;
-                finish(recorder, averages)?;
-                (averages, open)
+                let measured = simulate(point, (warmup, steps), Some(&mut recorder))?;
+                (recorder, measured)
             }
         };
-        Ok(averages)
+        finish(recorder, measured.0)?;
+        Ok(measured)
     })();
-    match result {
-        Ok((averages, open)) => {
+    match measured {
+        Ok(measured) => {
             out.commit()?;
             if let Some(p) = &partial {
                 // Everything it held is in the finished file now.
                 let _ = std::fs::remove_file(&p.file);
             }
-            Ok(PointResult {
-                point: point.clone(),
-                averages,
-                open,
-                lanes: None,
-            })
+            Ok(result(measured))
         }
         // Each error's message holds its cause: a chain would repeat it.
         Err(e) => Err(failed(format!("recording {}: {e}", path.display()))),
     }
 }
 
+/// What a point measures: its averages, an open road's counts, and a
+/// multi-lane road's averages per road lane.
+type Measured = (Averages, Option<OpenMeasure>, Option<LaneAverages>);
+
+/// Simulates a point from step 0, into `recorder` when given one.
+fn simulate(
+    point: &Point,
+    (warmup, steps): (u64, u64),
+    recorder: Option<&mut Recorder>,
+) -> Result<Measured> {
+    let config = &point.config;
+    let refused = |e: tca_sim::ParamError| usage(format!("sweep: {e}"));
+    let recording = |e: tca_record::RecordError| failed(e.to_string());
+    if config.extra.road_lanes > 1 {
+        let visit = SimulateRoad {
+            warmup,
+            steps,
+            profile: point.profile,
+            recorder,
+        };
+        let (averages, lanes, open) = config
+            .with_road(visit)
+            .map_err(refused)?
+            .map_err(recording)?;
+        return Ok((averages, open, Some(lanes)));
+    }
+    let visit = Simulate {
+        warmup,
+        steps,
+        profile: point.profile,
+        recorder,
+    };
+    let (averages, open) = config
+        .with_ring(visit)
+        .map_err(refused)?
+        .map_err(recording)?;
+    Ok((averages, open, None))
+}
+
 /// Writes a point's summary section and syncs its file.
 fn finish(
-    recorder: tca_record::Recorder<std::io::BufWriter<std::fs::File>>,
+    recorder: Recorder,
     averages: Averages,
 ) -> std::result::Result<(), Box<dyn std::error::Error + Send + Sync>> {
     let summary = tca_record::Summary {
