@@ -159,35 +159,14 @@ pub fn decode_checkpoint(bytes: &[u8]) -> Result<Checkpoint, JsonError> {
         ("streams", &mut c.streams),
         ("sequential", &mut c.sequential),
     ] {
-        let text = v
-            .get(field)
-            .and_then(Value::as_str)
-            .ok_or(JsonError::Field(field))?;
-        base64::decode_base64(text.as_bytes(), out)
-            .map_err(|source| JsonError::Base64 { field, source })?;
+        bytes_field(&v, field, out)?;
     }
-    if let Some(t) = v.get("lane_change").filter(|t| !t.is_null()) {
-        let t = t.as_str().ok_or(JsonError::Field("lane_change"))?;
-        base64::decode_base64(t.as_bytes(), &mut c.lane_change).map_err(|source| {
-            JsonError::Base64 {
-                field: "lane_change",
-                source,
-            }
-        })?;
-    }
+    optional_bytes_field(&v, "lane_change", &mut c.lane_change)?;
     for (field, out) in [
         ("road_lane_streams", &mut c.road_lane_streams),
         ("road_lane_first", &mut c.road_lane_first),
     ] {
-        if let Some(list) = v.get(field).filter(|t| !t.is_null()) {
-            for n in list.as_array().ok_or(JsonError::Field(field))? {
-                let n = n
-                    .as_u64()
-                    .and_then(|n| u32::try_from(n).ok())
-                    .ok_or(JsonError::Field(field))?;
-                out.push(n);
-            }
-        }
+        optional_list(&v, field, out, as_u32)?;
     }
     Ok(c)
 }
@@ -214,6 +193,52 @@ fn float(v: &Value, field: &'static str) -> Result<f64, JsonError> {
         .ok_or(JsonError::Field(field))
 }
 
+/// `n` as a u32; `None` when it is not a whole number in range.
+fn as_u32(n: &Value) -> Option<u32> {
+    n.as_u64().and_then(|n| u32::try_from(n).ok())
+}
+
+/// Decodes the base64 string `field` into `out`.
+fn bytes_field(v: &Value, field: &'static str, out: &mut Vec<u8>) -> Result<(), JsonError> {
+    let text = v
+        .get(field)
+        .and_then(Value::as_str)
+        .ok_or(JsonError::Field(field))?;
+    base64::decode_base64(text.as_bytes(), out)
+        .map_err(|source| JsonError::Base64 { field, source })
+}
+
+/// [`bytes_field`] of a field later versions added: absent or null leaves `out`
+/// empty, as older writers meant.
+fn optional_bytes_field(
+    v: &Value,
+    field: &'static str,
+    out: &mut Vec<u8>,
+) -> Result<(), JsonError> {
+    out.clear();
+    match v.get(field) {
+        None | Some(Value::Null) => Ok(()),
+        Some(_) => bytes_field(v, field, out),
+    }
+}
+
+/// The array `field` into `out` (cleared first), each item by `item`;
+/// absent or null leaves `out` empty.
+fn optional_list<T>(
+    v: &Value,
+    field: &'static str,
+    out: &mut Vec<T>,
+    item: fn(&Value) -> Option<T>,
+) -> Result<(), JsonError> {
+    out.clear();
+    if let Some(items) = v.get(field).filter(|t| !t.is_null()) {
+        for n in items.as_array().ok_or(JsonError::Field(field))? {
+            out.push(item(n).ok_or(JsonError::Field(field))?);
+        }
+    }
+    Ok(())
+}
+
 /// Parses a JSON-encoded [`State`].
 pub fn decode_state(bytes: &[u8]) -> Result<State, JsonError> {
     let mut s = State::default();
@@ -231,21 +256,9 @@ pub fn decode_state_into(bytes: &[u8], out: &mut State) -> Result<(), JsonError>
         .and_then(Value::as_array)
         .ok_or(JsonError::Field("gap"))?
     {
-        let g = g
-            .as_u64()
-            .and_then(|g| u32::try_from(g).ok())
-            .ok_or(JsonError::Field("gap"))?;
-        out.gap.push(g);
+        out.gap.push(as_u32(g).ok_or(JsonError::Field("gap"))?);
     }
-    let text = v
-        .get("speed")
-        .and_then(Value::as_str)
-        .ok_or(JsonError::Field("speed"))?;
-    out.speed.clear();
-    base64::decode_base64(text.as_bytes(), &mut out.speed).map_err(|source| JsonError::Base64 {
-        field: "speed",
-        source,
-    })?;
+    bytes_field(&v, "speed", &mut out.speed)?;
     // Version 2 fields: absent means a ring, as in version 1.
     out.open = match v.get("open") {
         None | Some(Value::Null) => false,
@@ -255,54 +268,20 @@ pub fn decode_state_into(bytes: &[u8], out: &mut State) -> Result<(), JsonError>
         None | Some(Value::Null) => 0,
         Some(_) => uint(&v, "next_id")?,
     };
-    out.exit_speed.clear();
-    match v.get("exit_speed") {
-        None | Some(Value::Null) => {}
-        Some(t) => {
-            let t = t.as_str().ok_or(JsonError::Field("exit_speed"))?;
-            base64::decode_base64(t.as_bytes(), &mut out.exit_speed).map_err(|source| {
-                JsonError::Base64 {
-                    field: "exit_speed",
-                    source,
-                }
-            })?;
-        }
-    }
+    optional_bytes_field(&v, "exit_speed", &mut out.exit_speed)?;
     // Version 5: absent for models without brake lights; version 6:
     // absent with one road lane.
     for (field, buf) in [("brake", &mut out.brake), ("lane", &mut out.lane)] {
-        buf.clear();
-        match v.get(field) {
-            None | Some(Value::Null) => {}
-            Some(t) => {
-                let t = t.as_str().ok_or(JsonError::Field(field))?;
-                base64::decode_base64(t.as_bytes(), buf)
-                    .map_err(|source| JsonError::Base64 { field, source })?;
-            }
-        }
+        optional_bytes_field(&v, field, buf)?;
     }
     // Version 7: open roads of several road lanes only.
-    out.exit_lane.clear();
-    if let Some(t) = v.get("exit_lane").filter(|t| !t.is_null()) {
-        let t = t.as_str().ok_or(JsonError::Field("exit_lane"))?;
-        base64::decode_base64(t.as_bytes(), &mut out.exit_lane).map_err(|source| {
-            JsonError::Base64 {
-                field: "exit_lane",
-                source,
-            }
-        })?;
-    }
+    optional_bytes_field(&v, "exit_lane", &mut out.exit_lane)?;
     for (field, list) in [
         ("id", &mut out.id),
         ("lane_next_id", &mut out.lane_next_id),
         ("exit_id", &mut out.exit_id),
     ] {
-        list.clear();
-        if let Some(items) = v.get(field).filter(|t| !t.is_null()) {
-            for n in items.as_array().ok_or(JsonError::Field(field))? {
-                list.push(n.as_u64().ok_or(JsonError::Field(field))?);
-            }
-        }
+        optional_list(&v, field, list, Value::as_u64)?;
     }
     out.step = uint(&v, "step")?;
     out.cells = uint32(&v, "cells")?;
