@@ -353,6 +353,27 @@ pub struct Recorder<W: Write + Seek + Send + 'static> {
     last_step: Option<u64>,
 }
 
+/// The space-time window of a recording made with `opts`, and the image
+/// message it is sent in; `None` when it has no space-time channel.
+fn spacetime_view(opts: &Options, info: &RunInfo) -> Option<(Spacetime, CompressedImage)> {
+    (opts.spacetime_every > 0).then(|| {
+        let st = Spacetime::of_lanes(
+            info.config.cells as u32,
+            opts.spacetime_width,
+            opts.spacetime_rows,
+            opts.spacetime_every,
+            info.config.extra.road_lanes,
+        );
+        let img = CompressedImage {
+            timestamp: None,
+            frame_id: "spacetime".to_string(),
+            data: Default::default(),
+            format: "png".to_string(),
+        };
+        (st, img)
+    })
+}
+
 /// The point cloud header: everything but the data, which is appended as a
 /// raw field so it never has to be moved into a `Bytes`.
 fn point_cloud_header() -> PointCloud {
@@ -531,12 +552,12 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
             )?;
             ids[spec.channel.index()] = Some(id);
         }
-        // The file's place is taken once the metadata is written.
-        let rec = Self::unwritten(Destination::Nowhere(std::io::empty()), opts, info, ids);
+        // The metadata names the space-time window's layout.
+        let spacetime = spacetime_view(opts, info);
         write_run_metadata(
             &mut mcap,
             opts,
-            rec.spacetime.as_ref().map(|(st, _)| st),
+            spacetime.as_ref().map(|(st, _)| st),
             info,
             resumed,
         )?;
@@ -544,38 +565,29 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
             path: "writer thread".into(),
             source,
         })?;
-        Ok(rec.with_destination(Destination::File(Box::new(out))))
+        Ok(Self::unwritten(
+            Destination::File(Box::new(out)),
+            opts,
+            info,
+            ids,
+            spacetime,
+        ))
     }
 
     /// The recorder's state before anything is encoded, with `out` as its
-    /// destination.
+    /// destination and `spacetime` its [`spacetime_view`].
     fn unwritten<V: Write + Seek + Send + 'static>(
         out: Destination<V>,
         opts: &Options,
         info: &RunInfo,
         ids: [Option<u16>; CHANNELS],
+        spacetime: Option<(Spacetime, CompressedImage)>,
     ) -> Recorder<V> {
         let cells = info.config.cells as u32;
         let open = info.config.extra.open.is_some();
         let vmax = u8::try_from(info.config.vmax).unwrap_or(u8::MAX);
         let ring = (opts.ring_every > 0)
             .then(|| (RingPoints::new(cells, open, vmax), point_cloud_header()));
-        let spacetime = (opts.spacetime_every > 0).then(|| {
-            let st = Spacetime::of_lanes(
-                cells,
-                opts.spacetime_width,
-                opts.spacetime_rows,
-                opts.spacetime_every,
-                info.config.extra.road_lanes,
-            );
-            let img = CompressedImage {
-                timestamp: None,
-                frame_id: "spacetime".to_string(),
-                data: Default::default(),
-                format: "png".to_string(),
-            };
-            (st, img)
-        });
         let file = matches!(out, Destination::File(_));
         Recorder {
             out,
@@ -599,53 +611,6 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
             ring,
             spacetime,
             last_step: None,
-        }
-    }
-
-    /// This recorder with `out` as its destination instead.
-    fn with_destination<V: Write + Seek + Send + 'static>(
-        self,
-        out: Destination<V>,
-    ) -> Recorder<V> {
-        let Self {
-            out: _,
-            tap,
-            opts,
-            warmup,
-            ids,
-            sequence,
-            spacetime_fed,
-            idle_left,
-            state,
-            checkpoint,
-            since_checkpoint,
-            checkpoint_every,
-            metrics,
-            batch,
-            scratch,
-            ring,
-            spacetime,
-            last_step,
-        } = self;
-        Recorder {
-            spacetime_fed: spacetime_fed || matches!(out, Destination::File(_)),
-            out,
-            tap,
-            opts,
-            warmup,
-            ids,
-            sequence,
-            idle_left,
-            state,
-            checkpoint,
-            since_checkpoint,
-            checkpoint_every,
-            metrics,
-            batch,
-            scratch,
-            ring,
-            spacetime,
-            last_step,
         }
     }
 
@@ -1082,7 +1047,14 @@ impl Recorder<std::io::Empty> {
         for (id, spec) in (0u16..).zip(channel_specs(opts)) {
             ids[spec.channel.index()] = Some(id);
         }
-        let mut rec = Self::unwritten(Destination::Nowhere(std::io::empty()), opts, info, ids);
+        let spacetime = spacetime_view(opts, info);
+        let mut rec = Self::unwritten(
+            Destination::Nowhere(std::io::empty()),
+            opts,
+            info,
+            ids,
+            spacetime,
+        );
         rec.tap = Some(tap);
         Ok(rec)
     }
