@@ -1635,9 +1635,11 @@ mod simd {
     }
 
     /// The fronts `x` (in ring order) into `words`, which are zero, as
-    /// [`put`] sets them one by one, eight fronts at a time: where their
-    /// words are one or two neighbours, each word's bits are joined in a
-    /// vector and written once, else one by one.
+    /// [`put`] sets them one by one, eight fronts at a time: where eight
+    /// increasing fronts lie in one word or two neighbours, each front's
+    /// bit is shifted out of a 64-bit lane twice (a shift of 64 or more
+    /// gives zero, so each bit lands in exactly one of the two words) and
+    /// the lanes are joined, else they go one by one.
     #[target_feature(enable = "avx2")]
     pub(super) fn put_bits_avx2(words: &mut [u64], x: &[u32]) {
         let (mut cur, mut acc) = (usize::MAX, 0u64);
@@ -1645,40 +1647,42 @@ mod simd {
         let mut i = 0;
         // SAFETY: loads of x[i..i + 8] with i + 8 <= n.
         unsafe {
-            let pad = _mm256_set1_epi32(PAD as i32);
-            let low = _mm256_set1_epi32(63);
             let one = _mm256_set1_epi64x(1);
+            let word = _mm256_set1_epi64x(64);
             while i + 8 <= n {
-                let p = _mm256_add_epi32(_mm256_loadu_si256(x.as_ptr().add(i).cast()), pad);
-                let w0 = (x[i] as usize + PAD) >> 6;
-                let w7 = (x[i + 7] as usize + PAD) >> 6;
-                let w = _mm256_srli_epi32::<6>(p);
-                let a = _mm256_cmpeq_epi32(w, _mm256_set1_epi32(w0 as i32));
-                let b = _mm256_andnot_si256(a, _mm256_cmpeq_epi32(w, _mm256_set1_epi32(w7 as i32)));
-                let all = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_or_si256(a, b)));
-                if w7.wrapping_sub(w0) > 1 || all != 0xff {
+                let (x0, x7) = (x[i], x[i + 7]);
+                let w0 = (x0 as usize + PAD) >> 6;
+                let w7 = (x7 as usize + PAD) >> 6;
+                // The ring order's wrap inside the block, or fronts
+                // spread over more than two words.
+                if x7 < x0 || w7 - w0 > 1 {
                     for &q in &x[i..i + 8] {
                         put(words, &mut cur, &mut acc, q);
                     }
                     i += 8;
                     continue;
                 }
-                let s = _mm256_and_si256(p, low);
-                let lo = _mm256_sllv_epi64(one, _mm256_cvtepu32_epi64(_mm256_castsi256_si128(s)));
-                let hi =
-                    _mm256_sllv_epi64(one, _mm256_cvtepu32_epi64(_mm256_extracti128_si256::<1>(s)));
-                let join = |m: __m256i| {
-                    let mlo = _mm256_cvtepi32_epi64(_mm256_castsi256_si128(m));
-                    let mhi = _mm256_cvtepi32_epi64(_mm256_extracti128_si256::<1>(m));
-                    let v = _mm256_or_si256(_mm256_and_si256(lo, mlo), _mm256_and_si256(hi, mhi));
-                    let v =
-                        _mm_or_si128(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
-                    (_mm_cvtsi128_si64(v) | _mm_extract_epi64::<1>(v)) as u64
-                };
-                let (bits_a, bits_b) = (join(a), join(b));
-                let at = if w0 == cur { acc | bits_a } else { bits_a };
+                // Each front's bit counted from word w0's first (0..128).
+                let base = _mm256_set1_epi32((w0 * 64 - PAD) as i32);
+                let r = _mm256_sub_epi32(_mm256_loadu_si256(x.as_ptr().add(i).cast()), base);
+                let r0 = _mm256_cvtepu32_epi64(_mm256_castsi256_si128(r));
+                let r1 = _mm256_cvtepu32_epi64(_mm256_extracti128_si256::<1>(r));
+                let lo = _mm256_or_si256(_mm256_sllv_epi64(one, r0), _mm256_sllv_epi64(one, r1));
+                let hi = _mm256_or_si256(
+                    _mm256_sllv_epi64(one, _mm256_sub_epi64(r0, word)),
+                    _mm256_sllv_epi64(one, _mm256_sub_epi64(r1, word)),
+                );
+                // Lanes [lo, hi, lo, hi], then both halves: [lo, hi].
+                let t =
+                    _mm256_or_si256(_mm256_unpacklo_epi64(lo, hi), _mm256_unpackhi_epi64(lo, hi));
+                let u = _mm_or_si128(_mm256_castsi256_si128(t), _mm256_extracti128_si256::<1>(t));
+                let (bits_lo, bits_hi) = (
+                    _mm_cvtsi128_si64(u) as u64,
+                    _mm_extract_epi64::<1>(u) as u64,
+                );
+                let at = if w0 == cur { acc | bits_lo } else { bits_lo };
                 words[w0] = at;
-                acc = if w7 == w0 { at } else { bits_b };
+                acc = if w7 == w0 { at } else { bits_hi };
                 cur = w7;
                 words[w7] = acc;
                 i += 8;
