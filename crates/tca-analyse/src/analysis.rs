@@ -349,6 +349,26 @@ pub struct AnalysisResult {
     pub jams: Option<JamResult>,
 }
 
+/// What one road lane's frame of a road of several road lanes cannot tell
+/// of itself ([`Analysis::push_lane`]): vehicles come into and go out of a
+/// road lane sideways, so neither its order nor an identity counter follows
+/// them.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LaneMoves<'a> {
+    /// Vehicles that entered the road lane at its entrance since the state
+    /// before (0 when that state was not the step before).
+    pub entered: u64,
+    /// The road lane's leavers of the step: (cell before the step, speed),
+    /// as the detectors count them.
+    pub exits: &'a [(u32, u8)],
+    /// Each vehicle's identity, in the frame's driving order (jams follow
+    /// their members by it).
+    pub ids: &'a [u64],
+    /// The identities of the road lane's leavers of the step (open road):
+    /// a jam's members that drove off the end are its outflow too.
+    pub left: &'a [u64],
+}
+
 /// The running analysis of one recording.
 #[derive(Debug)]
 pub struct Analysis {
@@ -380,7 +400,7 @@ pub struct Analysis {
     /// Space gaps of the frame for vehicles longer than one cell (the
     /// recorded gaps minus L - 1); unused for one-cell vehicles.
     space_gaps: Vec<u32>,
-    /// One road lane of a multi-lane ring ([`Analysis::road_lane`]): N may
+    /// One road lane of a multi-lane road ([`Analysis::road_lane`]): N may
     /// change from step to step as vehicles change road lane.
     road_lane: bool,
 }
@@ -419,15 +439,13 @@ impl Analysis {
         }
     }
 
-    /// The analysis of one road lane of a ring of several, fed the road
-    /// lane's vehicles in driving order as a single-lane ring frame: its N
-    /// may change from step to step as vehicles change road lane, and its
-    /// vehicle count is the mean over the window, rounded. Jams are not
-    /// tracked (their outflow counts vehicles by their index in ring
-    /// order, which lane changes shift).
+    /// The analysis of one road lane of a road of several, fed the road
+    /// lane's vehicles in driving order as a single-lane frame with
+    /// [`Analysis::push_lane`]: its N may change from step to step as
+    /// vehicles change road lane, and its vehicle count is the mean over
+    /// the window, rounded.
     pub fn road_lane(opts: AnalysisOptions) -> Self {
         let mut a = Self::new(AnalysisOptions {
-            jams: None,
             flux: false,
             ..opts
         });
@@ -535,6 +553,29 @@ impl Analysis {
     /// Adds one frame; frames outside the window are ignored. Frames must
     /// come in increasing step order, all of the same ring.
     pub fn push(&mut self, f: &Frame, obs: &mut impl Observer) -> Result<(), FrameError> {
+        self.push_frame(f, obs, None)
+    }
+
+    /// Adds one road lane's frame of a road of several road lanes
+    /// ([`Analysis::road_lane`]): as [`Analysis::push`], but what the frame
+    /// cannot tell of itself, the entrants, the leavers' cells and the
+    /// vehicles' identities, comes from `moves`. The frame's `next_id` is
+    /// not read.
+    pub fn push_lane(
+        &mut self,
+        f: &Frame,
+        obs: &mut impl Observer,
+        moves: &LaneMoves,
+    ) -> Result<(), FrameError> {
+        self.push_frame(f, obs, Some(moves))
+    }
+
+    fn push_frame(
+        &mut self,
+        f: &Frame,
+        obs: &mut impl Observer,
+        moves: Option<&LaneMoves>,
+    ) -> Result<(), FrameError> {
         if !self.in_window(f.step) {
             self.remember_front(f);
             self.flux(f);
@@ -576,7 +617,10 @@ impl Analysis {
         // Where the leavers came from: the front of the frame just before.
         self.exits.clear();
         self.left += f.exit_speeds.len() as u64;
-        if self.before == Some(step.wrapping_sub(1)) {
+        if let Some(m) = moves {
+            self.entered += m.entered;
+            self.exits.extend_from_slice(m.exits);
+        } else if self.before == Some(step.wrapping_sub(1)) {
             self.entered += f.next_id.saturating_sub(self.next_id_before);
             let tail = &self.front_before;
             for (j, &v) in f.exit_speeds.iter().enumerate().take(tail.len()) {
@@ -644,6 +688,7 @@ impl Analysis {
                 (k, f.first_position, f.open, f.next_id),
                 (f.gaps, touching),
                 f.speeds,
+                moves.map(|m| (m.ids, m.left)),
             );
         }
         if let Some((moved, still)) = self.flux(f) {

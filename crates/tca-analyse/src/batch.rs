@@ -152,7 +152,7 @@ pub struct RecordingResult {
     pub global: GlobalAverages,
     /// Its joint (v, g_s) histogram over the window.
     pub hist: JointHistogram,
-    /// A ring of several road lanes: each road lane's averages and the
+    /// A road of several road lanes: each road lane's averages and the
     /// lane changes (absent for one road lane, whose partials read as
     /// before).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -555,6 +555,19 @@ fn lane_columns<'a>() -> [Column<Row<'a>>; 13] {
     ]
 }
 
+/// The rule columns that open [`lane_columns`] (`lanes` to `p_change`).
+const RULE_COLUMNS: usize = 5;
+
+/// The columns a batch with open multi-lane roads adds after the rule
+/// columns of [`lane_columns`]: each road lane's entries and exits per
+/// step (empty for rings).
+fn open_lane_columns<'a>() -> [Column<Row<'a>>; 2] {
+    columns![
+        "lane_inflows" => |r| r.lanes(|l| l.inflows.as_deref().map(per_lane).unwrap_or_default()),
+        "lane_outflows" => |r| r.lanes(|l| l.outflows.as_deref().map(per_lane).unwrap_or_default()),
+    ]
+}
+
 /// The diagrams of a batch with multi-lane recordings, by file stem:
 /// `lane_usage` (each road lane's share of the vehicles against the
 /// density, one curve per parameter set and road lane), `lane_changes`
@@ -607,7 +620,14 @@ fn write_fundamental(
         .map(|(&run, &set)| Row { run, set })
         .collect();
     let text = if lanes {
-        let layout: Vec<Column<Row>> = columns().into_iter().chain(lane_columns()).collect();
+        let mut lane: Vec<Column<Row>> = lane_columns().into_iter().collect();
+        // Open roads' entries and exits per road lane after the rules, where
+        // `tca sweep --lanes` puts them in its phase diagram.
+        let open = |r: &&RecordingResult| r.lanes.as_ref().is_some_and(|l| l.inflows.is_some());
+        if runs.iter().any(open) {
+            lane.splice(RULE_COLUMNS..RULE_COLUMNS, open_lane_columns());
+        }
+        let layout: Vec<Column<Row>> = columns().into_iter().chain(lane).collect();
         write_csv(&layout, &rows)
     } else {
         write_csv(&columns(), &rows)

@@ -12,9 +12,14 @@
 //! that time, in cells/s, positive downstream (with the traffic), negative
 //! upstream. The vehicles that leave a jam's head between two steps are
 //! counted by identity: the head vehicle of step t, minus the head vehicle
-//! of step t + 1, when the latter lies behind the former.
+//! of step t + 1, when the latter lies behind the former. On a road of
+//! several road lanes, where vehicles enter and leave a road lane sideways,
+//! the frames carry each vehicle's identity ([`JamTracker::push`]'s `ids`)
+//! and the vehicles out of a jam are those of its step-t members that drive
+//! on in the same road lane at step t + 1, or off its end; members that
+//! changed road lane left it sideways and are not its outflow.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 
 /// What counts as a jam and which jams enter the summary's averages.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -105,6 +110,11 @@ pub struct JamTracker {
     sizes: Vec<u64>,
     next_id: u64,
     last: Option<(u64, u64, usize)>,
+    /// Identified frames: the identities of the frame before, in its
+    /// driving order.
+    ids_before: Vec<u64>,
+    /// Identified frames: each identity's index in the frame now.
+    index: HashMap<u64, usize>,
 }
 
 /// Summary statistics of the jams of a window.
@@ -155,19 +165,23 @@ impl JamTracker {
     /// how vehicle indices shift on an open road). `touching` is the
     /// recorded gap of two vehicles bumper to bumper: L - 1 for vehicles of
     /// L cells, whose recorded gap is the distance to the next position
-    /// minus one.
+    /// minus one. `ids`, each vehicle's identity in the order of `speeds`
+    /// and those of the road lane's leavers of the step, are for one road
+    /// lane of several, where N varies and vehicles come and go sideways
+    /// (`None`: one lane, whose indices follow the vehicles).
     pub fn push(
         &mut self,
         step: u64,
         (cells, first, open, next_id): (u32, u32, bool, u64),
         (gaps, touching): (&[u32], u32),
         speeds: &[u8],
+        ids: Option<(&[u64], &[u64])>,
     ) {
         let n = speeds.len();
         let k = i64::from(cells);
         self.find_clusters(first, cells, open, (gaps, touching), speeds);
-        let consecutive =
-            matches!(self.last, Some((s, _, nn)) if s + 1 == step && (open || nn == n));
+        let consecutive = matches!(self.last, Some((s, _, nn))
+            if s + 1 == step && (open || ids.is_some() || nn == n));
         let shift = match self.last {
             Some((_, id, _)) if open => next_id.saturating_sub(id) as usize,
             _ => 0,
@@ -218,6 +232,13 @@ impl JamTracker {
                 best_old[p.1] = Some(i);
             }
         }
+        if let Some((ids, _)) = ids
+            && !old.is_empty()
+        {
+            self.index.clear();
+            self.index
+                .extend(ids.iter().enumerate().map(|(i, &id)| (id, i)));
+        }
         let mut taken = vec![false; old.len()];
         let mut next = Vec::with_capacity(self.clusters.len());
         for (c, cl) in self.clusters.clone().into_iter().enumerate() {
@@ -236,14 +257,18 @@ impl JamTracker {
                     row.tail_moved += cl.tail - (l.now.tail + s);
                     let head_before = l.now.tail + s + l.now.size as i64 - 1;
                     row.head_moved += cl.tail + cl.size as i64 - 1 - head_before;
-                    let h = l.now.head_index + shift;
-                    let out = if open {
-                        h.saturating_sub(cl.head_index)
+                    if let Some((_, left)) = ids {
+                        row.vehicles_out += self.driven_out(&l.now, speeds, left);
                     } else {
-                        (h + n - cl.head_index) % n.max(1)
-                    };
-                    if out as u64 <= l.now.size {
-                        row.vehicles_out += out as u64;
+                        let h = l.now.head_index + shift;
+                        let out = if open {
+                            h.saturating_sub(cl.head_index)
+                        } else {
+                            (h + n - cl.head_index) % n.max(1)
+                        };
+                        if out as u64 <= l.now.size {
+                            row.vehicles_out += out as u64;
+                        }
                     }
                     next.push(Live { row, now: cl });
                 }
@@ -270,6 +295,24 @@ impl JamTracker {
         }
         self.live = next;
         self.last = Some((step, next_id, n));
+        if let Some((ids, _)) = ids {
+            self.ids_before.clear();
+            self.ids_before.extend_from_slice(ids);
+        }
+    }
+
+    /// The members of the jam `was` of the frame before (identified
+    /// frames) that now move in the same road lane or have `left` it off
+    /// its end: they drove out of its head, since a stopped vehicle bumper
+    /// to bumper behind a stopped one cannot move. [`JamTracker::index`]
+    /// holds the frame now.
+    fn driven_out(&self, was: &Cluster, speeds: &[u8], left: &[u64]) -> u64 {
+        let m = self.ids_before.len();
+        let size = (was.size as usize).min(m);
+        (0..size)
+            .map(|d| self.ids_before[(was.head_index + m - d) % m.max(1)])
+            .filter(|id| left.contains(id) || self.index.get(id).is_some_and(|&i| speeds[i] > 0))
+            .count() as u64
     }
 
     fn count_size(&mut self, size: u64) {
@@ -444,7 +487,7 @@ mod tests {
     fn track(k: u32, frames: &[(Vec<u32>, Vec<u8>)], opts: JamOptions) -> JamResult {
         let mut t = JamTracker::new(opts);
         for (step, (x, v)) in frames.iter().enumerate() {
-            t.push(step as u64, (k, x[0], false, 0), (&gaps(x, k), 0), v);
+            t.push(step as u64, (k, x[0], false, 0), (&gaps(x, k), 0), v, None);
         }
         t.finish()
     }
@@ -547,5 +590,49 @@ mod tests {
             },
         );
         assert!(r.jams.is_empty());
+    }
+
+    /// A road lane of several: frames with identities, N varying.
+    fn track_ids(k: u32, frames: &[(Vec<u32>, Vec<u8>, Vec<u64>)]) -> JamResult {
+        let mut t = JamTracker::new(JamOptions {
+            min_size: 2,
+            min_lifetime: 2,
+        });
+        for (step, (x, v, ids)) in frames.iter().enumerate() {
+            let g = gaps(x, k);
+            t.push(
+                step as u64,
+                (k, x[0], false, 0),
+                (&g, 0),
+                v,
+                Some((ids, &[])),
+            );
+        }
+        t.finish()
+    }
+
+    /// A jam's head that changes road lane leaves it sideways: only the
+    /// member that then drives on in the road lane is its outflow (by
+    /// indices, the head's going would count as one more).
+    #[test]
+    fn a_member_that_changes_road_lane_is_no_outflow() {
+        let frames = [
+            // Vehicles 0..=3 stopped in cells 2..=5, vehicle 4 moving.
+            (
+                vec![2, 3, 4, 5, 8],
+                vec![0, 0, 0, 0, 1],
+                vec![0, 1, 2, 3, 4],
+            ),
+            // Vehicle 3, the head, changed road lane.
+            (vec![2, 3, 4, 9], vec![0, 0, 0, 1], vec![0, 1, 2, 4]),
+            // Vehicle 2 drives on.
+            (vec![2, 3, 5, 0], vec![0, 0, 1, 1], vec![0, 1, 2, 4]),
+        ];
+        let r = track_ids(10, &frames);
+        assert_eq!(r.jams.len(), 1, "{:?}", r.jams);
+        let j = &r.jams[0];
+        assert_eq!((j.lifetime(), j.max_size, j.size_steps), (3, 4, 9));
+        assert_eq!(j.vehicles_out, 1);
+        assert_eq!(j.downstream_front_speed(), Some(-1.0));
     }
 }

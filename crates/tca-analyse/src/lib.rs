@@ -13,7 +13,7 @@
 //! * [`source`] reads recordings: metadata from the summary section, frames
 //!   by a bounded streaming pass in which decoding runs on its own thread.
 //! * [`report`] writes one recording's outputs (CSV, PNG, `summary.json`),
-//!   [`road`] those of a ring of several road lanes (the whole road and
+//!   [`road`] those of a ring or an open road of several road lanes (the whole road and
 //!   each road lane, and the lane changes),
 //!   [`batch`] the many-recording ones (`fundamental.csv`, fundamental
 //!   diagrams, density-resolved heat maps).

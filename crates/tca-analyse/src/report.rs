@@ -138,7 +138,7 @@ pub struct RunReport {
     pub result: AnalysisResult,
     /// The `summary.json` document.
     pub summary: Value,
-    /// A ring of several road lanes: each road lane's averages and the
+    /// A road of several road lanes: each road lane's averages and the
     /// lane changes (`None` for a single lane).
     pub lanes: Option<crate::road::RoadLanes>,
 }
@@ -287,8 +287,8 @@ pub(crate) fn out_err(path: &Path) -> impl Fn(io::Error) -> AnalyseError + '_ {
 }
 
 /// Analyses one recording; with `out` it writes every output file there.
-/// A ring of several road lanes is analysed as a whole and per road lane
-/// ([`crate::road`]).
+/// A road of several road lanes (a ring or an open road) is analysed as a
+/// whole and per road lane ([`crate::road`]).
 pub fn analyse(
     path: &Path,
     opts: &RunOptions,
@@ -307,12 +307,6 @@ pub fn analyse(
                 tca_sim::multilane::MAX_ROAD_LANES
             ),
         }));
-    }
-    if road_lanes > 1 && run.meta.as_ref().is_some_and(|m| m.config.is_open()) {
-        return Err(AnalyseError::Usage(format!(
-            "{}: an open road of {road_lanes} road lanes: its analysis is not supported yet (tca check verifies the recording; tca run prints its per-lane summary)",
-            path.display()
-        )));
     }
     if road_lanes > 1 {
         return crate::road::analyse_road(path, opts, out, (records, run), aopts, road_lanes);

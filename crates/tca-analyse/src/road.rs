@@ -1,19 +1,28 @@
-//! Rings of several road lanes (schema version 6): the whole road and each
-//! road lane, and the lane changes, from the recorded states alone.
+//! Roads of several road lanes (rings, schema version 6, and open roads,
+//! version 7): the whole road and each road lane, and the lane changes,
+//! from the recorded states alone.
 //!
-//! A multi-lane `tca.State` lists the vehicles in identity order, each with
-//! its road lane. Every frame is split into one single-lane ring frame per
-//! road lane: that road lane's vehicles sorted by position (their driving
-//! order), gaps within the road lane. Each road lane's frames feed an
-//! [`Analysis`] of their own ([`Analysis::road_lane`]: N varies as vehicles
-//! change road lane), so a road lane gets everything a single-lane ring
-//! does but jams. The whole road's averages are those of `tca run --lanes`:
-//! the road's vehicles over its R K cells (per road lane on average), and
-//! its histograms are the road lanes' added (every gap within its own road
-//! lane). A lane change is a vehicle whose road lane differs between two
-//! consecutive states (a vehicle changes at most one road lane a step), so
-//! the window's changes are counted against the state before each of its
-//! steps, the state before the window included.
+//! A multi-lane `tca.State` lists the vehicles in identity order on a ring,
+//! road lane by road lane on an open road, each with its road lane. Every
+//! frame is split into one single-lane frame per road lane: that road
+//! lane's vehicles sorted by position (their driving order), gaps within
+//! the road lane (on an open road the front vehicle's reaching the road's
+//! end). Each road lane's frames feed an [`Analysis`] of their own
+//! ([`Analysis::road_lane`]: N varies as vehicles change road lane), so a
+//! road lane gets everything a single-lane road does. What a road lane's
+//! frame cannot tell of itself comes beside it ([`LaneMoves`]): the
+//! vehicles' identities (on a ring their index in the state), by which its
+//! jams follow their members, and on an open road the entrants at its
+//! entrance (its next identity's advance) and the cells its leavers left
+//! from (by their identities in the state before). The whole road's
+//! averages are those of `tca run --lanes`: the road's vehicles over its
+//! R K cells (per road lane on average, as are an open road's entries and
+//! exits per step), and its histograms are the road lanes' added (every
+//! gap within its own road lane). A lane change is a vehicle whose road
+//! lane differs between two consecutive states (a vehicle changes at most
+//! one road lane a step; a leaver counts in the road lane it left from),
+//! so the window's changes are counted against the state before each of
+//! its steps, the state before the window included.
 
 use std::io::Write;
 use std::path::Path;
@@ -21,8 +30,11 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
+use std::collections::HashMap;
+
 use crate::analysis::{
-    Analysis, AnalysisOptions, AnalysisResult, Discard, FrameError, Observer, StepRow, Sums,
+    Analysis, AnalysisOptions, AnalysisResult, Discard, FrameError, LaneMoves, Observer, StepRow,
+    Sums,
 };
 use crate::frame::Frame;
 use crate::hist::JointHistogram;
@@ -38,18 +50,25 @@ pub fn lane_dir(l: usize) -> String {
     format!("lane-{l}")
 }
 
-/// A multi-lane frame split into its road lanes' single-lane ring frames.
+/// A multi-lane frame split into its road lanes' single-lane frames.
 #[derive(Debug, Clone, Default)]
 pub struct LaneSplit {
     lanes: usize,
     step: u64,
     cells: u32,
-    /// Positions in identity order (scratch).
+    open: bool,
+    /// Positions in the order of the state (scratch).
     x: Vec<u32>,
-    /// Per road lane: its vehicles (identity order indices) by position.
+    /// Per road lane: its vehicles (indices into the state) by position.
     members: Vec<Vec<u32>>,
     gaps: Vec<Vec<u32>>,
     speeds: Vec<Vec<u8>>,
+    /// Per road lane: its vehicles' identities by position (on a ring, the
+    /// index into the state, which names a vehicle in every state).
+    ids: Vec<Vec<u64>>,
+    /// Open road: per road lane, the speeds and identities of its leavers.
+    exit_speeds: Vec<Vec<u8>>,
+    exit_ids: Vec<Vec<u64>>,
 }
 
 impl LaneSplit {
@@ -61,13 +80,17 @@ impl LaneSplit {
             members: vec![Vec::new(); r],
             gaps: vec![Vec::new(); r],
             speeds: vec![Vec::new(); r],
+            ids: vec![Vec::new(); r],
+            exit_speeds: vec![Vec::new(); r],
+            exit_ids: vec![Vec::new(); r],
             ..Self::default()
         }
     }
 
     /// Splits `f`, checking it by the schema's rules (every gap below K,
     /// whole turns), every road lane below R and no two vehicles in one
-    /// cell of a road lane.
+    /// cell of a road lane. On an open road each road lane's front vehicle
+    /// has the empty cells up to the road's end ahead of it.
     pub fn split(&mut self, f: &Frame) -> Result<(), FrameError> {
         f.validate_counts()?;
         let n = f.vehicles();
@@ -82,33 +105,37 @@ impl LaneSplit {
         f.validate_extent(sum)?;
         self.step = f.step;
         self.cells = f.cells;
-        for m in &mut self.members {
-            m.clear();
-        }
-        for (i, &l) in f.lanes.iter().enumerate() {
-            let m = self
-                .members
-                .get_mut(usize::from(l))
-                .ok_or(FrameError::RoadLane {
-                    step: f.step,
-                    index: i,
-                    lane: l,
-                    lanes: self.lanes as u32,
-                })?;
-            m.push(i as u32);
-        }
+        self.open = f.open;
+        distribute(
+            &mut self.exit_speeds,
+            f.step,
+            f.exit_lanes,
+            f.exit_speeds.iter().copied(),
+        )?;
+        distribute(
+            &mut self.exit_ids,
+            f.step,
+            f.exit_lanes,
+            f.exit_ids.iter().copied(),
+        )?;
+        distribute(&mut self.members, f.step, f.lanes, 0u32..)?;
         let k = u64::from(f.cells);
         for (l, m) in self.members.iter_mut().enumerate() {
             let x = &self.x;
+            // An open road lists each road lane in driving order already.
             m.sort_unstable_by_key(|&i| x[i as usize]);
             let (gaps, speeds) = (&mut self.gaps[l], &mut self.speeds[l]);
+            let ids = &mut self.ids[l];
             gaps.clear();
             speeds.clear();
+            ids.clear();
             for (j, &i) in m.iter().enumerate() {
                 let here = u64::from(x[i as usize]);
-                // The leader: the next one up, or the first one a turn on.
+                // The leader: the next one up, or the first one a turn on
+                // (on an open road, the road's end, a cell past the last).
                 let ahead = match m.get(j + 1) {
                     Some(&a) => u64::from(x[a as usize]),
+                    None if f.open => k,
                     None => u64::from(x[m[0] as usize]) + k,
                 };
                 if ahead == here {
@@ -122,12 +149,15 @@ impl LaneSplit {
                 }
                 gaps.push((ahead - here - 1) as u32);
                 speeds.push(f.speeds[i as usize]);
+                ids.push(f.ids.get(i as usize).copied().unwrap_or(u64::from(i)));
             }
         }
         Ok(())
     }
 
-    /// Road lane `l` of the frame split last: a single-lane ring frame.
+    /// Road lane `l` of the frame split last: a single-lane frame (on an
+    /// open road with its leavers' speeds, and a `next_id` that is no
+    /// identity: a road lane's vehicles do not count down from one).
     pub fn lane(&self, l: usize) -> Frame<'_> {
         let first = self.members[l].first().map_or(0, |&i| self.x[i as usize]);
         Frame {
@@ -136,9 +166,52 @@ impl LaneSplit {
             first_position: first,
             gaps: &self.gaps[l],
             speeds: &self.speeds[l],
+            open: self.open,
+            exit_speeds: if self.open { &self.exit_speeds[l] } else { &[] },
+            next_id: if self.open {
+                self.gaps[l].len() as u64
+            } else {
+                0
+            },
             ..Frame::default()
         }
     }
+
+    /// The identities of road lane `l`'s vehicles of the frame split last,
+    /// in its driving order.
+    pub fn lane_ids(&self, l: usize) -> &[u64] {
+        &self.ids[l]
+    }
+
+    /// The identities of road lane `l`'s leavers of the frame split last
+    /// (open road), in the order they left.
+    pub fn lane_exit_ids(&self, l: usize) -> &[u64] {
+        &self.exit_ids[l]
+    }
+}
+
+/// Clears `lists`, one a road lane, and pushes each of `values` to the list
+/// of its road lane in `lanes`, refusing a road lane the road lacks.
+fn distribute<T>(
+    lists: &mut [Vec<T>],
+    step: u64,
+    lanes: &[u8],
+    values: impl IntoIterator<Item = T>,
+) -> Result<(), FrameError> {
+    lists.iter_mut().for_each(Vec::clear);
+    let r = lists.len() as u32;
+    for (index, (&lane, v)) in lanes.iter().zip(values).enumerate() {
+        lists
+            .get_mut(usize::from(lane))
+            .ok_or(FrameError::RoadLane {
+                step,
+                index,
+                lane,
+                lanes: r,
+            })?
+            .push(v);
+    }
+    Ok(())
 }
 
 /// The lane changes of a window.
@@ -184,6 +257,13 @@ pub struct RoadLanes {
     pub mean_speeds: Vec<f64>,
     /// The lane changes.
     pub changes: LaneChangeCounts,
+    /// Open road: each road lane's entrants per step (at its entrance, not
+    /// sideways), vehicles/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub inflows: Option<Vec<f64>>,
+    /// Open road: each road lane's leavers per step, vehicles/s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outflows: Option<Vec<f64>>,
 }
 
 impl RoadLanes {
@@ -240,12 +320,16 @@ pub struct RoadResult {
 impl RoadResult {
     /// The road lanes' averages and the lane changes.
     pub fn road_lanes(&self) -> RoadLanes {
+        let of = |f: fn(&AnalysisResult) -> f64| self.lanes.iter().map(f).collect::<Vec<_>>();
+        let open = self.road.open;
         RoadLanes {
             lanes: self.lanes.len() as u32,
-            densities: self.lanes.iter().map(|l| l.global.density).collect(),
-            flows: self.lanes.iter().map(|l| l.global.flow).collect(),
-            mean_speeds: self.lanes.iter().map(|l| l.global.mean_speed).collect(),
+            densities: of(|l| l.global.density),
+            flows: of(|l| l.global.flow),
+            mean_speeds: of(|l| l.global.mean_speed),
             changes: self.changes,
+            inflows: open.then(|| of(|l| ratio(l.entered, l.global.steps))),
+            outflows: open.then(|| of(|l| ratio(l.left, l.global.steps))),
         }
     }
 }
@@ -258,18 +342,28 @@ pub struct RoadAnalysis {
     lanes: Vec<Analysis>,
     split: LaneSplit,
     sums: Sums,
-    /// The step and road lanes of the state read last.
-    before: Option<(u64, Vec<u8>)>,
+    /// The step of the state read last, and each of its vehicles' road
+    /// lane and cell by identity (on a ring, the index into the state).
+    before: Option<u64>,
+    was: HashMap<u64, (u8, u32)>,
+    /// Open road: each road lane's next identity in the state read last.
+    next_ids_before: Vec<u64>,
+    /// Scratch: positions of an unsplit state, one road lane's leavers.
+    x: Vec<u32>,
+    exits: Vec<(u32, u8)>,
     changes: LaneChangeCounts,
-    /// K and N of the first state of the window.
-    ring: Option<(u32, usize)>,
+    /// K and N of the first state of the window, and whether the road is
+    /// open (N then varies).
+    ring: Option<(u32, usize, bool)>,
+    vehicles_range: (u64, u64),
     first_step: Option<u64>,
     last_step: Option<u64>,
 }
 
 impl RoadAnalysis {
-    /// The analysis of a ring of `lanes` road lanes, each road lane
-    /// measured as `opts` says (but jams and flux, which do not apply).
+    /// The analysis of a road (a ring or an open road) of `lanes` road
+    /// lanes, each road lane measured as `opts` says (but the flux, which
+    /// does not apply).
     pub fn new(opts: AnalysisOptions, lanes: u32) -> Self {
         Self {
             from: opts.from,
@@ -280,8 +374,13 @@ impl RoadAnalysis {
             split: LaneSplit::new(lanes),
             sums: Sums::default(),
             before: None,
+            was: HashMap::new(),
+            next_ids_before: Vec::new(),
+            x: Vec::new(),
+            exits: Vec::new(),
             changes: LaneChangeCounts::default(),
             ring: None,
+            vehicles_range: (u64::MAX, 0),
             first_step: None,
             last_step: None,
         }
@@ -313,17 +412,37 @@ impl RoadAnalysis {
     ) -> Result<Option<StepChanges>, FrameError> {
         if !self.in_window(f.step) {
             f.validate_counts()?;
-            self.remember(f);
+            self.remember(f)?;
             return Ok(None);
         }
         let (step, k, n) = (f.step, f.cells, f.vehicles());
         FrameError::check_order(step, self.last_step)?;
         match self.ring {
-            None => self.ring = Some((k, n)),
-            Some(was) if was != (k, n) => return Err(FrameError::changed(step, (k, n), was)),
+            None => self.ring = Some((k, n, f.open)),
+            // N varies on an open road, K never.
+            Some((was_k, was_n, open)) if was_k != k || (!open && was_n != n) => {
+                return Err(FrameError::changed(step, (k, n), (was_k, was_n)));
+            }
+            Some((_, _, open)) if open != f.open => {
+                return Err(FrameError::Boundary {
+                    step,
+                    now: if f.open { "an open road" } else { "a ring" },
+                    was: if open { "an open road" } else { "a ring" },
+                });
+            }
             Some(_) => {}
         }
         self.split.split(f)?;
+        let range = &mut self.vehicles_range;
+        *range = (range.0.min(n as u64), range.1.max(n as u64));
+        // The leavers' cells only between consecutive states of the
+        // window, as the single-lane analysis counts them (so the detectors
+        // agree); the entrants of every step of the window, against the
+        // state before it too, as `tca run` and `tca sweep` count them.
+        let follows = self
+            .last_step
+            .is_some_and(|s| s.checked_add(1) == Some(step));
+        let after = self.before.and_then(|s| s.checked_add(1)) == Some(step);
         let mut row = StepRow {
             step,
             ..StepRow::default()
@@ -336,49 +455,93 @@ impl RoadAnalysis {
             row.cells += u64::from(k);
             row.sum_speed += sum_speed;
             row.stopped += stopped;
+            self.exits.clear();
+            let mut entered = 0;
+            if f.open && after {
+                entered = f.lane_next_ids.get(l).map_or(0, |&now| {
+                    now.saturating_sub(self.next_ids_before.get(l).copied().unwrap_or(now))
+                });
+            }
+            if f.open && follows {
+                for ((&id, &lane), &v) in f.exit_ids.iter().zip(f.exit_lanes).zip(f.exit_speeds) {
+                    if usize::from(lane) == l
+                        && let Some(&(_, x)) = self.was.get(&id)
+                    {
+                        self.exits.push((x, v));
+                    }
+                }
+            }
+            let moves = LaneMoves {
+                entered,
+                exits: &self.exits,
+                ids: self.split.lane_ids(l),
+                left: self.split.lane_exit_ids(l),
+            };
             match lanes.get_mut(l) {
-                Some(obs) => a.push(&frame, obs)?,
-                None => a.push(&frame, &mut Discard)?,
+                Some(obs) => a.push_lane(&frame, obs, &moves)?,
+                None => a.push_lane(&frame, &mut Discard, &moves)?,
             }
         }
         self.sums.push(&row);
         road.step(&row);
         self.first_step.get_or_insert(step);
         self.last_step = Some(step);
-        let changes = match &self.before {
-            Some((s, was)) if s.checked_add(1) == Some(step) && was.len() == n => {
-                let (mut left, mut right) = (0u64, 0u64);
-                for (&a, &b) in was.iter().zip(f.lanes) {
+        let changes = if after {
+            let (mut left, mut right) = (0u64, 0u64);
+            // A vehicle keeps its identity across a lane change; entrants
+            // have none before, and a leaver counts in the road lane it
+            // left from (the run changes lanes before it moves).
+            let now = (0..n).map(|i| (self.split_id(f, i), f.lanes[i]));
+            let gone = f.exit_ids.iter().copied().zip(f.exit_lanes.iter().copied());
+            for (id, b) in now.chain(gone) {
+                if let Some(&(a, _)) = self.was.get(&id) {
                     left += u64::from(b > a);
                     right += u64::from(b < a);
                 }
-                let c = &mut self.changes;
-                c.total += left + right;
-                c.to_left += left;
-                c.to_right += right;
-                c.steps += 1;
-                c.vehicle_steps += n as u64;
-                Some(StepChanges {
-                    step,
-                    to_left: left,
-                    to_right: right,
-                })
             }
-            _ => None,
+            let c = &mut self.changes;
+            c.total += left + right;
+            c.to_left += left;
+            c.to_right += right;
+            c.steps += 1;
+            c.vehicle_steps += n as u64;
+            Some(StepChanges {
+                step,
+                to_left: left,
+                to_right: right,
+            })
+        } else {
+            None
         };
-        self.remember(f);
+        self.remember(f)?;
         Ok(changes)
     }
 
-    fn remember(&mut self, f: &Frame) {
-        let (_, lanes) = self.before.get_or_insert_with(|| (0, Vec::new()));
-        lanes.clear();
-        lanes.extend_from_slice(f.lanes);
-        if lanes.is_empty() {
+    /// The identity of vehicle `i` of `f`: carried on an open road, its
+    /// index on a ring.
+    fn split_id(&self, f: &Frame, i: usize) -> u64 {
+        f.ids.get(i).copied().unwrap_or(i as u64)
+    }
+
+    /// Keeps the step, each vehicle's road lane and cell by identity and
+    /// each road lane's next identity of `f`, for the state after it.
+    fn remember(&mut self, f: &Frame) -> Result<(), FrameError> {
+        self.before = Some(f.step);
+        self.was.clear();
+        if f.has_lanes() {
+            f.lane_positions_into(&mut self.x)?;
+        } else {
             // No vehicles, or a state without road lanes: all in road lane 0.
-            lanes.resize(f.vehicles(), 0);
+            self.x.clear();
+            self.x.resize(f.vehicles(), 0);
         }
-        self.before.as_mut().expect("just set").0 = f.step;
+        for i in 0..f.vehicles() {
+            let lane = f.lanes.get(i).copied().unwrap_or(0);
+            self.was.insert(self.split_id(f, i), (lane, self.x[i]));
+        }
+        self.next_ids_before.clear();
+        self.next_ids_before.extend_from_slice(f.lane_next_ids);
+        Ok(())
     }
 
     /// Ends the analysis.
@@ -392,22 +555,36 @@ impl RoadAnalysis {
                 None => a.finish(&mut Discard),
             })
             .collect();
-        let (cells, vehicles) = self.ring.map_or((0, 0), |(k, n)| (k, n as u64));
+        let (cells, vehicles, open) = self
+            .ring
+            .map_or((0, 0, false), |(k, n, open)| (k, n as u64, open));
         let mut hist = JointHistogram::new(cells.max(1));
         for r in &results {
             if r.hist.cap() == hist.cap() {
                 hist.merge(&r.hist);
             }
         }
+        let global = self.sums.averages();
+        let road_cells = f64::from(cells) * results.len() as f64;
+        let (vehicles, vehicles_range) = if open {
+            let range = if self.vehicles_range.0 > self.vehicles_range.1 {
+                (0, 0)
+            } else {
+                self.vehicles_range
+            };
+            ((global.density * road_cells).round() as u64, range)
+        } else {
+            (vehicles, (vehicles, vehicles))
+        };
         let road = AnalysisResult {
             cells,
             vehicles,
-            open: false,
-            vehicles_range: (vehicles, vehicles),
-            entered: 0,
-            left: 0,
+            open,
+            vehicles_range,
+            entered: results.iter().map(|r| r.entered).sum(),
+            left: results.iter().map(|r| r.left).sum(),
             steps_seen: self.first_step.zip(self.last_step),
-            global: self.sums.averages(),
+            global,
             hist,
             order: None,
             spacetime: None,
@@ -452,10 +629,7 @@ pub(crate) fn analyse_road(
     let window = (aopts.from, aopts.to);
     let r = road_lanes as usize;
     let mut analysis = RoadAnalysis::new(aopts, road_lanes);
-    let lane_opts = RunOptions {
-        jams: None,
-        ..opts.clone()
-    };
+    let lane_opts = opts.clone();
     let road_opts = RunOptions {
         order: None,
         detectors: Vec::new(),
@@ -541,6 +715,18 @@ pub(crate) fn analyse_road(
         "lane_changes".into(),
         changes_json(&lanes, result.road.cells, cell_m),
     );
+    if let (Some(inflows), Some(outflows)) = (&lanes.inflows, &lanes.outflows) {
+        // The whole road's rates per road lane on average, as its density
+        // and as `tca sweep --lanes` gives them.
+        let (road, r) = (&result.road, f64::from(road_lanes));
+        let mean = |n: u64| ratio(n, road.global.steps) / r;
+        if let Some(o) = obj.get_mut("open_road").and_then(Value::as_object_mut) {
+            o.insert("inflow".into(), json!(mean(road.entered)));
+            o.insert("outflow".into(), json!(mean(road.left)));
+        }
+        obj.insert("lane_inflows".into(), json!(inflows));
+        obj.insert("lane_outflows".into(), json!(outflows));
+    }
     let usage = lanes.usage();
     let mut lane_reports = Vec::with_capacity(r);
     for (l, lr) in result.lanes.iter().enumerate() {
@@ -723,5 +909,75 @@ mod tests {
         assert_eq!(lanes.flows, [0.0, 0.15]);
         assert_eq!(r.road.hist.total(), 4);
         assert_eq!(r.lanes[0].vehicles_range, (0, 1));
+    }
+
+    /// An open road of two road lanes on 10 cells: at step 0 road lane 0
+    /// holds vehicles 1 and 0 at cells 3 and 6, road lane 1 vehicle 2^48 at
+    /// cell 4; at step 1 vehicle 0 has left road lane 0 from cell 6,
+    /// vehicle 2 entered it, vehicle 1 is at 5 and vehicle 2^48 at 5 beside
+    /// it. Each road lane's front vehicle has the cells up to the end ahead.
+    #[test]
+    fn an_open_road_splits_with_its_entrants_and_leavers() {
+        const L1: u64 = 1 << 48;
+        let s0 = Frame {
+            step: 0,
+            cells: 10,
+            first_position: 3,
+            gaps: &[2, 7, 8],
+            speeds: &[1, 2, 1],
+            open: true,
+            lanes: &[0, 0, 1],
+            ids: &[1, 0, L1],
+            lane_next_ids: &[2, L1 + 1],
+            ..Frame::default()
+        };
+        let s1 = Frame {
+            step: 1,
+            first_position: 0,
+            gaps: &[4, 9, 4],
+            speeds: &[1, 2, 1],
+            ids: &[2, 1, L1],
+            lane_next_ids: &[3, L1 + 1],
+            exit_speeds: &[4],
+            exit_lanes: &[0],
+            exit_ids: &[0],
+            ..s0
+        };
+        s0.validate().unwrap();
+        s1.validate().unwrap();
+        let mut split = LaneSplit::new(2);
+        split.split(&s1).unwrap();
+        let l0 = split.lane(0);
+        assert_eq!(
+            (l0.first_position, l0.gaps, l0.speeds, l0.exit_speeds),
+            (0, &[4u32, 4][..], &[1u8, 2][..], &[4u8][..])
+        );
+        l0.validate().unwrap();
+        assert_eq!(split.lane_ids(0), [2, 1]);
+        let l1 = split.lane(1);
+        assert_eq!((l1.first_position, l1.gaps), (5, &[4u32][..]));
+        assert!(l1.exit_speeds.is_empty());
+        let opts = AnalysisOptions {
+            spacetime: None,
+            order: None,
+            ..AnalysisOptions::default()
+        };
+        let mut a = RoadAnalysis::new(opts, 2);
+        let mut none: [Discard; 0] = [];
+        assert_eq!(a.push(&s0, &mut Discard, &mut none).unwrap(), None);
+        let c = a.push(&s1, &mut Discard, &mut none).unwrap().unwrap();
+        assert_eq!((c.to_left, c.to_right), (0, 0));
+        let r = a.finish(&mut none);
+        assert!(r.road.open);
+        assert_eq!((r.lanes[0].entered, r.lanes[0].left), (1, 1));
+        assert_eq!((r.lanes[1].entered, r.lanes[1].left), (0, 0));
+        assert_eq!(
+            (r.road.entered, r.road.left, r.road.vehicles_range),
+            (1, 1, (3, 3))
+        );
+        let lanes = r.road_lanes();
+        assert_eq!(lanes.inflows, Some(vec![0.5, 0.0]));
+        assert_eq!(lanes.outflows, Some(vec![0.5, 0.0]));
+        assert_eq!(lanes.densities, [0.2, 0.1]);
     }
 }

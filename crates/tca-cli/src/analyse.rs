@@ -28,13 +28,13 @@ pub enum ColourArg {
 /// Arguments of `tca analyse`.
 #[derive(Debug, Clone, Args)]
 pub struct AnalyseArgs {
-    /// The recording (.mcap) to analyse. A ring of several road lanes is
-    /// analysed as a whole road (OUT/summary.json with each road lane's
-    /// density, flow, speed and share of the vehicles and the lane changes;
+    /// The recording (.mcap) to analyse. A road of several road lanes (a
+    /// ring or an open road) is analysed as a whole road (OUT/summary.json
+    /// with each road lane's density, flow, speed and share of the vehicles,
+    /// on an open road its entries and exits per step, and the lane changes;
     /// OUT/lane_changes.csv; the histograms of every road lane together)
     /// and per road lane in OUT/lane-L/ (L = 0 the rightmost: series,
-    /// histograms, space-time diagram, order parameters, detectors; no jams).
-    /// An open road of several road lanes is refused (not analysed yet).
+    /// histograms, space-time diagram, order parameters, detectors, jams).
     #[arg(required_unless_present = "batch", conflicts_with = "batch")]
     pub input: Option<PathBuf>,
     /// Analyse many recordings (files or directories of .mcap files) into
@@ -348,10 +348,21 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
     set.commit()?;
     let g = &rep.result.global;
     let r = &rep.result;
+    let changes = |l: &tca_analyse::road::RoadLanes| {
+        format!(
+            ", {} road lanes, {}",
+            l.lanes,
+            crate::words::count(l.changes.total, "lane change")
+        )
+    };
     let vehicles = if r.open {
         format!(
-            "open road, N = {}..{}, {} in, {} out",
-            r.vehicles_range.0, r.vehicles_range.1, r.entered, r.left
+            "open road, N = {}..{}, {} in, {} out{}",
+            r.vehicles_range.0,
+            r.vehicles_range.1,
+            r.entered,
+            r.left,
+            rep.lanes.as_ref().map(changes).unwrap_or_default()
         )
     } else if let Some(l) = &rep.lanes {
         format!(

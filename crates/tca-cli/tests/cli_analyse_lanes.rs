@@ -31,6 +31,65 @@ fn record(dir: &Path, name: &str, line: &str) -> (std::path::PathBuf, Value) {
     (file, json(&summary))
 }
 
+/// The whole road's averages, the road lanes' and the lane changes of an
+/// analysis's summary `s` are those of the run's summary `run` (which
+/// changed lanes), to the last bit.
+fn agrees_with_the_run(s: &Value, run: &Value, name: &str) {
+    for key in [
+        "density",
+        "flow",
+        "mean_speed",
+        "lane_densities",
+        "lane_flows",
+        "lane_mean_speeds",
+        "lanes",
+    ] {
+        assert_eq!(s[key], run[key], "{name} {key}");
+    }
+    let changes = &s["lane_changes"];
+    assert!(run["lane_changes"]["total"].as_u64().unwrap() > 0, "{run}");
+    for key in ["total", "per_step", "per_vehicle"] {
+        assert_eq!(changes[key], run["lane_changes"][key], "{name} {key}");
+    }
+}
+
+/// Analyses a recording of several road lanes and a single-lane one with
+/// the flags `extra` into DIR/a-road and DIR/a-single, checks that the
+/// series, order parameters, detectors, histograms, space-time diagram and
+/// `files` of road lane 0 are the single lane's byte for byte and returns
+/// both summaries.
+fn lane_0_as_single(
+    dir: &Path,
+    (road, single): (&Path, &Path),
+    extra: &str,
+    files: &[&str],
+) -> (Value, Value) {
+    let (a, b) = (dir.join("a-road"), dir.join("a-single"));
+    analyse(road, &a, &args(extra));
+    analyse(single, &b, &args(extra));
+    let lane = a.join("lane-0");
+    let common = [
+        "series.csv",
+        "order.csv",
+        "detectors.csv",
+        "hist_speed.csv",
+        "hist_space_gap.csv",
+        "hist_time_gap.csv",
+        "spacetime.png",
+    ];
+    for f in common.iter().chain(files) {
+        let read = |d: &Path| {
+            let p = d.join(f);
+            std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+        };
+        assert!(read(&lane) == read(&b), "{f} differs");
+    }
+    (
+        json(&lane.join("summary.json")),
+        json(&b.join("summary.json")),
+    )
+}
+
 fn analyse(file: &Path, out: &Path, extra: &[&str]) {
     ok(tca()
         .arg("analyse")
@@ -61,22 +120,8 @@ fn lane_averages_and_lane_changes_equal_the_runs_own() {
         let out = dir.path().join(format!("{name}-out"));
         analyse(&file, &out, &[]);
         let s = json(&out.join("summary.json"));
-        for key in [
-            "density",
-            "flow",
-            "mean_speed",
-            "lane_densities",
-            "lane_flows",
-            "lane_mean_speeds",
-            "lanes",
-        ] {
-            assert_eq!(s[key], run[key], "{name} {key}");
-        }
+        agrees_with_the_run(&s, &run, name);
         let changes = &s["lane_changes"];
-        assert!(run["lane_changes"]["total"].as_u64().unwrap() > 0, "{run}");
-        for key in ["total", "per_step", "per_vehicle"] {
-            assert_eq!(changes[key], run["lane_changes"][key], "{name} {key}");
-        }
         let total = changes["total"].as_u64().unwrap();
         assert_eq!(
             changes["to_left"].as_u64().unwrap() + changes["to_right"].as_u64().unwrap(),
@@ -155,26 +200,12 @@ fn without_lane_changes_a_road_lane_analyses_as_the_single_lane_run() {
         "single",
         "--cells 300 --vehicles 61 --warmup 40 --steps 250 --seed 5",
     );
-    let extra = args("--detector 10 --detector 100:30 --period 50 --colour speed");
-    analyse(&road, &dir.path().join("a-road"), &extra);
-    analyse(&single, &dir.path().join("a-single"), &extra);
-    for f in [
-        "series.csv",
-        "order.csv",
-        "detectors.csv",
-        "hist_speed.csv",
-        "hist_space_gap.csv",
-        "hist_space_headway.csv",
-        "hist_time_gap.csv",
-        "hist_time_headway.csv",
-        "spacetime.png",
-    ] {
-        let a = std::fs::read(dir.path().join("a-road/lane-0").join(f)).unwrap();
-        let b = std::fs::read(dir.path().join("a-single").join(f)).unwrap();
-        assert!(a == b, "{f} differs");
-    }
-    let lane = json(&dir.path().join("a-road/lane-0/summary.json"));
-    let one = json(&dir.path().join("a-single/summary.json"));
+    let (lane, one) = lane_0_as_single(
+        dir.path(),
+        (&road, &single),
+        "--detector 10 --detector 100:30 --period 50 --colour speed",
+        &["hist_space_headway.csv", "hist_time_headway.csv"],
+    );
     for key in [
         "vehicles",
         "density",
@@ -238,6 +269,23 @@ fn a_full_road_windows_and_replacing_an_analysis() {
     assert!(!out.join("lane-2").exists());
 }
 
+/// The lane columns of `tca sweep --lanes`, which a batch writes too.
+const LANE_COLUMNS: [&str; 13] = [
+    "lanes",
+    "lane_change",
+    "ell_plus",
+    "ell_o_back",
+    "p_change",
+    "lane_densities",
+    "lane_flows",
+    "lane_mean_speeds",
+    "lane_usage",
+    "lane_changes",
+    "lane_changes_per_step",
+    "lane_changes_per_vehicle",
+    "lane_changes_per_km_h",
+];
+
 /// The values of column NAME of a CSV without quoted fields, row by row.
 fn column<'a>(csv: &'a str, name: &str) -> Vec<&'a str> {
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
@@ -278,23 +326,7 @@ fn a_batch_of_multi_lane_recordings_has_the_sweeps_lane_columns() {
     let out = dir.path().join("batch");
     analyse_batch(&runs, &out, &[]);
     let batch = read(&out.join("fundamental.csv"));
-    for name in [
-        "lanes",
-        "lane_change",
-        "ell_plus",
-        "ell_o_back",
-        "p_change",
-        "lane_densities",
-        "lane_flows",
-        "lane_mean_speeds",
-        "lane_usage",
-        "lane_changes",
-        "lane_changes_per_step",
-        "lane_changes_per_vehicle",
-        "lane_changes_per_km_h",
-        "flow",
-        "mean_speed",
-    ] {
+    for name in LANE_COLUMNS.iter().chain(&["flow", "mean_speed"]) {
         assert_eq!(column(&batch, name), column(&swept, name), "{name}");
     }
     assert!(
@@ -340,4 +372,176 @@ fn a_batch_of_multi_lane_recordings_has_the_sweeps_lane_columns() {
         "{one}"
     );
     assert!(!alone.join("lane_usage.png").exists());
+}
+
+/// Lines of `csv` past the header but column `skip`, sorted: jams
+/// born in one step may be numbered in another order when the road lane's
+/// vehicles are counted from another one.
+fn rows_but(csv: &str, skip: usize) -> Vec<String> {
+    let mut rows: Vec<String> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            [&f[..skip], &f[skip + 1..]].concat().join(",")
+        })
+        .collect();
+    rows.sort();
+    rows
+}
+
+/// Jams per road lane: without lane changes road lane 0 is the
+/// single-lane ring of the run's seed, and its jams are that ring's, jam
+/// for jam (their sizes, lifetimes, fronts and outflow); with lane changes
+/// every road lane still tracks its jams and the whole road has none.
+#[test]
+fn a_road_lanes_jams_are_the_single_lane_rings() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = "--cells 300 --warmup 40 --steps 400 --seed 8";
+    let (road, _) = record(
+        dir.path(),
+        "road",
+        &format!("{base} --lanes 2 --lane-change none --vehicles 181"),
+    );
+    let (single, _) = record(dir.path(), "single", &format!("{base} --vehicles 91"));
+    analyse(&road, &dir.path().join("a-road"), &[]);
+    analyse(&single, &dir.path().join("a-single"), &[]);
+    let lane = dir.path().join("a-road/lane-0");
+    let one = dir.path().join("a-single");
+    let jams = json(&lane.join("summary.json"))["jams"].clone();
+    assert!(jams["long_lived"].as_u64().unwrap() > 5, "{jams}");
+    assert!(jams["outflow"].as_f64().unwrap() > 0.0, "{jams}");
+    assert_eq!(jams, json(&one.join("summary.json"))["jams"]);
+    for f in ["jam-sizes.csv", "jam-lifetimes.csv"] {
+        assert_eq!(read(&lane.join(f)), read(&one.join(f)), "{f}");
+    }
+    assert_eq!(
+        rows_but(&read(&lane.join("jams.csv")), 0),
+        rows_but(&read(&one.join("jams.csv")), 0)
+    );
+    assert!(!dir.path().join("a-road/jams.csv").exists());
+    // With lane changes: each road lane's jams, outflow within reason.
+    let (changing, run) = record(
+        dir.path(),
+        "changing",
+        &format!("{base} --lanes 2 --vehicles 181"),
+    );
+    assert!(run["lane_changes"]["total"].as_u64().unwrap() > 0);
+    analyse(&changing, &dir.path().join("a-changing"), &[]);
+    for l in 0..2 {
+        let s = json(&dir.path().join(format!("a-changing/lane-{l}/summary.json")));
+        let q = s["jams"]["outflow"].as_f64().unwrap();
+        assert!(q > 0.0 && q <= 1.0, "{s}");
+    }
+}
+
+/// An open road of several road lanes: the whole road's and each road
+/// lane's averages and the lane changes are the run's own; without lane
+/// changes road lane 0 is the single-lane open road of the run's seed,
+/// its exits, detectors, histograms, diagram and jams byte for byte.
+#[test]
+fn an_open_road_of_road_lanes_analyses_as_the_run_and_its_single_lane() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = "--model stca --p 0.3 --cells 200 --open 0.6:0.4 --warmup 100 --steps 300 --seed 4";
+    let (file, run) = record(dir.path(), "sym", &format!("{base} --lanes 2"));
+    let out = dir.path().join("sym-out");
+    analyse(&file, &out, &[]);
+    let s = json(&out.join("summary.json"));
+    agrees_with_the_run(&s, &run, "open");
+    // Entries and exits: the road lanes' add up to the whole road's, whose
+    // rates are per road lane on average.
+    let open = &s["open_road"];
+    let steps = s["steps"].as_f64().unwrap();
+    let (mut entered, mut left) = (0, 0);
+    for l in 0..2 {
+        let ls = json(&out.join(format!("lane-{l}/summary.json")));
+        let o = &ls["open_road"];
+        entered += o["entered"].as_u64().unwrap();
+        left += o["left"].as_u64().unwrap();
+        assert_eq!(s["lane_inflows"][l], o["inflow"]);
+        assert_eq!(s["lane_outflows"][l], o["outflow"]);
+        assert!(ls["jams"]["count"].as_u64().is_some(), "{ls}");
+    }
+    assert!(entered > 0 && left > 0);
+    assert_eq!(
+        (open["entered"].as_u64(), open["left"].as_u64()),
+        (Some(entered), Some(left))
+    );
+    assert_eq!(
+        open["inflow"].as_f64().unwrap(),
+        entered as f64 / steps / 2.0
+    );
+    assert_eq!(open["outflow"].as_f64().unwrap(), left as f64 / steps / 2.0);
+
+    let (road, run) = record(
+        dir.path(),
+        "none",
+        &format!("{base} --lanes 2 --lane-change none"),
+    );
+    assert_eq!(run["lane_changes"]["total"], 0);
+    let (single, one_run) = record(dir.path(), "single", base);
+    let (lane, one) = lane_0_as_single(
+        dir.path(),
+        (&road, &single),
+        "--detector 10 --detector 199 --detector 100:30 --period 50 --colour speed",
+        &["jams.csv", "jam-sizes.csv", "jam-lifetimes.csv"],
+    );
+    for key in ["density", "flow", "mean_speed", "jams", "space_gap"] {
+        assert_eq!(lane[key], one[key], "{key}");
+    }
+    // The leavers alike; the entrants of the window's first step too,
+    // which the road lane counts against the state before the window.
+    let (lo, so) = (&lane["open_road"], &one["open_road"]);
+    for key in ["left", "outflow", "vehicles_min", "vehicles_max"] {
+        assert_eq!(lo[key], so[key], "{key}");
+    }
+    let (le, se) = (lo["entered"].as_u64(), so["entered"].as_u64());
+    assert!(le == se || le == se.map(|e| e + 1), "{lo} {so}");
+    assert_eq!(lane["flow"], one_run["flow"]);
+    assert!(one["open_road"]["left"].as_u64().unwrap() > 0);
+}
+
+/// A batch over recordings of open roads of several road lanes writes the
+/// lane columns of the open-road sweep's `phase_diagram.csv` for the same
+/// points (each road lane's entries and exits among them), to the last
+/// digit.
+#[test]
+fn a_batch_of_open_multi_lane_recordings_has_the_open_sweeps_lane_columns() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = "--p 0.3 --lanes 2 --cells 100 --warmup 50 --steps 200";
+    let out = dir.path().join("sweep");
+    ok(tca()
+        .arg("sweep")
+        .args(args(&format!(
+            "--models stca {base} --alphas 0.3,0.8 --betas 0.6"
+        )))
+        .args(["--out", out.to_str().unwrap(), "--quiet"]));
+    let swept = read(&out.join("phase_diagram.csv"));
+    let runs = dir.path().join("runs");
+    std::fs::create_dir(&runs).unwrap();
+    let points = column(&swept, "alpha")
+        .into_iter()
+        .zip(column(&swept, "seed"))
+        .zip(column(&swept, "vehicles"));
+    for (row, ((alpha, seed), n)) in points.enumerate() {
+        record(
+            &runs,
+            &format!("r{row}"),
+            &format!("--model stca {base} --open {alpha}:0.6 --vehicles {n} --seed {seed}"),
+        );
+    }
+    let batch = dir.path().join("batch");
+    analyse_batch(&runs, &batch, &[]);
+    let csv = read(&batch.join("fundamental.csv"));
+    assert!(
+        csv.contains(",p_change,lane_inflows,lane_outflows,lane_densities,"),
+        "{csv}"
+    );
+    for name in LANE_COLUMNS
+        .iter()
+        .chain(&["lane_inflows", "lane_outflows"])
+    {
+        assert_eq!(column(&csv, name), column(&swept, name), "{name}");
+    }
+    assert!(column(&csv, "lane_inflows").iter().all(|q| q.contains(';')));
 }

@@ -334,21 +334,10 @@ fn multi_lane_runs_and_their_per_lane_summary() {
         first["next_ids"],
         serde_json::json!([21, (1u64 << 48) + 20])
     );
-    // The recording checks clean; its analysis is refused in one line.
+    // The recording checks clean and analyses road lane by road lane.
     let check = tca().arg("check").arg(&out).output().unwrap();
     assert!(check.status.success(), "{check:?}");
-    let analyse = tca()
-        .arg("analyse")
-        .arg(&out)
-        .arg("--out")
-        .arg(dir.path().join("analysis"))
-        .output()
-        .unwrap();
-    assert_eq!(analyse.status.code(), Some(2), "{analyse:?}");
-    let said = String::from_utf8_lossy(&analyse.stderr);
-    assert!(
-        said.contains("an open road of 2 road lanes: its analysis is not supported yet")
-            && said.trim().lines().count() == 1,
-        "{said}"
-    );
+    let analysis = common::analysis(&out, &dir.path().join("analysis"), &[]);
+    assert_eq!(analysis["lanes"], 2, "{analysis}");
+    assert_eq!(analysis["lane_densities"].as_array().map(Vec::len), Some(2));
 }
