@@ -637,9 +637,7 @@ impl Verifier {
         self.speeds(step, &frame.state);
         self.lights_present(step, &frame.state);
         if consecutive && let Some(prev) = self.prev.take() {
-            // An open road of several road lanes is one even while empty.
-            let lanes = !frame.state.lane.is_empty() || frame.state.lane_next_id.len() > 1;
-            if !lanes {
+            if !frame.state.view().has_lanes() && !frame.state.view().is_open_lanes() {
                 self.moves(step, &prev, &frame);
             } else if frame.state.open {
                 self.open_lane_moves(step, &prev, &frame);
@@ -917,11 +915,7 @@ impl Verifier {
     /// the lane changes and moves as on a ring ([`crate::lanes::open_step`]).
     fn open_lane_moves(&mut self, step: u64, prev: &Frame, cur: &Frame) {
         let (ps, cs) = (&prev.state, &cur.state);
-        if ps.cells != cs.cells
-            || !ps.open
-            || ps.lane_next_id.len() < 2
-            || self.scheme == Scheme::Unknown
-        {
+        if ps.cells != cs.cells || !ps.view().is_open_lanes() || self.scheme == Scheme::Unknown {
             return;
         }
         let k = u64::from(cs.cells);

@@ -480,8 +480,8 @@ impl<W: Write + Seek + Send + 'static> RoadVisitor for RecordRoad<'_, W> {
                 ids,
                 (self.warmup, self.steps),
                 &STOP,
-                |s| {
-                    progress.step(s);
+                |road| {
+                    progress.step(road.step_count());
                     if let Some(p) = &mut pacer {
                         p.step();
                     }

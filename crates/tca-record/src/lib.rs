@@ -51,9 +51,7 @@ use tca_sim::{Accumulator, Averages, Config, Measurement, Ring, RuleSet, View};
 use channels::CHANNELS;
 pub use channels::{Channel, ChannelSpec, Tap, channel_specs};
 use output::{Batch, Output};
-pub use road::{
-    Identities, RoadOutcome, continue_road, record_road, record_road_from, record_road_with,
-};
+pub use road::{Identities, RoadOutcome, continue_road, record_road, record_road_from};
 pub use run_meta::{message_encoding, model_names, run_config, run_metadata, sim_config};
 use views::{ALPHA_FIELD, POINT_FIELDS, POINT_STRIDE, RingPoints, Spacetime};
 pub use views::{LANE_SPACING, RING_RADIUS, STOPPED_RGB, speed_rgb};

@@ -376,15 +376,17 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
 
 /// Records step 0 of a multi-lane `road`, then runs `warmup` + `steps`
 /// steps recording each, as [`crate::record_run`] does for one ring.
+/// `each` is shown the road after every step: its step count is the
+/// progress, and a sweep counts an open road's entries and exits there.
 pub fn record_road<W: Write + Seek + Send + 'static, R: RuleSet>(
     rec: &mut Recorder<W>,
     road: &mut MultiLane<R>,
     (warmup, steps): (u64, u64),
     stop: &AtomicBool,
-    progress: impl FnMut(u64),
+    each: impl FnMut(&MultiLane<R>),
 ) -> Result<RoadOutcome, RecordError> {
     let ids = Identities::new(road);
-    record_road_from(rec, road, ids, (warmup, steps), stop, progress)
+    record_road_from(rec, road, ids, (warmup, steps), stop, each)
 }
 
 /// [`record_road`] of a road at step 0 whose vehicles already have
@@ -396,40 +398,12 @@ pub fn record_road_from<W: Write + Seek + Send + 'static, R: RuleSet>(
     ids: Identities,
     (warmup, steps): (u64, u64),
     stop: &AtomicBool,
-    mut progress: impl FnMut(u64),
-) -> Result<RoadOutcome, RecordError> {
-    start_road(rec, road, ids, (warmup, steps), stop, |road| {
-        progress(road.step_count())
-    })
-}
-
-/// [`record_road`] that shows `each` the road after every step (its
-/// step count is the progress): a sweep counts an open road's entries
-/// and exits there.
-pub fn record_road_with<W: Write + Seek + Send + 'static, R: RuleSet>(
-    rec: &mut Recorder<W>,
-    road: &mut MultiLane<R>,
-    (warmup, steps): (u64, u64),
-    stop: &AtomicBool,
-    each: impl FnMut(&MultiLane<R>),
-) -> Result<RoadOutcome, RecordError> {
-    let ids = Identities::new(road);
-    start_road(rec, road, ids, (warmup, steps), stop, each)
-}
-
-/// Step 0 recorded, then [`continue_road_with`].
-fn start_road<W: Write + Seek + Send + 'static, R: RuleSet>(
-    rec: &mut Recorder<W>,
-    road: &mut MultiLane<R>,
-    ids: Identities,
-    (warmup, steps): (u64, u64),
-    stop: &AtomicBool,
     each: impl FnMut(&MultiLane<R>),
 ) -> Result<RoadOutcome, RecordError> {
     let m = road.measure();
     rec.record_road(road, &ids, &m)?;
     let acc = Accumulator::starting_at(&m);
-    continue_road_with(
+    continue_road(
         rec,
         road,
         ids,
@@ -443,23 +417,8 @@ fn start_road<W: Write + Seek + Send + 'static, R: RuleSet>(
 /// The steps after `road.step_count()` of a recorded multi-lane run (a
 /// fresh one once step 0 is recorded, or a resumed one once the recording
 /// it continues is copied); `acc` holds the measured steps so far, for
-/// the whole road and per road lane.
+/// the whole road and per road lane; `each` as in [`record_road`].
 pub fn continue_road<W: Write + Seek + Send + 'static, R: RuleSet>(
-    rec: &mut Recorder<W>,
-    road: &mut MultiLane<R>,
-    ids: Identities,
-    acc: (Accumulator, LaneAccumulator),
-    (warmup, steps): (u64, u64),
-    stop: &AtomicBool,
-    mut progress: impl FnMut(u64),
-) -> Result<RoadOutcome, RecordError> {
-    continue_road_with(rec, road, ids, acc, (warmup, steps), stop, |road| {
-        progress(road.step_count())
-    })
-}
-
-/// The loop of [`continue_road`], showing `each` the road after every step.
-fn continue_road_with<W: Write + Seek + Send + 'static, R: RuleSet>(
     rec: &mut Recorder<W>,
     road: &mut MultiLane<R>,
     mut ids: Identities,

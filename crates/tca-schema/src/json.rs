@@ -71,8 +71,8 @@ pub fn encode_state(s: &State, out: &mut Vec<u8>) {
         out.push(b'"');
     }
     // Version 7: only open roads of several road lanes write them, even
-    // while no vehicle is on the road (each road lane's next identity).
-    if s.open && (!s.lane.is_empty() || s.lane_next_id.len() > 1) {
+    // while no vehicle is on the road.
+    if s.view().is_open_lanes() {
         for (field, list) in [("id", &s.id), ("lane_next_id", &s.lane_next_id)] {
             let _ = write!(out, r#","{field}":"#);
             numbers(list, out);

@@ -333,9 +333,7 @@ impl<'a> StateView<'a> {
                 cells: self.cells,
             });
         }
-        // An open road of several road lanes names each road lane's next
-        // identity, so it is known as one even with no vehicle on it.
-        let lane_road = self.open && (!self.lanes.is_empty() || self.lane_next_ids.len() > 1);
+        let lane_road = self.is_open_lanes();
         if self.open && !lane_road {
             if self.next_id < self.gaps.len() as u64 {
                 return Err(StateError::Identities {
@@ -397,6 +395,13 @@ impl<'a> StateView<'a> {
             }
         }
         Ok(())
+    }
+
+    /// Whether this is an open road of several road lanes (schema version
+    /// 7): its vehicles carry road lanes, and each road lane names its next
+    /// identity, which tells it even with no vehicle on the road.
+    pub fn is_open_lanes(&self) -> bool {
+        self.open && (!self.lanes.is_empty() || self.lane_next_ids.len() > 1)
     }
 
     /// Whether the vehicles are those of a ring of several road lanes

@@ -383,7 +383,7 @@ impl RoadVisitor for SimulateRoad<'_> {
             }),
             Some(recorder) => {
                 let never = std::sync::atomic::AtomicBool::new(false);
-                let outcome = tca_record::record_road_with(
+                let outcome = tca_record::record_road(
                     recorder,
                     &mut road,
                     (self.warmup, self.steps),

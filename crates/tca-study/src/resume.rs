@@ -550,12 +550,13 @@ impl Partial {
         rec: &mut Recorder<W>,
         road: &mut MultiLane<R>,
         stop: &AtomicBool,
-        progress: impl FnMut(u64),
+        mut progress: impl FnMut(u64),
     ) -> Result<RoadOutcome> {
         let (warmup, steps) = (self.run.warmup, self.run.steps);
+        let each = |road: &MultiLane<R>| progress(road.step_count());
         let recording = |e: RecordError| failed(format!("recording: {e}"));
         let Some(restart) = &self.restart else {
-            return tca_record::record_road(rec, road, (warmup, steps), stop, progress)
+            return tca_record::record_road(rec, road, (warmup, steps), stop, each)
                 .map_err(recording);
         };
         let unrestorable = |why: &dyn std::fmt::Display| self.unrestorable(restart, why);
@@ -579,7 +580,7 @@ impl Partial {
         .map_err(|e| unrestorable(&e))?;
         let ids = Identities::with_ids(road, ids)
             .ok_or_else(|| unrestorable(&"its vehicles are not numbered once each"))?;
-        tca_record::continue_road(rec, road, ids, acc, (warmup, steps), stop, progress)
+        tca_record::continue_road(rec, road, ids, acc, (warmup, steps), stop, each)
             .map_err(recording)
     }
 
