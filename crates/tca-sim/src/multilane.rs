@@ -2222,11 +2222,7 @@ mod tests {
                     let rule = Vdr::new(5, Schedule::constant(0.0), Schedule::constant(0.0), false);
                     let mut ring = Ring::new(u64::from(cells), x, v, rule, 1).expect("a lane");
                     if open {
-                        ring.set_open(crate::OpenRoad {
-                            alpha: 0.0,
-                            beta: 0.0,
-                        })
-                        .unwrap();
+                        ring.set_open(crate::OpenRoad::SHUT).unwrap();
                     }
                     ring.set_length(len).expect("vehicles that fit");
                     ring

@@ -85,6 +85,15 @@ pub struct OpenRoad {
     pub beta: f64,
 }
 
+impl OpenRoad {
+    /// Entrance and exit both shut (alpha = beta = 0): the vehicles on the
+    /// road stay on it, bounded by its two ends instead of wrapping.
+    pub const SHUT: Self = Self {
+        alpha: 0.0,
+        beta: 0.0,
+    };
+}
+
 /// A traffic light with a fixed cycle: green for `green` steps, then red
 /// for `red` steps, starting green at step 1.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

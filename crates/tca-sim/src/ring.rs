@@ -929,40 +929,44 @@ impl<R: RuleSet> Ring<R> {
                 }
             });
             let heads = &self.heads[..segments];
-            let (rule, cells, len, isa) = (&self.rule, self.cells, self.len, self.isa);
+            let road = Road {
+                rule: &self.rule,
+                cells: self.cells,
+                len: self.len,
+            };
+            let isa = self.isa;
             let work = |(s, ((x, v), rng)): SegmentJob<'_>| {
                 let x_after = heads[(s + 1) % segments];
+                let seg = Segment {
+                    road,
+                    x,
+                    v,
+                    x_after,
+                    rng,
+                };
                 match red {
-                    Some(at) if stop / SEGMENT == s => segment_with_stop(
-                        isa,
-                        rule,
-                        cells,
-                        len,
-                        x,
-                        v,
-                        x_after,
-                        (stop % SEGMENT, at),
-                        rng,
-                    ),
-                    _ => segment(isa, rule, cells, len, x, v, x_after, rng),
+                    Some(at) if stop / SEGMENT == s => {
+                        segment_with_stop(isa, seg, (stop % SEGMENT, at))
+                    }
+                    _ => segment(isa, seg),
                 }
             };
+            // The same chain of segments, by rayon's iterators or the plain ones.
+            macro_rules! jobs {
+                ($chunks:ident, $iter:ident) => {
+                    self.x
+                        .$chunks(SEGMENT)
+                        .zip(self.v.$chunks(SEGMENT))
+                        .zip(self.rngs[..segments].$iter())
+                        .enumerate()
+                        .map(work)
+                };
+            }
+            let add = |a: (u64, u64), b: (u64, u64)| (a.0 + b.0, a.1 + b.1);
             (sum_speed, stopped) = if self.parallel && segments > 1 {
-                self.x
-                    .par_chunks_mut(SEGMENT)
-                    .zip(self.v.par_chunks_mut(SEGMENT))
-                    .zip(self.rngs[..segments].par_iter_mut())
-                    .enumerate()
-                    .map(work)
-                    .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+                jobs!(par_chunks_mut, par_iter_mut).reduce(|| (0, 0), add)
             } else {
-                self.x
-                    .chunks_mut(SEGMENT)
-                    .zip(self.v.chunks_mut(SEGMENT))
-                    .zip(self.rngs[..segments].iter_mut())
-                    .enumerate()
-                    .map(work)
-                    .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
+                jobs!(chunks_mut, iter_mut).fold((0, 0), add)
             };
         }
         (sum_speed, stopped)
@@ -1279,18 +1283,42 @@ fn follower<R: RuleSet>(ring: &Ring<R>, i: usize, stop: usize) -> Follower {
 /// A segment's index, positions, speeds and random stream.
 type SegmentJob<'a> = (usize, ((&'a mut [u32], &'a mut [u8]), &'a mut LaneRng));
 
-/// Updates one segment with the chosen instruction set.
-#[allow(clippy::too_many_arguments)]
-fn segment<R: RuleSet>(
-    isa: Isa,
-    rule: &R,
+/// What every segment of a ring's step shares: the rule set, K and L.
+struct Road<'r, R> {
+    rule: &'r R,
     cells: u32,
     len: u32,
-    x: &mut [u32],
-    v: &mut [u8],
+}
+
+// Not derived: a derive would ask `R: Copy` of the rule set.
+impl<R> Clone for Road<'_, R> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<R> Copy for Road<'_, R> {}
+
+/// One segment's road, vehicles, stream and `x_after`, the old position
+/// of the vehicle ahead of its last.
+struct Segment<'a, R> {
+    road: Road<'a, R>,
+    x: &'a mut [u32],
+    v: &'a mut [u8],
     x_after: u32,
-    rng: &mut LaneRng,
-) -> (u64, u64) {
+    rng: &'a mut LaneRng,
+}
+
+/// Updates one segment with the chosen instruction set.
+fn segment<R: RuleSet>(isa: Isa, seg: Segment<'_, R>) -> (u64, u64) {
+    let Segment {
+        road,
+        x,
+        v,
+        x_after,
+        rng,
+    } = seg;
+    let Road { rule, cells, len } = road;
     // One-cell vehicles get a kernel of their own with L the constant 1:
     // the loop they have always run, not one subtracting a register.
     match (isa, len == 1) {
@@ -1313,8 +1341,8 @@ fn segment<R: RuleSet>(
         (Isa::Avx2, false) => unsafe {
             simd::avx2::<R, true>(rule, cells, len, x, v, x_after, rng)
         },
-        (_, true) => kernel::<R, SSE2_ROUND, false>(rule, cells, 1, x, v, x_after, rng),
-        (_, false) => kernel::<R, SSE2_ROUND, true>(rule, cells, len, x, v, x_after, rng),
+        (_, true) => kernel::<R, SSE2_ROUND, false>(Road { len: 1, ..road }, x, v, x_after, rng),
+        (_, false) => kernel::<R, SSE2_ROUND, true>(road, x, v, x_after, rng),
     }
 }
 
@@ -1323,25 +1351,39 @@ fn segment<R: RuleSet>(
 /// that vehicle, so the kernel
 /// itself never tests for a light. The second part starts a fresh round of
 /// draws, which changes the draws only while a light is red.
-#[allow(clippy::too_many_arguments)]
 fn segment_with_stop<R: RuleSet>(
     isa: Isa,
-    rule: &R,
-    cells: u32,
-    len: u32,
-    x: &mut [u32],
-    v: &mut [u8],
-    x_after: u32,
+    seg: Segment<'_, R>,
     (stop, at): (usize, u32),
-    rng: &mut LaneRng,
 ) -> (u64, u64) {
+    let Segment {
+        road,
+        x,
+        v,
+        x_after,
+        rng,
+    } = seg;
     let (x1, x2) = x.split_at_mut(stop + 1);
     let (v1, v2) = v.split_at_mut(stop + 1);
-    let a = segment(isa, rule, cells, len, x1, v1, at, rng);
+    let first = Segment {
+        road,
+        x: x1,
+        v: v1,
+        x_after: at,
+        rng: &mut *rng,
+    };
+    let a = segment(isa, first);
     if x2.is_empty() {
         return a;
     }
-    let b = segment(isa, rule, cells, len, x2, v2, x_after, rng);
+    let second = Segment {
+        road,
+        x: x2,
+        v: v2,
+        x_after,
+        rng,
+    };
+    let b = segment(isa, second);
     (a.0 + b.0, a.1 + b.1)
 }
 
@@ -1349,44 +1391,37 @@ fn segment_with_stop<R: RuleSet>(
 mod simd {
     use super::*;
 
-    #[target_feature(enable = "avx2")]
-    pub(super) fn avx2<R: RuleSet, const LONG: bool>(
-        rule: &R,
-        cells: u32,
-        len: u32,
-        x: &mut [u32],
-        v: &mut [u8],
-        x_after: u32,
-        rng: &mut LaneRng,
-    ) -> (u64, u64) {
-        kernel::<R, AVX2_ROUND, LONG>(rule, cells, len, x, v, x_after, rng)
+    /// A [`kernel`] compiled for the instruction sets `$features`, drawing
+    /// by `$round`.
+    macro_rules! compiled_kernel {
+        ($name:ident, $features:literal, $round:ident) => {
+            #[target_feature(enable = $features)]
+            pub(super) fn $name<R: RuleSet, const LONG: bool>(
+                rule: &R,
+                cells: u32,
+                len: u32,
+                x: &mut [u32],
+                v: &mut [u8],
+                x_after: u32,
+                rng: &mut LaneRng,
+            ) -> (u64, u64) {
+                kernel::<R, $round, LONG>(Road { rule, cells, len }, x, v, x_after, rng)
+            }
+        };
     }
 
-    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512vl")]
-    pub(super) fn avx512<R: RuleSet, const LONG: bool>(
-        rule: &R,
-        cells: u32,
-        len: u32,
-        x: &mut [u32],
-        v: &mut [u8],
-        x_after: u32,
-        rng: &mut LaneRng,
-    ) -> (u64, u64) {
-        kernel::<R, PLAIN_ROUND, LONG>(rule, cells, len, x, v, x_after, rng)
-    }
+    compiled_kernel!(avx2, "avx2", AVX2_ROUND);
+    compiled_kernel!(avx512, "avx2,avx512f,avx512bw,avx512vl", PLAIN_ROUND);
 }
 
 /// The inner loop over one segment: gaps from the old positions, new speeds
 /// (R1-R3 via the rule set), then movement (R4), block by block.
-/// `x_after` is the old position of the vehicle ahead of the segment's last.
 /// Returns the sum of new speeds and the number of stopped vehicles.
 /// `ROUND` picks how the draws are made (see [`round`]); `LONG` whether
 /// vehicles are longer than one cell (`len` is used only then).
 #[inline(always)]
 fn kernel<R: RuleSet, const ROUND: u8, const LONG: bool>(
-    rule: &R,
-    cells: u32,
-    len: u32,
+    Road { rule, cells, len }: Road<'_, R>,
     x: &mut [u32],
     v: &mut [u8],
     x_after: u32,

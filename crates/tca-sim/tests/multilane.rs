@@ -187,11 +187,7 @@ fn road_of(lanes: &[&[(u32, u8)]], mode: LaneChange, len: u32, open: bool) -> Mu
             let (x, v) = l.iter().copied().unzip();
             let mut ring = Ring::new(20, x, v, nasch(), 7).expect("a valid lane");
             if open {
-                ring.set_open(tca_sim::OpenRoad {
-                    alpha: 0.0,
-                    beta: 0.0,
-                })
-                .unwrap();
+                ring.set_open(tca_sim::OpenRoad::SHUT).unwrap();
             }
             ring.set_length(len).expect("vehicles that fit");
             ring
@@ -755,36 +751,52 @@ fn lane_change_outcomes_are_those_of_before() {
     let cases: Vec<(Config, usize, u64)> = {
         let mut v = Vec::new();
         let mut add = |c: Config, steps: usize, want: u64| v.push((c, steps, want));
-        add(
-            config(Model::Vdr, 2, LaneChange::Symmetric, 1.0),
-            60,
-            0xdc1ac0df9304ef80,
-        );
-        add(
-            config(Model::Stca, 2, LaneChange::Asymmetric, 1.0),
-            60,
-            0xcb3e50fe5af364a3,
-        );
-        add(
-            config(Model::Vdr, 3, LaneChange::Asymmetric, 0.5),
-            60,
-            0xc02243f3e195f8cc,
-        );
-        add(
-            config(Model::Kkw, 4, LaneChange::Symmetric, 0.7),
-            60,
-            0xad24fdc2f3a35d4d,
-        );
-        add(
-            config(Model::BrakeLight, 2, LaneChange::Symmetric, 1.0),
-            60,
-            0x1f744ac06a8ce8a1,
-        );
-        add(
-            config(Model::Toca, 3, LaneChange::Symmetric, 1.0),
-            60,
-            0xe335b1de4910d053,
-        );
+        for (model, lanes, mode, p_change, want) in [
+            (
+                Model::Vdr,
+                2,
+                LaneChange::Symmetric,
+                1.0,
+                0xdc1ac0df9304ef80,
+            ),
+            (
+                Model::Stca,
+                2,
+                LaneChange::Asymmetric,
+                1.0,
+                0xcb3e50fe5af364a3,
+            ),
+            (
+                Model::Vdr,
+                3,
+                LaneChange::Asymmetric,
+                0.5,
+                0xc02243f3e195f8cc,
+            ),
+            (
+                Model::Kkw,
+                4,
+                LaneChange::Symmetric,
+                0.7,
+                0xad24fdc2f3a35d4d,
+            ),
+            (
+                Model::BrakeLight,
+                2,
+                LaneChange::Symmetric,
+                1.0,
+                0x1f744ac06a8ce8a1,
+            ),
+            (
+                Model::Toca,
+                3,
+                LaneChange::Symmetric,
+                1.0,
+                0xe335b1de4910d053,
+            ),
+        ] {
+            add(config(model, lanes, mode, p_change), 60, want);
+        }
         let mut c = config(Model::Stca, 3, LaneChange::Symmetric, 0.9);
         c.extra.lane_change.ell_o_back = Some(70);
         c.cells = 400;
