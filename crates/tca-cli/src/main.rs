@@ -43,7 +43,7 @@ enum Command {
     /// Simulate one run and print (or write) its averages as JSON.
     Run(Box<run::RunArgs>),
     /// Analyse recordings: space-time diagram, histograms, detectors, fundamental diagrams
-    /// (multi-lane rings: the whole road, each road lane in OUT/lane-L/, and the lane changes).
+    /// (roads of several road lanes: the whole road, each road lane in OUT/lane-L/, and the lane changes).
     Analyse(Box<analyse::AnalyseArgs>),
     /// Measure the simulation core's vehicle updates per second.
     Bench(bench::BenchArgs),
