@@ -203,6 +203,10 @@ pub fn vehicle_counts(expr: &str, cells: u64, max: u64) -> Result<Vec<u64>> {
     Ok(counts)
 }
 
+/// The first line of every spec [`Study::to_toml`] writes, by which
+/// [`Study::from_spec`] tells such a spec from one written by hand.
+const WRITTEN_HEADER: &str = "# the study this sweep ran; `tca sweep --spec` reruns it";
+
 /// The serde default of a count that is 1 unless given.
 fn one() -> u32 {
     1
@@ -238,11 +242,13 @@ impl Study {
     /// Parses a study spec: JSON if `json`, else TOML. Errors name the
     /// offending field (and its line, in TOML), but not the file.
     ///
-    /// `length` is read as [`Study::to_toml`] writes it: a number of cells,
-    /// or 0 for each model's own; left out, 1 where the spec lists `vmax`
-    /// (every spec written before studies took each model's own lattice
-    /// lists it and leaves `length` out when 1, so an old spec reads as the
-    /// study it was) and each model's own where it does not.
+    /// `length` is a number of cells, or 0 for each model's own; left out,
+    /// each model's own (as `--length` not given), except in a spec that
+    /// `tca sweep` wrote (its first line is [`Study::to_toml`]'s comment)
+    /// and that lists `vmax`: there it is 1, because every spec written
+    /// before studies took each model's own lattice lists `vmax` and leaves
+    /// `length` out when 1, so an old spec reads as the study it was. A
+    /// spec written by hand has no reason to follow that convention.
     pub fn from_spec(text: &str, json: bool) -> std::result::Result<Self, String> {
         let mut study: Self = if json {
             serde_json::from_str(text).map_err(|e| e.to_string())?
@@ -262,9 +268,10 @@ impl Study {
                 }
             })?
         };
+        let written = !json && text.lines().next().map(str::trim_end) == Some(WRITTEN_HEADER);
         study.length = match study.length {
             Some(0) => None,
-            None if study.vmax.is_some() => Some(1),
+            None if written && study.vmax.is_some() => Some(1),
             given => given,
         };
         Ok(study)
@@ -333,7 +340,7 @@ impl Study {
     /// The study as TOML, with a comment saying how to rerun it.
     pub fn to_toml(&self) -> Result<String> {
         Ok(format!(
-            "# the study this sweep ran; `tca sweep --spec` reruns it\n{}",
+            "{WRITTEN_HEADER}\n{}",
             toml::to_string(&self.written()).map_err(|e| failed(e.to_string()))?
         ))
     }
@@ -780,6 +787,26 @@ mod tests {
         assert_eq!(lattice(&old), [(Model::BrakeLight, 5, 1, 0.01, 0.5, 20)]);
         // No flags write the spec they always have.
         assert_eq!(Study::default().to_toml().unwrap(), OLD_SPECS[0]);
+    }
+
+    #[test]
+    fn a_hand_written_spec_leaves_what_it_does_not_give_to_each_model() {
+        // vmax given, L, p and p0 left out: each model's own, as the flags.
+        let toml = "models = [\"brake-light\", \"kkw\"]\nvmax = [20]\ndensities = \"0.1\"\n";
+        let json = r#"{"models": ["brake-light", "kkw"], "vmax": [20], "densities": "0.1"}"#;
+        let own = [
+            (Model::BrakeLight, 20, 5, 0.1, 0.5, 30),
+            (Model::Kkw, 20, 1, 0.04, 0.425, 30),
+        ];
+        assert_eq!(lattice(&Study::from_spec(toml, false).unwrap()), own);
+        assert_eq!(lattice(&Study::from_spec(json, true).unwrap()), own);
+        let crlf = toml.replace('\n', "\r\n");
+        assert_eq!(lattice(&Study::from_spec(&crlf, false).unwrap()), own);
+        // The same lists in a spec `tca sweep` wrote keep its convention:
+        // `length` left out beside `vmax` is 1.
+        let written = format!("{WRITTEN_HEADER}\r\n{crlf}");
+        let study = Study::from_spec(&written, false).unwrap();
+        assert_eq!(study.length, Some(1));
     }
 
     #[test]
