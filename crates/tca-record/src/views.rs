@@ -121,7 +121,8 @@ impl RingPoints {
     /// behind it; on an open road none before the entry), every point of a
     /// vehicle with its speed, identity and colour, but the rear one in
     /// [`BRAKE_RGB`] while its brake light (`lights`, one byte per vehicle,
-    /// empty for models without them) is on. `first_id` is the identity of
+    /// empty for models without them) is on (on an open road, the rearmost
+    /// one on the road). `first_id` is the identity of
     /// vehicle 0, and identities count down along the vehicles when
     /// `descending` (an open road, whose front vehicle entered first) and
     /// up otherwise. Identities are stored modulo 2^32. On a ring of several
@@ -155,6 +156,13 @@ impl RingPoints {
                 .copied()
                 .unwrap_or(VIRIDIS[8]);
             let lit = lights.get(i) == Some(&1);
+            // The light is on the rearmost point drawn: an entrant's rear
+            // still before the road is not, and its light must show.
+            let rear = if self.open {
+                (length - 1).min(x)
+            } else {
+                length - 1
+            };
             for j in 0..length {
                 let cell = if x >= j {
                     x - j
@@ -178,11 +186,7 @@ impl RingPoints {
                     px *= scale;
                     py *= scale;
                 }
-                let [r, g, b] = if lit && j + 1 == length {
-                    BRAKE_RGB
-                } else {
-                    colour
-                };
+                let [r, g, b] = if lit && j == rear { BRAKE_RGB } else { colour };
                 self.data.extend_from_slice(&px.to_le_bytes());
                 self.data.extend_from_slice(&py.to_le_bytes());
                 self.data.extend_from_slice(&0f32.to_le_bytes());
@@ -481,10 +485,21 @@ mod tests {
         assert_eq!([at(&r, 5).0, at(&r, 5).1], cell(98));
         let mut road = RingPoints::new(400, true, 5);
         road.fill((&[1, 50], &[0, 2]), (3, &[1, 0]), (9, true), (&[], &[]));
-        // The entrant at cell 1 shows cells 1 and 0 only, unlit drawn.
+        // The entrant at cell 1 shows cells 1 and 0 only, its light on
+        // the rearmost of them, cell 0.
         assert_eq!(road.data.len(), 5 * POINT_STRIDE as usize);
-        assert_eq!(at(&road, 1).3, stopped);
+        assert_eq!(at(&road, 0).3, stopped);
+        assert_eq!(
+            (at(&road, 1).3, [at(&road, 1).0, at(&road, 1).1]),
+            (BRAKE_RGB, road.coords(0))
+        );
         assert_eq!((at(&road, 2).2, at(&road, 4).2), (8, 8));
+        // One fully on the road shows its light on its rear cell as on a
+        // ring, and a lit entrant of one cell on its one point.
+        road.fill((&[2, 50], &[0, 2]), (3, &[1, 0]), (9, true), (&[], &[]));
+        assert_eq!((at(&road, 1).3, at(&road, 2).3), (stopped, BRAKE_RGB));
+        road.fill((&[0], &[0]), (1, &[1]), (9, true), (&[], &[]));
+        assert_eq!(at(&road, 0).3, BRAKE_RGB);
     }
 
     /// Road lanes are concentric circles, road lane 0 outermost at
