@@ -30,6 +30,66 @@ fn err(e: impl std::fmt::Display) -> io::Error {
     io::Error::other(format!("plot: {e}"))
 }
 
+/// Lays a chart's title out on `root` in `size` points, for a chart of
+/// margins `(top, left, right)`: when it fits on one line between the side
+/// margins, `root` itself and the title, for the chart's caption (as
+/// always); otherwise the title is drawn here in lines that fit (broken
+/// after its `: ` first, then between words), centred as the caption
+/// would be, and the area below them comes back with no caption, for a
+/// chart without a top margin. A single long caption would run off both
+/// sides of the image.
+fn title_area<'t, DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &'t str,
+    size: f64,
+    (margin, left, right): (u32, u32, u32),
+) -> io::Result<(DrawingArea<DB, Shift>, Option<&'t str>)> {
+    let style = TextStyle::from((FONT, size).into_font());
+    let extent = |s: &str| root.estimate_text_size(s, &style).map_err(err);
+    let room = root.dim_in_pixel().0.saturating_sub(left + right);
+    if extent(title)?.0 <= room {
+        return Ok((root.clone(), Some(title)));
+    }
+    let mut lines: Vec<String> = Vec::new();
+    for part in title.split_inclusive(": ") {
+        let mut line = String::new();
+        for word in part.split_whitespace() {
+            let longer = if line.is_empty() {
+                word.to_string()
+            } else {
+                format!("{line} {word}")
+            };
+            if !line.is_empty() && extent(&longer)?.0 > room {
+                lines.push(std::mem::replace(&mut line, word.to_string()));
+            } else {
+                line = longer;
+            }
+        }
+        if !line.is_empty() {
+            lines.push(line);
+        }
+    }
+    // As plotters pads a caption: 5 pixels above and below.
+    let pad = 5;
+    let line_height = extent("Ag")?.1 as i32 + 2;
+    let centre = (left + room / 2) as i32;
+    let top = margin as i32 + pad;
+    let centred = style.pos(plotters::style::text_anchor::Pos::new(
+        plotters::style::text_anchor::HPos::Center,
+        plotters::style::text_anchor::VPos::Top,
+    ));
+    for (i, line) in lines.iter().enumerate() {
+        root.draw(&Text::new(
+            line.clone(),
+            (centre, top + i as i32 * line_height),
+            centred.clone(),
+        ))
+        .map_err(err)?;
+    }
+    let below = top + lines.len() as i32 * line_height + pad;
+    Ok((root.split_vertically(below).1, None))
+}
+
 /// Draws a chart with `draw` on `root`, in the embedded font, and finishes it.
 fn render<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
@@ -135,11 +195,17 @@ fn draw_histogram<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, b: &Bars) -
         .chain(b.infinite)
         .fold(0.0f64, f64::max);
     let top = if top > 0.0 { top * 1.1 } else { 1.0 };
-    let mut chart = ChartBuilder::on(root)
-        .caption(&b.title, (FONT, 22))
+    let (area, caption) = title_area(root, &b.title, 22.0, (12, 12, 12))?;
+    let mut builder = ChartBuilder::on(&area);
+    builder
         .margin(12)
         .x_label_area_size(48)
-        .y_label_area_size(70)
+        .y_label_area_size(70);
+    match caption {
+        Some(title) => builder.caption(title, (FONT, 22)),
+        None => builder.margin_top(0),
+    };
+    let mut chart = builder
         .build_cartesian_2d(-0.5f64..(slots.max(1) as f64 - 0.5), 0f64..top)
         .map_err(err)?;
     let (origin, width, open_last, has_inf) =
@@ -444,11 +510,17 @@ fn draw_lines<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, l: &Lines) -> i
     }
     let x1 = if x1 > 0.0 { x1 * 1.05 } else { 1.0 };
     let y1 = if y1 > 0.0 { y1 * 1.1 } else { 1.0 };
-    let mut chart = ChartBuilder::on(root)
-        .caption(&l.title, (FONT, 22))
+    let (area, caption) = title_area(root, &l.title, 22.0, (14, 14, 14))?;
+    let mut builder = ChartBuilder::on(&area);
+    builder
         .margin(14)
         .x_label_area_size(50)
-        .y_label_area_size(80)
+        .y_label_area_size(80);
+    match caption {
+        Some(title) => builder.caption(title, (FONT, 22)),
+        None => builder.margin_top(0),
+    };
+    let mut chart = builder
         .build_cartesian_2d(0f64..x1, 0f64..y1)
         .map_err(err)?;
     chart
@@ -543,14 +615,22 @@ fn grey(p: f64) -> u8 {
 fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hm: &HeatMap) -> io::Result<()> {
     root.fill(&WHITE).map_err(err)?;
     let top = hm.rows.max(1) as f64 - 0.5;
-    let mut chart = ChartBuilder::on(root)
-        .caption(&hm.title, (FONT, 20))
+    let (area, caption) = title_area(root, &hm.title, 20.0, (14, 14, 110))?;
+    let mut builder = ChartBuilder::on(&area);
+    builder
         .margin(14)
         // Right: the grey-scale key; bottom: the axis and the line legend,
-        // so neither ever covers a row.
+        // so neither ever covers a row, the legend in a row of its own
+        // below the axis description.
         .margin_right(110)
+        .margin_bottom(30)
         .x_label_area_size(74)
-        .y_label_area_size(80)
+        .y_label_area_size(80);
+    match caption {
+        Some(title) => builder.caption(title, (FONT, 20)),
+        None => builder.margin_top(0),
+    };
+    let mut chart = builder
         .build_cartesian_2d(0f64..1f64, -0.5f64..top)
         .map_err(err)?;
     chart
@@ -853,13 +933,20 @@ fn draw_colour_grid<DB: DrawingBackend>(
         (0.0, 1.0)
     };
     let scale = |v: f64| (v - k0) / (k1 - k0);
-    let mut chart = ChartBuilder::on(root)
-        // Long parameter lists (TOCA's) in a smaller font, to fit the width.
-        .caption(&g.title, (FONT, if g.title.len() > 90 { 14 } else { 17 }))
+    // Long parameter lists (TOCA's) in a smaller font, to fit the width.
+    let size = if g.title.len() > 90 { 14.0 } else { 17.0 };
+    let (area, caption) = title_area(root, &g.title, size, (14, 14, 130))?;
+    let mut builder = ChartBuilder::on(&area);
+    builder
         .margin(14)
         .margin_right(130)
         .x_label_area_size(56)
-        .y_label_area_size(70)
+        .y_label_area_size(70);
+    match caption {
+        Some(title) => builder.caption(title, (FONT, size)),
+        None => builder.margin_top(0),
+    };
+    let mut chart = builder
         .build_cartesian_2d(span(&xe), span(&ye))
         .map_err(err)?;
     // The axes are labelled at the grid's own values (below), the centres
@@ -983,6 +1070,144 @@ fn draw_colour_grid<DB: DrawingBackend>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The RGB pixels of a chart drawn by `draw` on an image of `size`.
+    fn pixels(
+        size: (u32, u32),
+        draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> io::Result<()>,
+    ) -> Vec<u8> {
+        let mut buf = vec![255u8; size.0 as usize * size.1 as usize * 3];
+        render(
+            BitMapBackend::with_buffer(&mut buf, size).into_drawing_area(),
+            draw,
+        )
+        .unwrap();
+        buf
+    }
+
+    /// Whether pixel (x, y) of an image `width` wide is not white.
+    fn ink(buf: &[u8], width: u32, (x, y): (u32, u32)) -> bool {
+        let i = (y as usize * width as usize + x as usize) * 3;
+        buf[i..i + 3] != [255, 255, 255]
+    }
+
+    /// A title too long for one line (an open-road sweep's of TOCA on three
+    /// road lanes) is drawn whole: nothing touches the image's sides in the
+    /// title's rows, where a caption wider than the image was cut off.
+    #[test]
+    fn long_titles_are_wrapped_not_cut_off() {
+        let title = "Share of the vehicles in the right lane (road lane 0) over (alpha, beta): \
+                     toca K=200 vmax=5 p0=0 p=0 lanes=3 asymmetric pac=0.9 pdc=0.9 H=1.12 \
+                     N0=0 random/zero W=20 T=50";
+        let grid = ColourGrid {
+            title: title.into(),
+            x_label: "alpha".into(),
+            y_label: "beta".into(),
+            xs: vec![0.1, 0.5],
+            ys: vec![0.5, 0.9],
+            values: vec![vec![0.6, 0.5], vec![0.4, 0.3]],
+            key_label: "N_l / N".into(),
+        };
+        let lines = Lines {
+            title: title.into(),
+            x_label: "k".into(),
+            y_label: "q".into(),
+            curves: vec![Curve {
+                label: "a".into(),
+                points: vec![(0.1, 0.2), (0.2, 0.3)],
+                errors: Vec::new(),
+            }],
+        };
+        let bars = Bars {
+            title: title.into(),
+            x_label: "Speed v [cells/s]".into(),
+            origin: 0.0,
+            width: 1.0,
+            probabilities: vec![0.2, 0.8],
+            infinite: None,
+            open_last: false,
+        };
+        let heat = HeatMap {
+            title: title.into(),
+            y_label: "Speed v [cells/s]".into(),
+            rows: 2,
+            row_labels: vec!["0".into(), "1".into()],
+            columns: vec![(0.1, vec![0.5, 0.5])],
+            centre: vec![0.5],
+            centre_label: "space-mean speed".into(),
+            spread: None,
+            edge_labels: false,
+        };
+        let charts: [(&str, (u32, u32), Vec<u8>); 4] = [
+            (
+                "colour grid",
+                (900, 720),
+                pixels((900, 720), |r| draw_colour_grid(r, &grid)),
+            ),
+            (
+                "lines",
+                (900, 600),
+                pixels((900, 600), |r| draw_lines(r, &lines)),
+            ),
+            (
+                "histogram",
+                (900, 500),
+                pixels((900, 500), |r| draw_histogram(r, &bars)),
+            ),
+            (
+                "heat map",
+                (960, 600),
+                pixels((960, 600), |r| draw_heatmap(r, &heat)),
+            ),
+        ];
+        for (name, (w, _), buf) in charts {
+            let title_rows = 0..40;
+            assert!(
+                title_rows
+                    .clone()
+                    .any(|y| (0..w).any(|x| ink(&buf, w, (x, y)))),
+                "{name}: no title"
+            );
+            for y in title_rows {
+                for x in (0..4).chain(w - 4..w) {
+                    assert!(
+                        !ink(&buf, w, (x, y)),
+                        "{name}: the title reaches ({x}, {y})"
+                    );
+                }
+            }
+        }
+    }
+
+    /// A heat map's line legend, under the plot, has a row of its own: the
+    /// axis description above it and the legend are two bands of ink with
+    /// white between, where the legend's second entry ran into the
+    /// description.
+    #[test]
+    fn heat_map_legend_keeps_clear_of_the_axis_description() {
+        let heat = HeatMap {
+            title: "Speed distribution vs density".into(),
+            y_label: "Speed v [cells/s]".into(),
+            rows: 6,
+            row_labels: (0..6).map(|v| v.to_string()).collect(),
+            columns: vec![(0.1, vec![0.0, 0.0, 0.0, 0.0, 0.0, 1.0])],
+            centre: vec![5.0],
+            centre_label: "space-mean speed".into(),
+            spread: Some(vec![0.0]),
+            edge_labels: false,
+        };
+        let (w, h) = (960, 600);
+        let buf = pixels((w, h), |r| draw_heatmap(r, &heat));
+        let inked: Vec<bool> = (h - 60..h)
+            .map(|y| (0..w).any(|x| ink(&buf, w, (x, y))))
+            .collect();
+        let bands = inked
+            .iter()
+            .zip(std::iter::once(&false).chain(&inked))
+            .filter(|&(&now, &before)| now && !before)
+            .count();
+        assert_eq!(bands, 2, "{inked:?}");
+    }
 
     #[test]
     fn charts_render_to_files() {
