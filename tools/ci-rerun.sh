@@ -44,6 +44,17 @@ rm -rf "$shots"
 
 say "the blueprint script runs with this rerun-sdk"
 python tools/rerun-blueprint.py "$work/generated.rbl" >/dev/null
+python tools/rerun-blueprint.py --road "$work/generated-road.rbl" >/dev/null
+say "the blueprints name the 3D view after what it shows: a ring, or an open road"
+view_names() { { grep -a -o '[a-z]* (colour: speed, red: stopped)' "$1" || true; } | sort -u | tr '\n' ';'; }
+for pair in "$work/generated.rbl:ring" tools/tca.rbl:ring "$work/generated-road.rbl:road" tools/tca-road.rbl:road; do
+    file="${pair%:*}" kind="${pair##*:}"
+    names="$(view_names "$file")"
+    if [ "$names" != "$kind (colour: speed, red: stopped);" ]; then
+        echo "FAIL: $file names its 3D view '$names', not '$kind (colour: speed, red: stopped)'" >&2
+        exit 1
+    fi
+done
 
 # As the README says: record, convert with a duration axis, open blueprint first.
 convert() {
@@ -56,7 +67,7 @@ say "a default recording, converted and opened as the README says"
 say "an open road with a light, the same way"
 (cd "$work" && "$tca" run --cells 600 --open 0.5:0.6 --light 300:20:10 \
     --steps 2000 --quiet --out open.mcap >/dev/null && convert open)
-(cd tests/interop && python check_rerun_viewer.py "$work/open.rrd" "$root/tools/tca.rbl" "$shots/open" 5 --open)
+(cd tests/interop && python check_rerun_viewer.py "$work/open.rrd" "$root/tools/tca-road.rbl" "$shots/open" 5 --open)
 say "the brake-light model: vehicles 5 cells long, lit brake lights magenta"
 (cd "$work" && "$tca" run --model brake-light --cells 600 --vehicles 70 \
     --steps 2000 --quiet --out bl.mcap >/dev/null && convert bl)
@@ -68,7 +79,7 @@ say "two road lanes: concentric circles, coloured by speed"
 say "an open road of three road lanes with a light: parallel lines, coloured by speed"
 (cd "$work" && "$tca" run --lanes 3 --cells 600 --open 0.5:0.6 --light 300:20:10 \
     --steps 2000 --quiet --out open-lanes.mcap >/dev/null && convert open-lanes)
-(cd tests/interop && python check_rerun_viewer.py "$work/open-lanes.rrd" "$root/tools/tca.rbl" \
+(cd tests/interop && python check_rerun_viewer.py "$work/open-lanes.rrd" "$root/tools/tca-road.rbl" \
     "$shots/open-lanes" 5 --open --lanes 3)
 say "the brake-light model on two road lanes: bodies of 5 cells on concentric circles, lights magenta"
 (cd "$work" && "$tca" run --model brake-light --lanes 2 --cells 600 --vehicles 120 --steps 1000 \

@@ -1,15 +1,19 @@
-"""Writes tools/tca.rbl, the rerun blueprint for tca recordings, with
-rerun's blueprint API.
+"""Writes tools/tca.rbl, the rerun blueprint for tca recordings of rings,
+and with --road tools/tca-road.rbl, the one for open roads, with rerun's
+blueprint API.
 
-usage: python tools/rerun-blueprint.py [OUT.rbl]   (default: tools/tca.rbl)
+usage: python tools/rerun-blueprint.py [--road] [OUT.rbl]
+       (default: tools/tca.rbl, with --road tools/tca-road.rbl)
 
 The blueprint belongs to the application id "tca", which the README's
 command gives the converted recording (`rerun mcap convert
---application-id tca`). Its layout: the ring seen from above, framed to
-the drawn road (radius 100 units whatever K, see crates/tca-record), the
-space-time image below it, and on the right two time series from the
-/tca/metrics struct column: density and flow in one, the mean speed (about
-ten times larger) in its own.
+--application-id tca`). Its layout: the ring (or the open road) seen from
+above, framed to the drawn road (radius 100 units whatever K, an open road
+as long as the ring is wide, see crates/tca-record), the space-time image
+below it, and on the right two time series from the /tca/metrics struct
+column: density and flow in one, the mean speed (about ten times larger)
+in its own. The two blueprints differ only in the name of the 3D view,
+which says what it shows.
 """
 
 import sys
@@ -41,9 +45,14 @@ def series(field, label, colour):
     )
 
 
-def blueprint():
+def view_name(road):
+    """The name of the 3D view: what it shows, and what its colours mean."""
+    return ("road" if road else "ring") + " (colour: speed, red: stopped)"
+
+
+def blueprint(road=False):
     ring = rrb.Spatial3DView(
-        name="ring (colour: speed, red: stopped)",
+        name=view_name(road),
         origin="/tca/ring",
         contents=["/tca/ring"],
         # Points a few pixels wide whatever the zoom, so that single
@@ -96,8 +105,12 @@ def blueprint():
 
 
 def main():
-    out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(__file__).with_name("tca.rbl")
-    blueprint().save(APPLICATION_ID, str(out))
+    args = sys.argv[1:]
+    road = "--road" in args
+    args = [a for a in args if a != "--road"]
+    default = "tca-road.rbl" if road else "tca.rbl"
+    out = Path(args[0]) if args else Path(__file__).with_name(default)
+    blueprint(road).save(APPLICATION_ID, str(out))
     print(f"wrote {out}")
 
 

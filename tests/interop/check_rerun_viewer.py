@@ -8,7 +8,8 @@ The .rrd is what `rerun mcap convert --timeline-type duration
 viewer is started as `rerun BLUEPRINT.rbl RECORDING.rrd` (plus the flags
 that make it headless), blueprint first as the README says. Checks:
 * no view reports an error, and the step axis is a duration timeline;
-* a 3D view shows /tca/ring, a 2D view /tca/spacetime, time-series views
+* a 3D view shows /tca/ring, named "ring ..." (with --open "road ..."),
+  a 2D view /tca/spacetime, time-series views
   /tca/metrics (two: density and flow, and the mean speed on its own axis);
 * the screenshot of the ring view holds points in several speed colours
   (the recorder's colours: red for stopped, viridis by v / vmax), spread
@@ -115,6 +116,9 @@ def main():
         spacetime = by.get(("2D", "/tca/spacetime"), [None])[0]
         series = by.get(("TimeSeries", "/tca/metrics"), [])
         check(ring is not None, f"no 3D view of /tca/ring: {summary}")
+        # The view says what it shows: a ring, or an open road.
+        kind = "road" if open_road else "ring"
+        check(ring.name.split(" ")[0] == kind, f"the 3D view is named {ring.name!r} on a {kind}")
         check(spacetime is not None, f"no 2D view of /tca/spacetime: {summary}")
         check(len(series) == 2, f"not two time-series views of /tca/metrics: {summary}")
 
