@@ -334,6 +334,27 @@ impl RoadResult {
     }
 }
 
+/// Each vehicle's road lane and cell in the state read last, by identity:
+/// on a ring, whose identities are the indices into the state, a list in
+/// that order (no hashing: a ring's every vehicle is looked up every
+/// step), else a map.
+#[derive(Debug, Default)]
+struct Was {
+    /// `Some` when the identities were the indices.
+    by_index: Option<Vec<(u8, u32)>>,
+    by_id: HashMap<u64, (u8, u32)>,
+}
+
+impl Was {
+    /// The road lane and cell of the vehicle `id`, if it was there.
+    fn get(&self, id: u64) -> Option<(u8, u32)> {
+        match &self.by_index {
+            Some(list) => usize::try_from(id).ok().and_then(|i| list.get(i).copied()),
+            None => self.by_id.get(&id).copied(),
+        }
+    }
+}
+
 /// The running analysis of a multi-lane recording.
 #[derive(Debug)]
 pub struct RoadAnalysis {
@@ -345,7 +366,7 @@ pub struct RoadAnalysis {
     /// The step of the state read last, and each of its vehicles' road
     /// lane and cell by identity (on a ring, the index into the state).
     before: Option<u64>,
-    was: HashMap<u64, (u8, u32)>,
+    was: Was,
     /// Open road: each road lane's next identity in the state read last.
     next_ids_before: Vec<u64>,
     /// Scratch: positions of an unsplit state, one road lane's leavers.
@@ -374,7 +395,7 @@ impl RoadAnalysis {
             split: LaneSplit::new(lanes),
             sums: Sums::default(),
             before: None,
-            was: HashMap::new(),
+            was: Was::default(),
             next_ids_before: Vec::new(),
             x: Vec::new(),
             exits: Vec::new(),
@@ -412,7 +433,7 @@ impl RoadAnalysis {
     ) -> Result<Option<StepChanges>, FrameError> {
         if !self.in_window(f.step) {
             f.validate_counts()?;
-            self.remember(f)?;
+            self.remember(f, false)?;
             return Ok(None);
         }
         let (step, k, n) = (f.step, f.cells, f.vehicles());
@@ -465,7 +486,7 @@ impl RoadAnalysis {
             if f.open && follows {
                 for ((&id, &lane), &v) in f.exit_ids.iter().zip(f.exit_lanes).zip(f.exit_speeds) {
                     if usize::from(lane) == l
-                        && let Some(&(_, x)) = self.was.get(&id)
+                        && let Some((_, x)) = self.was.get(id)
                     {
                         self.exits.push((x, v));
                     }
@@ -494,7 +515,7 @@ impl RoadAnalysis {
             let now = (0..n).map(|i| (self.split_id(f, i), f.lanes[i]));
             let gone = f.exit_ids.iter().copied().zip(f.exit_lanes.iter().copied());
             for (id, b) in now.chain(gone) {
-                if let Some(&(a, _)) = self.was.get(&id) {
+                if let Some((a, _)) = self.was.get(id) {
                     left += u64::from(b > a);
                     right += u64::from(b < a);
                 }
@@ -513,7 +534,7 @@ impl RoadAnalysis {
         } else {
             None
         };
-        self.remember(f)?;
+        self.remember(f, true)?;
         Ok(changes)
     }
 
@@ -524,20 +545,35 @@ impl RoadAnalysis {
     }
 
     /// Keeps the step, each vehicle's road lane and cell by identity and
-    /// each road lane's next identity of `f`, for the state after it.
-    fn remember(&mut self, f: &Frame) -> Result<(), FrameError> {
+    /// each road lane's next identity of `f`, for the state after it;
+    /// `split` when `f` is the state [`LaneSplit::split`] took last, whose
+    /// positions it holds.
+    fn remember(&mut self, f: &Frame, split: bool) -> Result<(), FrameError> {
         self.before = Some(f.step);
-        self.was.clear();
-        if f.has_lanes() {
+        let x: &[u32] = if split && f.vehicles() == self.split.x.len() {
+            &self.split.x
+        } else if f.has_lanes() {
             f.lane_positions_into(&mut self.x)?;
+            &self.x
         } else {
             // No vehicles, or a state without road lanes: all in road lane 0.
             self.x.clear();
             self.x.resize(f.vehicles(), 0);
-        }
-        for i in 0..f.vehicles() {
-            let lane = f.lanes.get(i).copied().unwrap_or(0);
-            self.was.insert(self.split_id(f, i), (lane, self.x[i]));
+            &self.x
+        };
+        let lane = |i: usize| f.lanes.get(i).copied().unwrap_or(0);
+        if f.ids.is_empty() {
+            // A ring: identities are the indices 0..N.
+            let list = self.was.by_index.get_or_insert_with(Vec::new);
+            list.clear();
+            list.extend(x.iter().enumerate().map(|(i, &x)| (lane(i), x)));
+        } else {
+            self.was.by_index = None;
+            self.was.by_id.clear();
+            for (i, &x) in x.iter().enumerate() {
+                let id = f.ids.get(i).copied().unwrap_or(i as u64);
+                self.was.by_id.insert(id, (lane(i), x));
+            }
         }
         self.next_ids_before.clear();
         self.next_ids_before.extend_from_slice(f.lane_next_ids);
