@@ -274,7 +274,12 @@ fn draw_histogram<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, b: &Bars) -
 
 /// A short decimal: `2`, `0.5`, `1.25`.
 fn trim(x: f64) -> String {
-    let s = format!("{x:.3}");
+    trim_to(x, 3)
+}
+
+/// `x` in `decimals` decimals at most, without trailing zeros.
+fn trim_to(x: f64, decimals: usize) -> String {
+    let s = format!("{x:.decimals$}");
     let s = s.trim_end_matches('0').trim_end_matches('.');
     if s.is_empty() || s == "-0" {
         "0".into()
@@ -778,7 +783,7 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hm: &HeatMap)
         .map_err(err)?;
     for p in [1.0, 0.5, 0.2, 0.1, 0.05, 0.01, 0.0] {
         let py = b0 + ((1.0 - f64::sqrt(p)) * f64::from(span)).round() as i32;
-        key_tick(root, bx + bw, py, p)?;
+        key_tick(root, bx + bw, py, trim(p))?;
     }
     let _ = w;
     Ok(())
@@ -812,18 +817,36 @@ const MAX_ANNOTATED: usize = 12;
 /// interpolation between nine of its colours: perceptually even, readable
 /// in grey and by most colour-blind readers.
 /// One tick of a colour key whose right edge is at `x`: a short mark at
-/// height `py` and the value beside it.
+/// height `py` and the value's label beside it.
 fn key_tick<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     x: i32,
     py: i32,
-    value: f64,
+    label: String,
 ) -> io::Result<()> {
     root.draw(&PathElement::new(vec![(x, py), (x + 4, py)], BLACK))
         .map_err(err)?;
-    root.draw(&Text::new(trim(value), (x + 7, py - 7), (FONT, 12)))
+    root.draw(&Text::new(label, (x + 7, py - 7), (FONT, 12)))
         .map_err(err)?;
     Ok(())
+}
+
+/// The ticks of a linear colour key from `k0` to `k1`: at most about
+/// eight round values, each with its label, in as many decimals as the
+/// spacing needs (three at least, as every label has had), so that two
+/// ticks never read the same (0.0005 apart, both would read 0.001 in
+/// three).
+fn key_ticks(k0: f64, k1: f64) -> Vec<(f64, String)> {
+    let step = round_step((k1 - k0) / 8.0);
+    let decimals = (-step.log10() - 1e-9).ceil().max(3.0) as usize;
+    let first = (k0 / step).ceil() as i64;
+    let last = (k1 / step + 1e-9).floor() as i64;
+    (first..=last)
+        .map(|n| {
+            let v = n as f64 * step;
+            (v, trim_to(v, decimals))
+        })
+        .collect()
 }
 
 fn viridis(t: f64) -> RGBColor {
@@ -1042,15 +1065,10 @@ fn draw_colour_grid<DB: DrawingBackend>(
     }
     root.draw(&Rectangle::new([(bx, b0), (bx + bw, b1)], BLACK))
         .map_err(err)?;
-    // At most about eight ticks.
-    let step = round_step((k1 - k0) / 8.0);
-    let first = (k0 / step).ceil() as i64;
-    let last = (k1 / step + 1e-9).floor() as i64;
-    for n in first..=last {
-        let v = n as f64 * step;
+    for (v, label) in key_ticks(k0, k1) {
         let t = (v - k0) / (k1 - k0);
         let py = b1 - (t * f64::from(height)).round() as i32;
-        key_tick(root, bx + bw, py, v)?;
+        key_tick(root, bx + bw, py, label)?;
     }
     let key_style = TextStyle::from((FONT, 13).into_font())
         .transform(plotters::style::FontTransform::Rotate270)
@@ -1176,6 +1194,27 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    /// The ticks of a colour key read as different values, however small
+    /// the spacing (an open road's lane changes per vehicle and step reach
+    /// 0.002, ticks 0.0005 apart), and round values keep their labels.
+    #[test]
+    fn colour_key_ticks_read_as_different_values() {
+        for (k1, some) in [
+            (0.0023, "0.0015"),
+            (0.6, "0.3"),
+            (1800.0, "1000"),
+            (2e-5, "0.00001"),
+        ] {
+            let ticks = key_ticks(0.0, k1);
+            let labels: Vec<&str> = ticks.iter().map(|t| t.1.as_str()).collect();
+            let mut distinct = labels.clone();
+            distinct.dedup();
+            assert_eq!(distinct, labels, "0..{k1}");
+            assert!(labels.contains(&some), "0..{k1}: {labels:?}");
+            assert_eq!(labels[0], "0", "0..{k1}");
         }
     }
 
