@@ -974,11 +974,12 @@ impl<R: RuleSet> Ring<R> {
 
     /// The synchronous update of a rule that looks at its leader
     /// ([`RuleSet::LEADER`]): every new speed and state from the old
-    /// configuration, then every move. Scalar and on one thread; its draws
+    /// configuration, then every move. Scalar; its draws
     /// are those the kernel would hand out (one round of the segment's
     /// stream per block of [`BLOCK`] vehicles, the portable round, which
     /// every instruction set's round equals), so the trajectory depends on
-    /// neither threads nor instruction set.
+    /// neither threads nor instruction set. The speeds, the costly part,
+    /// go segment by segment on the rayon pool when parallel.
     fn step_leader(&mut self) -> (u64, u64) {
         const {
             assert!(
@@ -1000,12 +1001,13 @@ impl<R: RuleSet> Ring<R> {
         let mut rngs = std::mem::take(&mut self.rngs);
         let mut next = std::mem::take(&mut self.next);
         next.resize(n, (0, 0));
-        for (s, rng) in rngs.iter_mut().enumerate() {
+        // Every new speed and state from the old configuration, segment by
+        // segment, each from its own stream: the segments may go side by
+        // side, and the draws stay those of one thread.
+        let ring: &Self = self;
+        let decide = |(s, (out, rng)): (usize, (&mut [(u8, u8)], &mut LaneRng))| {
             let lo = s * SEGMENT;
-            if lo >= n {
-                break;
-            }
-            let hi = (lo + SEGMENT).min(n);
+            let hi = lo + out.len();
             // As the kernel, a segment with the light's vehicle is cut after
             // it, and the second part starts a fresh round of draws.
             let cut = if (lo..hi).contains(&stop) {
@@ -1017,12 +1019,24 @@ impl<R: RuleSet> Ring<R> {
                 for base in (from..to).step_by(BLOCK) {
                     let xi = rng.round();
                     for i in base..(base + BLOCK).min(to) {
-                        let me = follower(self, i, stop);
-                        let (vn, st) = self.rule.follow(me, xi[i - base]);
-                        next[i] = (vn as u8, st);
+                        let me = follower(ring, i, stop);
+                        let (vn, st) = ring.rule.follow(me, xi[i - base]);
+                        out[i - lo] = (vn as u8, st);
                     }
                 }
             }
+        };
+        let segments = n.div_ceil(SEGMENT);
+        if self.parallel && segments > 1 {
+            next.par_chunks_mut(SEGMENT)
+                .zip(rngs[..segments].par_iter_mut())
+                .enumerate()
+                .for_each(decide);
+        } else {
+            next.chunks_mut(SEGMENT)
+                .zip(rngs[..segments].iter_mut())
+                .enumerate()
+                .for_each(decide);
         }
         self.rngs = rngs;
         let (mut sum, mut stopped) = (0u64, 0u64);

@@ -152,3 +152,77 @@ fn a_different_seed_gives_a_different_trajectory() {
     }
     assert_ne!(a.view().positions, b.view().positions);
 }
+
+/// The final positions, speeds, state bits and step sums of `steps` steps
+/// on a pool of `threads` threads.
+struct OnThreads {
+    threads: usize,
+    steps: usize,
+}
+
+impl tca_sim::RingVisitor for OnThreads {
+    type Output = (Vec<u32>, Vec<u8>, Vec<u8>, Vec<(u64, u64)>);
+    fn visit<R: tca_sim::RuleSet>(self, mut ring: Ring<R>) -> Self::Output {
+        ring.set_parallel(self.threads > 1);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(self.threads)
+            .build()
+            .unwrap();
+        let sums = pool.install(|| {
+            (0..self.steps)
+                .map(|_| {
+                    let m = ring.step();
+                    (m.sum_speed, m.stopped)
+                })
+                .collect()
+        });
+        let view = ring.view();
+        (
+            view.positions.to_vec(),
+            view.speeds.to_vec(),
+            view.states.to_vec(),
+            sums,
+        )
+    }
+}
+
+/// The rules that read their leader (KKW, brake-light) decide their
+/// segments side by side when parallel: on rings and open roads of several
+/// segments, with a light cutting one segment, every thread count gives the
+/// one-thread trajectory, brake lights included.
+#[test]
+fn leader_rules_give_one_trajectory_on_any_thread_count() {
+    for model in [Model::Kkw, Model::BrakeLight] {
+        for open in [false, true] {
+            let mut config = Config {
+                model,
+                p0: Schedule::constant(0.4),
+                p: Schedule::constant(0.2),
+                ..big()
+            };
+            config.extra.light = Some(tca_sim::TrafficLight {
+                cell: 2 * tca_sim::SEGMENT as u32 + 500,
+                green: 9,
+                red: 5,
+            });
+            if open {
+                config.extra.open = Some(tca_sim::OpenRoad {
+                    alpha: 0.8,
+                    beta: 0.6,
+                });
+            }
+            let run = |threads| config.with_ring(OnThreads { threads, steps: 30 }).unwrap();
+            let one = run(1);
+            assert!(
+                one.0.len() > 2 * tca_sim::SEGMENT,
+                "{model:?}: several segments"
+            );
+            if model == Model::BrakeLight {
+                assert!(one.2.iter().any(|&s| s != 0), "some brake light is lit");
+            }
+            for threads in [2, 3] {
+                assert!(run(threads) == one, "{model:?} open {open} x{threads}");
+            }
+        }
+    }
+}
