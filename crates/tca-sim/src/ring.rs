@@ -1005,7 +1005,7 @@ impl<R: RuleSet> Ring<R> {
         // segment, each from its own stream: the segments may go side by
         // side, and the draws stay those of one thread.
         let ring: &Self = self;
-        let decide = |(s, (out, rng)): (usize, (&mut [(u8, u8)], &mut LaneRng))| {
+        let decide = |(s, (out, rng)): LeaderJob<'_>| {
             let lo = s * SEGMENT;
             let hi = lo + out.len();
             // As the kernel, a segment with the light's vehicle is cut after
@@ -1296,6 +1296,10 @@ fn follower<R: RuleSet>(ring: &Ring<R>, i: usize, stop: usize) -> Follower {
 
 /// A segment's index, positions, speeds and random stream.
 type SegmentJob<'a> = (usize, ((&'a mut [u32], &'a mut [u8]), &'a mut LaneRng));
+
+/// What the leader rules' step hands each segment: its index, its new
+/// speeds and states to fill, and its stream.
+type LeaderJob<'a> = (usize, (&'a mut [(u8, u8)], &'a mut LaneRng));
 
 /// What every segment of a ring's step shares: the rule set, K and L.
 struct Road<'r, R> {
