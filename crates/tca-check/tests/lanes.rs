@@ -7,10 +7,10 @@
 
 mod common;
 
-use common::{crafted, report, road_recording, run_meta_of, state, states};
+use common::{clean_road_recording, crafted, run_meta_of, state, states};
 use tca_check::{Kind, Report};
 use tca_record::Encoding;
-use tca_sim::{Config, LaneChange, LaneChangeRules};
+use tca_sim::{Config, LaneChange};
 
 fn kinds(r: &Report) -> Vec<Kind> {
     let mut k: Vec<Kind> = r.problems.iter().map(|p| p.kind).collect();
@@ -25,15 +25,7 @@ fn road(cells: u64, vehicles: u64, lanes: u32, mode: LaneChange, p_change: f64) 
         vehicles,
         vmax: 5,
         seed: 3,
-        extra: tca_sim::ExtraParams {
-            road_lanes: lanes,
-            lane_change: LaneChangeRules {
-                mode,
-                p_change,
-                ..LaneChangeRules::default()
-            },
-            ..tca_sim::ExtraParams::default()
-        },
+        extra: tca_sim::ExtraParams::multi_lane(lanes, mode, p_change),
         ..Config::normal_conditions()
     }
 }
@@ -47,10 +39,7 @@ fn real_multi_lane_recordings_are_clean() {
         (2, LaneChange::None, 1.0, Encoding::Protobuf),
     ] {
         let config = road(200, 70 * u64::from(lanes), lanes, mode, p_change);
-        let bytes = road_recording(config, encoding, 100);
-        let r = report(&bytes);
-        assert!(r.is_clean(), "{lanes} {mode:?}: {:?}", r.problems);
-        assert_eq!(r.states, 101);
+        let bytes = clean_road_recording(config, encoding, 100);
         // The checks saw lane changes (none under the rules none).
         let changes: usize = states(&bytes, encoding)
             .windows(2)
@@ -218,10 +207,7 @@ fn real_recordings_of_long_vehicles_are_clean() {
                 red: 5,
             });
         }
-        let bytes = road_recording(config, Encoding::Protobuf, 100);
-        let r = report(&bytes);
-        assert!(r.is_clean(), "L = {length}: {:?}", r.problems);
-        assert_eq!(r.states, 101);
+        clean_road_recording(config, Encoding::Protobuf, 100);
     }
 }
 

@@ -8,11 +8,11 @@
 
 mod common;
 
-use common::{crafted, report, road_recording, run_meta_of, states};
+use common::{clean_road_recording, crafted, run_meta_of, states};
 use tca_check::Kind;
 use tca_record::Encoding;
 use tca_schema::State;
-use tca_sim::{Config, LaneChange, LaneChangeRules, OpenRoad};
+use tca_sim::{Config, LaneChange, OpenRoad};
 
 /// Road lane 1's first identity.
 const S: u64 = 1 << tca_sim::multilane::ID_LANE_SHIFT;
@@ -24,17 +24,12 @@ fn road(cells: u64, vehicles: u64, lanes: u32, mode: LaneChange, length: u32) ->
         vmax: 5,
         seed: 11,
         extra: tca_sim::ExtraParams {
-            road_lanes: lanes,
-            lane_change: LaneChangeRules {
-                mode,
-                ..LaneChangeRules::default()
-            },
             open: Some(OpenRoad {
                 alpha: 0.7,
                 beta: 0.8,
             }),
             length,
-            ..tca_sim::ExtraParams::default()
+            ..tca_sim::ExtraParams::multi_lane(lanes, mode, 1.0)
         },
         ..Config::normal_conditions()
     }
@@ -48,14 +43,7 @@ fn real_multi_lane_open_road_recordings_are_clean() {
         (3, LaneChange::Symmetric, 3, Encoding::Protobuf),
     ] {
         let config = road(200, 30 * u64::from(lanes), lanes, mode, length);
-        let bytes = road_recording(config, encoding, 150);
-        let r = report(&bytes);
-        assert!(
-            r.is_clean(),
-            "{lanes} {mode:?} L {length}: {:?}",
-            r.problems
-        );
-        assert_eq!(r.states, 151);
+        let bytes = clean_road_recording(config, encoding, 150);
         // The checks saw entries, exits and lane changes in every road lane.
         let all = states(&bytes, encoding);
         let (mut changes, mut entries, mut exits) = (0, vec![0; lanes as usize], 0);
@@ -87,10 +75,7 @@ fn empty_multi_lane_open_roads_check_clean() {
         beta: 1.0,
     });
     for (config, encoding) in [(filling, Encoding::Protobuf), (draining, Encoding::Json)] {
-        let bytes = road_recording(config.clone(), encoding, 120);
-        let r = report(&bytes);
-        assert!(r.is_clean(), "{config:?}: {:?}", r.problems);
-        assert_eq!(r.states, 121);
+        let bytes = clean_road_recording(config.clone(), encoding, 120);
         let all = states(&bytes, encoding);
         let empty = all.iter().filter(|s| s.speed.is_empty()).count();
         assert!(empty > 0, "no empty step");

@@ -177,19 +177,12 @@ fn hand_recording(path: &Path, cells: u32, states: &[tca_schema::State]) {
         )
         .unwrap();
     // The tca.run the recorder would write for such a ring.
-    let info = tca_record::RunInfo {
-        config: tca_sim::Config {
-            cells: u64::from(cells),
-            vehicles: states.first().map_or(0, |s| s.speed.len() as u64),
-            ..tca_sim::Config::normal_conditions()
-        },
-        warmup: 0,
-        steps: states.len() as u64,
-        command_line: vec!["tca".into()],
-        tool: "tca".into(),
-        tool_version: "test".into(),
-        init_from: None,
+    let config = tca_sim::Config {
+        cells: u64::from(cells),
+        vehicles: states.first().map_or(0, |s| s.speed.len() as u64),
+        ..tca_sim::Config::normal_conditions()
     };
+    let info = tca_record::RunInfo::for_tests(config, 0, states.len() as u64);
     let run = tca_record::run_metadata(&tca_record::Options::default(), None, &info).to_metadata();
     w.write_metadata(&mcap::records::Metadata {
         name: tca_schema::metadata::RUN.into(),

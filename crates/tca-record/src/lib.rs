@@ -239,6 +239,25 @@ pub struct RunInfo {
     pub init_from: Option<tca_schema::run::InitFrom>,
 }
 
+impl RunInfo {
+    /// A run of `config` as the tests of this workspace describe it:
+    /// `warmup` and `steps` steps, started by the command line `tca` of a
+    /// tool named `tca` of version `test`, from no recorded configuration.
+    /// Not part of the interface: hidden, and its values may change.
+    #[doc(hidden)]
+    pub fn for_tests(config: Config, warmup: u64, steps: u64) -> Self {
+        Self {
+            config,
+            warmup,
+            steps,
+            command_line: vec!["tca".into()],
+            tool: "tca".into(),
+            tool_version: "test".into(),
+            init_from: None,
+        }
+    }
+}
+
 /// How the run ended, for the `tca.summary` metadata.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Summary {
@@ -1210,8 +1229,8 @@ mod tap_tests {
     }
 
     fn info(steps: u64) -> RunInfo {
-        RunInfo {
-            config: Config {
+        RunInfo::for_tests(
+            Config {
                 model: tca_sim::Model::Vdr,
                 cells: 400,
                 vehicles: 90,
@@ -1223,13 +1242,9 @@ mod tap_tests {
                 seed: 9,
                 extra: tca_sim::ExtraParams::default(),
             },
-            warmup: 0,
+            0,
             steps,
-            command_line: vec!["tca".into()],
-            tool: "tca".into(),
-            tool_version: "test".into(),
-            init_from: None,
-        }
+        )
     }
 
     fn opts() -> Options {

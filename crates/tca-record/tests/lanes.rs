@@ -9,9 +9,7 @@ use std::sync::atomic::AtomicBool;
 
 use tca_record::{Encoding, Identities, Options, Recorder, RoadOutcome, RunInfo, record_road};
 use tca_schema::{MessageEncoding, State, metadata, topic};
-use tca_sim::{
-    Config, LaneChange, LaneChangeRules, Model, MultiLane, RoadVisitor, RuleSet, Schedule,
-};
+use tca_sim::{Config, LaneChange, Model, MultiLane, RoadVisitor, RuleSet, Schedule};
 
 fn config(lanes: u32, mode: LaneChange, p_change: f64) -> Config {
     Config {
@@ -22,15 +20,7 @@ fn config(lanes: u32, mode: LaneChange, p_change: f64) -> Config {
         p0: Schedule::constant(0.5),
         p: Schedule::constant(0.2),
         seed: 5,
-        extra: tca_sim::ExtraParams {
-            road_lanes: lanes,
-            lane_change: LaneChangeRules {
-                mode,
-                p_change,
-                ..LaneChangeRules::default()
-            },
-            ..tca_sim::ExtraParams::default()
-        },
+        extra: tca_sim::ExtraParams::multi_lane(lanes, mode, p_change),
         ..Config::normal_conditions()
     }
 }
@@ -113,15 +103,7 @@ impl RoadVisitor for Record {
     type Output = (Vec<u8>, RoadOutcome);
     fn visit<R: RuleSet>(self, mut road: MultiLane<R>) -> Self::Output {
         let config = config(3, LaneChange::Symmetric, 0.7);
-        let info = RunInfo {
-            config,
-            warmup: 10,
-            steps: self.steps - 10,
-            command_line: vec!["tca".into()],
-            tool: "tca".into(),
-            tool_version: "test".into(),
-            init_from: None,
-        };
+        let info = RunInfo::for_tests(config, 10, self.steps - 10);
         let mut rec = Recorder::new(Cursor::new(Vec::new()), &self.opts, &info).unwrap();
         let stop = AtomicBool::new(false);
         let out = record_road(&mut rec, &mut road, (10, self.steps - 10), &stop, |_| {}).unwrap();

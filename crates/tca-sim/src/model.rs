@@ -155,6 +155,23 @@ impl Default for ExtraParams {
     }
 }
 
+impl ExtraParams {
+    /// The defaults on a road of `road_lanes` road lanes side by side whose
+    /// vehicles change lane under `mode` with probability `p_change` (the
+    /// look-ahead and look-back at their defaults).
+    pub fn multi_lane(road_lanes: u32, mode: LaneChange, p_change: f64) -> Self {
+        Self {
+            road_lanes,
+            lane_change: LaneChangeRules {
+                mode,
+                p_change,
+                ..LaneChangeRules::default()
+            },
+            ..Self::default()
+        }
+    }
+}
+
 /// Something done with a ring of whichever rule set a [`Config`] selects:
 /// the way to run every model through one generic function, since each
 /// model has its own `Ring<R>` type.

@@ -292,15 +292,7 @@ fn config(model: Model, lanes: u32, mode: LaneChange, p_change: f64) -> Config {
         p0: Schedule::constant(0.5),
         p: Schedule::constant(0.2),
         seed: 11,
-        extra: ExtraParams {
-            road_lanes: lanes,
-            lane_change: LaneChangeRules {
-                mode,
-                p_change,
-                ..LaneChangeRules::default()
-            },
-            ..ExtraParams::default()
-        },
+        extra: ExtraParams::multi_lane(lanes, mode, p_change),
         ..Config::normal_conditions()
     }
 }

@@ -91,15 +91,7 @@ pub fn run_meta(cells: u32, vehicles: usize) -> BTreeMap<String, String> {
 /// What the recorder is told of a test run of `config`: `steps` steps
 /// without warm-up, by a tool named `tca` of version `test`.
 pub fn run_info(config: Config, steps: u64) -> RunInfo {
-    RunInfo {
-        config,
-        warmup: 0,
-        steps,
-        command_line: vec!["tca".into()],
-        tool: "tca".into(),
-        tool_version: "test".into(),
-        init_from: None,
-    }
+    RunInfo::for_tests(config, 0, steps)
 }
 
 /// `tca.run` of `config`, as the recorder writes it.
@@ -230,6 +222,16 @@ pub fn road_recording(config: Config, encoding: Encoding, steps: u64) -> Vec<u8>
             steps,
         })
         .unwrap()
+}
+
+/// [`road_recording`], after asserting that it checks clean with every
+/// step's state, the first included.
+pub fn clean_road_recording(config: Config, encoding: Encoding, steps: u64) -> Vec<u8> {
+    let bytes = road_recording(config.clone(), encoding, steps);
+    let r = report(&bytes);
+    assert!(r.is_clean(), "{config:?}: {:?}", r.problems);
+    assert_eq!(r.states, steps + 1, "{config:?}");
+    bytes
 }
 
 /// The states of a recording written with `encoding`, in the file's order.
