@@ -184,6 +184,36 @@ fn shorten(b: &Bars, max: usize) -> Bars {
     }
 }
 
+/// A chart on `area` captioned `caption` in `font` points (none: the
+/// title is already drawn above `area`, by [`title_area`]), `margin`
+/// pixels on every side, and label areas of `(x, y)` pixels below and
+/// left.
+fn titled<'a, 'b, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    caption: Option<&str>,
+    font: f64,
+    margin: u32,
+    (x, y): (u32, u32),
+) -> ChartBuilder<'a, 'b, DB> {
+    let mut chart = ChartBuilder::on(area);
+    chart
+        .margin(margin)
+        .x_label_area_size(x)
+        .y_label_area_size(y);
+    match caption {
+        Some(title) => chart.caption(title, (FONT, font)),
+        None => chart.margin_top(0),
+    };
+    chart
+}
+
+/// The top of an axis showing values up to `max`: `max` times `factor`,
+/// so the largest value does not touch the frame; 1 when nothing is
+/// above 0.
+fn headroom(max: f64, factor: f64) -> f64 {
+    if max > 0.0 { max * factor } else { 1.0 }
+}
+
 fn draw_histogram<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, b: &Bars) -> io::Result<()> {
     root.fill(&WHITE).map_err(err)?;
     let n = b.probabilities.len();
@@ -194,19 +224,12 @@ fn draw_histogram<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, b: &Bars) -
         .copied()
         .chain(b.infinite)
         .fold(0.0f64, f64::max);
-    let top = if top > 0.0 { top * 1.1 } else { 1.0 };
     let (area, caption) = title_area(root, &b.title, 22.0, (12, 12, 12))?;
-    let mut builder = ChartBuilder::on(&area);
-    builder
-        .margin(12)
-        .x_label_area_size(48)
-        .y_label_area_size(70);
-    match caption {
-        Some(title) => builder.caption(title, (FONT, 22)),
-        None => builder.margin_top(0),
-    };
-    let mut chart = builder
-        .build_cartesian_2d(-0.5f64..(slots.max(1) as f64 - 0.5), 0f64..top)
+    let mut chart = titled(&area, caption, 22.0, 12, (48, 70))
+        .build_cartesian_2d(
+            -0.5f64..(slots.max(1) as f64 - 0.5),
+            0f64..headroom(top, 1.1),
+        )
         .map_err(err)?;
     let (origin, width, open_last, has_inf) =
         (b.origin, b.width, b.open_last, b.infinite.is_some());
@@ -497,12 +520,31 @@ fn palette(i: usize) -> RGBColor {
 
 /// Writes a line chart as PNG and SVG (`stem.png`, `stem.svg`).
 pub fn lines_png_svg(dir: &Path, stem: &str, lines: &Lines) -> io::Result<()> {
-    png_chart(&dir.join(format!("{stem}.png")), (900, 600), |r| {
-        draw_lines(r, lines)
-    })?;
-    svg_chart(&dir.join(format!("{stem}.svg")), (900, 600), |r| {
-        draw_lines(r, lines)
-    })
+    png_svg(dir, stem, (900, 600), lines)
+}
+
+/// A chart drawn the same way on any backend, for those written both as
+/// PNG and as SVG.
+trait Draw {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> io::Result<()>;
+}
+
+impl Draw for Lines {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> io::Result<()> {
+        draw_lines(root, self)
+    }
+}
+
+impl Draw for ColourGrid {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> io::Result<()> {
+        draw_colour_grid(root, self)
+    }
+}
+
+/// Writes `chart`, `size` pixels, as `stem.png` and `stem.svg` in `dir`.
+fn png_svg(dir: &Path, stem: &str, size: (u32, u32), chart: &impl Draw) -> io::Result<()> {
+    png_chart(&dir.join(format!("{stem}.png")), size, |r| chart.draw(r))?;
+    svg_chart(&dir.join(format!("{stem}.svg")), size, |r| chart.draw(r))
 }
 
 fn draw_lines<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, l: &Lines) -> io::Result<()> {
@@ -513,20 +555,9 @@ fn draw_lines<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, l: &Lines) -> i
         x1 = x1.max(x);
         y1 = y1.max(y);
     }
-    let x1 = if x1 > 0.0 { x1 * 1.05 } else { 1.0 };
-    let y1 = if y1 > 0.0 { y1 * 1.1 } else { 1.0 };
     let (area, caption) = title_area(root, &l.title, 22.0, (14, 14, 14))?;
-    let mut builder = ChartBuilder::on(&area);
-    builder
-        .margin(14)
-        .x_label_area_size(50)
-        .y_label_area_size(80);
-    match caption {
-        Some(title) => builder.caption(title, (FONT, 22)),
-        None => builder.margin_top(0),
-    };
-    let mut chart = builder
-        .build_cartesian_2d(0f64..x1, 0f64..y1)
+    let mut chart = titled(&area, caption, 22.0, 14, (50, 80))
+        .build_cartesian_2d(0f64..headroom(x1, 1.05), 0f64..headroom(y1, 1.1))
         .map_err(err)?;
     chart
         .configure_mesh()
@@ -621,21 +652,12 @@ fn draw_heatmap<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, hm: &HeatMap)
     root.fill(&WHITE).map_err(err)?;
     let top = hm.rows.max(1) as f64 - 0.5;
     let (area, caption) = title_area(root, &hm.title, 20.0, (14, 14, 110))?;
-    let mut builder = ChartBuilder::on(&area);
-    builder
-        .margin(14)
+    let mut chart = titled(&area, caption, 20.0, 14, (74, 80))
         // Right: the grey-scale key; bottom: the axis and the line legend,
         // so neither ever covers a row, the legend in a row of its own
         // below the axis description.
         .margin_right(110)
         .margin_bottom(30)
-        .x_label_area_size(74)
-        .y_label_area_size(80);
-    match caption {
-        Some(title) => builder.caption(title, (FONT, 20)),
-        None => builder.margin_top(0),
-    };
-    let mut chart = builder
         .build_cartesian_2d(0f64..1f64, -0.5f64..top)
         .map_err(err)?;
     chart
@@ -921,12 +943,7 @@ fn label_every(n: usize) -> usize {
 
 /// Writes a colour grid as PNG and SVG (`stem.png`, `stem.svg`).
 pub fn colour_grid_png_svg(dir: &Path, stem: &str, grid: &ColourGrid) -> io::Result<()> {
-    png_chart(&dir.join(format!("{stem}.png")), (900, 720), |r| {
-        draw_colour_grid(r, grid)
-    })?;
-    svg_chart(&dir.join(format!("{stem}.svg")), (900, 720), |r| {
-        draw_colour_grid(r, grid)
-    })
+    png_svg(dir, stem, (900, 720), grid)
 }
 
 fn draw_colour_grid<DB: DrawingBackend>(
@@ -959,17 +976,8 @@ fn draw_colour_grid<DB: DrawingBackend>(
     // Long parameter lists (TOCA's) in a smaller font, to fit the width.
     let size = if g.title.len() > 90 { 14.0 } else { 17.0 };
     let (area, caption) = title_area(root, &g.title, size, (14, 14, 130))?;
-    let mut builder = ChartBuilder::on(&area);
-    builder
-        .margin(14)
+    let mut chart = titled(&area, caption, size, 14, (56, 70))
         .margin_right(130)
-        .x_label_area_size(56)
-        .y_label_area_size(70);
-    match caption {
-        Some(title) => builder.caption(title, (FONT, size)),
-        None => builder.margin_top(0),
-    };
-    let mut chart = builder
         .build_cartesian_2d(span(&xe), span(&ye))
         .map_err(err)?;
     // The axes are labelled at the grid's own values (below), the centres
