@@ -115,6 +115,28 @@ fn read(bytes: &[u8]) -> Read {
     r
 }
 
+/// Records `warmup` + `steps` steps with `opts` and reads the recording
+/// back, after checking its states against an independent run's.
+fn recorded(opts: &Options, warmup: u64, steps: u64) -> (Vec<u8>, Read) {
+    let bytes = record(opts, warmup, steps, &AtomicBool::new(false));
+    let r = read(&bytes);
+    check_states(&r, &reference(warmup, steps), opts.time_offset_ns);
+    (bytes, r)
+}
+
+impl Read {
+    /// The message encoding and schema name of the channel of `topic`.
+    fn encoding(&self, topic: &str) -> (&str, &str) {
+        let (encoding, schema) = &self.encodings[topic];
+        (encoding, schema)
+    }
+}
+
+/// The fields of every point of `/tca/ring`, in order.
+const POINT_FIELDS: [&str; 9] = [
+    "x", "y", "z", "speed", "id", "red", "green", "blue", "alpha",
+];
+
 fn check_states(r: &Read, reference: &[(Vec<u32>, Vec<u8>)], offset: u64) {
     assert_eq!(r.states.len(), reference.len());
     for (t, ((time, s), (x, v))) in r.states.iter().zip(reference).enumerate() {
@@ -133,20 +155,12 @@ fn protobuf_recording_is_lossless_and_complete() {
         spacetime_rows: 8,
         ..Options::default()
     };
-    let bytes = record(&opts, 10, 50, &AtomicBool::new(false));
-    let r = read(&bytes);
-    check_states(&r, &reference(10, 50), 0);
+    let (bytes, r) = recorded(&opts, 10, 50);
+    assert_eq!(r.encoding(topic::STATE), ("protobuf", "tca.State"));
+    assert_eq!(r.encoding(topic::RING), ("protobuf", "foxglove.PointCloud"));
     assert_eq!(
-        r.encodings[topic::STATE],
-        ("protobuf".into(), "tca.State".into())
-    );
-    assert_eq!(
-        r.encodings[topic::RING],
-        ("protobuf".into(), "foxglove.PointCloud".into())
-    );
-    assert_eq!(
-        r.encodings[topic::SPACETIME],
-        ("protobuf".into(), "foxglove.CompressedImage".into())
+        r.encoding(topic::SPACETIME),
+        ("protobuf", "foxglove.CompressedImage")
     );
 
     // Metrics agree with the states and follow the p schedule.
@@ -185,12 +199,7 @@ fn protobuf_recording_is_lossless_and_complete() {
         assert_eq!(pc.point_stride, 24);
         assert_eq!(pc.data.len(), 120 * 24);
         let names: Vec<&str> = pc.fields.iter().map(|f| f.name.as_str()).collect();
-        assert_eq!(
-            names,
-            [
-                "x", "y", "z", "speed", "id", "red", "green", "blue", "alpha"
-            ]
-        );
+        assert_eq!(names, POINT_FIELDS);
         let step = (*time / 1_000_000_000) as usize;
         let st = &r.states[step].1;
         for (i, p) in pc.data.chunks_exact(24).enumerate() {
@@ -263,13 +272,8 @@ fn json_recording_is_lossless_too() {
         spacetime_rows: 4,
         ..Options::default()
     };
-    let bytes = record(&opts, 0, 30, &AtomicBool::new(false));
-    let r = read(&bytes);
-    check_states(&r, &reference(0, 30), 5_000_000_123);
-    assert_eq!(
-        r.encodings[topic::METRICS],
-        ("json".into(), "tca.Metrics".into())
-    );
+    let (_, r) = recorded(&opts, 0, 30);
+    assert_eq!(r.encoding(topic::METRICS), ("json", "tca.Metrics"));
     let (time, data) = &r.ring[1];
     let v: serde_json::Value = serde_json::from_slice(data).unwrap();
     assert_eq!(
@@ -286,12 +290,7 @@ fn json_recording_is_lossless_too() {
         .iter()
         .map(|f| f["name"].as_str().unwrap())
         .collect();
-    assert_eq!(
-        fields,
-        [
-            "x", "y", "z", "speed", "id", "red", "green", "blue", "alpha"
-        ]
-    );
+    assert_eq!(fields, POINT_FIELDS);
     let v: serde_json::Value = serde_json::from_slice(&r.spacetime[1].1).unwrap();
     assert_eq!(v["format"], "png");
     let mut png = Vec::new();
