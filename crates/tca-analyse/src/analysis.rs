@@ -8,7 +8,9 @@ use crate::hist::{HotCounts, JointHistogram};
 use crate::jam::{JamOptions, JamResult, JamTracker};
 use crate::order::{OrderOptions, OrderRow, OrderState};
 use crate::spacetime::{Image, SpaceTime, SpaceTimeOptions};
-use tca_sim::run::{BatchMeans, StandardErrors};
+use std::ops::Deref;
+
+use tca_sim::run::{BatchMeans, StandardErrors, TimeAverages};
 
 /// Cells the order parameters accept whatever N (their bitmap is then at
 /// most 8 MiB)...
@@ -220,26 +222,29 @@ impl FrameError {
 /// same way as the simulator's in-process averages so the two agree:
 /// quotients of exact integer totals, so that on an open road, where N
 /// varies, speeds and the stopped fraction are averages over vehicle-steps.
+///
+/// The density is vehicle-steps / (K T) (constant on a closed ring), the
+/// space-mean speed the sum of speeds / vehicle-steps in cells/s (on a
+/// ring, the time average of the per-step v_s), the flow in vehicles/s,
+/// the stopped fraction stopped vehicle-steps / vehicle-steps. Serialised
+/// as one flat record, the [`TimeAverages`] first; reads through to them
+/// ([`Deref`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GlobalAverages {
-    /// Steps T averaged.
-    pub steps: u64,
-    /// Global density k: vehicle-steps / (K T) (constant on a closed ring).
-    pub density: f64,
-    /// Space-mean speed: sum of speeds / vehicle-steps, cells/s (on a ring,
-    /// the time average of the per-step v_s).
-    pub mean_speed: f64,
-    /// Standard deviation over steps of the space-mean speed.
-    pub mean_speed_std: f64,
-    /// Time average of the flow, vehicles/s.
-    pub flow: f64,
-    /// Standard deviation over steps of the flow.
-    pub flow_std: f64,
-    /// Stopped vehicle-steps / vehicle-steps.
-    pub stopped_fraction: f64,
+    /// The time averages and standard deviations.
+    #[serde(flatten)]
+    pub means: TimeAverages,
     /// Standard errors of `flow` and `mean_speed` from batch means.
     #[serde(default)]
     pub se: StandardErrors,
+}
+
+impl Deref for GlobalAverages {
+    type Target = TimeAverages;
+
+    fn deref(&self) -> &TimeAverages {
+        &self.means
+    }
 }
 
 /// Exact totals of a window's global measurements, from which its
@@ -276,29 +281,20 @@ impl Sums {
     pub(crate) fn averages(&self) -> GlobalAverages {
         if self.steps == 0 {
             return GlobalAverages {
-                density: self.density,
+                means: TimeAverages::unmeasured(self.density),
                 ..Default::default()
             };
         }
         let n = self.steps as f64;
         let std = |s: f64, s2: f64| ((s2 / n) - (s / n).powi(2)).max(0.0).sqrt();
-        let cell_steps = self.cells as f64 * n;
-        let per_vehicle_step = |total: u128| {
-            if self.total_vehicles == 0 {
-                0.0
-            } else {
-                total as f64 / self.total_vehicles as f64
-            }
-        };
-        let flow = self.total_speed as f64 / cell_steps;
+        let totals = [self.total_speed, self.total_vehicles, self.total_stopped];
+        let means = TimeAverages::of_totals(self.steps, self.cells, totals);
         GlobalAverages {
-            steps: self.steps,
-            density: self.total_vehicles as f64 / cell_steps,
-            mean_speed: per_vehicle_step(self.total_speed),
-            mean_speed_std: std(self.v, self.v2),
-            flow,
-            flow_std: std(flow * n, self.q2),
-            stopped_fraction: per_vehicle_step(self.total_stopped),
+            means: TimeAverages {
+                mean_speed_std: std(self.v, self.v2),
+                flow_std: std(means.flow * n, self.q2),
+                ..means
+            },
             se: self.batches.standard_errors(self.cells),
         }
     }

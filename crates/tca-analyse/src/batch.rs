@@ -796,15 +796,17 @@ mod tests {
             cells: 300,
             vehicles: 42,
             global: GlobalAverages {
-                steps: 1000,
-                density: 42.0 / 300.0,
-                // Values whose shortest decimal forms parse back only with
-                // correctly rounded parsing.
-                mean_speed: 0.1 + 0.2,
-                mean_speed_std: f64::MIN_POSITIVE,
-                flow: 2.225_073_858_507_201e-308,
-                flow_std: 1.0 / 3.0,
-                stopped_fraction: 0.999_999_999_999_999_9,
+                means: tca_sim::TimeAverages {
+                    steps: 1000,
+                    density: 42.0 / 300.0,
+                    // Values whose shortest decimal forms parse back only
+                    // with correctly rounded parsing.
+                    mean_speed: 0.1 + 0.2,
+                    mean_speed_std: f64::MIN_POSITIVE,
+                    flow: 2.225_073_858_507_201e-308,
+                    flow_std: 1.0 / 3.0,
+                    stopped_fraction: 0.999_999_999_999_999_9,
+                },
                 se: tca_sim::run::StandardErrors {
                     flow_se: Some(0.1 + 0.7),
                     mean_speed_se: None,

@@ -53,7 +53,7 @@ pub use multilane::{
 pub use params::{Init, InitSpeed, OpenRoad, Schedule, TrafficLight, vehicles_for_density};
 pub use ring::{Generators, Isa, Measurement, Ring, SEGMENT, StateError, View};
 pub use rule::{Follower, RuleSet, Scheduled, Scheme, Vdr};
-pub use run::{Accumulator, Averages, run, run_from};
+pub use run::{Accumulator, Averages, TimeAverages, run, run_from};
 
 /// The random-number algorithm, as recorded in run metadata.
 pub const RNG_ALGORITHM: &str =

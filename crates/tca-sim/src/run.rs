@@ -1,6 +1,7 @@
 //! Warm-up and measurement: averages over the measured steps only.
 
 use serde::{Deserialize, Serialize};
+use std::ops::Deref;
 
 use crate::ring::{Measurement, Ring};
 use crate::rule::RuleSet;
@@ -167,10 +168,11 @@ impl Welford {
     }
 }
 
-/// Time averages over the measured steps, with their standard deviations
-/// over steps.
+/// Time averages of the global measurements over the measured steps, with
+/// their standard deviations over steps: what a run's [`Averages`] and an
+/// analysed recording's share (the analyser reads steps as seconds).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
-pub struct Averages {
+pub struct TimeAverages {
     /// Measured steps T.
     pub steps: u64,
     /// Global density k (its time average on an open road).
@@ -185,6 +187,54 @@ pub struct Averages {
     pub flow_std: f64,
     /// Time average of the fraction of stopped vehicles.
     pub stopped_fraction: f64,
+}
+
+impl TimeAverages {
+    /// Before any measured step, on a road at density `density`: what the
+    /// averages report until a step is measured.
+    pub fn unmeasured(density: f64) -> Self {
+        Self {
+            density,
+            ..Self::default()
+        }
+    }
+
+    /// The averages of `steps` measured steps (at least one) on `cells`
+    /// cells from the exact totals over them of the speeds, the vehicles
+    /// and the stopped vehicles, with standard deviations 0 (the caller
+    /// sets its own). Quotients of exact integer totals: with a constant N
+    /// they equal the per-step ratios exactly (IEEE division is correctly
+    /// rounded); on an open road, where N varies, speeds and the stopped
+    /// fraction are averages over vehicle-steps.
+    pub fn of_totals(steps: u64, cells: u64, [speed, vehicles, stopped]: [u128; 3]) -> Self {
+        let cell_steps = cells as f64 * steps as f64;
+        let per_vehicle_step = |total: u128| {
+            if vehicles == 0 {
+                0.0
+            } else {
+                total as f64 / vehicles as f64
+            }
+        };
+        Self {
+            steps,
+            density: vehicles as f64 / cell_steps,
+            mean_speed: per_vehicle_step(speed),
+            mean_speed_std: 0.0,
+            flow: speed as f64 / cell_steps,
+            flow_std: 0.0,
+            stopped_fraction: per_vehicle_step(stopped),
+        }
+    }
+}
+
+/// Time averages over the measured steps, with their standard deviations
+/// over steps and standard errors. Serialised as one flat record, the
+/// [`TimeAverages`] first; reads through to them ([`Deref`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Averages {
+    /// The time averages and standard deviations.
+    #[serde(flatten)]
+    pub means: TimeAverages,
     /// Standard error of `flow` from non-overlapping batch means (`None`
     /// with fewer than two complete batches).
     pub flow_se: Option<f64>,
@@ -194,6 +244,14 @@ pub struct Averages {
     pub se_batches: u64,
     /// Steps per batch.
     pub se_batch_len: u64,
+}
+
+impl Deref for Averages {
+    type Target = TimeAverages;
+
+    fn deref(&self) -> &TimeAverages {
+        &self.means
+    }
 }
 
 impl Averages {
@@ -239,33 +297,23 @@ impl Accumulator {
     pub fn averages(&self) -> Averages {
         if self.steps == 0 {
             return Averages {
-                density: self.density,
+                means: TimeAverages::unmeasured(self.density),
                 ..Averages::default()
             };
         }
         let n = self.steps;
-        // Quotients of exact integer totals: with a constant N they equal
-        // the per-step ratios exactly (IEEE division is correctly rounded).
-        let per_vehicle_step = |total: u128| {
-            if self.total_vehicles == 0 {
-                0.0
-            } else {
-                total as f64 / self.total_vehicles as f64
-            }
-        };
+        let totals = [self.total_speed, self.total_vehicles, self.total_stopped];
         let se = self.batches.standard_errors(self.cells);
         Averages {
+            means: TimeAverages {
+                mean_speed_std: self.v.std(n),
+                flow_std: self.q.std(n),
+                ..TimeAverages::of_totals(n, self.cells, totals)
+            },
             flow_se: se.flow_se,
             mean_speed_se: se.mean_speed_se,
             se_batches: se.batches,
             se_batch_len: se.batch_len,
-            steps: n,
-            density: self.total_vehicles as f64 / (self.cells as f64 * n as f64),
-            mean_speed: per_vehicle_step(self.total_speed),
-            mean_speed_std: self.v.std(n),
-            flow: self.total_speed as f64 / (self.cells as f64 * n as f64),
-            flow_std: self.q.std(n),
-            stopped_fraction: per_vehicle_step(self.total_stopped),
         }
     }
 }

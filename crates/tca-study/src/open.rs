@@ -660,7 +660,10 @@ mod tests {
             &PointResult {
                 point: study().points(100).unwrap().remove(2),
                 averages: Averages {
-                    steps: 10,
+                    means: tca_sim::TimeAverages {
+                        steps: 10,
+                        ..Default::default()
+                    },
                     ..Averages::default()
                 },
                 lanes: None,

@@ -13,7 +13,7 @@ use tca_analyse::fundamental::{
     Column, DiagramCurve, DiagramPoint, draw_fundamental, optional, push_row, write_csv,
 };
 use tca_analyse::plot::{LanePoint, Lines, lines_png_svg};
-use tca_sim::{Averages, LaneAverages};
+use tca_sim::{Averages, LaneAverages, TimeAverages};
 
 use crate::grid::Study;
 use crate::open::OpenRow;
@@ -662,13 +662,15 @@ impl From<&Averages> for MeasuredBits {
 impl From<MeasuredBits> for Averages {
     fn from(m: MeasuredBits) -> Self {
         Self {
-            steps: m.steps,
-            density: f64::from_bits(m.density),
-            mean_speed: f64::from_bits(m.mean_speed),
-            mean_speed_std: f64::from_bits(m.mean_speed_std),
-            flow: f64::from_bits(m.flow),
-            flow_std: f64::from_bits(m.flow_std),
-            stopped_fraction: f64::from_bits(m.stopped_fraction),
+            means: TimeAverages {
+                steps: m.steps,
+                density: f64::from_bits(m.density),
+                mean_speed: f64::from_bits(m.mean_speed),
+                mean_speed_std: f64::from_bits(m.mean_speed_std),
+                flow: f64::from_bits(m.flow),
+                flow_std: f64::from_bits(m.flow_std),
+                stopped_fraction: f64::from_bits(m.stopped_fraction),
+            },
             flow_se: m.flow_se.map(f64::from_bits),
             mean_speed_se: m.mean_speed_se.map(f64::from_bits),
             se_batches: m.se_batches,
@@ -690,9 +692,12 @@ mod tests {
         };
         let point: Point = study.points(10).unwrap().remove(0);
         let averages = Averages {
-            steps: 100,
-            flow,
-            mean_speed: flow * 10.0,
+            means: TimeAverages {
+                steps: 100,
+                flow,
+                mean_speed: flow * 10.0,
+                ..TimeAverages::default()
+            },
             flow_se: Some(0.01),
             ..Averages::default()
         };
@@ -770,10 +775,13 @@ mod tests {
     #[test]
     fn measured_averages_survive_a_partial_exactly() {
         let a = Averages {
-            steps: 3,
-            flow: 0.1 + 0.2,
-            mean_speed: f64::NAN,
-            flow_std: f64::MIN_POSITIVE,
+            means: TimeAverages {
+                steps: 3,
+                flow: 0.1 + 0.2,
+                mean_speed: f64::NAN,
+                flow_std: f64::MIN_POSITIVE,
+                ..TimeAverages::default()
+            },
             flow_se: None,
             mean_speed_se: Some(1.0 / 3.0),
             ..Averages::default()
