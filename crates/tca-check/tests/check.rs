@@ -213,22 +213,13 @@ fn metadata_problems_are_named() {
 
 #[test]
 fn a_file_from_another_tool_is_not_a_recording() {
-    let mut w = mcap::WriteOptions::new()
-        .create(Cursor::new(Vec::new()))
-        .unwrap();
-    let s = w.add_schema("demo.Pose", "jsonschema", b"{}").unwrap();
-    let c = w
-        .add_channel(s, "/pose", "json", &Default::default())
-        .unwrap();
-    let h = MessageHeader {
-        channel_id: c,
-        sequence: 0,
-        log_time: 0,
-        publish_time: 0,
-    };
-    w.write_to_known_channel(&h, b"{}").unwrap();
-    w.finish().unwrap();
-    let r = report(&w.into_inner().into_inner());
+    let bytes = tca_record::testing::one_message_mcap(
+        ("demo.Pose", "jsonschema", b"{}"),
+        ("/pose", "json"),
+        None,
+        b"{}",
+    );
+    let r = report(&bytes);
     assert!(
         r.problems
             .iter()

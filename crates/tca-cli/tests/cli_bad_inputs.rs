@@ -5,9 +5,10 @@
 mod common;
 
 use std::collections::BTreeMap;
-use std::io::Cursor;
 use std::path::Path;
 use std::process::Command;
+
+use tca_record::testing::one_message_mcap;
 
 fn tca() -> Command {
     Command::new(assert_cmd::cargo::cargo_bin!("tca"))
@@ -26,20 +27,13 @@ fn small_recording(out: &Path) {
 
 /// An MCAP file written by "another tool": no tca channels, no metadata.
 fn foreign_mcap(path: &Path) {
-    let mut w = mcap::WriteOptions::new()
-        .create(Cursor::new(Vec::new()))
-        .unwrap();
-    let s = w.add_schema("demo.Pose", "jsonschema", b"{}").unwrap();
-    let c = w.add_channel(s, "/pose", "json", &BTreeMap::new()).unwrap();
-    let h = mcap::records::MessageHeader {
-        channel_id: c,
-        sequence: 0,
-        log_time: 0,
-        publish_time: 0,
-    };
-    w.write_to_known_channel(&h, br#"{"x":1}"#).unwrap();
-    w.finish().unwrap();
-    std::fs::write(path, w.into_inner().into_inner()).unwrap();
+    let bytes = one_message_mcap(
+        ("demo.Pose", "jsonschema", b"{}"),
+        ("/pose", "json"),
+        None,
+        br#"{"x":1}"#,
+    );
+    std::fs::write(path, bytes).unwrap();
 }
 
 /// A tca-shaped recording whose `tca.run` names schema version 99.
@@ -52,28 +46,14 @@ fn future_version(path: &Path) {
 
 /// A tca-shaped recording whose `tca.run` is `meta`.
 fn odd_run(path: &Path, meta: BTreeMap<String, String>) {
-    let mut w = mcap::WriteOptions::new()
-        .create(Cursor::new(Vec::new()))
-        .unwrap();
-    let s = w.add_schema("tca.State", "protobuf", b"").unwrap();
-    let c = w
-        .add_channel(s, "/tca/state", "protobuf", &BTreeMap::new())
-        .unwrap();
-    w.write_metadata(&mcap::records::Metadata {
-        name: "tca.run".into(),
-        metadata: meta,
-    })
-    .unwrap();
-    let h = mcap::records::MessageHeader {
-        channel_id: c,
-        sequence: 0,
-        log_time: 0,
-        publish_time: 0,
-    };
-    // step 0, cells 10, first position 0, no vehicles.
-    w.write_to_known_channel(&h, &[0x10, 10]).unwrap();
-    w.finish().unwrap();
-    std::fs::write(path, w.into_inner().into_inner()).unwrap();
+    let bytes = one_message_mcap(
+        ("tca.State", "protobuf", b""),
+        ("/tca/state", "protobuf"),
+        Some(("tca.run", meta)),
+        // step 0, cells 10, first position 0, no vehicles.
+        &[0x10, 10],
+    );
+    std::fs::write(path, bytes).unwrap();
 }
 
 #[test]

@@ -258,6 +258,48 @@ impl RunInfo {
     }
 }
 
+/// Files the recorder never writes, for the tests of the tools that read
+/// recordings. Not part of the interface: hidden, and it may change.
+#[doc(hidden)]
+pub mod testing {
+    use std::collections::BTreeMap;
+    use std::io::Cursor;
+
+    /// An MCAP file of one channel on `(topic, message encoding)` with the
+    /// schema `(name, encoding, data)`, then the `metadata` record (name
+    /// and entries) if any, then one message `data` logged at time 0.
+    pub fn one_message_mcap(
+        (schema_name, schema_encoding, schema): (&str, &str, &[u8]),
+        (topic, message_encoding): (&str, &str),
+        metadata: Option<(&str, BTreeMap<String, String>)>,
+        data: &[u8],
+    ) -> Vec<u8> {
+        let mut w = mcap::WriteOptions::new()
+            .create(Cursor::new(Vec::new()))
+            .expect("an MCAP header fits in memory");
+        let write = |w: &mut mcap::Writer<Cursor<Vec<u8>>>| -> mcap::McapResult<()> {
+            let s = w.add_schema(schema_name, schema_encoding, schema)?;
+            let channel_id = w.add_channel(s, topic, message_encoding, &BTreeMap::new())?;
+            if let Some((name, metadata)) = metadata {
+                w.write_metadata(&mcap::records::Metadata {
+                    name: name.into(),
+                    metadata,
+                })?;
+            }
+            let h = mcap::records::MessageHeader {
+                channel_id,
+                sequence: 0,
+                log_time: 0,
+                publish_time: 0,
+            };
+            w.write_to_known_channel(&h, data)?;
+            w.finish().map(drop)
+        };
+        write(&mut w).expect("an MCAP file in memory writes");
+        w.into_inner().into_inner()
+    }
+}
+
 /// How the run ended, for the `tca.summary` metadata.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Summary {
