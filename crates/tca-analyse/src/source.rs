@@ -653,14 +653,9 @@ mod tests {
 
     #[test]
     fn peeks_the_step_of_canonical_protobuf() {
-        let s = State {
-            step: 300,
-            cells: 10,
-            first_position: 1,
-            gap: vec![9],
-            speed: vec![2],
-            ..Default::default()
-        };
+        let mut s = State::default();
+        // One vehicle, at cell 1 with speed 2, on a ring of 10 cells.
+        s.fill_from_positions(300, 10, &[1], &[2]);
         assert_eq!(peek_step(&s.encode_to_vec()), Some(300));
         let s0 = State {
             step: 0,
