@@ -8,7 +8,6 @@ use crate::hist::{HotCounts, JointHistogram};
 use crate::jam::{JamOptions, JamResult, JamTracker};
 use crate::order::{OrderOptions, OrderRow, OrderState};
 use crate::spacetime::{Image, SpaceTime, SpaceTimeOptions};
-use std::ops::Deref;
 
 use tca_sim::run::{BatchMeans, StandardErrors, TimeAverages};
 
@@ -227,8 +226,7 @@ impl FrameError {
 /// space-mean speed the sum of speeds / vehicle-steps in cells/s (on a
 /// ring, the time average of the per-step v_s), the flow in vehicles/s,
 /// the stopped fraction stopped vehicle-steps / vehicle-steps. Serialised
-/// as one flat record, the [`TimeAverages`] first; reads through to them
-/// ([`Deref`]).
+/// as one flat record, the [`TimeAverages`] (`means`) first.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GlobalAverages {
     /// The time averages and standard deviations.
@@ -237,14 +235,6 @@ pub struct GlobalAverages {
     /// Standard errors of `flow` and `mean_speed` from batch means.
     #[serde(default)]
     pub se: StandardErrors,
-}
-
-impl Deref for GlobalAverages {
-    type Target = TimeAverages;
-
-    fn deref(&self) -> &TimeAverages {
-        &self.means
-    }
 }
 
 /// Exact totals of a window's global measurements, from which its
@@ -762,7 +752,7 @@ impl Analysis {
             .map_or((0, 0, false), |(k, n, open)| (k, n as u64, open));
         let global = self.sums.averages();
         if open || self.road_lane {
-            vehicles = (global.density * f64::from(cells)).round() as u64;
+            vehicles = (global.means.density * f64::from(cells)).round() as u64;
         }
         let vehicles_range = if self.vehicles_range.0 > self.vehicles_range.1 {
             (0, 0)
@@ -859,14 +849,14 @@ mod tests {
         assert_eq!(obs.steps[0].stopped, 1);
         assert_eq!(r.steps_seen, Some((1, 2)));
         let g = r.global;
-        assert_eq!(g.steps, 2);
-        assert_eq!(g.density, 0.3);
+        assert_eq!(g.means.steps, 2);
+        assert_eq!(g.means.density, 0.3);
         // v_s: 2 then 1; q: 0.6 then 0.3.
-        assert_eq!(g.mean_speed, 1.5);
-        assert_eq!(g.mean_speed_std, 0.5);
-        assert!((g.flow - 0.45).abs() < 1e-15);
-        assert!((g.flow_std - 0.15).abs() < 1e-12);
-        assert!((g.stopped_fraction - 1.0 / 6.0).abs() < 1e-15);
+        assert_eq!(g.means.mean_speed, 1.5);
+        assert_eq!(g.means.mean_speed_std, 0.5);
+        assert!((g.means.flow - 0.45).abs() < 1e-15);
+        assert!((g.means.flow_std - 0.15).abs() < 1e-12);
+        assert!((g.means.stopped_fraction - 1.0 / 6.0).abs() < 1e-15);
         // Histograms over the window only: speeds 0 2 4 1 1 1.
         assert_eq!(r.hist.speed_counts(), vec![1, 3, 1, 0, 1]);
         assert_eq!(r.hist.gap_counts(), vec![1, 1, 1, 1, 2]);
@@ -896,7 +886,7 @@ mod tests {
             .unwrap();
         let r = a.finish(&mut obs);
         assert_eq!(r.hist.speed_counts(), vec![0, 1, 1]);
-        assert_eq!(r.global.mean_speed, 2.0);
+        assert_eq!(r.global.means.mean_speed, 2.0);
     }
 
     #[test]

@@ -378,10 +378,10 @@ pub fn write_batch(
                 .zip(&run_set)
                 .filter(|(_, i)| **i == s)
                 .map(|(r, _)| DiagramPoint {
-                    density: r.global.density,
-                    flow: r.global.flow * SECONDS_PER_HOUR,
+                    density: r.global.means.density,
+                    flow: r.global.means.flow * SECONDS_PER_HOUR,
                     flow_error: ci(r.global.se.flow_se.map(|e| e * SECONDS_PER_HOUR)),
-                    speed: r.global.mean_speed,
+                    speed: r.global.means.mean_speed,
                     speed_error: ci(r.global.se.mean_speed_se),
                 })
                 .collect();
@@ -504,18 +504,18 @@ fn columns<'a>() -> [Column<Row<'a>>; 26] {
         "p0" => |r| quoted(&r.field("p0")),
         "p" => |r| quoted(&r.field("p")),
         "seed" => |r| r.field("seed"),
-        "steps" => |r| r.run.global.steps.to_string(),
-        "density" => |r| r.run.global.density.to_string(),
-        "flow" => |r| r.run.global.flow.to_string(),
-        "flow_std" => |r| r.run.global.flow_std.to_string(),
-        "mean_speed" => |r| r.run.global.mean_speed.to_string(),
-        "mean_speed_std" => |r| r.run.global.mean_speed_std.to_string(),
-        "flow_vph" => |r| (r.run.global.flow * SECONDS_PER_HOUR).to_string(),
+        "steps" => |r| r.run.global.means.steps.to_string(),
+        "density" => |r| r.run.global.means.density.to_string(),
+        "flow" => |r| r.run.global.means.flow.to_string(),
+        "flow_std" => |r| r.run.global.means.flow_std.to_string(),
+        "mean_speed" => |r| r.run.global.means.mean_speed.to_string(),
+        "mean_speed_std" => |r| r.run.global.means.mean_speed_std.to_string(),
+        "flow_vph" => |r| (r.run.global.means.flow * SECONDS_PER_HOUR).to_string(),
         // A cell is 7.5 m / L: vehicles stay 7.5 m long.
         "density_vpkm" => |r| {
-            (r.run.global.density * 1000.0 * f64::from(r.length()) / CELL_METRES).to_string()
+            (r.run.global.means.density * 1000.0 * f64::from(r.length()) / CELL_METRES).to_string()
         },
-        "stopped_fraction" => |r| r.run.global.stopped_fraction.to_string(),
+        "stopped_fraction" => |r| r.run.global.means.stopped_fraction.to_string(),
         "mean_space_gap" => |r| r.run.hist.gap_stats(0).mean.to_string(),
         "median_time_gap" => |r| match r.run.hist.time_stats(0).median {
             None => String::new(),
@@ -583,7 +583,7 @@ fn lane_diagrams(
         let km_h = lanes.per_km_h(r.cells, Row { run: r, set }.cell_metres());
         Some(LanePoint {
             set: sets[set].clone(),
-            density: r.global.density,
+            density: r.global.means.density,
             usage: lanes.usage(),
             per_vehicle: lanes.per_vehicle(),
             per_km_h: km_h,
@@ -646,9 +646,12 @@ fn heatmaps(
 ) -> Vec<(&'static str, HeatMap)> {
     let mut by_n: BTreeMap<u64, (f64, JointHistogram)> = BTreeMap::new();
     for r in members {
-        let e = by_n
-            .entry(r.vehicles)
-            .or_insert_with(|| (r.global.density, JointHistogram::with_cap(r.hist.cap())));
+        let e = by_n.entry(r.vehicles).or_insert_with(|| {
+            (
+                r.global.means.density,
+                JointHistogram::with_cap(r.hist.cap()),
+            )
+        });
         e.1.merge(&r.hist);
     }
     let cols: Vec<(f64, &JointHistogram)> = by_n.values().map(|(k, h)| (*k, h)).collect();

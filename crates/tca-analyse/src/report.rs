@@ -491,21 +491,21 @@ pub(crate) fn summary_json(
             "first_step": r.steps_seen.map(|s| s.0),
             "last_step": r.steps_seen.map(|s| s.1),
         },
-        "steps": g.steps,
+        "steps": g.means.steps,
         "vehicles": r.vehicles,
         "cells": r.cells,
-        "density": g.density,
-        "mean_speed": g.mean_speed,
-        "mean_speed_std": g.mean_speed_std,
-        "flow": g.flow,
-        "flow_std": g.flow_std,
+        "density": g.means.density,
+        "mean_speed": g.means.mean_speed,
+        "mean_speed_std": g.means.mean_speed_std,
+        "flow": g.means.flow,
+        "flow_std": g.means.flow_std,
         "flow_se": g.se.flow_se,
         "mean_speed_se": g.se.mean_speed_se,
         "se_method": g.se.method(),
-        "stopped_fraction": g.stopped_fraction,
-        "flow_vph": g.flow * SECONDS_PER_HOUR,
-        "density_vpkm": g.density * 1000.0 / cell_m,
-        "mean_speed_kmh": g.mean_speed * cell_m * SECONDS_PER_HOUR / 1000.0,
+        "stopped_fraction": g.means.stopped_fraction,
+        "flow_vph": g.means.flow * SECONDS_PER_HOUR,
+        "density_vpkm": g.means.density * 1000.0 / cell_m,
+        "mean_speed_kmh": g.means.mean_speed * cell_m * SECONDS_PER_HOUR / 1000.0,
         "speed": stats_json(&h.speed_stats()),
         "space_gap": stats_json(&h.gap_stats(0)),
         "space_headway": stats_json(&h.gap_stats(length)),
@@ -534,10 +534,10 @@ pub(crate) fn summary_json(
     }
     if r.open {
         let per_step = |n: u64| {
-            if g.steps == 0 {
+            if g.means.steps == 0 {
                 0.0
             } else {
-                n as f64 / g.steps as f64
+                n as f64 / g.means.steps as f64
             }
         };
         obj.insert(
@@ -916,7 +916,7 @@ pub(crate) fn write_outputs_of(
             let (c0, len) = opts.cells.unwrap_or((0, rep.result.cells));
             let title = format!(
                 "Space-time diagram{of}: K = {} cells, k = {:.4}, steps {first}..{last}",
-                rep.result.cells, rep.result.global.density
+                rep.result.cells, rep.result.global.means.density
             );
             let key = spacetime_key(
                 opts.spacetime.map(|o| o.colouring),

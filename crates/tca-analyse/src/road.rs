@@ -324,12 +324,12 @@ impl RoadResult {
         let open = self.road.open;
         RoadLanes {
             lanes: self.lanes.len() as u32,
-            densities: of(|l| l.global.density),
-            flows: of(|l| l.global.flow),
-            mean_speeds: of(|l| l.global.mean_speed),
+            densities: of(|l| l.global.means.density),
+            flows: of(|l| l.global.means.flow),
+            mean_speeds: of(|l| l.global.means.mean_speed),
             changes: self.changes,
-            inflows: open.then(|| of(|l| ratio(l.entered, l.global.steps))),
-            outflows: open.then(|| of(|l| ratio(l.left, l.global.steps))),
+            inflows: open.then(|| of(|l| ratio(l.entered, l.global.means.steps))),
+            outflows: open.then(|| of(|l| ratio(l.left, l.global.means.steps))),
         }
     }
 }
@@ -608,7 +608,7 @@ impl RoadAnalysis {
             } else {
                 self.vehicles_range
             };
-            ((global.density * road_cells).round() as u64, range)
+            ((global.means.density * road_cells).round() as u64, range)
         } else {
             (vehicles, (vehicles, vehicles))
         };
@@ -755,7 +755,7 @@ pub(crate) fn analyse_road(
         // The whole road's rates per road lane on average, as its density
         // and as `tca sweep --lanes` gives them.
         let (road, r) = (&result.road, f64::from(road_lanes));
-        let mean = |n: u64| ratio(n, road.global.steps) / r;
+        let mean = |n: u64| ratio(n, road.global.means.steps) / r;
         if let Some(o) = obj.get_mut("open_road").and_then(Value::as_object_mut) {
             o.insert("inflow".into(), json!(mean(road.entered)));
             o.insert("outflow".into(), json!(mean(road.left)));
@@ -936,8 +936,8 @@ mod tests {
         assert_eq!(lanes.per_step(), 1.0);
         assert_eq!(lanes.per_vehicle(), 0.5);
         // Whole road: 2 vehicles on 20 cells, speeds 1 then 2 in all.
-        assert_eq!(r.road.global.density, 0.1);
-        assert_eq!(r.road.global.flow, 3.0 / 40.0);
+        assert_eq!(r.road.global.means.density, 0.1);
+        assert_eq!(r.road.global.means.flow, 3.0 / 40.0);
         // Road lane 0: 1 vehicle then none; road lane 1: 1 then 2.
         assert_eq!(lanes.densities, [0.05, 0.15]);
         let usage = lanes.usage();

@@ -54,12 +54,12 @@ fn summary_agrees_with_the_recorders_in_process_averages() {
         assert_eq!(s["model"], "vdr");
         assert_eq!(s["warmup"], 100);
         for (key, want) in [
-            ("density", avg.density),
-            ("mean_speed", avg.mean_speed),
-            ("mean_speed_std", avg.mean_speed_std),
-            ("flow", avg.flow),
-            ("flow_std", avg.flow_std),
-            ("stopped_fraction", avg.stopped_fraction),
+            ("density", avg.means.density),
+            ("mean_speed", avg.means.mean_speed),
+            ("mean_speed_std", avg.means.mean_speed_std),
+            ("flow", avg.means.flow),
+            ("flow_std", avg.means.flow_std),
+            ("stopped_fraction", avg.means.stopped_fraction),
             ("flow_se", avg.flow_se.unwrap()),
             ("mean_speed_se", avg.mean_speed_se.unwrap()),
         ] {
@@ -78,7 +78,10 @@ fn summary_agrees_with_the_recorders_in_process_averages() {
         );
         // The histograms cover N x T vehicle-steps; speed mean equals v_s.
         assert_eq!(s["vehicle_steps"], 40 * 300);
-        assert!(close(s["speed"]["mean"].as_f64().unwrap(), avg.mean_speed));
+        assert!(close(
+            s["speed"]["mean"].as_f64().unwrap(),
+            avg.means.mean_speed
+        ));
         // sum g_s = K - N at every step.
         assert!(close(
             s["space_gap"]["mean"].as_f64().unwrap(),
@@ -127,7 +130,7 @@ fn windows_and_encodings_give_identical_measurements() {
     let a = analyse(&pb, &opts, None).unwrap();
     let b = analyse(&js, &opts, None).unwrap();
     assert_eq!(a.result.global, b.result.global);
-    assert_eq!(a.result.global.steps, 51);
+    assert_eq!(a.result.global.means.steps, 51);
     assert_eq!(a.result.hist.gap_counts(), b.result.hist.gap_counts());
     assert_eq!(a.summary["time_gap"], b.summary["time_gap"]);
     // Messages before the window are skipped without decoding (protobuf).
@@ -137,7 +140,7 @@ fn windows_and_encodings_give_identical_measurements() {
     };
     let c = analyse(&pb, &RunOptions { to: None, ..late }, None).unwrap();
     assert_eq!(c.stream.skipped, 100);
-    assert_eq!(c.result.global.steps, 21);
+    assert_eq!(c.result.global.means.steps, 21);
 }
 
 #[test]
@@ -154,7 +157,7 @@ fn batch_writes_one_row_per_recording_in_input_order() {
             200,
             Encoding::Protobuf,
         );
-        expect.push((n, avg.flow));
+        expect.push((n, avg.means.flow));
     }
     // A second parameter set.
     let stca = Config {
@@ -210,7 +213,7 @@ fn a_recording_cut_short_is_analysed_up_to_its_last_whole_chunk() {
     };
     let rep = analyse(&cut, &opts, Some(&dir.path().join("out"))).unwrap();
     assert!(rep.stream.truncated);
-    let steps = rep.result.global.steps;
+    let steps = rep.result.global.means.steps;
     assert!(steps > 0 && steps < 2000, "{steps}");
     let s = read_json(dir.path().join("out/summary.json"));
     assert_eq!(s["truncated"], true);
@@ -325,10 +328,10 @@ fn open_road_analysis_averages_over_vehicle_steps() {
         };
         let (_, s) = analyse_into(&mcap, &opts, &out);
         for (key, want) in [
-            ("density", avg.density),
-            ("mean_speed", avg.mean_speed),
-            ("flow", avg.flow),
-            ("stopped_fraction", avg.stopped_fraction),
+            ("density", avg.means.density),
+            ("mean_speed", avg.means.mean_speed),
+            ("flow", avg.means.flow),
+            ("stopped_fraction", avg.means.stopped_fraction),
         ] {
             assert_eq!(s[key].as_f64().unwrap(), want, "{key}");
         }

@@ -378,11 +378,11 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
         "analysed steps {}..{} ({}, {vehicles}, K = {}): k = {:.4}, v_s = {:.4} cells/s, q = {:.4} vehicles/s{}",
         rep.window.0,
         rep.result.steps_seen.map_or(rep.window.0, |s| s.1),
-        crate::words::count(g.steps, "step"),
+        crate::words::count(g.means.steps, "step"),
         rep.result.cells,
-        g.density,
-        g.mean_speed,
-        g.flow,
+        g.means.density,
+        g.means.mean_speed,
+        g.means.flow,
         if rep.stream.truncated {
             " (recording cut short)"
         } else {

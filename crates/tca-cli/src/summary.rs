@@ -130,7 +130,7 @@ impl Summary {
             vehicles: config.vehicles,
             // On an open road N varies: its time average over the measured steps.
             density: if e.open.is_some() {
-                averages.density
+                averages.means.density
             } else {
                 config.vehicles as f64 / config.cells as f64
             },
@@ -156,13 +156,13 @@ impl Summary {
             init: config.init,
             init_speed: config.init_speed,
             warmup,
-            steps: averages.steps,
-            mean_speed: averages.mean_speed,
-            mean_speed_std: averages.mean_speed_std,
-            flow: averages.flow,
-            flow_std: averages.flow_std,
-            flow_per_hour: averages.flow * 3600.0,
-            stopped_fraction: averages.stopped_fraction,
+            steps: averages.means.steps,
+            mean_speed: averages.means.mean_speed,
+            mean_speed_std: averages.means.mean_speed_std,
+            flow: averages.means.flow,
+            flow_std: averages.means.flow_std,
+            flow_per_hour: averages.means.flow * 3600.0,
+            stopped_fraction: averages.means.stopped_fraction,
             lane_densities: None,
             lane_flows: None,
             lane_mean_speeds: None,
@@ -205,7 +205,7 @@ impl Summary {
     /// the density per road lane on average.
     pub fn set_lanes(&mut self, config: &Config, averages: &Averages, lanes: LaneAverages) {
         let rules = config.extra.lane_change;
-        self.density = averages.density;
+        self.density = averages.means.density;
         self.lanes = Some(config.extra.road_lanes);
         self.lane_change = Some(LaneChangeSummary {
             mode: rules.mode.name(),

@@ -1076,7 +1076,7 @@ impl<W: Write + Seek + Send + 'static> Recorder<W> {
         );
         m.insert(
             key::STEPS_DONE.to_string(),
-            summary.averages.steps.to_string(),
+            summary.averages.means.steps.to_string(),
         );
         m.insert(
             key::AVERAGES.to_string(),

@@ -1,7 +1,6 @@
 //! Warm-up and measurement: averages over the measured steps only.
 
 use serde::{Deserialize, Serialize};
-use std::ops::Deref;
 
 use crate::ring::{Measurement, Ring};
 use crate::rule::RuleSet;
@@ -229,7 +228,7 @@ impl TimeAverages {
 
 /// Time averages over the measured steps, with their standard deviations
 /// over steps and standard errors. Serialised as one flat record, the
-/// [`TimeAverages`] first; reads through to them ([`Deref`]).
+/// [`TimeAverages`] (`means`) first.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Averages {
     /// The time averages and standard deviations.
@@ -244,14 +243,6 @@ pub struct Averages {
     pub se_batches: u64,
     /// Steps per batch.
     pub se_batch_len: u64,
-}
-
-impl Deref for Averages {
-    type Target = TimeAverages;
-
-    fn deref(&self) -> &TimeAverages {
-        &self.means
-    }
 }
 
 impl Averages {

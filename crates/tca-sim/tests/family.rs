@@ -424,16 +424,20 @@ fn t2_has_a_jammed_branch_half_of_one_minus_k_beside_free_flow_q_equals_k() {
         let jam = average(&t2(1, n, (Init::Jam, InitSpeed::Zero)), 3000, 1000);
         let expected = k.min((1.0 - k) / 2.0);
         assert!(
-            (jam.flow - expected).abs() < 1e-9 && jam.flow_std < 1e-9,
+            (jam.means.flow - expected).abs() < 1e-9 && jam.means.flow_std < 1e-9,
             "k = {k}: q = {} vs {expected}",
-            jam.flow
+            jam.means.flow
         );
         // Speeds never rise above their start: from rest, vmax = 5 is vmax = 1.
         let jam5 = average(&t2(5, n, (Init::Jam, InitSpeed::Zero)), 3000, 1000);
-        assert_eq!(jam5.flow, jam.flow, "k = {k}");
+        assert_eq!(jam5.means.flow, jam.means.flow, "k = {k}");
         if n <= 500 {
             let free = average(&t2(1, n, (Init::Homogeneous, InitSpeed::Max)), 3000, 1000);
-            assert!((free.flow - k).abs() < 1e-9, "k = {k}: q = {}", free.flow);
+            assert!(
+                (free.means.flow - k).abs() < 1e-9,
+                "k = {k}: q = {}",
+                free.means.flow
+            );
         }
     }
 }
@@ -462,9 +466,9 @@ fn t2_modified_with_certain_hesitation_has_the_jammed_branch_half_of_one_minus_k
             let a = average(&config, 5000, 1000);
             let expected = (f64::from(vmax) * k).min((1.0 - k) / 2.0);
             assert!(
-                (a.flow - expected).abs() < 1e-9,
+                (a.means.flow - expected).abs() < 1e-9,
                 "vmax = {vmax}, k = {k}: q = {} vs {expected}",
-                a.flow
+                a.means.flow
             );
             if vmax == 1 {
                 let t2 = start(Model::T2, (1000, n, 1), jam, ExtraParams::default());
@@ -528,9 +532,9 @@ fn t2_modified_jammed_branch_is_one_minus_k_over_one_plus_ps() {
             let expected = (1.0 - k) / mu;
             let sigma = (1.0 - k) * (ps * (1.0 - ps) / (mu.powi(3) * steps as f64)).sqrt();
             assert!(
-                (a.flow - expected).abs() < 5.0 * sigma,
+                (a.means.flow - expected).abs() < 5.0 * sigma,
                 "p_s = {ps}, k = {k}: q = {} vs {expected} (sigma {sigma:.1e})",
-                a.flow
+                a.means.flow
             );
         }
     }
@@ -594,9 +598,9 @@ fn toca_homogeneous_flow_keeps_the_time_headway() {
             let v = (g as f64 / resolved).floor().min(5.0);
             let expected = v / (g + 1) as f64;
             assert!(
-                (a.flow - expected).abs() < 1e-12 && a.flow_std == 0.0,
+                (a.means.flow - expected).abs() < 1e-12 && a.means.flow_std == 0.0,
                 "H = {h}, g = {g}: q = {} vs {expected}",
-                a.flow
+                a.means.flow
             );
         }
     }
@@ -649,7 +653,11 @@ fn toca_free_vehicles_accelerate_binomially_and_never_slow_down() {
                 ..ExtraParams::default()
             },
         );
-        assert_eq!(average(&free, 500, 5000).mean_speed, 5.0, "p_ac = {pac}");
+        assert_eq!(
+            average(&free, 500, 5000).means.mean_speed,
+            5.0,
+            "p_ac = {pac}"
+        );
     }
 }
 
@@ -673,9 +681,9 @@ fn free_flow_speed_is_vmax_minus_p_for_fi_and_emmerich_rank() {
         for (seed, p) in [(1, 0.25), (2, 0.5)] {
             let a = average(&ring(model, 10_000, 20, p, seed), 100, 10_000);
             assert!(
-                (a.mean_speed - (5.0 - p)).abs() < 6e-3,
+                (a.means.mean_speed - (5.0 - p)).abs() < 6e-3,
                 "{model:?} p = {p}: v_s = {}",
-                a.mean_speed
+                a.means.mean_speed
             );
         }
     }
@@ -694,9 +702,9 @@ fn tasep_flow_matches_its_uniform_stationary_state() {
         let a = average(&config, 1000, 40_000);
         let expected = (n * (100 - n)) as f64 / (100.0 * 99.0);
         assert!(
-            (a.flow - expected).abs() < 3e-3,
+            (a.means.flow - expected).abs() < 3e-3,
             "N = {n}: q = {} vs {expected}",
-            a.flow
+            a.means.flow
         );
     }
 }
@@ -720,8 +728,8 @@ fn bjh_behaves_like_vdr_with_the_combined_start_probability() {
     };
     let (a, b) = (average(&bjh, 2000, 5000), average(&vdr, 2000, 5000));
     assert!(
-        (a.mean_speed - b.mean_speed).abs() < 0.03
-            && (a.stopped_fraction - b.stopped_fraction).abs() < 0.01,
+        (a.means.mean_speed - b.means.mean_speed).abs() < 0.03
+            && (a.means.stopped_fraction - b.means.stopped_fraction).abs() < 0.01,
         "BJH {a:?} vs VDR {b:?}"
     );
     // And with p_s = 0 BJH is STCA: its flow is well above the slow-to-start one.
@@ -732,7 +740,7 @@ fn bjh_behaves_like_vdr_with_the_combined_start_probability() {
         },
         ..bjh.clone()
     };
-    assert!(average(&stca, 2000, 5000).flow > a.flow + 0.05);
+    assert!(average(&stca, 2000, 5000).means.flow > a.means.flow + 0.05);
 }
 
 #[test]
@@ -757,7 +765,10 @@ fn hs_homogeneous_ring_from_rest_settles_one_below_the_optimal_velocity() {
         assert!(v.iter().all(|&s| s == settled), "N = {n}: {v:?}");
         let a = average(&config, 30, 20);
         let k = n as f64 / 400.0;
-        assert!((a.flow - k * f64::from(settled)).abs() < 1e-12, "N = {n}");
+        assert!(
+            (a.means.flow - k * f64::from(settled)).abs() < 1e-12,
+            "N = {n}"
+        );
     }
 }
 
@@ -880,8 +891,8 @@ fn kkw_without_random_deceleration_reaches_vmax_in_free_flow() {
         },
     );
     let a = average(&config, 60, 20);
-    assert_eq!(a.flow, 4.0 * 60.0 / 1000.0);
-    assert_eq!(a.mean_speed, 60.0);
+    assert_eq!(a.means.flow, 4.0 * 60.0 / 1000.0);
+    assert_eq!(a.means.mean_speed, 60.0);
 }
 
 #[test]
@@ -948,20 +959,20 @@ fn brake_light_fundamental_diagram_has_its_three_regimes() {
             .unwrap()
     };
     let free = at(30);
-    assert!((free.mean_speed - 19.9).abs() < 0.1, "{free:?}");
-    assert_eq!(free.stopped_fraction, 0.0);
+    assert!((free.means.mean_speed - 19.9).abs() < 0.1, "{free:?}");
+    assert_eq!(free.means.stopped_fraction, 0.0);
     let synchronized = at(90);
     assert!(
-        (20.0 / 3.0..15.0).contains(&synchronized.mean_speed)
-            && synchronized.stopped_fraction < 0.05,
+        (20.0 / 3.0..15.0).contains(&synchronized.means.mean_speed)
+            && synchronized.means.stopped_fraction < 0.05,
         "{synchronized:?}"
     );
     let jam = at(160);
     assert!(
-        jam.mean_speed < 5.0 && jam.stopped_fraction > 0.15,
+        jam.means.mean_speed < 5.0 && jam.means.stopped_fraction > 0.15,
         "{jam:?}"
     );
     // Free flow's q = k v is exact; the flow at 30/km exceeds both ends'.
-    assert!((free.flow - 0.015 * free.mean_speed).abs() < 1e-12);
-    assert!(synchronized.flow > free.flow && synchronized.flow > jam.flow);
+    assert!((free.means.flow - 0.015 * free.means.mean_speed).abs() < 1e-12);
+    assert!(synchronized.means.flow > free.means.flow && synchronized.means.flow > jam.means.flow);
 }

@@ -39,9 +39,9 @@ fn stca_free_flow_speed_is_vmax_minus_p() {
     for (seed, p) in [(1, 0.25), (2, 0.5), (3, 0.1)] {
         let a = average(ring(Model::Stca, 10_000, 20, (p, p), seed), 100, 20_000);
         assert!(
-            (a.mean_speed - (5.0 - p)).abs() < 5e-3,
+            (a.means.mean_speed - (5.0 - p)).abs() < 5e-3,
             "p = {p}: v_s = {}",
-            a.mean_speed
+            a.means.mean_speed
         );
     }
 }
@@ -58,9 +58,9 @@ fn assert_limiting_speed(vehicles: &[u64], speed: f64, tolerance: f64) {
     for &n in vehicles {
         let a = limiting_case(n);
         assert!(
-            (a.mean_speed - speed).abs() < tolerance,
+            (a.means.mean_speed - speed).abs() < tolerance,
             "N = {n}: v_s = {}",
-            a.mean_speed
+            a.means.mean_speed
         );
     }
 }
@@ -78,24 +78,28 @@ fn limiting_case_region_iii_runs_at_half_a_cell_per_second() {
 #[test]
 fn limiting_case_transitions_sit_at_one_third_two_fifths_and_two_thirds() {
     // Region I ends at k = 1/3: one vehicle more and the speed drops.
-    assert!(limiting_case(340).mean_speed < 0.99);
+    assert!(limiting_case(340).means.mean_speed < 0.99);
     // Region II, between 1/3 and 0.4: q = 1 - 2k, falling to 0.2 at k = 0.4.
     for n in [350, 380] {
         let k = n as f64 / 1000.0;
         let a = limiting_case(n);
         assert!(
-            (a.flow - (1.0 - 2.0 * k)).abs() < 1e-3,
+            (a.means.flow - (1.0 - 2.0 * k)).abs() < 1e-3,
             "N = {n}: q = {}",
-            a.flow
+            a.means.flow
         );
-        assert!(a.mean_speed > 0.5 && a.mean_speed < 1.0);
+        assert!(a.means.mean_speed > 0.5 && a.means.mean_speed < 1.0);
     }
     // Region IV, beyond 2/3: the jammed branch q = 1 - k.
     for n in [680, 700, 800] {
         let k = n as f64 / 1000.0;
         let a = limiting_case(n);
-        assert!(a.mean_speed < 0.5);
-        assert!((a.flow - (1.0 - k)).abs() < 1e-3, "N = {n}: q = {}", a.flow);
+        assert!(a.means.mean_speed < 0.5);
+        assert!(
+            (a.means.flow - (1.0 - k)).abs() < 1e-3,
+            "N = {n}: q = {}",
+            a.means.flow
+        );
     }
 }
 
@@ -117,7 +121,7 @@ fn homogeneous_start_runs_at_vmax_minus_one_in_the_limiting_case() {
     };
     let mut ring = config.build().unwrap();
     let a = run(&mut ring, 100, 1000, |_, _| true);
-    assert_eq!(a.mean_speed, 4.0);
+    assert_eq!(a.means.mean_speed, 4.0);
 }
 
 #[test]
@@ -126,9 +130,9 @@ fn measured_averages_skip_the_warm_up() {
     // pull the average down, with a long one they do not.
     let cold = average(ring(Model::Stca, 200, 20, (0.0, 0.0), 1), 0, 100);
     let warm = average(ring(Model::Stca, 200, 20, (0.0, 0.0), 1), 1000, 100);
-    assert_eq!(warm.mean_speed, 5.0);
-    assert!(cold.mean_speed < 5.0);
-    assert_eq!(warm.steps, 100);
+    assert_eq!(warm.means.mean_speed, 5.0);
+    assert!(cold.means.mean_speed < 5.0);
+    assert_eq!(warm.means.steps, 100);
 }
 
 #[test]
@@ -164,5 +168,5 @@ fn a_ramp_of_p_changes_the_dynamics_over_the_run() {
     assert_eq!(ring.rule().current_p(), 1.0);
     assert!(early > 3.0, "early v_s = {early}");
     assert!(ring.measure().mean_speed() <= 4.0);
-    assert_eq!(a.steps, 580);
+    assert_eq!(a.means.steps, 580);
 }

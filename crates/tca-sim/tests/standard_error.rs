@@ -43,20 +43,20 @@ fn batch_means_error_matches_the_spread_over_seeds() {
             "batch means: 31 non-overlapping batches of 128 steps"
         );
     }
-    let flows: Vec<f64> = runs.iter().map(|a| a.flow).collect();
-    let speeds: Vec<f64> = runs.iter().map(|a| a.mean_speed).collect();
+    let flows: Vec<f64> = runs.iter().map(|a| a.means.flow).collect();
+    let speeds: Vec<f64> = runs.iter().map(|a| a.means.mean_speed).collect();
     let cases = [
         (
             "flow",
             spread(&flows),
             rms(runs.iter().map(|a| a.flow_se.unwrap())),
-            rms(runs.iter().map(|a| a.flow_std / 4000f64.sqrt())),
+            rms(runs.iter().map(|a| a.means.flow_std / 4000f64.sqrt())),
         ),
         (
             "speed",
             spread(&speeds),
             rms(runs.iter().map(|a| a.mean_speed_se.unwrap())),
-            rms(runs.iter().map(|a| a.mean_speed_std / 4000f64.sqrt())),
+            rms(runs.iter().map(|a| a.means.mean_speed_std / 4000f64.sqrt())),
         ),
     ];
     for (name, spread, se, naive) in cases {

@@ -81,7 +81,7 @@ fn run(alpha: f64, beta: f64, seed: u64) -> Run {
     });
     let bonds = f64::from(CELLS) / f64::from(CELLS - 1);
     Run {
-        j: averages.flow * bonds,
+        j: averages.means.flow * bonds,
         j_se: averages.flow_se.unwrap() * bonds,
         inflow: (ring.next_id() - first_id) as f64 / STEPS as f64,
         outflow: left as f64 / STEPS as f64,

@@ -74,13 +74,13 @@ impl OpenRow {
     /// Vehicles entering per step over the measured steps (per road lane
     /// on average on a multi-lane road).
     pub fn inflow(&self) -> f64 {
-        self.per_lane(per_step(self.measure.entered, self.averages.steps))
+        self.per_lane(per_step(self.measure.entered, self.averages.means.steps))
     }
 
     /// Vehicles leaving per step over the measured steps: the current J
     /// (per road lane on average on a multi-lane road).
     pub fn outflow(&self) -> f64 {
-        self.per_lane(per_step(self.measure.left, self.averages.steps))
+        self.per_lane(per_step(self.measure.left, self.averages.means.steps))
     }
 
     /// A whole road's rate per road lane on average (one road lane: as it
@@ -95,7 +95,7 @@ impl OpenRow {
     /// Each road lane's entries per step, rightmost first (empty on one
     /// road lane).
     pub fn lane_inflows(&self) -> Vec<f64> {
-        let steps = self.averages.steps;
+        let steps = self.averages.means.steps;
         let lanes = &self.measure.lanes;
         lanes.iter().map(|l| per_step(l.entered, steps)).collect()
     }
@@ -103,7 +103,7 @@ impl OpenRow {
     /// Each road lane's exits per step, rightmost first (empty on one road
     /// lane).
     pub fn lane_outflows(&self) -> Vec<f64> {
-        let steps = self.averages.steps;
+        let steps = self.averages.means.steps;
         let lanes = &self.measure.lanes;
         lanes.iter().map(|l| per_step(l.left, steps)).collect()
     }
@@ -116,7 +116,7 @@ impl OpenRow {
         let _ = write!(
             label,
             " N0={} {}/{} W={} T={}",
-            p.vehicles, p.init, p.init_speed, p.warmup, self.averages.steps
+            p.vehicles, p.init, p.init_speed, p.warmup, self.averages.means.steps
         );
         label
     }
@@ -148,7 +148,9 @@ pub fn columns() -> Vec<Column<OpenRow>> {
     columns.extend([
         col("inflow", |r: &OpenRow| r.inflow().to_string()),
         col("outflow", |r: &OpenRow| r.outflow().to_string()),
-        col("density", |r: &OpenRow| r.averages.density.to_string()),
+        col("density", |r: &OpenRow| {
+            r.averages.means.density.to_string()
+        }),
     ]);
     columns.extend(measured_columns());
     columns.extend(own_columns());
@@ -215,7 +217,7 @@ fn has_profile(row: &OpenRow) -> bool {
 /// Bins of fronts per cell and step from a profile's counts.
 fn binned(row: &OpenRow, counts: &[u64]) -> Vec<(u64, u64, f64)> {
     let bins = counts.len() as u64;
-    let steps = row.averages.steps;
+    let steps = row.averages.means.steps;
     counts
         .iter()
         .enumerate()
@@ -597,8 +599,8 @@ mod tests {
                 assert_eq!((lane.entered, lane.left), (o.entered, o.left), "lane {l}");
                 assert_eq!(lane.profile, o.profile, "lane {l}");
                 assert!(lane.entered > 0 && lane.left > 0);
-                assert!((lanes.densities[l] - one.averages.density).abs() < 1e-12);
-                assert!((lanes.flows[l] - one.averages.flow).abs() < 1e-12);
+                assert!((lanes.densities[l] - one.averages.means.density).abs() < 1e-12);
+                assert!((lanes.flows[l] - one.averages.means.flow).abs() < 1e-12);
             }
             assert_eq!(m.entered, m.lanes.iter().map(|l| l.entered).sum::<u64>());
             let row = OpenRow::new(&road, study.warmup).unwrap();

@@ -90,7 +90,7 @@ pub(crate) fn start_columns<R: StudyRow>() -> [Column<R>; 5] {
         col("init_speed", |r: &R| r.params().init_speed.to_string()),
         col("seed", |r: &R| r.params().seed.to_string()),
         col("warmup", |r: &R| r.params().warmup.to_string()),
-        col("steps", |r: &R| r.averages().steps.to_string()),
+        col("steps", |r: &R| r.averages().means.steps.to_string()),
     ]
 }
 
@@ -98,14 +98,16 @@ pub(crate) fn start_columns<R: StudyRow>() -> [Column<R>; 5] {
 /// density, which ring and open-road layouts place differently).
 pub(crate) fn measured_columns<R: StudyRow>() -> [Column<R>; 5] {
     [
-        col("mean_speed", |r: &R| r.averages().mean_speed.to_string()),
-        col("mean_speed_std", |r: &R| {
-            r.averages().mean_speed_std.to_string()
+        col("mean_speed", |r: &R| {
+            r.averages().means.mean_speed.to_string()
         }),
-        col("flow", |r: &R| r.averages().flow.to_string()),
-        col("flow_std", |r: &R| r.averages().flow_std.to_string()),
+        col("mean_speed_std", |r: &R| {
+            r.averages().means.mean_speed_std.to_string()
+        }),
+        col("flow", |r: &R| r.averages().means.flow.to_string()),
+        col("flow_std", |r: &R| r.averages().means.flow_std.to_string()),
         col("stopped_fraction", |r: &R| {
-            r.averages().stopped_fraction.to_string()
+            r.averages().means.stopped_fraction.to_string()
         }),
     ]
 }
@@ -376,8 +378,8 @@ pub fn pool(layout: &[Column<SweepRow>], rows: &[SweepRow]) -> Vec<Pooled> {
             });
             out.len() - 1
         });
-        out[i].flows.push(row.averages.flow);
-        out[i].speeds.push(row.averages.mean_speed);
+        out[i].flows.push(row.averages.means.flow);
+        out[i].speeds.push(row.averages.means.mean_speed);
     }
     out
 }
@@ -464,9 +466,9 @@ pub fn diagram_curves(rows: &[SweepRow], pooled: Option<&[Pooled]>) -> Vec<Diagr
                 let se = |x: Option<f64>| x.unwrap_or(f64::NAN);
                 let point = DiagramPoint {
                     density: r.density,
-                    flow: a.flow * 3600.0,
+                    flow: a.means.flow * 3600.0,
                     flow_error: 1.96 * se(a.flow_se) * 3600.0,
-                    speed: a.mean_speed,
+                    speed: a.means.mean_speed,
                     speed_error: 1.96 * se(a.mean_speed_se),
                 };
                 add_point(&mut curves, label, point);
@@ -642,13 +644,13 @@ impl MeasuredBits {
 impl From<&Averages> for MeasuredBits {
     fn from(a: &Averages) -> Self {
         Self {
-            steps: a.steps,
-            density: a.density.to_bits(),
-            mean_speed: a.mean_speed.to_bits(),
-            mean_speed_std: a.mean_speed_std.to_bits(),
-            flow: a.flow.to_bits(),
-            flow_std: a.flow_std.to_bits(),
-            stopped_fraction: a.stopped_fraction.to_bits(),
+            steps: a.means.steps,
+            density: a.means.density.to_bits(),
+            mean_speed: a.means.mean_speed.to_bits(),
+            mean_speed_std: a.means.mean_speed_std.to_bits(),
+            flow: a.means.flow.to_bits(),
+            flow_std: a.means.flow_std.to_bits(),
+            stopped_fraction: a.means.stopped_fraction.to_bits(),
             flow_se: a.flow_se.map(f64::to_bits),
             mean_speed_se: a.mean_speed_se.map(f64::to_bits),
             se_batches: a.se_batches,
@@ -788,8 +790,8 @@ mod tests {
         };
         let text = serde_json::to_string(&MeasuredBits::from(&a)).unwrap();
         let back: Averages = serde_json::from_str::<MeasuredBits>(&text).unwrap().into();
-        assert_eq!(back.flow, a.flow);
-        assert!(back.mean_speed.is_nan());
+        assert_eq!(back.means.flow, a.means.flow);
+        assert!(back.means.mean_speed.is_nan());
         assert_eq!(back.mean_speed_se, a.mean_speed_se);
         assert_eq!(MeasuredBits::from(&back), MeasuredBits::from(&a));
     }

@@ -46,12 +46,12 @@ prop_compose! {
 pub fn assert_deterministic_flow(a: &Averages, k: f64, case: &str) {
     let expected = (5.0 * k).min(1.0 - k);
     assert!(
-        (a.flow - expected).abs() < 1e-9,
+        (a.means.flow - expected).abs() < 1e-9,
         "{case}k = {k}: q = {} vs {expected}",
-        a.flow
+        a.means.flow
     );
     assert!(
-        a.flow_std < 1e-9,
+        a.means.flow_std < 1e-9,
         "{case}k = {k}: the steady state is stationary"
     );
 }
