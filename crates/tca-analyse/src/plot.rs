@@ -300,6 +300,18 @@ fn trim(x: f64) -> String {
     trim_to(x, 3)
 }
 
+/// Decimals of a colour grid's cell values, the grid's largest being
+/// `max`: three, or, below 0.1, enough for three significant digits of it
+/// (lane-change rates of about 10^-3 would otherwise all read 0.001 or
+/// 0.002), at most eight.
+fn cell_decimals(max: f64) -> usize {
+    if !(max.is_finite() && max > 0.0) || max >= 0.1 {
+        3
+    } else {
+        ((-max.log10()).floor() as usize + 3).min(8)
+    }
+}
+
 /// `x` in `decimals` decimals at most, without trailing zeros.
 fn trim_to(x: f64, decimals: usize) -> String {
     let s = format!("{x:.decimals$}");
@@ -1048,6 +1060,13 @@ fn draw_colour_grid<DB: DrawingBackend>(
                 ),
             )
         };
+        let largest = g
+            .values
+            .iter()
+            .flatten()
+            .filter(|v| v.is_finite())
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        let decimals = cell_decimals(largest);
         for (i, col) in g.values.iter().enumerate().take(g.xs.len()) {
             for (j, &v) in col.iter().enumerate().take(g.ys.len()) {
                 if !v.is_finite() {
@@ -1056,7 +1075,7 @@ fn draw_colour_grid<DB: DrawingBackend>(
                 // Dark text on the bright end of the scale, white elsewhere.
                 let ink = if scale(v) > 0.6 { &BLACK } else { &WHITE };
                 let at = chart.backend_coord(&(g.xs[i], g.ys[j]));
-                root.draw(&Text::new(format!("{v:.3}"), at, centred(ink)))
+                root.draw(&Text::new(format!("{v:.decimals$}"), at, centred(ink)))
                     .map_err(err)?;
             }
         }
@@ -1096,6 +1115,19 @@ fn draw_colour_grid<DB: DrawingBackend>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn colour_grids_of_small_values_keep_three_significant_digits() {
+        // TASEP currents up to 0.25: three decimals, as always.
+        assert_eq!(cell_decimals(0.256), 3);
+        assert_eq!(cell_decimals(1795.6), 3);
+        assert_eq!(cell_decimals(0.0), 3);
+        assert_eq!(cell_decimals(f64::NAN), 3);
+        // Lane-change rates: 0.0032 -> 0.00320, so 0.0017 and 0.0021 differ.
+        assert_eq!(cell_decimals(0.0032), 5);
+        assert_eq!(cell_decimals(0.05), 4);
+        assert_eq!(cell_decimals(1e-12), 8);
+    }
 
     /// The RGB pixels of a chart drawn by `draw` on an image of `size`.
     fn pixels(
