@@ -1196,29 +1196,23 @@ mod tests {
             spread: None,
             edge_labels: false,
         };
-        let charts: [(&str, (u32, u32), Vec<u8>); 4] = [
+        // Each chart's width and pixels.
+        fn shot(
+            size: (u32, u32),
+            draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> io::Result<()>,
+        ) -> (u32, Vec<u8>) {
+            (size.0, pixels(size, draw))
+        }
+        let charts = [
             (
                 "colour grid",
-                (900, 720),
-                pixels((900, 720), |r| draw_colour_grid(r, &grid)),
+                shot((900, 720), |r| draw_colour_grid(r, &grid)),
             ),
-            (
-                "lines",
-                (900, 600),
-                pixels((900, 600), |r| draw_lines(r, &lines)),
-            ),
-            (
-                "histogram",
-                (900, 500),
-                pixels((900, 500), |r| draw_histogram(r, &bars)),
-            ),
-            (
-                "heat map",
-                (960, 600),
-                pixels((960, 600), |r| draw_heatmap(r, &heat)),
-            ),
+            ("lines", shot((900, 600), |r| draw_lines(r, &lines))),
+            ("histogram", shot((900, 500), |r| draw_histogram(r, &bars))),
+            ("heat map", shot((960, 600), |r| draw_heatmap(r, &heat))),
         ];
-        for (name, (w, _), buf) in charts {
+        for (name, (w, buf)) in charts {
             let title_rows = 0..40;
             assert!(
                 title_rows
