@@ -55,14 +55,16 @@ NS = 1_000_000_000
 def drawn(x, v, ids, lights, length, cells, is_open, lanes=()):
     """The points of the vehicles: one per cell each covers (front first,
     on an open road none before the entry), with its speed, identity,
-    colour (the rear one magenta while its brake light is on) and road
-    lane (0 with one road lane)."""
+    colour (the rearmost one drawn magenta while its brake light is on:
+    on an open road an entrant's rear cell before the entry is not drawn,
+    so its light goes on cell 0) and road lane (0 with one road lane)."""
     out = []
     for i, (c, s) in enumerate(zip(x, v)):
+        rear = min(length - 1, c) if is_open else length - 1
         for j in range(length):
             if is_open and c - j < 0:
                 break
-            lit = j == length - 1 and i < len(lights) and lights[i] == 1
+            lit = j == rear and i < len(lights) and lights[i] == 1
             lane = lanes[i] if lanes else 0
             out.append(((c - j) % cells, s, ids[i], BRAKE if lit else speed_colour(s, vmax_of[0]), lane))
     return out
