@@ -1635,61 +1635,107 @@ mod simd {
     }
 
     /// The fronts `x` (in ring order) into `words`, which are zero, as
-    /// [`put`] sets them one by one, eight fronts at a time: where eight
-    /// increasing fronts lie in one word or two neighbours, each front's
-    /// bit is shifted out of a 64-bit lane twice (a shift of 64 or more
-    /// gives zero, so each bit lands in exactly one of the two words) and
-    /// the lanes are joined, else they go one by one.
+    /// [`put`] sets them one by one, sixteen fronts at a time where they
+    /// lie in at most three neighbouring words, else eight at a time where
+    /// those lie in one word or two, else one by one: each front's bit is
+    /// shifted out of a 64-bit lane once per word (a shift of 64 or more
+    /// gives zero, so each bit lands in exactly one word) and the lanes
+    /// are joined.
     #[target_feature(enable = "avx2")]
     pub(super) fn put_bits_avx2(words: &mut [u64], x: &[u32]) {
         let (mut cur, mut acc) = (usize::MAX, 0u64);
         let n = x.len();
         let mut i = 0;
-        // SAFETY: loads of x[i..i + 8] with i + 8 <= n.
-        unsafe {
-            let one = _mm256_set1_epi64x(1);
-            let word = _mm256_set1_epi64x(64);
-            while i + 8 <= n {
-                let (x0, x7) = (x[i], x[i + 7]);
-                let w0 = (x0 as usize + PAD) >> 6;
-                let w7 = (x7 as usize + PAD) >> 6;
-                // The ring order's wrap inside the block, or fronts
-                // spread over more than two words.
-                if x7 < x0 || w7 - w0 > 1 {
-                    for &q in &x[i..i + 8] {
-                        put(words, &mut cur, &mut acc, q);
-                    }
-                    i += 8;
-                    continue;
+        while i + 16 <= n {
+            let (x0, x15) = (x[i], x[i + 15]);
+            let w0 = (x0 as usize + PAD) >> 6;
+            let w15 = (x15 as usize + PAD) >> 6;
+            // The ring order's wrap inside the block, or fronts spread
+            // over more than three words.
+            if x15 < x0 || w15 - w0 > 2 {
+                for h in [i, i + 8] {
+                    put_eight(words, &mut cur, &mut acc, &x[h..h + 8]);
                 }
-                // Each front's bit counted from word w0's first (0..128).
-                let base = _mm256_set1_epi32((w0 * 64 - PAD) as i32);
-                let r = _mm256_sub_epi32(_mm256_loadu_si256(x.as_ptr().add(i).cast()), base);
-                let r0 = _mm256_cvtepu32_epi64(_mm256_castsi256_si128(r));
-                let r1 = _mm256_cvtepu32_epi64(_mm256_extracti128_si256::<1>(r));
-                let lo = _mm256_or_si256(_mm256_sllv_epi64(one, r0), _mm256_sllv_epi64(one, r1));
-                let hi = _mm256_or_si256(
-                    _mm256_sllv_epi64(one, _mm256_sub_epi64(r0, word)),
-                    _mm256_sllv_epi64(one, _mm256_sub_epi64(r1, word)),
-                );
-                // Lanes [lo, hi, lo, hi], then both halves: [lo, hi].
-                let t =
-                    _mm256_or_si256(_mm256_unpacklo_epi64(lo, hi), _mm256_unpackhi_epi64(lo, hi));
-                let u = _mm_or_si128(_mm256_castsi256_si128(t), _mm256_extracti128_si256::<1>(t));
-                let (bits_lo, bits_hi) = (
-                    _mm_cvtsi128_si64(u) as u64,
-                    _mm_extract_epi64::<1>(u) as u64,
-                );
-                let at = if w0 == cur { acc | bits_lo } else { bits_lo };
-                words[w0] = at;
-                acc = if w7 == w0 { at } else { bits_hi };
-                cur = w7;
-                words[w7] = acc;
-                i += 8;
+                i += 16;
+                continue;
             }
+            // SAFETY: loads of x[i..i + 16] with i + 16 <= n.
+            let [lo, mid, hi] = unsafe { word_bits::<16, 3>(&x[i..i + 16], w0) };
+            let at = if w0 == cur { acc | lo } else { lo };
+            words[w0] = at;
+            (acc, cur) = (at, w0);
+            if w15 > w0 {
+                words[w0 + 1] = mid;
+                (acc, cur) = (mid, w0 + 1);
+            }
+            if w15 > w0 + 1 {
+                words[w0 + 2] = hi;
+                (acc, cur) = (hi, w0 + 2);
+            }
+            i += 16;
+        }
+        if i + 8 <= n {
+            put_eight(words, &mut cur, &mut acc, &x[i..i + 8]);
+            i += 8;
         }
         for &q in &x[i..] {
             put(words, &mut cur, &mut acc, q);
+        }
+    }
+
+    /// Eight fronts as [`put`] sets them: in one go where they lie in one
+    /// word or two neighbours, else one by one.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn put_eight(words: &mut [u64], cur: &mut usize, acc: &mut u64, x: &[u32]) {
+        let (x0, x7) = (x[0], x[7]);
+        let w0 = (x0 as usize + PAD) >> 6;
+        let w7 = (x7 as usize + PAD) >> 6;
+        if x7 < x0 || w7 - w0 > 1 {
+            for &q in x {
+                put(words, cur, acc, q);
+            }
+            return;
+        }
+        // SAFETY: loads of x[0..8] of eight fronts.
+        let [lo, hi] = unsafe { word_bits::<8, 2>(&x[..8], w0) };
+        let at = if w0 == *cur { *acc | lo } else { lo };
+        words[w0] = at;
+        *acc = if w7 == w0 { at } else { hi };
+        *cur = w7;
+        words[w7] = *acc;
+    }
+
+    /// The bits of `N` increasing fronts `x` (8 or 16) in the `W` words
+    /// from word `w0` on (2 or 3), all of which lie there.
+    ///
+    /// # Safety
+    /// `x` holds `N` values; AVX2 is enabled.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn word_bits<const N: usize, const W: usize>(x: &[u32], w0: usize) -> [u64; W] {
+        // SAFETY: N / 8 loads of 8 values inside x (N of them).
+        unsafe {
+            let one = _mm256_set1_epi64x(1);
+            let word = _mm256_set1_epi64x(64);
+            // Each front's bit counted from word w0's first (0..64 W).
+            let base = _mm256_set1_epi32((w0 * 64 - PAD) as i32);
+            let mut words = [_mm256_setzero_si256(); W];
+            for e in 0..N / 8 {
+                let r = _mm256_sub_epi32(_mm256_loadu_si256(x.as_ptr().add(8 * e).cast()), base);
+                for half in [_mm256_castsi256_si128(r), _mm256_extracti128_si256::<1>(r)] {
+                    let mut q = _mm256_cvtepu32_epi64(half);
+                    for w in &mut words {
+                        *w = _mm256_or_si256(*w, _mm256_sllv_epi64(one, q));
+                        q = _mm256_sub_epi64(q, word);
+                    }
+                }
+            }
+            // Each word's four lanes joined.
+            words.map(|w| {
+                let h = _mm_or_si128(_mm256_castsi256_si128(w), _mm256_extracti128_si256::<1>(w));
+                (_mm_cvtsi128_si64(h) | _mm_extract_epi64::<1>(h)) as u64
+            })
         }
     }
 
