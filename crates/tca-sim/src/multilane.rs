@@ -372,13 +372,8 @@ pub struct MultiLane<R: RuleSet> {
     isa: Isa,
     /// Index of each road lane's vehicle nearest cell 0 (scratch).
     start: Vec<usize>,
-    /// Each road lane's new vehicles (scratch, swapped with the ring's).
-    new_x: Vec<Vec<u32>>,
-    new_v: Vec<Vec<u8>>,
-    new_s: Vec<Vec<u8>>,
-    new_id: Vec<Vec<u64>>,
-    /// Per road lane: whether a vehicle left or entered it this step.
-    touched: Vec<bool>,
+    /// Each road lane's incomers and new vehicles (scratch).
+    rebuilt: Vec<Rebuilt>,
     /// The latest step's measurements per road lane.
     measured: Vec<Measurement>,
     /// Lane changes in the latest step.
@@ -403,13 +398,6 @@ impl<R: RuleSet> MultiLane<R> {
         for (l, ring) in lanes.iter_mut().enumerate() {
             ring.offset_ids((l as u64) << ID_LANE_SHIFT);
         }
-        // Capacity for every vehicle in every road lane: a lane change
-        // never allocates.
-        let buffers = |bytes: bool| -> Vec<Vec<u8>> {
-            (0..count)
-                .map(|_| Vec::with_capacity(if bytes { n } else { 0 }))
-                .collect()
-        };
         let criteria = Criteria::new(rules, vmax);
         let cells = lanes.first().map_or(1, Ring::cells);
         let isa = lanes.first().map_or_else(Isa::detect, Ring::isa);
@@ -430,13 +418,9 @@ impl<R: RuleSet> MultiLane<R> {
             len,
             movers: (0..count).map(|_| Vec::with_capacity(n)).collect(),
             start: vec![0; count],
-            new_x: (0..count).map(|_| Vec::with_capacity(n)).collect(),
-            new_v: buffers(true),
-            new_s: buffers(R::LEADER),
-            new_id: (0..count)
-                .map(|_| Vec::with_capacity(if open { n } else { 0 }))
+            rebuilt: (0..count)
+                .map(|_| Rebuilt::with_room(n, open, R::LEADER))
                 .collect(),
-            touched: vec![false; count],
             measured,
             changes: 0,
             total_changes: 0,
@@ -537,14 +521,23 @@ impl<R: RuleSet> MultiLane<R> {
         let changing = self.changing();
         self.dense = changing && self.dense_now();
         let (fast, dense) = (self.fast.is_some(), self.dense);
-        // Each road lane's step, then at once (while its vehicles are in
-        // cache, on the same thread) its vehicles for the next lane-change
-        // sub-step: as bits on the dense path, else from cell 0 up.
+        let (open, all) = (self.open, self.vehicles());
+        // Each road lane rebuilt with its lane changes, its step, then its
+        // vehicles for the next lane-change sub-step (as bits on the dense
+        // path, else from cell 0 up), one after the other while they are
+        // in cache, on one thread: the incomers were taken out of their
+        // road lanes before any changed.
         type Job<'a, R> = (
-            ((&'a mut Ring<R>, &'a mut Measurement), &'a mut SortedLane),
-            &'a mut FrontBits,
+            (
+                ((&'a mut Ring<R>, &'a mut Measurement), &'a mut SortedLane),
+                &'a mut FrontBits,
+            ),
+            (&'a mut Rebuilt, (&'a Vec<Wish>, &'a usize)),
         );
-        let one = |(((lane, m), s), b): Job<'_, R>| {
+        let one = |((((lane, m), s), b), (r, (movers, &start))): Job<'_, R>| {
+            if r.touched {
+                r.rebuild(lane, start, movers, open, all);
+            }
             *m = lane.step();
             if changing {
                 fill(s, b, lane, fast, dense);
@@ -556,6 +549,11 @@ impl<R: RuleSet> MultiLane<R> {
                 .zip(self.measured.par_iter_mut())
                 .zip(self.sorted.par_iter_mut())
                 .zip(self.bits.par_iter_mut())
+                .zip(
+                    self.rebuilt
+                        .par_iter_mut()
+                        .zip(self.movers.par_iter().zip(self.start.par_iter())),
+                )
                 .for_each(one);
         } else {
             self.lanes
@@ -563,6 +561,11 @@ impl<R: RuleSet> MultiLane<R> {
                 .zip(&mut self.measured)
                 .zip(&mut self.sorted)
                 .zip(&mut self.bits)
+                .zip(
+                    self.rebuilt
+                        .iter_mut()
+                        .zip(self.movers.iter().zip(self.start.iter())),
+                )
                 .for_each(one);
         }
         combine(self.measured.iter().copied())
@@ -649,118 +652,36 @@ impl<R: RuleSet> MultiLane<R> {
             .iter()
             .map(|m| m.iter().filter(|w| w.side != 0).count() as u64)
             .sum();
-        if changes == 0 {
-            return 0;
-        }
-        let open = self.open;
-        // The new road lanes: runs of stayers copied whole between the
-        // vehicles that leave and those that come in from either side,
-        // each incomer placed by the rank of its cell among the stayers'.
-        let all: usize = self.lanes.iter().map(Ring::vehicles).sum();
+        // Which road lanes change, and their incomers from either side in
+        // order of position, taken now: the road lanes are rebuilt (and
+        // stepped) one by one, or side by side, after this.
         for t in 0..count {
-            let lane = Sorted::of(&self.lanes[t], self.start[t]);
+            let r = &mut self.rebuilt[t];
+            r.incoming.clear();
+            r.touched = false;
+            if changes == 0 {
+                continue;
+            }
             let leaves = self.movers[t].iter().any(|w| w.side != 0);
             let from_right = t
                 .checked_sub(1)
                 .is_some_and(|r| self.movers[r].iter().any(|w| w.side == 1));
             let from_left = t + 1 < count && self.movers[t + 1].iter().any(|w| w.side == -1);
-            self.touched[t] = leaves || from_right || from_left;
-            if !self.touched[t] {
-                continue;
-            }
-            let ring = &self.lanes[t];
-            let view = ring.view();
-            let ids = ring.ids().unwrap_or(&[]);
-            let (nx, nv) = (&mut self.new_x[t], &mut self.new_v[t]);
-            let (ns, ni) = (&mut self.new_s[t], &mut self.new_id[t]);
-            // At most one allocation per buffer in a run: then each holds
-            // room for every vehicle of the road.
-            nx.clear();
-            nx.reserve(all);
-            nv.clear();
-            nv.reserve(all);
-            ns.clear();
-            if R::LEADER {
-                ns.reserve(all);
-            }
-            ni.clear();
-            if open {
-                ni.reserve(all);
-            }
-            let mut out = Out { nx, nv, ns, ni };
-            let copy = |k0: usize, k1: usize, out: &mut Out<'_>| {
-                lane.copy(view.positions, k0, k1, out.nx);
-                lane.copy(view.speeds, k0, k1, out.nv);
-                if R::LEADER {
-                    lane.copy(ring.states(), k0, k1, out.ns);
-                }
-                if open {
-                    lane.copy(ids, k0, k1, out.ni);
-                }
+            r.touched = leaves || from_right || from_left;
+            let side = |o: usize| {
+                (
+                    Sorted::of(&self.lanes[o], self.start[o]),
+                    &self.lanes[o],
+                    &self.movers[o][..],
+                )
             };
             let mut incoming = Incoming::new(
-                t.checked_sub(1).map(|r| {
-                    (
-                        Sorted::of(&self.lanes[r], self.start[r]),
-                        &self.lanes[r],
-                        &self.movers[r][..],
-                    )
-                }),
-                (t + 1 < count).then(|| {
-                    (
-                        Sorted::of(&self.lanes[t + 1], self.start[t + 1]),
-                        &self.lanes[t + 1],
-                        &self.movers[t + 1][..],
-                    )
-                }),
+                t.checked_sub(1).filter(|_| from_right).map(side),
+                (t + 1 < count && from_left).then(|| side(t + 1)),
             );
-            let mut leavers = self.movers[t]
-                .iter()
-                .filter(|w| w.side != 0)
-                .map(|w| w.k as usize);
-            let n = view.positions.len();
-            let (mut cur, mut leaver) = (0, leavers.next());
-            loop {
-                let next_in = incoming.peek();
-                // Where the next incomer goes: before the first stayer
-                // beyond its cell (which no vehicle of this road lane
-                // held), the count of this road lane's fronts below it.
-                let k_in = next_in.map(|m| m.rank as usize);
-                match (k_in, leaver) {
-                    (Some(k_in), l) if l.is_none_or(|l| k_in <= l) => {
-                        copy(cur, k_in, &mut out);
-                        let m = next_in.expect("an incomer");
-                        out.nx.push(m.x);
-                        out.nv.push(m.v);
-                        if R::LEADER {
-                            out.ns.push(m.state);
-                        }
-                        if open {
-                            out.ni.push(m.id);
-                        }
-                        incoming.advance();
-                        cur = k_in;
-                    }
-                    (_, Some(l)) => {
-                        copy(cur, l, &mut out);
-                        cur = l + 1;
-                        leaver = leavers.next();
-                    }
-                    (_, None) => {
-                        copy(cur, n, &mut out);
-                        break;
-                    }
-                }
-            }
-        }
-        for t in 0..count {
-            if self.touched[t] {
-                self.lanes[t].swap_vehicles(
-                    &mut self.new_x[t],
-                    &mut self.new_v[t],
-                    &mut self.new_s[t],
-                    &mut self.new_id[t],
-                );
+            while let Some(m) = incoming.peek() {
+                r.incoming.push(m);
+                incoming.advance();
             }
         }
         changes
@@ -847,11 +768,9 @@ impl<R: RuleSet> MultiLane<R> {
         for m in &mut self.movers {
             m.reserve(n);
         }
-        for b in &mut self.new_x {
-            b.reserve(n);
-        }
-        for b in &mut self.new_v {
-            b.reserve(n);
+        for r in &mut self.rebuilt {
+            r.x.reserve(n);
+            r.v.reserve(n);
         }
         self.changes = 0;
         self.sort_all();
@@ -1948,6 +1867,117 @@ fn gap_to(x: u32, next: u32, cells: u32, len: u32) -> u32 {
 }
 
 /// Where a rebuilt road lane's vehicles go (scratch buffers).
+/// A road lane's incomers and its vehicles after the lane changes
+/// (scratch, swapped with the ring's).
+#[derive(Debug, Clone, Default)]
+struct Rebuilt {
+    /// Whether a vehicle leaves or enters the road lane this step.
+    touched: bool,
+    /// The vehicles entering it, in order of position.
+    incoming: Vec<Mover>,
+    x: Vec<u32>,
+    v: Vec<u8>,
+    s: Vec<u8>,
+    id: Vec<u64>,
+}
+
+impl Rebuilt {
+    /// Room for `n` vehicles (states only for a rule that keeps them,
+    /// identities only on open roads), so that lane changes do not
+    /// allocate.
+    fn with_room(n: usize, open: bool, states: bool) -> Self {
+        Self {
+            x: Vec::with_capacity(n),
+            v: Vec::with_capacity(n),
+            s: Vec::with_capacity(if states { n } else { 0 }),
+            id: Vec::with_capacity(if open { n } else { 0 }),
+            ..Self::default()
+        }
+    }
+
+    /// Rebuilds `ring` (its vehicle nearest cell 0 at `start`, `movers`
+    /// its vehicles' wishes) from runs of stayers copied whole between the
+    /// vehicles that leave and those that come in (`self.incoming`), each
+    /// incomer placed by the rank of its cell among the stayers'; `all` is
+    /// the road's vehicles.
+    fn rebuild<R: RuleSet>(
+        &mut self,
+        ring: &mut Ring<R>,
+        start: usize,
+        movers: &[Wish],
+        open: bool,
+        all: usize,
+    ) {
+        {
+            let lane = Sorted::of(ring, start);
+            let view = ring.view();
+            let ids = ring.ids().unwrap_or(&[]);
+            let (nx, nv) = (&mut self.x, &mut self.v);
+            let (ns, ni) = (&mut self.s, &mut self.id);
+            // At most one allocation per buffer in a run: then each holds
+            // room for every vehicle of the road.
+            nx.clear();
+            nx.reserve(all);
+            nv.clear();
+            nv.reserve(all);
+            ns.clear();
+            if R::LEADER {
+                ns.reserve(all);
+            }
+            ni.clear();
+            if open {
+                ni.reserve(all);
+            }
+            let mut out = Out { nx, nv, ns, ni };
+            let copy = |k0: usize, k1: usize, out: &mut Out<'_>| {
+                lane.copy(view.positions, k0, k1, out.nx);
+                lane.copy(view.speeds, k0, k1, out.nv);
+                if R::LEADER {
+                    lane.copy(ring.states(), k0, k1, out.ns);
+                }
+                if open {
+                    lane.copy(ids, k0, k1, out.ni);
+                }
+            };
+            let mut incoming = self.incoming.iter().peekable();
+            let mut leavers = movers.iter().filter(|w| w.side != 0).map(|w| w.k as usize);
+            let n = view.positions.len();
+            let (mut cur, mut leaver) = (0, leavers.next());
+            loop {
+                // Where the next incomer goes: before the first stayer
+                // beyond its cell (which no vehicle of this road lane
+                // held), the count of this road lane's fronts below it.
+                let k_in = incoming.peek().map(|m| m.rank as usize);
+                match (k_in, leaver) {
+                    (Some(k_in), l) if l.is_none_or(|l| k_in <= l) => {
+                        copy(cur, k_in, &mut out);
+                        let m = incoming.next().expect("an incomer");
+                        out.nx.push(m.x);
+                        out.nv.push(m.v);
+                        if R::LEADER {
+                            out.ns.push(m.state);
+                        }
+                        if open {
+                            out.ni.push(m.id);
+                        }
+                        cur = k_in;
+                    }
+                    (_, Some(l)) => {
+                        copy(cur, l, &mut out);
+                        cur = l + 1;
+                        leaver = leavers.next();
+                    }
+                    (_, None) => {
+                        copy(cur, n, &mut out);
+                        break;
+                    }
+                }
+            }
+        }
+        ring.swap_vehicles(&mut self.x, &mut self.v, &mut self.s, &mut self.id);
+    }
+}
+
 struct Out<'a> {
     nx: &'a mut Vec<u32>,
     nv: &'a mut Vec<u8>,
