@@ -372,8 +372,11 @@ pub struct MultiLane<R: RuleSet> {
     isa: Isa,
     /// Index of each road lane's vehicle nearest cell 0 (scratch).
     start: Vec<usize>,
-    /// Each road lane's incomers and new vehicles (scratch).
-    rebuilt: Vec<Rebuilt>,
+    /// Each road lane's lane changes (scratch).
+    edits: Vec<LaneEdit>,
+    /// Arrays for rebuilt road lanes, one set per road lane (scratch):
+    /// road lanes rebuilt on one thread take the first in turn.
+    spare: Vec<Spare>,
     /// The latest step's measurements per road lane.
     measured: Vec<Measurement>,
     /// Lane changes in the latest step.
@@ -418,8 +421,9 @@ impl<R: RuleSet> MultiLane<R> {
             len,
             movers: (0..count).map(|_| Vec::with_capacity(n)).collect(),
             start: vec![0; count],
-            rebuilt: (0..count)
-                .map(|_| Rebuilt::with_room(n, open, R::LEADER))
+            edits: vec![LaneEdit::default(); count],
+            spare: (0..count)
+                .map(|_| Spare::with_room(n, open, R::LEADER))
                 .collect(),
             measured,
             changes: 0,
@@ -532,11 +536,12 @@ impl<R: RuleSet> MultiLane<R> {
                 ((&'a mut Ring<R>, &'a mut Measurement), &'a mut SortedLane),
                 &'a mut FrontBits,
             ),
-            (&'a mut Rebuilt, (&'a Vec<Wish>, &'a usize)),
+            (&'a LaneEdit, (&'a Vec<Wish>, &'a usize)),
         );
-        let one = |((((lane, m), s), b), (r, (movers, &start))): Job<'_, R>| {
-            if r.touched {
-                r.rebuild(lane, start, movers, open, all);
+        let one = |job: Job<'_, R>, spare: &mut Spare| {
+            let ((((lane, m), s), b), (edit, (movers, &start))) = job;
+            if edit.touched {
+                spare.rebuild(lane, start, movers, &edit.incoming, (open, all));
             }
             *m = lane.step();
             if changing {
@@ -550,23 +555,30 @@ impl<R: RuleSet> MultiLane<R> {
                 .zip(self.sorted.par_iter_mut())
                 .zip(self.bits.par_iter_mut())
                 .zip(
-                    self.rebuilt
-                        .par_iter_mut()
+                    self.edits
+                        .par_iter()
                         .zip(self.movers.par_iter().zip(self.start.par_iter())),
                 )
-                .for_each(one);
+                .zip(self.spare.par_iter_mut())
+                .for_each(|(job, spare)| one(job, spare));
         } else {
+            let Some(spare) = self.spare.first_mut() else {
+                return combine(std::iter::empty());
+            };
             self.lanes
                 .iter_mut()
                 .zip(&mut self.measured)
                 .zip(&mut self.sorted)
                 .zip(&mut self.bits)
                 .zip(
-                    self.rebuilt
-                        .iter_mut()
+                    self.edits
+                        .iter()
                         .zip(self.movers.iter().zip(self.start.iter())),
                 )
-                .for_each(one);
+                // Last road lane first: its arrays were the last the
+                // decisions read.
+                .rev()
+                .for_each(|job| one(job, spare));
         }
         combine(self.measured.iter().copied())
     }
@@ -656,7 +668,7 @@ impl<R: RuleSet> MultiLane<R> {
         // order of position, taken now: the road lanes are rebuilt (and
         // stepped) one by one, or side by side, after this.
         for t in 0..count {
-            let r = &mut self.rebuilt[t];
+            let r = &mut self.edits[t];
             r.incoming.clear();
             r.touched = false;
             if changes == 0 {
@@ -768,7 +780,7 @@ impl<R: RuleSet> MultiLane<R> {
         for m in &mut self.movers {
             m.reserve(n);
         }
-        for r in &mut self.rebuilt {
+        for r in &mut self.spare {
             r.x.reserve(n);
             r.v.reserve(n);
         }
@@ -1866,22 +1878,27 @@ fn gap_to(x: u32, next: u32, cells: u32, len: u32) -> u32 {
     if next > x { d } else { d.wrapping_add(cells) }
 }
 
-/// Where a rebuilt road lane's vehicles go (scratch buffers).
-/// A road lane's incomers and its vehicles after the lane changes
-/// (scratch, swapped with the ring's).
+/// A road lane's lane changes this step (scratch).
 #[derive(Debug, Clone, Default)]
-struct Rebuilt {
-    /// Whether a vehicle leaves or enters the road lane this step.
+struct LaneEdit {
+    /// Whether a vehicle leaves or enters the road lane.
     touched: bool,
     /// The vehicles entering it, in order of position.
     incoming: Vec<Mover>,
+}
+
+/// Where a rebuilt road lane's vehicles go (scratch, swapped with the
+/// ring's, so that the next road lane rebuilt on this thread writes to
+/// the arrays this one was read from, still in cache).
+#[derive(Debug, Clone, Default)]
+struct Spare {
     x: Vec<u32>,
     v: Vec<u8>,
     s: Vec<u8>,
     id: Vec<u64>,
 }
 
-impl Rebuilt {
+impl Spare {
     /// Room for `n` vehicles (states only for a rule that keeps them,
     /// identities only on open roads), so that lane changes do not
     /// allocate.
@@ -1891,13 +1908,12 @@ impl Rebuilt {
             v: Vec::with_capacity(n),
             s: Vec::with_capacity(if states { n } else { 0 }),
             id: Vec::with_capacity(if open { n } else { 0 }),
-            ..Self::default()
         }
     }
 
     /// Rebuilds `ring` (its vehicle nearest cell 0 at `start`, `movers`
     /// its vehicles' wishes) from runs of stayers copied whole between the
-    /// vehicles that leave and those that come in (`self.incoming`), each
+    /// vehicles that leave and those that come in (`incoming`), each
     /// incomer placed by the rank of its cell among the stayers'; `all` is
     /// the road's vehicles.
     fn rebuild<R: RuleSet>(
@@ -1905,8 +1921,8 @@ impl Rebuilt {
         ring: &mut Ring<R>,
         start: usize,
         movers: &[Wish],
-        open: bool,
-        all: usize,
+        incoming: &[Mover],
+        (open, all): (bool, usize),
     ) {
         {
             let lane = Sorted::of(ring, start);
@@ -1939,7 +1955,7 @@ impl Rebuilt {
                     lane.copy(ids, k0, k1, out.ni);
                 }
             };
-            let mut incoming = self.incoming.iter().peekable();
+            let mut incoming = incoming.iter().peekable();
             let mut leavers = movers.iter().filter(|w| w.side != 0).map(|w| w.k as usize);
             let n = view.positions.len();
             let (mut cur, mut leaver) = (0, leavers.next());
@@ -1978,6 +1994,7 @@ impl Rebuilt {
     }
 }
 
+/// The arrays a rebuild appends to.
 struct Out<'a> {
     nx: &'a mut Vec<u32>,
     nv: &'a mut Vec<u8>,
