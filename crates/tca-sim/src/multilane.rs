@@ -83,8 +83,9 @@
 //!
 //! - the dense path, at a vehicle per 64 cells of the road or more (and
 //!   windows of at most 63 cells): each road lane's fronts as bits, one a
-//!   cell (`FrontBits`, at most 8 bytes a vehicle; AVX2 sets them eight
-//!   fronts at a time where those lie in one or two words), and each vehicle's
+//!   cell (`FrontBits`, at most 8 bytes a vehicle; AVX2 sets them sixteen
+//!   fronts at a time where those lie in at most three words, else eight
+//!   where those lie in one or two), and each vehicle's
 //!   window read as one word of its neighbour's bits, in ring order where
 //!   its vehicles lie (AVX2: eight vehicles at a time, their words
 //!   shuffled out of 16 bytes of bits or, where they lie further apart,
@@ -101,8 +102,14 @@
 //! fit (look-backs or look-aheads beyond 64 cells, rings below 256 cells,
 //! roads near 2^31 cells) every vehicle goes through the criteria one by
 //! one. A changed road lane is rebuilt from runs of stayers, each incomer
-//! placed by the rank its decision counted. The sub-step allocates nothing
-//! once its buffers hold every vehicle of the road.
+//! placed by the rank its decision counted; the incomers are copied out
+//! of their road lanes first, so that each road lane is then rebuilt,
+//! stepped and its vehicles sorted for the next sub-step in one go (the
+//! road lanes side by side when parallel; on one thread the last one
+//! decided first, each rebuilt into the arrays the one before was read
+//! from, while those are in cache). The sub-step allocates nothing once
+//! its buffers hold every vehicle of the road and its lists of incomers
+//! the most vehicles that ever changed in one step.
 
 use rand_core::RngCore;
 use rayon::prelude::*;
