@@ -1644,6 +1644,28 @@ mod simd {
         words[w7] = *acc;
     }
 
+    /// `vpsllvq`: each 64-bit lane of `a` shifted left by that of
+    /// `count`, zero for counts of 64 or more. Written out because the
+    /// compiler, given the intrinsic, also masks the lanes whose counts it
+    /// cannot bound, which the instruction does itself.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn shift_left(a: __m256i, count: __m256i) -> __m256i {
+        let out;
+        // SAFETY: a register-only instruction of AVX2, which the callers
+        // enable.
+        unsafe {
+            std::arch::asm!(
+                "vpsllvq {out}, {a}, {count}",
+                out = lateout(ymm_reg) out,
+                a = in(ymm_reg) a,
+                count = in(ymm_reg) count,
+                options(pure, nomem, nostack, preserves_flags),
+            )
+        };
+        out
+    }
+
     /// The bits of `N` increasing fronts `x` (8 or 16) in the `W` words
     /// from word `w0` on (2 or 3), all of which lie there.
     ///
@@ -1664,7 +1686,7 @@ mod simd {
                 for half in [_mm256_castsi256_si128(r), _mm256_extracti128_si256::<1>(r)] {
                     let mut q = _mm256_cvtepu32_epi64(half);
                     for w in &mut words {
-                        *w = _mm256_or_si256(*w, _mm256_sllv_epi64(one, q));
+                        *w = _mm256_or_si256(*w, shift_left(one, q));
                         q = _mm256_sub_epi64(q, word);
                     }
                 }
