@@ -1925,6 +1925,9 @@ struct Spare {
     v: Vec<u8>,
     s: Vec<u8>,
     id: Vec<u64>,
+    /// A rebuild in place's runs of stayers and incomers' places.
+    runs: Vec<Run>,
+    places: Vec<usize>,
 }
 
 impl Spare {
@@ -1937,6 +1940,8 @@ impl Spare {
             v: Vec::with_capacity(n),
             s: Vec::with_capacity(if states { n } else { 0 }),
             id: Vec::with_capacity(if open { n } else { 0 }),
+            runs: Vec::new(),
+            places: Vec::new(),
         }
     }
 
@@ -1946,6 +1951,20 @@ impl Spare {
     /// incomer placed by the rank of its cell among the stayers'; `all` is
     /// the road's vehicles.
     fn rebuild<R: RuleSet>(
+        &mut self,
+        ring: &mut Ring<R>,
+        start: usize,
+        movers: &[Wish],
+        incoming: &[Mover],
+        (open, all): (bool, usize),
+    ) {
+        if !self.rebuild_in_place(ring, start, movers, incoming, all) {
+            self.rebuild_by_copy(ring, start, movers, incoming, (open, all));
+        }
+    }
+
+    /// [`Spare::rebuild`] into these arrays, then swapped with the ring's.
+    fn rebuild_by_copy<R: RuleSet>(
         &mut self,
         ring: &mut Ring<R>,
         start: usize,
@@ -2020,6 +2039,167 @@ impl Spare {
             }
         }
         ring.swap_vehicles(&mut self.x, &mut self.v, &mut self.s, &mut self.id);
+    }
+}
+
+impl Spare {
+    /// [`Spare::rebuild`] in the road lane's own arrays, where the part of
+    /// them that the order from cell 0 up moves to the other end (the
+    /// vehicles that wrapped past cell 0 since the road lane was last in
+    /// that order, or those before them) is at most `IN_PLACE` vehicles:
+    /// that part is set aside, the runs of the rest move within the arrays
+    /// (those moving down in increasing order, then those moving up in
+    /// decreasing order, so that none overwrites one still to move), then
+    /// the part set aside and the incomers go to their places. Returns
+    /// whether it did (else nothing changed).
+    fn rebuild_in_place<R: RuleSet>(
+        &mut self,
+        ring: &mut Ring<R>,
+        start: usize,
+        movers: &[Wish],
+        incoming: &[Mover],
+        all: usize,
+    ) -> bool {
+        let (n, open) = (ring.vehicles(), ring.is_open());
+        // From cell 0 up, vehicles 0..w are those at start..n, w..n those
+        // at 0..start.
+        let w = n - start;
+        if w.min(start) > IN_PLACE {
+            return false;
+        }
+        // The runs of stayers (each within one of the two parts) and each
+        // incomer's new place.
+        let (runs, places) = (&mut self.runs, &mut self.places);
+        runs.clear();
+        places.clear();
+        let mut j = 0;
+        let mut run = |k0: usize, k1: usize, j: &mut usize| {
+            for (a, b) in [(k0, k1.min(w)), (k0.max(w), k1)] {
+                if a < b {
+                    runs.push(Run {
+                        k0: a,
+                        k1: b,
+                        j0: *j,
+                    });
+                    *j += b - a;
+                }
+            }
+        };
+        let mut leavers = movers.iter().filter(|m| m.side != 0).map(|m| m.k as usize);
+        let mut ranks = incoming.iter().map(|m| m.rank as usize).peekable();
+        let (mut cur, mut leaver) = (0, leavers.next());
+        loop {
+            match (ranks.peek().copied(), leaver) {
+                (Some(k_in), l) if l.is_none_or(|l| k_in <= l) => {
+                    run(cur, k_in, &mut j);
+                    places.push(j);
+                    j += 1;
+                    ranks.next();
+                    cur = k_in;
+                }
+                (_, Some(l)) => {
+                    run(cur, l, &mut j);
+                    cur = l + 1;
+                    leaver = leavers.next();
+                }
+                (_, None) => {
+                    run(cur, n, &mut j);
+                    break;
+                }
+            }
+        }
+        let plan = Plan {
+            n,
+            n_new: j,
+            start,
+            all,
+            runs,
+            places,
+        };
+        let (x, v, s, id) = ring.vehicles_mut();
+        plan.apply(x, &mut self.x, |m| incoming[m].x);
+        plan.apply(v, &mut self.v, |m| incoming[m].v);
+        if R::LEADER {
+            plan.apply(s, &mut self.s, |m| incoming[m].state);
+        }
+        if open {
+            plan.apply(id, &mut self.id, |m| incoming[m].id);
+        }
+        ring.vehicles_changed();
+        true
+    }
+}
+
+/// The most vehicles a rebuild in place sets aside.
+const IN_PLACE: usize = 4096;
+
+/// A run of stayers of a rebuild in place: vehicles `k0..k1` from cell 0
+/// up, all in one of the two parts of the arrays, to places `j0..`.
+#[derive(Debug, Clone, Copy)]
+struct Run {
+    k0: usize,
+    k1: usize,
+    j0: usize,
+}
+
+/// Where a rebuild in place moves what.
+struct Plan<'a> {
+    n: usize,
+    n_new: usize,
+    start: usize,
+    /// The road's vehicles, room for which each array gets once.
+    all: usize,
+    runs: &'a [Run],
+    places: &'a [usize],
+}
+
+impl Plan<'_> {
+    /// Rebuilds one per-vehicle array `a` (ring order, its vehicle nearest
+    /// cell 0 at `start`) with `aside` as room for the part set aside and
+    /// `incomer(m)` the value of incomer m.
+    fn apply<T: Copy + Default>(
+        &self,
+        a: &mut Vec<T>,
+        aside: &mut Vec<T>,
+        incomer: impl Fn(usize) -> T,
+    ) {
+        let (n, start) = (self.n, self.start);
+        let w = n - start;
+        // Set aside the smaller part: the vehicles from cell 0 up before w
+        // (at start..n), or from w on (at 0..start).
+        let first_aside = w <= start;
+        aside.clear();
+        aside.extend_from_slice(if first_aside {
+            &a[start..n]
+        } else {
+            &a[..start]
+        });
+        a.reserve(self.all.saturating_sub(a.len()));
+        if self.n_new > n {
+            a.resize(self.n_new, T::default());
+        }
+        let old = |k: usize| if k < w { start + k } else { k - w };
+        let moving = |r: &&Run| (r.k0 < w) != first_aside;
+        for r in self.runs.iter().filter(moving) {
+            let o = old(r.k0);
+            if r.j0 < o {
+                a.copy_within(o..o + r.k1 - r.k0, r.j0);
+            }
+        }
+        for r in self.runs.iter().rev().filter(moving) {
+            let o = old(r.k0);
+            if r.j0 > o {
+                a.copy_within(o..o + r.k1 - r.k0, r.j0);
+            }
+        }
+        for r in self.runs.iter().filter(|r| !moving(r)) {
+            let t = if first_aside { r.k0 } else { r.k0 - w };
+            a[r.j0..r.j0 + r.k1 - r.k0].copy_from_slice(&aside[t..t + r.k1 - r.k0]);
+        }
+        for (m, &j) in self.places.iter().enumerate() {
+            a[j] = incomer(m);
+        }
+        a.truncate(self.n_new);
     }
 }
 
@@ -2413,6 +2593,85 @@ mod tests {
     /// two and three road lanes, one- and two-cell vehicles, both rule
     /// sets, with `p_change` below 1 (so the draws follow the wishes too),
     /// on every instruction set.
+    #[test]
+    fn a_rebuild_in_place_gives_the_rebuild_by_copy() {
+        let mut seed = 7u64;
+        let mut draw = |m: u64| {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 33) % m
+        };
+        let mut in_place = 0;
+        for case in 0..300 {
+            let n = [0usize, 1, 5, 40, 9000][case % 5];
+            let cells = 8 * n as u32 + 64;
+            // Fronts from cell 0 up, then rotated: `start` is where the
+            // lowest lands, near either end or in the middle.
+            let mut x: Vec<u32> = Vec::new();
+            let mut c = draw(4) as u32;
+            while x.len() < n {
+                x.push(c);
+                c += 1 + draw(7) as u32;
+            }
+            let start = match (n, case / 5 % 4) {
+                (0, _) => 0,
+                (_, 0) => 0,
+                (_, 1) => n - 1 - draw(n.min(3) as u64) as usize,
+                (_, 2) => draw(n.min(3) as u64) as usize,
+                _ => n / 2,
+            };
+            let open = case % 2 == 1 && start == 0;
+            x.rotate_right(start);
+            let v: Vec<u8> = x.iter().map(|_| draw(6) as u8).collect();
+            let rule = Vdr::new(5, Schedule::constant(0.0), Schedule::constant(0.0), false);
+            let mut ring = Ring::new(u64::from(cells), x, v, rule, 3).expect("a lane");
+            if open {
+                ring.set_open(crate::OpenRoad::SHUT).unwrap();
+            }
+            // Leavers and incomers at random, incomers in the empty cells.
+            let movers: Vec<Wish> = (0..n)
+                .filter(|_| draw(10) == 0)
+                .map(|k| Wish {
+                    k: k as u32,
+                    side: 1,
+                    rank: 0,
+                })
+                .collect();
+            let at = ring.view().positions;
+            let sorted: Vec<u32> = (0..n).map(|k| at[index(start, n, k)]).collect();
+            let mut incoming = Vec::new();
+            for cell in 0..cells {
+                if sorted.binary_search(&cell).is_err() && draw(12) == 0 {
+                    let rank = sorted.partition_point(|&p| p < cell) as u32;
+                    let id = 1000 + u64::from(cell);
+                    incoming.push(Mover {
+                        x: cell,
+                        v: draw(6) as u8,
+                        state: 0,
+                        id,
+                        rank,
+                    });
+                }
+            }
+            let all = n + incoming.len();
+            let (mut a, mut b) = (ring.clone(), ring);
+            let mut spare = Spare::with_room(all, open, false);
+            let done = spare.rebuild_in_place(&mut a, start, &movers, &incoming, all);
+            in_place += usize::from(done);
+            if !done {
+                assert!(start.min(n - start) > IN_PLACE, "case {case}");
+                continue;
+            }
+            let mut spare = Spare::with_room(all, open, false);
+            spare.rebuild_by_copy(&mut b, start, &movers, &incoming, (open, all));
+            assert_eq!(a.view().positions, b.view().positions, "case {case}");
+            assert_eq!(a.view().speeds, b.view().speeds, "case {case}");
+            assert_eq!(a.ids(), b.ids(), "case {case}");
+        }
+        assert!(in_place > 200, "{in_place}");
+    }
+
     #[test]
     fn the_dense_path_runs_as_the_window_path() {
         for case in 0..8 {

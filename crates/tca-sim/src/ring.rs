@@ -696,6 +696,22 @@ impl<R: RuleSet> Ring<R> {
         if self.open.is_some() {
             std::mem::swap(&mut self.ids, ids);
         }
+        self.vehicles_changed();
+    }
+
+    /// The per-vehicle arrays (positions, speeds, state bits, identities;
+    /// the last two empty where the rule keeps no state or the road is a
+    /// ring) for a multi-lane road's lane-change sub-step to rebuild in
+    /// place, in ring order, as [`Ring::swap_vehicles`] hands them in; then
+    /// [`Ring::vehicles_changed`].
+    pub(crate) fn vehicles_mut(
+        &mut self,
+    ) -> (&mut Vec<u32>, &mut Vec<u8>, &mut Vec<u8>, &mut Vec<u64>) {
+        (&mut self.x, &mut self.v, &mut self.state, &mut self.ids)
+    }
+
+    /// After the vehicles were replaced: streams for every segment.
+    pub(crate) fn vehicles_changed(&mut self) {
         let segments = self.x.len().div_ceil(SEGMENT);
         while self.rngs.len() < segments {
             let s = self.rngs.len() as u64;
