@@ -1599,17 +1599,17 @@ mod simd {
             }
             // SAFETY: loads of x[i..i + 16] with i + 16 <= n.
             let [lo, mid, hi] = unsafe { word_bits::<16, 3>(&x[i..i + 16], w0) };
+            // Without branches (how many words the block spans is not
+            // predictable): a word the block does not reach gets the last
+            // one's bits again.
             let at = if w0 == cur { acc | lo } else { lo };
             words[w0] = at;
-            (acc, cur) = (at, w0);
-            if w15 > w0 {
-                words[w0 + 1] = mid;
-                (acc, cur) = (mid, w0 + 1);
-            }
-            if w15 > w0 + 1 {
-                words[w0 + 2] = hi;
-                (acc, cur) = (hi, w0 + 2);
-            }
+            let (one, two) = (w15 > w0, w15 > w0 + 1);
+            let at = if one { mid } else { at };
+            words[w0 + usize::from(one)] = at;
+            let at = if two { hi } else { at };
+            words[w15] = at;
+            (acc, cur) = (at, w15);
             i += 16;
         }
         if i + 8 <= n {
