@@ -546,31 +546,43 @@ impl RuleSet for Kkw {
 
     #[inline(always)]
     fn follow(&self, me: Follower, xi: u32) -> (u32, u8) {
-        let Follower { v, g, .. } = me;
-        // Deterministic part: synchronise within D(v) - d = k v.
+        let Follower { v, g, leader_v, .. } = me;
+        // Deterministic part: synchronise within D(v) - d = k v. As 0/1
+        // steps rather than branches, which the leader's speed makes
+        // unpredictable; `down` implies v > leader_v >= 0, so no underflow.
         let sync = 100 * g <= KKW_K100 * v;
-        let vc = if !sync || me.leader_v > v {
-            v + 1
-        } else if me.leader_v < v {
-            v - 1
-        } else {
-            v
-        };
+        let up = u32::from(!sync | (leader_v > v));
+        let down = u32::from(sync & (leader_v < v));
+        let vc = v + up - down;
         let det = vc.min(g).min(self.vmax);
-        // Stochastic part: one draw, eta = -1 below p_b, +1 below p_b + p_a.
-        let (brake, either) = match v {
-            0 => (self.brake0, self.either0),
-            _ if v < KKW_VP => (self.brake, self.either1),
-            _ => (self.brake, self.either2),
-        };
-        let vn = if brake.hit(xi) == 1 {
-            det.saturating_sub(1)
-        } else if either.hit(xi) == 1 {
-            (det + 1).min(g).min(self.vmax)
-        } else {
-            det
-        };
+        // Stochastic part: one draw, eta = -1 below p_b, +1 below p_b + p_a,
+        // the thresholds of the vehicle's speed chosen by masks.
+        let brake = pick(v == 0, self.brake0, self.brake);
+        let either = pick(
+            v == 0,
+            self.either0,
+            pick(v < KKW_VP, self.either1, self.either2),
+        );
+        let slower = brake.hit(xi);
+        let faster = either.hit(xi) & (slower ^ 1);
+        let raised = (det + 1).min(g).min(self.vmax);
+        let vn = det - (slower & u32::from(det > 0)) + (faster & (raised - det));
         (vn, 0)
+    }
+}
+
+/// `a` if `c`, else `b`, by a mask rather than a branch.
+#[inline(always)]
+fn select(c: bool, a: u32, b: u32) -> u32 {
+    b ^ ((a ^ b) & u32::from(c).wrapping_neg())
+}
+
+/// The threshold `a` if `c`, else `b`, without a branch (see [`select`]).
+#[inline(always)]
+fn pick(c: bool, a: Threshold, b: Threshold) -> Threshold {
+    Threshold {
+        below: select(c, a.below, b.below),
+        always: (c & a.always) | (!c & b.always),
     }
 }
 
@@ -709,36 +721,28 @@ impl RuleSet for BrakeLight {
     #[inline(always)]
     fn follow(&self, me: Follower, xi: u32) -> (u32, u8) {
         let Follower { v, g, .. } = me;
+        // The rules with masks and selects rather than branches: the lights
+        // and gaps of neighbours make every branch unpredictable.
         let lit = me.state & BRAKE_LIGHT != 0;
         let leader_lit = me.leader_state & BRAKE_LIGHT != 0;
         // t_h < t_s, that is g / v < min(v, h), only for a moving vehicle.
-        let close = v > 0 && g < v * v.min(self.h);
+        let close = (v > 0) & (g < v * v.min(self.h));
         // Rule 0.
-        let braking = leader_lit && close;
-        let p = if braking {
-            self.pb
-        } else if v == 0 {
-            self.p0
-        } else {
-            self.pd
-        };
+        let braking = leader_lit & close;
+        let p = pick(braking, self.pb, pick(v == 0, self.p0, self.pd));
         // Rule 1.
-        let mut vn = if (!leader_lit && !lit) || !close {
-            (v + 1).min(self.vmax)
-        } else {
-            v
-        };
+        let accelerate = (!leader_lit & !lit) | !close;
+        let mut vn = select(accelerate, (v + 1).min(self.vmax), v);
         // Rule 2, with the leader's anticipated speed.
         let anticipated = me.leader_g.min(me.leader_v);
         let effective = g + anticipated.saturating_sub(self.security);
         vn = vn.min(effective);
-        let mut light = vn < v;
+        let slowed = vn < v;
         // Rule 3.
-        if p.hit(xi) == 1 {
-            vn = vn.saturating_sub(1);
-            light |= braking;
-        }
-        (vn, if light { BRAKE_LIGHT } else { 0 })
+        let hit = p.hit(xi);
+        vn -= hit & u32::from(vn > 0);
+        let light = slowed | ((hit == 1) & braking);
+        (vn, u8::from(light) * BRAKE_LIGHT)
     }
 }
 
@@ -1068,5 +1072,143 @@ mod tests {
         assert_eq!(r.follow(bl(10, 5, 0, (12, 3, 0)), MISS), (5, BRAKE_LIGHT));
         // A standing leader (or the road's end) gives no extra room.
         assert_eq!(r.follow(bl(4, 2, 0, (0, 0, 0)), MISS), (2, BRAKE_LIGHT));
+    }
+
+    /// KKW's `follow` as first written, with branches: the reference the
+    /// branch-free one must equal.
+    fn kkw_branchy(r: &Kkw, me: Follower, xi: u32) -> u32 {
+        let Follower { v, g, .. } = me;
+        let sync = 100 * g <= KKW_K100 * v;
+        let vc = if !sync || me.leader_v > v {
+            v + 1
+        } else if me.leader_v < v {
+            v - 1
+        } else {
+            v
+        };
+        let det = vc.min(g).min(r.vmax);
+        let (brake, either) = match v {
+            0 => (r.brake0, r.either0),
+            _ if v < KKW_VP => (r.brake, r.either1),
+            _ => (r.brake, r.either2),
+        };
+        if brake.hit(xi) == 1 {
+            det.saturating_sub(1)
+        } else if either.hit(xi) == 1 {
+            (det + 1).min(g).min(r.vmax)
+        } else {
+            det
+        }
+    }
+
+    /// The brake-light model's `follow` as first written, with branches.
+    fn brake_light_branchy(r: &BrakeLight, me: Follower, xi: u32) -> (u32, u8) {
+        let Follower { v, g, .. } = me;
+        let lit = me.state & BRAKE_LIGHT != 0;
+        let leader_lit = me.leader_state & BRAKE_LIGHT != 0;
+        let close = v > 0 && g < v * v.min(r.h);
+        let braking = leader_lit && close;
+        let p = if braking {
+            r.pb
+        } else if v == 0 {
+            r.p0
+        } else {
+            r.pd
+        };
+        let mut vn = if (!leader_lit && !lit) || !close {
+            (v + 1).min(r.vmax)
+        } else {
+            v
+        };
+        let anticipated = me.leader_g.min(me.leader_v);
+        let effective = g + anticipated.saturating_sub(r.security);
+        vn = vn.min(effective);
+        let mut light = vn < v;
+        if p.hit(xi) == 1 {
+            vn = vn.saturating_sub(1);
+            light |= braking;
+        }
+        (vn, if light { BRAKE_LIGHT } else { 0 })
+    }
+
+    /// Draws on both sides of every threshold of `thresholds`, and the ends.
+    fn draws_around(thresholds: &[Threshold]) -> Vec<u32> {
+        let mut xi = vec![0, 1, u32::MAX];
+        for t in thresholds {
+            xi.extend([t.below.wrapping_sub(1), t.below, t.below.wrapping_add(1)]);
+        }
+        xi
+    }
+
+    #[test]
+    fn kkw_follow_without_branches_equals_the_branches() {
+        // Small vmax so that every speed, gap and leader's speed is tried,
+        // the speeds around v_p too; p = 1 for the certain brake.
+        for (vmax, p0, p) in [
+            (40, 0.425, 0.04),
+            (30, 0.0, 0.0),
+            (30, 1.0, 1.0),
+            (30, 0.9, 0.9),
+        ] {
+            let r = Kkw::new(vmax, c(p0), c(p));
+            let xis = draws_around(&[r.brake0, r.brake, r.either0, r.either1, r.either2]);
+            for v in 0..=vmax {
+                for g in 0..=r.gap_cap() {
+                    for leader_v in 0..=vmax {
+                        for &xi in &xis {
+                            let me = Follower {
+                                v,
+                                g,
+                                leader_v,
+                                ..Follower::default()
+                            };
+                            assert_eq!(
+                                r.follow(me, xi),
+                                (kkw_branchy(&r, me, xi), 0),
+                                "{me:?} {xi} p0 {p0} p {p}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn brake_light_follow_without_branches_equals_the_branches() {
+        for (vmax, h, security, probabilities) in [
+            (12, 6, 7, (0.94, 0.5, 0.1)),
+            (8, 3, 2, (1.0, 0.0, 1.0)),
+            (6, 9, 0, (0.0, 1.0, 0.0)),
+        ] {
+            let r = BrakeLight::new(vmax, h, security, probabilities);
+            let xis = draws_around(&[r.pb, r.p0, r.pd]);
+            let cap = r.gap_cap();
+            for v in 0..=vmax {
+                for g in 0..=cap {
+                    for leader_v in 0..=vmax {
+                        for leader_g in (0..=cap).step_by(3) {
+                            for (state, leader_state) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+                                for &xi in &xis {
+                                    let me = Follower {
+                                        v,
+                                        g,
+                                        state,
+                                        leader_v,
+                                        leader_g,
+                                        leader_state,
+                                    };
+                                    assert_eq!(
+                                        r.follow(me, xi),
+                                        brake_light_branchy(&r, me, xi),
+                                        "{me:?} {xi}"
+                                    );
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
     }
 }

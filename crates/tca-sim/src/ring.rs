@@ -336,7 +336,11 @@ pub struct Ring<R: RuleSet> {
     state: Vec<u8>,
     /// New speeds and states of such a rule's step, before anyone moves
     /// (scratch, kept to avoid allocating per step).
-    next: Vec<(u8, u8)>,
+    next: (Vec<u8>, Vec<u8>),
+    /// Sends every vehicle of a leader rule's step through [`follower`],
+    /// for the tests that hold the plain vehicles' path to it.
+    #[cfg(test)]
+    general_only: bool,
 }
 
 impl<R: RuleSet> Ring<R> {
@@ -415,7 +419,9 @@ impl<R: RuleSet> Ring<R> {
             } else {
                 Vec::new()
             },
-            next: Vec::new(),
+            next: (Vec::new(), Vec::new()),
+            #[cfg(test)]
+            general_only: false,
             cells,
             x: positions,
             v: speeds,
@@ -990,12 +996,15 @@ impl<R: RuleSet> Ring<R> {
 
     /// The synchronous update of a rule that looks at its leader
     /// ([`RuleSet::LEADER`]): every new speed and state from the old
-    /// configuration, then every move. Scalar; its draws
-    /// are those the kernel would hand out (one round of the segment's
-    /// stream per block of [`BLOCK`] vehicles, the portable round, which
-    /// every instruction set's round equals), so the trajectory depends on
-    /// neither threads nor instruction set. The speeds, the costly part,
-    /// go segment by segment on the rayon pool when parallel.
+    /// configuration, then every move. Its draws are those the kernel
+    /// would hand out (one round of the segment's stream per block of
+    /// [`BLOCK`] vehicles, the portable round, which every instruction
+    /// set's round equals), and its arithmetic is exact integer arithmetic,
+    /// so the trajectory depends on neither threads nor instruction set.
+    /// The speeds, the costly part, go segment by segment on the rayon pool
+    /// when parallel; within a segment the vehicles that see a plain leader
+    /// go block by block in one pass (see [`follow_plain`]), the few others
+    /// (the light's, the road's end, a lone vehicle) by [`follower`].
     fn step_leader(&mut self) -> (u64, u64) {
         const {
             assert!(
@@ -1015,62 +1024,48 @@ impl<R: RuleSet> Ring<R> {
         };
         // Taken out for the loop, which reads the rest of the ring.
         let mut rngs = std::mem::take(&mut self.rngs);
-        let mut next = std::mem::take(&mut self.next);
-        next.resize(n, (0, 0));
+        let (mut speeds, mut states) = std::mem::take(&mut self.next);
+        speeds.resize(n, 0);
+        states.resize(n, 0);
         // Every new speed and state from the old configuration, segment by
         // segment, each from its own stream: the segments may go side by
         // side, and the draws stay those of one thread.
-        let ring: &Self = self;
-        let decide = |(s, (out, rng)): LeaderJob<'_>| {
-            let lo = s * SEGMENT;
-            let hi = lo + out.len();
-            // As the kernel, a segment with the light's vehicle is cut after
-            // it, and the second part starts a fresh round of draws.
-            let cut = if (lo..hi).contains(&stop) {
-                stop + 1
-            } else {
-                hi
-            };
-            for (from, to) in [(lo, cut), (cut, hi)] {
-                for base in (from..to).step_by(BLOCK) {
-                    let xi = rng.round();
-                    for i in base..(base + BLOCK).min(to) {
-                        let me = follower(ring, i, stop);
-                        let (vn, st) = ring.rule.follow(me, xi[i - base]);
-                        out[i - lo] = (vn as u8, st);
-                    }
-                }
-            }
-        };
+        let (ring, isa): (&Self, Isa) = (self, self.isa);
+        let each = |job: LeaderJob<'_>| decide(isa, ring, stop, job);
         let segments = n.div_ceil(SEGMENT);
         if self.parallel && segments > 1 {
-            next.par_chunks_mut(SEGMENT)
+            speeds
+                .par_chunks_mut(SEGMENT)
+                .zip(states.par_chunks_mut(SEGMENT))
                 .zip(rngs[..segments].par_iter_mut())
                 .enumerate()
-                .for_each(decide);
+                .for_each(each);
         } else {
-            next.chunks_mut(SEGMENT)
+            speeds
+                .chunks_mut(SEGMENT)
+                .zip(states.chunks_mut(SEGMENT))
                 .zip(rngs[..segments].iter_mut())
                 .enumerate()
-                .for_each(decide);
+                .for_each(each);
         }
         self.rngs = rngs;
+        // The new speeds and states replace the old, which become the
+        // scratch of the next step.
+        std::mem::swap(&mut self.v, &mut speeds);
+        std::mem::swap(&mut self.state, &mut states);
+        self.next = (speeds, states);
         let (mut sum, mut stopped) = (0u64, 0u64);
-        for (i, &(vn, st)) in next.iter().enumerate() {
-            let moved = self.x[i] + u32::from(vn);
+        let cells = self.cells;
+        // Zipped rather than indexed, so that no bounds check keeps the
+        // loop from being vectorised.
+        for (x, &vn) in self.x.iter_mut().zip(&self.v) {
+            let moved = *x + u32::from(vn);
             // As the kernel: past the last cell wraps, also on an open road,
             // where the step then removes the front vehicle.
-            self.x[i] = if moved >= self.cells {
-                moved - self.cells
-            } else {
-                moved
-            };
-            self.v[i] = vn;
-            self.state[i] = st;
+            *x = if moved >= cells { moved - cells } else { moved };
             sum += u64::from(vn);
             stopped += u64::from(vn == 0);
         }
-        self.next = next;
         (sum, stopped)
     }
 
@@ -1250,6 +1245,144 @@ impl<R: RuleSet> Ring<R> {
     }
 }
 
+/// Where the plain vehicles of the block `base..end` of a leader rule's
+/// step end: those before it neither are the light's vehicle `stop` nor
+/// follow it, and neither are the last vehicle of the ring or road nor
+/// follow it, so [`follower`] would see the next vehicle as leader and the
+/// one after it as the leader's leader, without a light or a road's end.
+/// The vehicles left are always the block's last (`stop` ends its part of
+/// the segment, the last vehicle the ring) and go by [`follower`].
+#[inline(always)]
+fn plain_end(base: usize, end: usize, n: usize, stop: usize) -> usize {
+    let mut plain = end;
+    for e in [stop.wrapping_sub(1), stop, n.wrapping_sub(2), n - 1] {
+        if (base..plain).contains(&e) {
+            plain = e;
+        }
+    }
+    plain
+}
+
+/// One segment's new speeds and states in a leader rule's step (see
+/// [`Ring::step_leader`]), with the instruction set `isa`: the draws and
+/// results are the same on every one.
+fn decide<R: RuleSet>(isa: Isa, ring: &Ring<R>, stop: usize, job: LeaderJob<'_>) {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Ring::set_isa` and `Isa::detect` only select instruction
+        // sets the running CPU reports.
+        Isa::Avx512 => unsafe { simd::decide_avx512(ring, stop, job) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        Isa::Avx2 => unsafe { simd::decide_avx2(ring, stop, job) },
+        _ => decide_segment(ring, stop, job),
+    }
+}
+
+/// The body of [`decide`], compiled once per instruction set: segment
+/// `s`'s new speeds and states from the old configuration, block by block,
+/// one round of its stream `rng` per block. The plain vehicles of a block
+/// (see [`plain_end`]) go by [`follow_plain`], the rest by [`follower`].
+#[inline(always)]
+fn decide_segment<R: RuleSet>(
+    ring: &Ring<R>,
+    stop: usize,
+    (s, ((speeds, states), rng)): LeaderJob<'_>,
+) {
+    let n = ring.x.len();
+    let lo = s * SEGMENT;
+    let hi = lo + speeds.len();
+    // As the kernel, a segment with the light's vehicle is cut after it,
+    // and the second part starts a fresh round of draws.
+    let cut = if (lo..hi).contains(&stop) {
+        stop + 1
+    } else {
+        hi
+    };
+    for (from, to) in [(lo, cut), (cut, hi)] {
+        for base in (from..to).step_by(BLOCK) {
+            let xi = rng.round();
+            let end = (base + BLOCK).min(to);
+            let plain = plain_end(base, end, n, stop);
+            #[cfg(test)]
+            let plain = if ring.general_only { base } else { plain };
+            follow_plain(
+                ring,
+                base,
+                &xi,
+                &mut speeds[base - lo..plain - lo],
+                &mut states[base - lo..plain - lo],
+            );
+            for i in plain..end {
+                let me = follower(ring, i, stop);
+                let (vn, st) = ring.rule.follow(me, xi[i - base]);
+                speeds[i - lo] = vn as u8;
+                states[i - lo] = st;
+            }
+        }
+    }
+}
+
+/// The new speeds and states of the plain vehicles `base..base +
+/// speeds.len()` (see [`plain_end`]) with the block's draws `xi`, as
+/// [`follower`] and [`RuleSet::follow`] give them, in one pass: each gap
+/// is computed once, as the vehicle's own and then as its follower's
+/// `leader_g`, and no vehicle asks after the light or the road's end.
+#[inline(always)]
+fn follow_plain<R: RuleSet>(
+    ring: &Ring<R>,
+    base: usize,
+    xi: &[u32; BLOCK],
+    speeds: &mut [u8],
+    states: &mut [u8],
+) {
+    let m = speeds.len();
+    if m == 0 {
+        return;
+    }
+    let (rule, cells, len, cap) = (&ring.rule, ring.cells, ring.len, ring.rule.gap_cap());
+    // The plain vehicles, their leaders and the last leader's leader.
+    let x = &ring.x[base..base + m + 2];
+    let v = &ring.v[base..base + m + 1];
+    let state = &ring.state[base..base + m + 1];
+    let one = |g: u32, leader_g: u32, j: usize| {
+        let me = Follower {
+            v: u32::from(v[j]),
+            g,
+            state: state[j],
+            leader_v: u32::from(v[j + 1]),
+            leader_g,
+            leader_state: state[j + 1],
+        };
+        rule.follow(me, xi[j])
+    };
+    if m == BLOCK {
+        // A whole block: loops of fixed length over arrays, which the
+        // compiler turns into vector code.
+        let x: &[u32; BLOCK + 2] = x.try_into().unwrap();
+        let speeds: &mut [u8; BLOCK] = speeds.try_into().unwrap();
+        let states: &mut [u8; BLOCK] = states.try_into().unwrap();
+        let mut g = [0u32; BLOCK + 1];
+        for (j, g) in g.iter_mut().enumerate() {
+            *g = gap(x[j], x[j + 1], cells, len).min(cap);
+        }
+        for j in 0..BLOCK {
+            let (vn, st) = one(g[j], g[j + 1], j);
+            speeds[j] = vn as u8;
+            states[j] = st;
+        }
+        return;
+    }
+    let mut g = gap(x[0], x[1], cells, len).min(cap);
+    for j in 0..m {
+        let leader_g = gap(x[j + 1], x[j + 2], cells, len).min(cap);
+        let (vn, st) = one(g, leader_g, j);
+        speeds[j] = vn as u8;
+        states[j] = st;
+        g = leader_g;
+    }
+}
+
 /// What vehicle `i` of `ring` sees before a parallel step of a rule that
 /// looks at its leader: its own speed, gap and state, and its leader's
 /// ([`Follower`]). The leader of the last vehicle is vehicle 0 on a ring
@@ -1315,7 +1448,7 @@ type SegmentJob<'a> = (usize, ((&'a mut [u32], &'a mut [u8]), &'a mut LaneRng));
 
 /// What the leader rules' step hands each segment: its index, its new
 /// speeds and states to fill, and its stream.
-type LeaderJob<'a> = (usize, (&'a mut [(u8, u8)], &'a mut LaneRng));
+type LeaderJob<'a> = (usize, ((&'a mut [u8], &'a mut [u8]), &'a mut LaneRng));
 
 /// What every segment of a ring's step shares: the rule set, K and L.
 struct Road<'r, R> {
@@ -1446,6 +1579,19 @@ mod simd {
 
     compiled_kernel!(avx2, "avx2", AVX2_ROUND);
     compiled_kernel!(avx512, "avx2,avx512f,avx512bw,avx512vl", PLAIN_ROUND);
+
+    /// A [`decide_segment`] compiled for the instruction sets `$features`.
+    macro_rules! compiled_decide {
+        ($name:ident, $features:literal) => {
+            #[target_feature(enable = $features)]
+            pub(super) fn $name<R: RuleSet>(ring: &Ring<R>, stop: usize, job: LeaderJob<'_>) {
+                decide_segment(ring, stop, job)
+            }
+        };
+    }
+
+    compiled_decide!(decide_avx2, "avx2");
+    compiled_decide!(decide_avx512, "avx2,avx512f,avx512bw,avx512vl");
 }
 
 /// The inner loop over one segment: gaps from the old positions, new speeds
@@ -1565,5 +1711,100 @@ fn speed<R: RuleSet>(rule: &R, v: u32, g: u32, xi: u32, xi2: u32) -> u32 {
         rule.next_speed2(v, g, xi, xi2)
     } else {
         rule.next_speed(v, g, xi)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::family::{BrakeLight, Kkw};
+    use crate::params::Schedule;
+
+    /// Steps `ring` and a copy that sends every vehicle through
+    /// [`follower`] side by side, asserting that they never part: the
+    /// plain vehicles' own path gives exactly the general path's step.
+    /// Returns whether any state bit was ever set.
+    fn steps_as_the_general_path<R: RuleSet>(mut ring: Ring<R>, steps: u64, what: &str) -> bool {
+        let mut general = ring.clone();
+        general.general_only = true;
+        let mut lit = false;
+        for t in 1..=steps {
+            assert_eq!(ring.step(), general.step(), "{what}: step {t}");
+            assert_eq!(ring.x, general.x, "{what}: positions of step {t}");
+            assert_eq!(ring.v, general.v, "{what}: speeds of step {t}");
+            assert_eq!(ring.state, general.state, "{what}: states of step {t}");
+            lit |= ring.state.iter().any(|&s| s != 0);
+        }
+        assert_eq!(ring.generators(), general.generators(), "{what}");
+        lit
+    }
+
+    /// Rings and open roads of the leader rules, of one cell and long
+    /// vehicles, with `n` vehicles close enough to brake, and red lights
+    /// that put the light's vehicle at the start of a segment, inside a
+    /// block, at the front and (on a ring) at the end; on every
+    /// instruction set. Returns whether any state bit was ever set.
+    fn leader_cases<R: RuleSet>(rule: R, name: &str, n: usize, steps: u64) -> bool {
+        let mut lit = false;
+        for len in [1u32, 5] {
+            let space = len + 2;
+            // Gaps of 3, 3, 0, ...: some vehicles stand, others brake.
+            let x: Vec<u32> = (0..n as u32).map(|i| i * space + i % 3).collect();
+            let v: Vec<u8> = (0..n).map(|i| (i * 7 % 6) as u8).collect();
+            let cells = u64::from(space) * n as u64 + 60;
+            let at = |i: usize| x[i.min(n - 1)] + 1;
+            let lights = [
+                None,
+                Some(at(SEGMENT)),
+                Some(at(100)),
+                Some(at(n - 1)),
+                Some(x[0]),
+            ];
+            for open in [false, true] {
+                for light in lights {
+                    let mut ring = Ring::new(cells, x.clone(), v.clone(), rule.clone(), 7).unwrap();
+                    if open {
+                        ring.set_open(OpenRoad {
+                            alpha: 0.7,
+                            beta: 0.5,
+                        });
+                    }
+                    ring.set_length(len).unwrap();
+                    if let Some(cell) = light {
+                        ring.set_light(TrafficLight {
+                            cell,
+                            green: 2,
+                            red: 9,
+                        });
+                    }
+                    for isa in Isa::available() {
+                        ring.set_isa(isa);
+                        let what =
+                            format!("{name} n {n} L {len} open {open} light {light:?} {isa:?}");
+                        lit |= steps_as_the_general_path(ring.clone(), steps, &what);
+                    }
+                }
+            }
+        }
+        lit
+    }
+
+    #[test]
+    fn leader_rules_step_their_plain_vehicles_as_the_general_path() {
+        let kkw = Kkw::new(60, Schedule::constant(0.425), Schedule::constant(0.04));
+        let brake_light = BrakeLight::new(20, 6, 7, (0.94, 0.5, 0.1));
+        // Over a segment with a ragged last block, and rings of one, two,
+        // three and a block and one vehicles.
+        for (n, steps) in [
+            (SEGMENT + 37, 12),
+            (1, 30),
+            (2, 30),
+            (3, 30),
+            (BLOCK + 1, 30),
+        ] {
+            leader_cases(kkw.clone(), "kkw", n, steps);
+            let lit = leader_cases(brake_light.clone(), "brake-light", n, steps);
+            assert!(lit || n < BLOCK, "some brake light lit among {n} vehicles");
+        }
     }
 }
