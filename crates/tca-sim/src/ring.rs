@@ -1747,11 +1747,19 @@ mod tests {
     fn leader_cases<R: RuleSet>(rule: R, name: &str, n: usize, steps: u64) -> bool {
         let mut lit = false;
         for len in [1u32, 5] {
-            let space = len + 2;
-            // Gaps of 3, 3, 0, ...: some vehicles stand, others brake.
-            let x: Vec<u32> = (0..n as u32).map(|i| i * space + i % 3).collect();
-            let v: Vec<u8> = (0..n).map(|i| (i * 7 % 6) as u8).collect();
-            let cells = u64::from(space) * n as u64 + 60;
+            // Gaps from 0 to 22 and speeds from 0 to 20 in no order: some
+            // vehicles stand, some brake, some leaders' gaps and speeds
+            // exceed the brake-light model's security gap.
+            let gaps = (0..n as u32).map(|i| i * 7919 % 23);
+            let x: Vec<u32> = gaps
+                .scan(0, |front, g| {
+                    let x = *front;
+                    *front += len + g;
+                    Some(x)
+                })
+                .collect();
+            let v: Vec<u8> = (0..n).map(|i| (i * 13 % 21) as u8).collect();
+            let cells = u64::from(x[n - 1] + len) + 60;
             let at = |i: usize| x[i.min(n - 1)] + 1;
             let lights = [
                 None,
@@ -1792,7 +1800,8 @@ mod tests {
     #[test]
     fn leader_rules_step_their_plain_vehicles_as_the_general_path() {
         let kkw = Kkw::new(60, Schedule::constant(0.425), Schedule::constant(0.04));
-        let brake_light = BrakeLight::new(20, 6, 7, (0.94, 0.5, 0.1));
+        // A security gap of 2, so that the leader's gap matters often.
+        let brake_light = BrakeLight::new(20, 6, 2, (0.94, 0.5, 0.1));
         // Over a segment with a ragged last block, and rings of one, two,
         // three and a block and one vehicles.
         for (n, steps) in [
