@@ -1054,19 +1054,12 @@ impl<R: RuleSet> Ring<R> {
         std::mem::swap(&mut self.v, &mut speeds);
         std::mem::swap(&mut self.state, &mut states);
         self.next = (speeds, states);
-        let (mut sum, mut stopped) = (0u64, 0u64);
-        let cells = self.cells;
-        // Zipped rather than indexed, so that no bounds check keeps the
-        // loop from being vectorised.
-        for (x, &vn) in self.x.iter_mut().zip(&self.v) {
-            let moved = *x + u32::from(vn);
-            // As the kernel: past the last cell wraps, also on an open road,
-            // where the step then removes the front vehicle.
-            *x = if moved >= cells { moved - cells } else { moved };
-            sum += u64::from(vn);
-            stopped += u64::from(vn == 0);
-        }
-        (sum, stopped)
+        let (isa, cells) = (self.isa, self.cells);
+        self.x
+            .chunks_mut(SEGMENT)
+            .zip(self.v.chunks(SEGMENT))
+            .map(|(x, v)| advance(isa, x, v, cells))
+            .fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1))
     }
 
     /// Gap of vehicle `i` in the current (possibly partly updated) state,
@@ -1277,6 +1270,58 @@ fn decide<R: RuleSet>(isa: Isa, ring: &Ring<R>, stop: usize, job: LeaderJob<'_>)
         Isa::Avx2 => unsafe { simd::decide_avx2(ring, stop, job) },
         _ => decide_segment(ring, stop, job),
     }
+}
+
+/// Moves the vehicles at `x` (at most a segment) by their new speeds `v`
+/// with the instruction set `isa`; returns the sum of the speeds and the
+/// number of vehicles that stand.
+fn advance(isa: Isa, x: &mut [u32], v: &[u8], cells: u32) -> (u64, u64) {
+    match isa {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Ring::set_isa` and `Isa::detect` only select instruction
+        // sets the running CPU reports.
+        Isa::Avx512 => unsafe { simd::advance_avx512(x, v, cells) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        Isa::Avx2 => unsafe { simd::advance_avx2(x, v, cells) },
+        _ => advance_body(x, v, cells),
+    }
+}
+
+/// The body of [`advance`], compiled once per instruction set. As the
+/// kernel, totals go per lane of a block and are reduced once: a segment
+/// has at most SEGMENT / BLOCK blocks of speeds <= 255, far below
+/// u32::MAX.
+#[inline(always)]
+fn advance_body(x: &mut [u32], v: &[u8], cells: u32) -> (u64, u64) {
+    debug_assert!(x.len() <= SEGMENT && v.len() == x.len());
+    let mut lane_sum = [0u32; BLOCK];
+    let mut lane_stopped = [0u32; BLOCK];
+    // As the kernel: past the last cell wraps, also on an open road, where
+    // the step then removes the front vehicle.
+    let one = |x: &mut u32, vn: u32| {
+        let moved = *x + vn;
+        *x = if moved >= cells { moved - cells } else { moved };
+    };
+    let mut xs = x.chunks_exact_mut(BLOCK);
+    let mut vs = v.chunks_exact(BLOCK);
+    for (xs, vs) in (&mut xs).zip(&mut vs) {
+        for j in 0..BLOCK {
+            let vn = u32::from(vs[j]);
+            one(&mut xs[j], vn);
+            lane_sum[j] += vn;
+            lane_stopped[j] += u32::from(vn == 0);
+        }
+    }
+    for (x, &vn) in xs.into_remainder().iter_mut().zip(vs.remainder()) {
+        let vn = u32::from(vn);
+        one(x, vn);
+        lane_sum[0] += vn;
+        lane_stopped[0] += u32::from(vn == 0);
+    }
+    let sum = lane_sum.iter().map(|&s| u64::from(s)).sum();
+    let stopped = lane_stopped.iter().map(|&s| u64::from(s)).sum();
+    (sum, stopped)
 }
 
 /// The body of [`decide`], compiled once per instruction set: segment
@@ -1592,6 +1637,19 @@ mod simd {
 
     compiled_decide!(decide_avx2, "avx2");
     compiled_decide!(decide_avx512, "avx2,avx512f,avx512bw,avx512vl");
+
+    /// An [`advance_body`] compiled for the instruction sets `$features`.
+    macro_rules! compiled_advance {
+        ($name:ident, $features:literal) => {
+            #[target_feature(enable = $features)]
+            pub(super) fn $name(x: &mut [u32], v: &[u8], cells: u32) -> (u64, u64) {
+                advance_body(x, v, cells)
+            }
+        };
+    }
+
+    compiled_advance!(advance_avx2, "avx2");
+    compiled_advance!(advance_avx512, "avx2,avx512f,avx512bw,avx512vl");
 }
 
 /// The inner loop over one segment: gaps from the old positions, new speeds
