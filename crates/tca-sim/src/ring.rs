@@ -1390,21 +1390,24 @@ fn follow_plain<R: RuleSet>(
     let x = &ring.x[base..base + m + 2];
     let v = &ring.v[base..base + m + 1];
     let state = &ring.state[base..base + m + 1];
-    let one = |g: u32, leader_g: u32, j: usize| {
+    // Vehicle j of the block, its leader j + 1, their gaps, its draw.
+    let one = |v: [u8; 2], state: [u8; 2], g: [u32; 2], xi: u32| {
         let me = Follower {
-            v: u32::from(v[j]),
-            g,
-            state: state[j],
-            leader_v: u32::from(v[j + 1]),
-            leader_g,
-            leader_state: state[j + 1],
+            v: u32::from(v[0]),
+            g: g[0],
+            state: state[0],
+            leader_v: u32::from(v[1]),
+            leader_g: g[1],
+            leader_state: state[1],
         };
-        rule.follow(me, xi[j])
+        rule.follow(me, xi)
     };
     if m == BLOCK {
-        // A whole block: loops of fixed length over arrays, which the
-        // compiler turns into vector code.
+        // A whole block: loops of fixed length over arrays, no bounds to
+        // check, which the compiler turns into vector code.
         let x: &[u32; BLOCK + 2] = x.try_into().unwrap();
+        let v: &[u8; BLOCK + 1] = v.try_into().unwrap();
+        let state: &[u8; BLOCK + 1] = state.try_into().unwrap();
         let speeds: &mut [u8; BLOCK] = speeds.try_into().unwrap();
         let states: &mut [u8; BLOCK] = states.try_into().unwrap();
         let mut g = [0u32; BLOCK + 1];
@@ -1412,7 +1415,8 @@ fn follow_plain<R: RuleSet>(
             *g = gap(x[j], x[j + 1], cells, len).min(cap);
         }
         for j in 0..BLOCK {
-            let (vn, st) = one(g[j], g[j + 1], j);
+            let pair = |a: &[u8; BLOCK + 1]| [a[j], a[j + 1]];
+            let (vn, st) = one(pair(v), pair(state), [g[j], g[j + 1]], xi[j]);
             speeds[j] = vn as u8;
             states[j] = st;
         }
@@ -1421,7 +1425,12 @@ fn follow_plain<R: RuleSet>(
     let mut g = gap(x[0], x[1], cells, len).min(cap);
     for j in 0..m {
         let leader_g = gap(x[j + 1], x[j + 2], cells, len).min(cap);
-        let (vn, st) = one(g, leader_g, j);
+        let (vn, st) = one(
+            [v[j], v[j + 1]],
+            [state[j], state[j + 1]],
+            [g, leader_g],
+            xi[j],
+        );
         speeds[j] = vn as u8;
         states[j] = st;
         g = leader_g;
