@@ -998,13 +998,14 @@ impl<R: RuleSet> Ring<R> {
     /// ([`RuleSet::LEADER`]): every new speed and state from the old
     /// configuration, then every move. Its draws are those the kernel
     /// would hand out (one round of the segment's stream per block of
-    /// [`BLOCK`] vehicles, the portable round, which every instruction
-    /// set's round equals), and its arithmetic is exact integer arithmetic,
-    /// so the trajectory depends on neither threads nor instruction set.
-    /// The speeds, the costly part, go segment by segment on the rayon pool
-    /// when parallel; within a segment the vehicles that see a plain leader
-    /// go block by block in one pass (see [`follow_plain`]), the few others
-    /// (the light's, the road's end, a lone vehicle) by [`follower`].
+    /// [`BLOCK`] vehicles, made as the kernel makes them on each
+    /// instruction set, every way giving the portable round's draws), and
+    /// its arithmetic is exact integer arithmetic, so the trajectory
+    /// depends on neither threads nor instruction set. The speeds, the
+    /// costly part, go segment by segment on the rayon pool when parallel;
+    /// within a segment the vehicles that see a plain leader go block by
+    /// block in one pass (see [`follow_plain`]), the few others (the
+    /// light's, the road's end, a lone vehicle) by [`follower`].
     fn step_leader(&mut self) -> (u64, u64) {
         const {
             assert!(
@@ -1268,7 +1269,7 @@ fn decide<R: RuleSet>(isa: Isa, ring: &Ring<R>, stop: usize, job: LeaderJob<'_>)
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
         Isa::Avx2 => unsafe { simd::decide_avx2(ring, stop, job) },
-        _ => decide_segment(ring, stop, job),
+        _ => decide_segment::<R, SSE2_ROUND>(ring, stop, job),
     }
 }
 
@@ -1326,10 +1327,11 @@ fn advance_body(x: &mut [u32], v: &[u8], cells: u32) -> (u64, u64) {
 
 /// The body of [`decide`], compiled once per instruction set: segment
 /// `s`'s new speeds and states from the old configuration, block by block,
-/// one round of its stream `rng` per block. The plain vehicles of a block
-/// (see [`plain_end`]) go by [`follow_plain`], the rest by [`follower`].
+/// one round of its stream `rng` per block, made as `ROUND` says (see
+/// [`round`]). The plain vehicles of a block (see [`plain_end`]) go by
+/// [`follow_plain`], the rest by [`follower`].
 #[inline(always)]
-fn decide_segment<R: RuleSet>(
+fn decide_segment<R: RuleSet, const ROUND: u8>(
     ring: &Ring<R>,
     stop: usize,
     (s, ((speeds, states), rng)): LeaderJob<'_>,
@@ -1346,7 +1348,7 @@ fn decide_segment<R: RuleSet>(
     };
     for (from, to) in [(lo, cut), (cut, hi)] {
         for base in (from..to).step_by(BLOCK) {
-            let xi = rng.round();
+            let xi = round::<ROUND>(rng);
             let end = (base + BLOCK).min(to);
             let plain = plain_end(base, end, n, stop);
             #[cfg(test)]
@@ -1636,16 +1638,16 @@ mod simd {
 
     /// A [`decide_segment`] compiled for the instruction sets `$features`.
     macro_rules! compiled_decide {
-        ($name:ident, $features:literal) => {
+        ($name:ident, $features:literal, $round:ident) => {
             #[target_feature(enable = $features)]
             pub(super) fn $name<R: RuleSet>(ring: &Ring<R>, stop: usize, job: LeaderJob<'_>) {
-                decide_segment(ring, stop, job)
+                decide_segment::<R, $round>(ring, stop, job)
             }
         };
     }
 
-    compiled_decide!(decide_avx2, "avx2");
-    compiled_decide!(decide_avx512, "avx2,avx512f,avx512bw,avx512vl");
+    compiled_decide!(decide_avx2, "avx2", AVX2_ROUND);
+    compiled_decide!(decide_avx512, "avx2,avx512f,avx512bw,avx512vl", PLAIN_ROUND);
 
     /// An [`advance_body`] compiled for the instruction sets `$features`.
     macro_rules! compiled_advance {
@@ -1762,8 +1764,9 @@ const AVX2_ROUND: u8 = 2;
 fn round<const ROUND: u8>(rng: &mut LaneRng) -> [u32; BLOCK] {
     #[cfg(target_arch = "x86_64")]
     match ROUND {
-        // SAFETY: AVX2_ROUND is used only by `simd::avx2`, which runs only
-        // where `Isa::available` found AVX2.
+        // SAFETY: AVX2_ROUND is used only by `simd::avx2` and
+        // `simd::decide_avx2`, which run only where `Isa::available` found
+        // AVX2.
         AVX2_ROUND => return unsafe { rng.round_avx2() },
         SSE2_ROUND => return rng.round_sse2(),
         _ => {}
