@@ -140,9 +140,14 @@ pub enum FrameError {
         /// The previous step.
         previous: u64,
     },
-    /// A cell range or detector that does not fit the ring.
+    /// Options this recording cannot be analysed with (the order
+    /// parameters of a ring too large for their bitmap).
     #[error("{0}")]
     Options(String),
+    /// A `--cells` range or `--detector` the road does not hold: the
+    /// request, not the recording, is at fault (bad usage).
+    #[error("{0}")]
+    OutOfRange(String),
     /// Road lanes in a state of a recording whose `tca.run` declares one
     /// road lane (or none).
     #[error(
@@ -512,15 +517,16 @@ impl Analysis {
         self.hist = JointHistogram::new(k);
         self.detectors
             .check(k, f.open)
-            .map_err(FrameError::Options)?;
+            .map_err(FrameError::OutOfRange)?;
         let (c0, len) = self.opts.cells.unwrap_or((0, k));
         if c0 >= k || len == 0 || len > k {
-            return Err(FrameError::Options(format!(
-                "cell range {c0}+{len} does not fit the ring of {k} cells"
+            let road = if f.open { "open road" } else { "ring" };
+            return Err(FrameError::OutOfRange(format!(
+                "cell range {c0}+{len} does not fit the {road} of {k} cells"
             )));
         }
         if f.open && u64::from(c0) + u64::from(len) > u64::from(k) {
-            return Err(FrameError::Options(format!(
+            return Err(FrameError::OutOfRange(format!(
                 "cell range {c0}+{len} runs past the end of the open road of {k} cells"
             )));
         }

@@ -119,15 +119,16 @@ impl Detectors {
     /// Checks the detectors against the ring size (on an open road a
     /// finite detector may not run past the end).
     pub fn check(&self, cells: u32, open: bool) -> Result<(), String> {
+        let road = if open { "open road" } else { "ring" };
         for d in &self.specs {
             if d.cell >= cells {
                 return Err(format!(
-                    "detector {d}: cell outside the ring of {cells} cells"
+                    "detector {d}: cell outside the {road} of {cells} cells"
                 ));
             }
             if d.width.is_some_and(|w| w > cells) {
                 return Err(format!(
-                    "detector {d}: wider than the ring of {cells} cells"
+                    "detector {d}: wider than the {road} of {cells} cells"
                 ));
             }
             if open

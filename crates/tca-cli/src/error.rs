@@ -77,10 +77,16 @@ impl From<CliError> for tca_study::StudyError {
     }
 }
 
-/// An analysis error with its exit status: a bad request is a usage error.
+/// An analysis error with its exit status: a bad request is a usage error,
+/// also a `--cells` range or `--detector` the recording's road does not
+/// hold (found from its first state, before anything is measured).
 pub fn cli_error(e: tca_analyse::AnalyseError) -> CliError {
     match e {
         tca_analyse::AnalyseError::Usage(m) => usage(m),
+        tca_analyse::AnalyseError::Frame {
+            path,
+            cause: tca_analyse::analysis::FrameError::OutOfRange(m),
+        } => usage(format!("{}: {m}", path.display())),
         other => CliError::Runtime(anyhow::Error::new(other)),
     }
 }

@@ -76,3 +76,79 @@ fn errors_are_one_line_with_a_status() {
     one_line_failure(&["analyse", bad, "--out", out, "--detector", "3:0"], 2);
     one_line_failure(&["analyse", "--batch", "/nonexistent-dir", "--out", out], 2);
 }
+
+/// A `--cells` range or `--detector` the recording's road does not hold is
+/// a value out of range: bad usage (status 2), found from the first state
+/// before anything is measured, and named for the road it does not fit.
+#[test]
+fn cell_ranges_and_detectors_off_the_road_are_bad_usage() {
+    let (dir, open) = common::temp("open.mcap");
+    let ring = dir.path().join("ring.mcap");
+    let lanes = dir.path().join("lanes.mcap");
+    let base = "--cells 30 --vehicles 5 --warmup 5 --steps 20 --quiet";
+    common::run_into(&format!("{base} --open 0.3:0.8"), &open);
+    common::run_into(base, &ring);
+    common::run_into(&format!("{base} --lanes 2"), &lanes);
+    let out = dir.path().join("o");
+    let (out, open, ring, lanes) = (
+        out.to_str().unwrap(),
+        open.to_str().unwrap(),
+        ring.to_str().unwrap(),
+        lanes.to_str().unwrap(),
+    );
+    for (rec, flag, value, reason) in [
+        (
+            open,
+            "--cells",
+            "29:10",
+            "runs past the end of the open road of 30 cells",
+        ),
+        (
+            open,
+            "--cells",
+            "30:1",
+            "does not fit the open road of 30 cells",
+        ),
+        (ring, "--cells", "30:1", "does not fit the ring of 30 cells"),
+        (ring, "--cells", "0:31", "does not fit the ring of 30 cells"),
+        (
+            lanes,
+            "--cells",
+            "0:31",
+            "does not fit the ring of 30 cells",
+        ),
+        (
+            ring,
+            "--detector",
+            "30",
+            "cell outside the ring of 30 cells",
+        ),
+        (
+            ring,
+            "--detector",
+            "0:31",
+            "wider than the ring of 30 cells",
+        ),
+        (
+            open,
+            "--detector",
+            "30",
+            "cell outside the open road of 30 cells",
+        ),
+        (
+            open,
+            "--detector",
+            "25:10",
+            "runs past the end of the open road",
+        ),
+        (
+            lanes,
+            "--detector",
+            "30",
+            "cell outside the ring of 30 cells",
+        ),
+    ] {
+        common::refused(&["analyse", rec, "--out", out, flag, value], reason);
+        assert!(!std::path::Path::new(out).exists(), "{flag} {value}");
+    }
+}
