@@ -72,4 +72,18 @@ fn a_sweep_carries_the_length_to_every_point() {
     let mut line = args("sweep --cells 120 --densities 0.5 --length 3 --out");
     line.push(bad.to_str().unwrap());
     refused(&line, "length must be within [1, 2]");
+    // Without --densities the default range of a length longer than the
+    // ring would be empty: the refusal names the length, not that range,
+    // also the brake-light model's own L = 5 on a ring of 4 cells.
+    for (flags, range) in [
+        ("--cells 50 --length 51", "[1, 50]"),
+        ("--cells 50 --length 51 --lanes 2", "[1, 50]"),
+        ("--cells 4 --models brake-light", "[1, 4]"),
+    ] {
+        let mut line = args("sweep --warmup 0 --steps 5 --out");
+        line.push(bad.to_str().unwrap());
+        line.extend(args(flags));
+        let err = refused(&line, &format!("length must be within {range}"));
+        assert!(!err.contains("densities"), "{err}");
+    }
 }

@@ -579,7 +579,14 @@ impl Study {
             if counts_of.iter().all(|(l, _)| *l != length) {
                 let expr = match &self.densities {
                     Some(d) => d.clone(),
-                    None => default_densities(length, self.cells),
+                    None => {
+                        // Not one vehicle fits: the default range would be
+                        // empty, so the length is what to name.
+                        Param::Length
+                            .check_length(u64::from(length), self.cells, 1)
+                            .map_err(fail)?;
+                        default_densities(length, self.cells)
+                    }
                 };
                 counts_of.push((length, vehicle_counts(&expr, road_cells, max)?));
             }
