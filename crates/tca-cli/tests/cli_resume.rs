@@ -371,6 +371,12 @@ fn complete_recordings_missing_ones_and_conflicting_flags_are_refused() {
         &["run", "--resume", missing.to_str().unwrap()],
         "nor a partial file",
     );
+    // A folder is there, but is no recording to continue.
+    let err = refused(
+        &["run", "--resume", dir.path().to_str().unwrap()],
+        "is not a regular file",
+    );
+    assert!(!err.contains("neither"), "{err}");
 }
 
 /// `tca sweep --record` over a folder where a killed sweep left a point's

@@ -102,6 +102,12 @@ pub fn find_source(given: &Path) -> Result<Source> {
             out: given.to_path_buf(),
         });
     }
+    if given.exists() {
+        return Err(usage(format!(
+            "--resume: {} is not a regular file",
+            given.display()
+        )));
+    }
     Err(usage(format!(
         "--resume: neither {} nor a partial file of it (.{name}.partial-PID) exists",
         given.display()
