@@ -364,6 +364,26 @@ fn bad_inputs_give_one_line_reasons_and_the_right_status() {
             run(&["--init-from", &d("malformed.mcap")]),
             1,
         ),
+        (
+            "run: --resume a file that is not MCAP",
+            args(&["run", "--resume", &d("garbage.mcap")]),
+            1,
+        ),
+        (
+            "run: --resume an empty file",
+            args(&["run", "--resume", &d("empty.mcap")]),
+            1,
+        ),
+        (
+            "run: --resume another tool's MCAP",
+            args(&["run", "--resume", &d("foreign.mcap")]),
+            1,
+        ),
+        (
+            "run: --resume a recording with a malformed tca.run",
+            args(&["run", "--resume", &d("malformed.mcap")]),
+            1,
+        ),
     ];
     let mut failures = Vec::new();
     for (what, argv, want) in &cases {

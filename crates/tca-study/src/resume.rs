@@ -454,8 +454,10 @@ impl Partial {
             }
             ControlFlow::Continue(())
         });
+        // Not a tca recording (not MCAP, another tool's, cut before its
+        // tca.run): the file, not the request, is at fault.
         let Some(run) = run else {
-            return Err(usage(match run_error {
+            return Err(failed(match run_error {
                 Some(e) => format!("--resume: {}: {e}", path.display()),
                 None => format!(
                     "--resume: {} holds no tca.run record: not a tca recording, or cut before it",
