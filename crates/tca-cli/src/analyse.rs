@@ -278,6 +278,17 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
     if args.engine == crate::slurm::Engine::Slurm && args.batch.is_none() {
         return Err(usage("--engine slurm needs --batch"));
     }
+    // clap drops `requires = "batch"` once INPUT, which conflicts with
+    // --batch, is given: one recording would be analysed whole, the shard
+    // or merge asked for silently ignored.
+    for (given, flag) in [
+        (args.shard.is_some(), "--shard"),
+        (args.merge.is_some(), "--merge"),
+    ] {
+        if given && args.batch.is_none() {
+            return Err(usage(format!("{flag} needs --batch")));
+        }
+    }
     if let Some(input) = &args.input {
         crate::error::input_path(input, false)?;
     }

@@ -77,6 +77,25 @@ fn errors_are_one_line_with_a_status() {
     one_line_failure(&["analyse", "--batch", "/nonexistent-dir", "--out", out], 2);
 }
 
+/// `--shard` and `--merge` split a batch: given with one recording they are
+/// refused, not ignored (the recording would be analysed whole).
+#[test]
+fn shard_and_merge_without_batch_are_refused() {
+    let (dir, rec) = common::temp("r.mcap");
+    common::run_into("--cells 100 --vehicles 20 --warmup 0 --steps 10", &rec);
+    let out = dir.path().join("o");
+    let (rec, out) = (rec.to_str().unwrap(), out.to_str().unwrap());
+    common::refused(
+        &["analyse", rec, "--shard", "0/2", "--out", out],
+        "--shard needs --batch",
+    );
+    common::refused(
+        &["analyse", rec, "--merge", "2", "--out", out],
+        "--merge needs --batch",
+    );
+    assert!(!std::path::Path::new(out).exists());
+}
+
 /// A `--cells` range or `--detector` the recording's road does not hold is
 /// a value out of range: bad usage (status 2), found from the first state
 /// before anything is measured, and named for the road it does not fit.
