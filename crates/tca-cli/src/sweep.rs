@@ -71,7 +71,7 @@ pub struct SweepArgs {
     /// Brake-light model: security gaps in cells, comma separated [default: 7]
     #[arg(long, value_delimiter = ',')]
     pub security_gap: Option<Vec<u32>>,
-    /// Seeds, comma separated; two or more also write pooled.csv (mean and 95 % interval over seeds).
+    /// Seeds, comma separated (a seed listed twice is one); two or more also write pooled.csv (mean and 95 % interval over seeds).
     #[arg(long, value_delimiter = ',')]
     pub seeds: Option<Vec<u64>>,
     /// Warm-up steps W.

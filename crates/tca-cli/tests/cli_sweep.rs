@@ -294,6 +294,39 @@ fn replicates_pool_into_means_and_intervals() {
     assert!(!single.path().join("pooled.csv").exists());
 }
 
+/// A value listed twice in any list is one point, as in --alphas: the same
+/// seed twice would pool one run as two replicates (an interval of zero),
+/// and two points of one name cannot both be recorded.
+#[test]
+fn a_value_listed_twice_is_one_point() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let out = dir.path().join("out");
+    let csv = sweep(
+        &out,
+        &[
+            &args("--cells 50 --densities 0.1 --warmup 0 --steps 20 --seeds 1,2,1 --p 0.1,0.1")[..],
+            &args("--models vdr,vdr --vmax 5,5 --init random,random --record")[..],
+            &[rec.to_str().unwrap()],
+        ]
+        .concat(),
+    );
+    let seeds: Vec<&str> = csv_rows(&csv).iter().map(|r| r[9]).collect();
+    assert_eq!(seeds, ["1", "2"], "{csv}");
+    let pooled = std::fs::read_to_string(out.join("pooled.csv")).unwrap();
+    let rows = csv_rows(&pooled);
+    assert_eq!(rows.len(), 1, "{pooled}");
+    assert_eq!(rows[0][19], "2", "{pooled}");
+    assert_eq!(std::fs::read_dir(&rec).unwrap().count(), 2);
+    // One seed listed twice is one seed: no pooled.csv.
+    let again = dir.path().join("again");
+    sweep(
+        &again,
+        &args("--cells 50 --densities 0.1 --warmup 0 --steps 20 --seeds 3,3"),
+    );
+    assert!(!again.join("pooled.csv").exists());
+}
+
 /// A sweep that names no vmax, L, p or p0 runs each model as `tca run`
 /// does without them: the brake-light model on its published lattice, KKW
 /// and HS with their own noise; and `study.toml` says so.

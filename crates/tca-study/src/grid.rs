@@ -402,8 +402,8 @@ pub fn probability_list(expr: &str, what: &str, max: u64) -> Result<Vec<f64>> {
 }
 
 /// The values of a list in order, each once.
-pub(crate) fn distinct(list: &[f64]) -> Vec<f64> {
-    let mut seen: Vec<f64> = Vec::new();
+pub(crate) fn distinct<T: PartialEq + Copy>(list: &[T]) -> Vec<T> {
+    let mut seen: Vec<T> = Vec::new();
     for &v in list {
         if !seen.contains(&v) {
             seen.push(v);
@@ -631,14 +631,22 @@ impl Study {
         // A parameter a model does not take, or that the study leaves to
         // the model, is not given (its default applies), once, so the grid
         // has no duplicate points.
-        fn given<T: Copy>(takes: bool, list: Option<&[T]>) -> Vec<Option<T>> {
+        // A value listed twice is one point, in every list: two runs of
+        // one point would share a recording's name and count as two seeds
+        // in pooled.csv.
+        fn given<T: Copy + PartialEq>(takes: bool, list: Option<&[T]>) -> Vec<Option<T>> {
             match list {
-                Some(list) if takes => list.iter().copied().map(Some).collect(),
+                Some(list) if takes => distinct(list).into_iter().map(Some).collect(),
                 _ => vec![None],
             }
         }
         let mut points = Vec::new();
-        for &model in &self.models {
+        let (inits, init_speeds, seeds) = (
+            distinct(&self.init),
+            distinct(&self.init_speed),
+            distinct(&self.seeds),
+        );
+        for &model in &distinct(&self.models) {
             let length = length_of(model);
             let counts = counts_of
                 .iter()
@@ -658,7 +666,7 @@ impl Study {
             let p_list = given(model.has_p(), self.p.as_deref());
             let p0_list = given(model.has_p0(), self.p0.as_deref());
             let vmax_list = match &self.vmax {
-                Some(list) => list.clone(),
+                Some(list) => distinct(list),
                 None => vec![Param::Vmax.default_whole_for(model).unwrap_or(5) as u32],
             };
             let mut extras = Vec::new();
@@ -697,9 +705,9 @@ impl Study {
                                     ..*extra
                                 })
                                 .map_err(fail)?;
-                            for &init in &self.init {
-                                for &init_speed in &self.init_speed {
-                                    for &seed in &self.seeds {
+                            for &init in &inits {
+                                for &init_speed in &init_speeds {
+                                    for &seed in &seeds {
                                         for (&lane_change, &vehicles) in rules
                                             .iter()
                                             .flat_map(|r| counts.iter().map(move |n| (r, n)))

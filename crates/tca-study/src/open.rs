@@ -349,7 +349,7 @@ fn grids(
             cell.1 += 1;
         }
     }
-    let seeds = study.seeds.len();
+    let seeds = distinct(&study.seeds).len();
     sets.into_iter()
         .map(|(label, cells)| ColourGrid {
             title: format!("{title} over (alpha, beta): {label}"),

@@ -486,7 +486,7 @@ pub fn write_outputs(dir: &Path, study: &Study, rows: &[SweepRow]) -> Result {
     let layout = layout(study);
     write("fundamental.csv", fundamental_csv(&layout, rows).as_bytes())?;
     write("study.toml", study.to_toml()?.as_bytes())?;
-    let pooled = (study.seeds.len() >= 2).then(|| pool(&layout, rows));
+    let pooled = (crate::grid::distinct(&study.seeds).len() >= 2).then(|| pool(&layout, rows));
     if let Some(p) = &pooled {
         write("pooled.csv", pooled_csv(&layout, p).as_bytes())?;
     }
