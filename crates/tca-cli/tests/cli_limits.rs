@@ -535,6 +535,30 @@ fn bad_numbers_are_refused_not_wrapped() {
         2,
         &["--warmup 1 plus --steps 18446744073709551615"],
     );
+    // A sweep's points too, on rings and open roads, by flag or spec: each
+    // would otherwise run for ever, its last step past 2^64 - 1.
+    let (sweeps, spec) = common::temp("wrap.toml");
+    std::fs::write(&spec, "warmup = 1\nsteps = 18446744073709551615\n").unwrap();
+    let sweep_out = sweeps.path().join("s");
+    for extra in [
+        "--warmup 1 --steps 18446744073709551615",
+        "--warmup 18446744073709551615 --steps 1 --alphas 0.5 --betas 0.5",
+        "--spec SPEC",
+    ] {
+        let mut line = common::args("sweep --cells 50 --densities 0.1 --quiet --out");
+        line.push(s(&sweep_out));
+        line.extend(
+            common::args(extra)
+                .iter()
+                .map(|a| if *a == "SPEC" { s(&spec) } else { a }),
+        );
+        refused(
+            &line,
+            2,
+            &["sweep: warmup", "exceeds 18446744073709551615 steps"],
+        );
+        assert!(!sweep_out.exists(), "{extra}");
+    }
     let (dir, out) = common::temp("c.mcap");
     refused(
         &["run", "--compression-level", "1000", "--out", s(&out)],

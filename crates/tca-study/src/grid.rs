@@ -563,6 +563,16 @@ impl Study {
                 self.cells
             )));
         }
+        // Step W + T is the last a point runs to: as `tca run` refuses
+        // it, it may not wrap past 2^64 - 1 (a point would never end).
+        if self.warmup.checked_add(self.steps).is_none() {
+            return Err(usage(format!(
+                "sweep: warmup {} plus steps {} exceeds {} steps",
+                self.warmup,
+                self.steps,
+                u64::MAX
+            )));
+        }
         let fail = |e: ParamError| usage(format!("sweep: {e}"));
         let rules = self.lane_rules()?;
         // Densities are per cell of the road: of every road lane.
