@@ -56,6 +56,17 @@ pub enum AnalyseError {
         /// The recording.
         path: PathBuf,
     },
+    /// A run recorded with no measured step (T = 0) and no window asked
+    /// for: its default window, the measured steps, is empty.
+    #[error(
+        "{path}: the run measured no steps (T = 0, warm-up {warmup}): nothing to analyse; --from and --to choose steps of the warm-up"
+    )]
+    NoMeasuredSteps {
+        /// The recording.
+        path: PathBuf,
+        /// Its warm-up W.
+        warmup: u64,
+    },
     /// A batch none of whose recordings could be analysed.
     #[error("--batch: {0}")]
     NothingAnalysed(String),
@@ -377,6 +388,14 @@ fn window(
         })
         .or(last_written);
     if to.is_some_and(|to| to < from) {
+        // Without --from and --to the window is the recording's own: the
+        // file, not the request, has nothing in it.
+        if let (None, None, Some(0), Some(warmup)) = (opts.from, opts.to, run.steps, run.warmup) {
+            return Err(AnalyseError::NoMeasuredSteps {
+                path: path.to_path_buf(),
+                warmup,
+            });
+        }
         return Err(AnalyseError::Usage(format!(
             "{}: window --from {from} --to {} is empty",
             path.display(),

@@ -171,3 +171,31 @@ fn cell_ranges_and_detectors_off_the_road_are_bad_usage() {
         assert!(!std::path::Path::new(out).exists(), "{flag} {value}");
     }
 }
+
+/// A run of no measured steps (`--steps 0`) gives an empty default window:
+/// the recording holds nothing to analyse (status 1), not a window the user
+/// asked for; an empty window asked for stays bad usage.
+#[test]
+fn a_run_of_no_measured_steps_is_not_bad_usage() {
+    let (dir, rec) = common::temp("t0.mcap");
+    common::run_into("--cells 100 --vehicles 20 --warmup 5 --steps 0", &rec);
+    let out = dir.path().join("o");
+    let (rec, out) = (rec.to_str().unwrap(), out.to_str().unwrap());
+    let err = common::fails_with(&["analyse", rec, "--out", out], 1);
+    assert!(
+        err.contains("measured no steps (T = 0, warm-up 5)"),
+        "{err}"
+    );
+    assert!(!err.contains("--from 6"), "{err}");
+    common::refused(
+        &["analyse", rec, "--from", "4", "--to", "2", "--out", out],
+        "--to 2 is before --from 4",
+    );
+    common::refused(
+        &["analyse", rec, "--from", "9", "--out", out],
+        "window --from 9 --to 5 is empty",
+    );
+    // The warm-up itself can still be analysed.
+    let s = common::analysis(rec.as_ref(), out.as_ref(), &["--from", "0"]);
+    assert_eq!(s["steps"], 6);
+}
