@@ -77,14 +77,25 @@ fn errors_are_one_line_with_a_status() {
     one_line_failure(&["analyse", "--batch", "/nonexistent-dir", "--out", out], 2);
 }
 
+/// A recording of `tca run ARGS` in a fresh folder, and an output folder
+/// beside it (not made): the folder (removed when dropped) and both paths.
+fn recorded(args: &str) -> (tempfile::TempDir, String, String) {
+    let (dir, rec) = common::temp("r.mcap");
+    common::run_into(args, &rec);
+    let out = dir.path().join("o");
+    let (rec, out) = (
+        rec.to_str().unwrap().to_owned(),
+        out.to_str().unwrap().to_owned(),
+    );
+    (dir, rec, out)
+}
+
 /// `--shard` and `--merge` split a batch: given with one recording they are
 /// refused, not ignored (the recording would be analysed whole).
 #[test]
 fn shard_and_merge_without_batch_are_refused() {
-    let (dir, rec) = common::temp("r.mcap");
-    common::run_into("--cells 100 --vehicles 20 --warmup 0 --steps 10", &rec);
-    let out = dir.path().join("o");
-    let (rec, out) = (rec.to_str().unwrap(), out.to_str().unwrap());
+    let (_dir, rec, out) = recorded("--cells 100 --vehicles 20 --warmup 0 --steps 10");
+    let (rec, out) = (rec.as_str(), out.as_str());
     common::refused(
         &["analyse", rec, "--shard", "0/2", "--out", out],
         "--shard needs --batch",
@@ -177,10 +188,8 @@ fn cell_ranges_and_detectors_off_the_road_are_bad_usage() {
 /// asked for; an empty window asked for stays bad usage.
 #[test]
 fn a_run_of_no_measured_steps_is_not_bad_usage() {
-    let (dir, rec) = common::temp("t0.mcap");
-    common::run_into("--cells 100 --vehicles 20 --warmup 5 --steps 0", &rec);
-    let out = dir.path().join("o");
-    let (rec, out) = (rec.to_str().unwrap(), out.to_str().unwrap());
+    let (_dir, rec, out) = recorded("--cells 100 --vehicles 20 --warmup 5 --steps 0");
+    let (rec, out) = (rec.as_str(), out.as_str());
     let err = common::fails_with(&["analyse", rec, "--out", out], 1);
     assert!(
         err.contains("measured no steps (T = 0, warm-up 5)"),

@@ -548,7 +548,14 @@ impl<R: RuleSet> MultiLane<R> {
         let one = |job: Job<'_, R>, spare: &mut Spare| {
             let ((((lane, m), s), b), (edit, (movers, &start))) = job;
             if edit.touched {
-                spare.rebuild(lane, start, movers, &edit.incoming, (open, all));
+                let change = Change {
+                    start,
+                    movers,
+                    incoming: &edit.incoming,
+                    open,
+                    all,
+                };
+                spare.rebuild(lane, &change);
             }
             *m = lane.step();
             if changing {
@@ -1950,28 +1957,21 @@ impl Spare {
     /// vehicles that leave and those that come in (`incoming`), each
     /// incomer placed by the rank of its cell among the stayers'; `all` is
     /// the road's vehicles.
-    fn rebuild<R: RuleSet>(
-        &mut self,
-        ring: &mut Ring<R>,
-        start: usize,
-        movers: &[Wish],
-        incoming: &[Mover],
-        (open, all): (bool, usize),
-    ) {
-        if !self.rebuild_in_place(ring, start, movers, incoming, all) {
-            self.rebuild_by_copy(ring, start, movers, incoming, (open, all));
+    fn rebuild<R: RuleSet>(&mut self, ring: &mut Ring<R>, change: &Change<'_>) {
+        if !self.rebuild_in_place(ring, change) {
+            self.rebuild_by_copy(ring, change);
         }
     }
 
     /// [`Spare::rebuild`] into these arrays, then swapped with the ring's.
-    fn rebuild_by_copy<R: RuleSet>(
-        &mut self,
-        ring: &mut Ring<R>,
-        start: usize,
-        movers: &[Wish],
-        incoming: &[Mover],
-        (open, all): (bool, usize),
-    ) {
+    fn rebuild_by_copy<R: RuleSet>(&mut self, ring: &mut Ring<R>, change: &Change<'_>) {
+        let Change {
+            start,
+            movers,
+            incoming,
+            open,
+            all,
+        } = *change;
         {
             let lane = Sorted::of(ring, start);
             let view = ring.view();
@@ -2003,40 +2003,21 @@ impl Spare {
                     lane.copy(ids, k0, k1, out.ni);
                 }
             };
-            let mut incoming = incoming.iter().peekable();
-            let mut leavers = movers.iter().filter(|w| w.side != 0).map(|w| w.k as usize);
             let n = view.positions.len();
-            let (mut cur, mut leaver) = (0, leavers.next());
-            loop {
-                // Where the next incomer goes: before the first stayer
-                // beyond its cell (which no vehicle of this road lane
-                // held), the count of this road lane's fronts below it.
-                let k_in = incoming.peek().map(|m| m.rank as usize);
-                match (k_in, leaver) {
-                    (Some(k_in), l) if l.is_none_or(|l| k_in <= l) => {
-                        copy(cur, k_in, &mut out);
-                        let m = incoming.next().expect("an incomer");
-                        out.nx.push(m.x);
-                        out.nv.push(m.v);
-                        if R::LEADER {
-                            out.ns.push(m.state);
-                        }
-                        if open {
-                            out.ni.push(m.id);
-                        }
-                        cur = k_in;
+            new_order(n, movers, incoming, |piece| match piece {
+                Piece::Stayers(k0, k1) => copy(k0, k1, &mut out),
+                Piece::Incomer(m) => {
+                    let m = &incoming[m];
+                    out.nx.push(m.x);
+                    out.nv.push(m.v);
+                    if R::LEADER {
+                        out.ns.push(m.state);
                     }
-                    (_, Some(l)) => {
-                        copy(cur, l, &mut out);
-                        cur = l + 1;
-                        leaver = leavers.next();
-                    }
-                    (_, None) => {
-                        copy(cur, n, &mut out);
-                        break;
+                    if open {
+                        out.ni.push(m.id);
                     }
                 }
-            }
+            });
         }
         ring.swap_vehicles(&mut self.x, &mut self.v, &mut self.s, &mut self.id);
     }
@@ -2052,15 +2033,8 @@ impl Spare {
     /// decreasing order, so that none overwrites one still to move), then
     /// the part set aside and the incomers go to their places. Returns
     /// whether it did (else nothing changed).
-    fn rebuild_in_place<R: RuleSet>(
-        &mut self,
-        ring: &mut Ring<R>,
-        start: usize,
-        movers: &[Wish],
-        incoming: &[Mover],
-        all: usize,
-    ) -> bool {
-        let (n, open) = (ring.vehicles(), ring.is_open());
+    fn rebuild_in_place<R: RuleSet>(&mut self, ring: &mut Ring<R>, change: &Change<'_>) -> bool {
+        let (n, start, incoming) = (ring.vehicles(), change.start, change.incoming);
         // From cell 0 up, vehicles 0..w are those at start..n, w..n those
         // at 0..start.
         let w = n - start;
@@ -2085,34 +2059,18 @@ impl Spare {
                 }
             }
         };
-        let mut leavers = movers.iter().filter(|m| m.side != 0).map(|m| m.k as usize);
-        let mut ranks = incoming.iter().map(|m| m.rank as usize).peekable();
-        let (mut cur, mut leaver) = (0, leavers.next());
-        loop {
-            match (ranks.peek().copied(), leaver) {
-                (Some(k_in), l) if l.is_none_or(|l| k_in <= l) => {
-                    run(cur, k_in, &mut j);
-                    places.push(j);
-                    j += 1;
-                    ranks.next();
-                    cur = k_in;
-                }
-                (_, Some(l)) => {
-                    run(cur, l, &mut j);
-                    cur = l + 1;
-                    leaver = leavers.next();
-                }
-                (_, None) => {
-                    run(cur, n, &mut j);
-                    break;
-                }
+        new_order(n, change.movers, incoming, |piece| match piece {
+            Piece::Stayers(k0, k1) => run(k0, k1, &mut j),
+            Piece::Incomer(_) => {
+                places.push(j);
+                j += 1;
             }
-        }
+        });
         let plan = Plan {
             n,
             n_new: j,
             start,
-            all,
+            all: change.all,
             runs,
             places,
         };
@@ -2122,11 +2080,64 @@ impl Spare {
         if R::LEADER {
             plan.apply(s, &mut self.s, |m| incoming[m].state);
         }
-        if open {
+        if change.open {
             plan.apply(id, &mut self.id, |m| incoming[m].id);
         }
         ring.vehicles_changed();
         true
+    }
+}
+
+/// What a road lane's rebuild is given.
+#[derive(Debug, Clone, Copy)]
+struct Change<'a> {
+    /// The index of its vehicle nearest cell 0.
+    start: usize,
+    /// Its vehicles' wishes (those with a side leave).
+    movers: &'a [Wish],
+    /// Its incomers, in order of position.
+    incoming: &'a [Mover],
+    /// Whether it is an open road (its vehicles have identities).
+    open: bool,
+    /// The road's vehicles, room for which each array gets once.
+    all: usize,
+}
+
+/// A piece of a changed road lane's new order from cell 0 up.
+#[derive(Debug, Clone, Copy)]
+enum Piece {
+    /// Its stayers `k0..k1` (from cell 0 up, of the old order).
+    Stayers(usize, usize),
+    /// Incomer `m` (its index among the incomers).
+    Incomer(usize),
+}
+
+/// The new order of a changed road lane of `n` vehicles, `movers` its
+/// vehicles' wishes, `incoming` its incomers in order of position: runs of
+/// stayers between the vehicles that leave, each incomer before the first
+/// stayer beyond its cell (which no vehicle of this road lane held), the
+/// count of this road lane's fronts below it.
+fn new_order(n: usize, movers: &[Wish], incoming: &[Mover], mut piece: impl FnMut(Piece)) {
+    let mut leavers = movers.iter().filter(|w| w.side != 0).map(|w| w.k as usize);
+    let (mut cur, mut leaver, mut m) = (0, leavers.next(), 0);
+    loop {
+        match (incoming.get(m).map(|i| i.rank as usize), leaver) {
+            (Some(k_in), l) if l.is_none_or(|l| k_in <= l) => {
+                piece(Piece::Stayers(cur, k_in));
+                piece(Piece::Incomer(m));
+                m += 1;
+                cur = k_in;
+            }
+            (_, Some(l)) => {
+                piece(Piece::Stayers(cur, l));
+                cur = l + 1;
+                leaver = leavers.next();
+            }
+            (_, None) => {
+                piece(Piece::Stayers(cur, n));
+                return;
+            }
+        }
     }
 }
 
@@ -2472,6 +2483,17 @@ mod tests {
     use super::*;
     use crate::{Schedule, Vdr};
 
+    /// Draws below `m` of a linear congruential generator from `seed`, for
+    /// the random cases.
+    fn draws(mut seed: u64) -> impl FnMut(u64) -> u64 {
+        move |m| {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 33) % m
+        }
+    }
+
     /// The wishes of every road lane by the fast path and by the criteria
     /// one by one ([`Near::exact`]) on random roads: rings (their ring
     /// order wrapping) and open roads, one- and three-cell vehicles, both
@@ -2480,13 +2502,7 @@ mod tests {
     /// empty ones, and every instruction set.
     #[test]
     fn the_fast_path_decides_as_the_criteria_one_by_one() {
-        let mut seed = 99u64;
-        let mut draw = |m: u64| {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 33) % m
-        };
+        let mut draw = draws(99);
         let (mut fast_paths, mut dense_paths) = (0, 0);
         for case in 0..160 {
             let cells = [256u32, 300, 1000, 4099][case % 4];
@@ -2588,20 +2604,14 @@ mod tests {
         assert!(dense_paths >= 150, "{dense_paths}");
     }
 
-    /// Whole runs by the dense path (bitmaps) and by the window's path
-    /// (sorted arrays) are the same trajectory: rings and open roads of
-    /// two and three road lanes, one- and two-cell vehicles, both rule
-    /// sets, with `p_change` below 1 (so the draws follow the wishes too),
-    /// on every instruction set.
+    /// A rebuild in place gives the arrays of the rebuild by copy: random
+    /// road lanes of 0 to 9000 vehicles, their ring order starting at
+    /// cell 0, near either end or in the middle (where a large part would
+    /// wrap, and the rebuild in place declines), rings and open roads, with
+    /// random leavers and incomers.
     #[test]
     fn a_rebuild_in_place_gives_the_rebuild_by_copy() {
-        let mut seed = 7u64;
-        let mut draw = |m: u64| {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (seed >> 33) % m
-        };
+        let mut draw = draws(7);
         let mut in_place = 0;
         for case in 0..300 {
             let n = [0usize, 1, 5, 40, 9000][case % 5];
@@ -2657,14 +2667,21 @@ mod tests {
             let all = n + incoming.len();
             let (mut a, mut b) = (ring.clone(), ring);
             let mut spare = Spare::with_room(all, open, false);
-            let done = spare.rebuild_in_place(&mut a, start, &movers, &incoming, all);
+            let change = Change {
+                start,
+                movers: &movers,
+                incoming: &incoming,
+                open,
+                all,
+            };
+            let done = spare.rebuild_in_place(&mut a, &change);
             in_place += usize::from(done);
             if !done {
                 assert!(start.min(n - start) > IN_PLACE, "case {case}");
                 continue;
             }
             let mut spare = Spare::with_room(all, open, false);
-            spare.rebuild_by_copy(&mut b, start, &movers, &incoming, (open, all));
+            spare.rebuild_by_copy(&mut b, &change);
             assert_eq!(a.view().positions, b.view().positions, "case {case}");
             assert_eq!(a.view().speeds, b.view().speeds, "case {case}");
             assert_eq!(a.ids(), b.ids(), "case {case}");
@@ -2672,6 +2689,11 @@ mod tests {
         assert!(in_place > 200, "{in_place}");
     }
 
+    /// Whole runs by the dense path (bitmaps) and by the window's path
+    /// (sorted arrays) are the same trajectory: rings and open roads of
+    /// two and three road lanes, one- and two-cell vehicles, both rule
+    /// sets, with `p_change` below 1 (so the draws follow the wishes too),
+    /// on every instruction set.
     #[test]
     fn the_dense_path_runs_as_the_window_path() {
         for case in 0..8 {
