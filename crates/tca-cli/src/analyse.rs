@@ -56,7 +56,8 @@ pub struct AnalyseArgs {
     #[arg(long, value_name = "START:LEN")]
     pub cells: Option<String>,
     /// Virtual loop detector: CELL (point detector at the boundary before
-    /// CELL) or CELL:WIDTH (finite detector over WIDTH cells). Repeatable.
+    /// CELL) or CELL:WIDTH (finite detector over WIDTH cells). Repeatable;
+    /// one recording only (a batch analyses no detectors).
     #[arg(long = "detector", value_name = "CELL[:WIDTH]")]
     pub detectors: Vec<DetectorSpec>,
     /// Detector aggregation period in steps (s).
@@ -277,6 +278,12 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
     crate::limits::slurm_values(&args.slurm)?;
     if args.engine == crate::slurm::Engine::Slurm && args.batch.is_none() {
         return Err(usage("--engine slurm needs --batch"));
+    }
+    // A batch analyses no detectors: given, they would be ignored.
+    if args.batch.is_some() && !args.detectors.is_empty() {
+        return Err(usage(
+            "--detector is for one recording; a batch analysis has no detectors",
+        ));
     }
     // clap drops `requires = "batch"` once INPUT, which conflicts with
     // --batch, is given: one recording would be analysed whole, the shard

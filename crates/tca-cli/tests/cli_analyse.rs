@@ -91,7 +91,8 @@ fn recorded(args: &str) -> (tempfile::TempDir, String, String) {
 }
 
 /// `--shard` and `--merge` split a batch: given with one recording they are
-/// refused, not ignored (the recording would be analysed whole).
+/// refused, not ignored (the recording would be analysed whole); and
+/// `--detector`, which a batch does not use, is refused with `--batch`.
 #[test]
 fn shard_and_merge_without_batch_are_refused() {
     let (_dir, rec, out) = recorded("--cells 100 --vehicles 20 --warmup 0 --steps 10");
@@ -103,6 +104,17 @@ fn shard_and_merge_without_batch_are_refused() {
     common::refused(
         &["analyse", rec, "--merge", "2", "--out", out],
         "--merge needs --batch",
+    );
+    assert!(!std::path::Path::new(out).exists());
+    // A batch has no detectors: one asked for is refused, not ignored.
+    let runs = std::path::Path::new(rec)
+        .parent()
+        .unwrap()
+        .to_str()
+        .unwrap();
+    common::refused(
+        &["analyse", "--batch", runs, "--detector", "5", "--out", out],
+        "--detector is for one recording",
     );
     assert!(!std::path::Path::new(out).exists());
 }
