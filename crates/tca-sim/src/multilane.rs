@@ -84,8 +84,8 @@
 //! - the dense path, at a vehicle per 64 cells of the road or more (and
 //!   windows of at most 63 cells): each road lane's fronts as bits, one a
 //!   cell (`FrontBits`, at most 8 bytes a vehicle; AVX2 sets them sixteen
-//!   fronts at a time where those lie in at most three words, else eight
-//!   where those lie in one or two), and each vehicle's
+//!   fronts at a time where those lie in at most three words, storing four
+//!   words at once, else one by one), and each vehicle's
 //!   window read as one word of its neighbour's bits, in ring order where
 //!   its vehicles lie (AVX2: eight vehicles at a time, their words
 //!   shuffled out of 16 bytes of bits or, where they lie further apart,
@@ -911,7 +911,7 @@ impl FrontBits {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `avx2` only where the CPU has it.
             unsafe {
-                simd::put_bits_avx2(words, x)
+                simd::put_bits_avx2(words, x, start)
             };
         } else if streams == BITS_STREAMS {
             let (s0, s1) = x.split_at(per);
@@ -1579,76 +1579,147 @@ mod simd {
         near.decide_fast::<true>(l, window, movers, parts);
     }
 
-    /// The fronts `x` (in ring order) into `words`, which are zero, as
-    /// [`put`] sets them one by one, sixteen fronts at a time where they
-    /// lie in at most three neighbouring words, else eight at a time where
-    /// those lie in one word or two, else one by one: each front's bit is
-    /// shifted out of a 64-bit lane once per word (a shift of 64 or more
-    /// gives zero, so each bit lands in exactly one word) and the lanes
-    /// are joined.
+    /// The fronts `x` (in ring order, vehicle `start` nearest cell 0) into
+    /// `words`, which are zero, as [`put`] sets them one by one: each of
+    /// the two increasing runs of the ring order, the lower first, sixteen
+    /// fronts at a time where they lie in at most three neighbouring words,
+    /// else one by one.
     #[target_feature(enable = "avx2")]
-    pub(super) fn put_bits_avx2(words: &mut [u64], x: &[u32]) {
-        let (mut cur, mut acc) = (usize::MAX, 0u64);
+    pub(super) fn put_bits_avx2(words: &mut [u64], x: &[u32], start: usize) {
+        // A block stores four words from that of its first front on, those
+        // past its last front as zeros: the lower run, set first, stores
+        // such zeros only into words the higher run has not set yet.
+        put_run_avx2(words, &x[start..]);
+        put_run_avx2(words, &x[..start]);
+    }
+
+    /// [`put_bits_avx2`] for fronts `x` that increase, into `words` that
+    /// hold nothing past the word of the first of them.
+    #[target_feature(enable = "avx2")]
+    fn put_run_avx2(words: &mut [u64], x: &[u32]) {
+        let (Some(&first), Some(&last)) = (x.first(), x.last()) else {
+            return;
+        };
+        let word = |p: u32| (p as usize + PAD) >> 6;
+        // Every four words stored or loaded below start at the word of a
+        // front of `x`.
+        assert!(word(last) + 4 <= words.len(), "bitmap too short");
         let n = x.len();
+        // The four words last stored, from word `at` on, kept in a
+        // register: the next block's first word takes their bits of it (a
+        // load would wait for the store it overlaps).
+        let mut at = word(first);
+        // SAFETY: four words from the word of a front (the assert).
+        let mut prev = unsafe { _mm256_loadu_si256(words.as_ptr().add(at).cast()) };
         let mut i = 0;
         while i + 16 <= n {
-            let (x0, x15) = (x[i], x[i + 15]);
-            let w0 = (x0 as usize + PAD) >> 6;
-            let w15 = (x15 as usize + PAD) >> 6;
-            // The ring order's wrap inside the block, or fronts spread
-            // over more than three words.
-            if x15 < x0 || w15 - w0 > 2 {
-                for h in [i, i + 8] {
-                    put_eight(words, &mut cur, &mut acc, &x[h..h + 8]);
+            let (w0, w15) = (word(x[i]), word(x[i + 15]));
+            if w15 - w0 > 2 {
+                for &p in &x[i..i + 16] {
+                    let b = p as usize + PAD;
+                    words[b >> 6] |= 1 << (b & 63);
                 }
+                at = w15;
+                // SAFETY: as above.
+                prev = unsafe { _mm256_loadu_si256(words.as_ptr().add(at).cast()) };
                 i += 16;
                 continue;
             }
-            // SAFETY: loads of x[i..i + 16] with i + 16 <= n.
-            let [lo, mid, hi] = unsafe { word_bits::<16, 3>(&x[i..i + 16], w0) };
-            // Without branches (how many words the block spans is not
-            // predictable): a word the block does not reach gets the last
-            // one's bits again.
-            let at = if w0 == cur { acc | lo } else { lo };
-            words[w0] = at;
-            let (one, two) = (w15 > w0, w15 > w0 + 1);
-            let at = if one { mid } else { at };
-            words[w0 + usize::from(one)] = at;
-            let at = if two { hi } else { at };
-            words[w15] = at;
-            (acc, cur) = (at, w15);
+            // Word w0 of those stored from `at` (none when four or more on:
+            // beyond its block's last front a block stores zeros).
+            let d = (w0 - at).min(4);
+            // SAFETY: loads of x[i..i + 16] with i + 16 <= n, of the tables'
+            // rows (d <= 4); a store of four words from the word of a front.
+            unsafe {
+                let bits = block_words(x.as_ptr().add(i), w0);
+                let take = _mm256_loadu_si256(CARRY_INDEX[d].as_ptr().cast());
+                let keep = _mm256_loadu_si256(CARRY_KEEP[d].as_ptr().cast());
+                let carry = _mm256_and_si256(_mm256_permutevar8x32_epi32(prev, take), keep);
+                prev = _mm256_or_si256(bits, carry);
+                _mm256_storeu_si256(words.as_mut_ptr().add(w0).cast(), prev);
+            }
+            at = w0;
             i += 16;
         }
-        if i + 8 <= n {
-            put_eight(words, &mut cur, &mut acc, &x[i..i + 8]);
-            i += 8;
-        }
-        for &q in &x[i..] {
-            put(words, &mut cur, &mut acc, q);
+        for &p in &x[i..] {
+            let b = p as usize + PAD;
+            words[b >> 6] |= 1 << (b & 63);
         }
     }
 
-    /// Eight fronts as [`put`] sets them: in one go where they lie in one
-    /// word or two neighbours, else one by one.
+    /// Per distance d of a block's first word from the words last stored,
+    /// the indices of the 32-bit lanes that bring word d of those into the
+    /// first 64-bit lane.
+    const CARRY_INDEX: [[i32; 8]; 5] = {
+        let mut t = [[0; 8]; 5];
+        let mut d = 0;
+        while d < 4 {
+            t[d][0] = 2 * d as i32;
+            t[d][1] = 2 * d as i32 + 1;
+            d += 1;
+        }
+        t
+    };
+
+    /// Per distance d as in [`CARRY_INDEX`], the mask that keeps that word
+    /// (nothing at four words or more).
+    const CARRY_KEEP: [[i32; 8]; 5] = {
+        let mut t = [[0; 8]; 5];
+        let mut d = 0;
+        while d < 4 {
+            t[d][0] = -1;
+            t[d][1] = -1;
+            d += 1;
+        }
+        t
+    };
+
+    /// The bits of the sixteen increasing fronts from `x` in the words
+    /// `w0`, `w0 + 1` and `w0 + 2`, all of which lie there, as the first
+    /// three 64-bit lanes (the fourth zero): each front's bit shifted out
+    /// of a 64-bit lane once per word (a shift of 64 or more gives zero, so
+    /// each bit lands in exactly one word), the lanes of each word joined.
+    ///
+    /// # Safety
+    /// `x` points to sixteen values; AVX2 is enabled.
     #[target_feature(enable = "avx2")]
     #[inline]
-    fn put_eight(words: &mut [u64], cur: &mut usize, acc: &mut u64, x: &[u32]) {
-        let (x0, x7) = (x[0], x[7]);
-        let w0 = (x0 as usize + PAD) >> 6;
-        let w7 = (x7 as usize + PAD) >> 6;
-        if x7 < x0 || w7 - w0 > 1 {
-            for &q in x {
-                put(words, cur, acc, q);
+    unsafe fn block_words(x: *const u32, w0: usize) -> __m256i {
+        // SAFETY: two loads of eight values from x.
+        unsafe {
+            let one = _mm256_set1_epi64x(1);
+            let low = _mm256_set1_epi64x(0xFFFF_FFFF);
+            let word = _mm256_set1_epi64x(64);
+            let two_words = _mm256_set1_epi64x(128);
+            // Each front's bit counted from word w0's first (0..192).
+            let base = _mm256_set1_epi32((w0 * 64 - PAD) as i32);
+            let mut w = [_mm256_setzero_si256(); 3];
+            for e in 0..2 {
+                let r = _mm256_sub_epi32(_mm256_loadu_si256(x.add(8 * e).cast()), base);
+                // The even fronts' counts, then the odd ones', as 64-bit
+                // lanes.
+                for q in [_mm256_and_si256(r, low), _mm256_srli_epi64::<32>(r)] {
+                    w[0] = _mm256_or_si256(w[0], shift_left(one, q));
+                    w[1] = _mm256_or_si256(w[1], shift_left(one, _mm256_sub_epi64(q, word)));
+                    w[2] = _mm256_or_si256(w[2], shift_left(one, _mm256_sub_epi64(q, two_words)));
+                }
             }
-            return;
+            // Each word's four lanes joined, the three side by side: first
+            // within the 128-bit halves, then the halves.
+            let zero = _mm256_setzero_si256();
+            let pair = _mm256_or_si256(
+                _mm256_unpacklo_epi64(w[0], w[1]),
+                _mm256_unpackhi_epi64(w[0], w[1]),
+            );
+            let third = _mm256_or_si256(
+                _mm256_unpacklo_epi64(w[2], zero),
+                _mm256_unpackhi_epi64(w[2], zero),
+            );
+            _mm256_or_si256(
+                _mm256_permute2x128_si256::<0x20>(pair, third),
+                _mm256_permute2x128_si256::<0x31>(pair, third),
+            )
         }
-        // SAFETY: loads of x[0..8] of eight fronts.
-        let [lo, hi] = unsafe { word_bits::<8, 2>(&x[..8], w0) };
-        let at = if w0 == *cur { *acc | lo } else { lo };
-        words[w0] = at;
-        *acc = if w7 == w0 { at } else { hi };
-        *cur = w7;
-        words[w7] = *acc;
     }
 
     /// `vpsllvq`: each 64-bit lane of `a` shifted left by that of
@@ -1671,39 +1742,6 @@ mod simd {
             )
         };
         out
-    }
-
-    /// The bits of `N` increasing fronts `x` (8 or 16) in the `W` words
-    /// from word `w0` on (2 or 3), all of which lie there.
-    ///
-    /// # Safety
-    /// `x` holds `N` values; AVX2 is enabled.
-    #[target_feature(enable = "avx2")]
-    #[inline]
-    unsafe fn word_bits<const N: usize, const W: usize>(x: &[u32], w0: usize) -> [u64; W] {
-        // SAFETY: N / 8 loads of 8 values inside x (N of them).
-        unsafe {
-            let one = _mm256_set1_epi64x(1);
-            let word = _mm256_set1_epi64x(64);
-            // Each front's bit counted from word w0's first (0..64 W).
-            let base = _mm256_set1_epi32((w0 * 64 - PAD) as i32);
-            let mut words = [_mm256_setzero_si256(); W];
-            for e in 0..N / 8 {
-                let r = _mm256_sub_epi32(_mm256_loadu_si256(x.as_ptr().add(8 * e).cast()), base);
-                for half in [_mm256_castsi256_si128(r), _mm256_extracti128_si256::<1>(r)] {
-                    let mut q = _mm256_cvtepu32_epi64(half);
-                    for w in &mut words {
-                        *w = _mm256_or_si256(*w, shift_left(one, q));
-                        q = _mm256_sub_epi64(q, word);
-                    }
-                }
-            }
-            // Each word's four lanes joined.
-            words.map(|w| {
-                let h = _mm_or_si128(_mm256_castsi256_si128(w), _mm256_extracti128_si256::<1>(w));
-                (_mm_cvtsi128_si64(h) | _mm_extract_epi64::<1>(h)) as u64
-            })
-        }
     }
 
     /// [`counts_below`] with the popcnt instruction.
@@ -2687,6 +2725,75 @@ mod tests {
             assert_eq!(a.ids(), b.ids(), "case {case}");
         }
         assert!(in_place > 200, "{in_place}");
+    }
+
+    /// The fronts' bits set with AVX2 are those set one by one: rings
+    /// and open roads of 0 to 3000 vehicles of one and two cells, gaps
+    /// from none to past four words (so blocks of sixteen lie in one to
+    /// three words or further apart), the ring order rotated so that the
+    /// wrap falls at either end, in the middle or inside a block, and
+    /// fronts at the road's first and last cells.
+    #[test]
+    fn the_avx2_bits_are_the_bits_set_one_by_one() {
+        if !Isa::available().contains(&Isa::Avx2) {
+            return;
+        }
+        let mut draw = draws(11);
+        let mut blocks = [0usize; 3];
+        for case in 0..400 {
+            let len = 1 + (case % 2) as u32;
+            let n = [0usize, 1, 15, 16, 17, 33, 700, 3000][case / 2 % 8];
+            // The widest gap: none, within a word, a few words, past four.
+            let spread = [1u64, 4, 12, 40, 300][case / 16 % 5];
+            let mut x: Vec<u32> = Vec::new();
+            let mut c = if case % 3 == 0 {
+                len - 1
+            } else {
+                len - 1 + draw(9) as u32
+            };
+            while x.len() < n {
+                x.push(c);
+                c += len + draw(spread) as u32;
+            }
+            // Sometimes a front at the road's last cell.
+            let end = x.last().map_or(64, |&p| p + 1);
+            let cells = if case % 5 == 0 {
+                end
+            } else {
+                end + draw(200) as u32
+            };
+            let start = match (n, case / 80) {
+                (0, _) | (_, 0) => 0,
+                (_, 1) => n - 1,
+                (_, 2) => n / 2,
+                (_, 3) => 1 + draw(n as u64) as usize % n,
+                _ => 7 % n,
+            };
+            let open = case % 7 == 3 && start == 0;
+            x.rotate_right(start);
+            for h in (0..n.saturating_sub(15)).step_by(16) {
+                let (w0, w15) = ((x[h] as usize + PAD) >> 6, (x[h + 15] as usize + PAD) >> 6);
+                if x[h + 15] > x[h] {
+                    blocks[(w15 - w0).min(2)] += 1;
+                }
+            }
+            let v = vec![0u8; n];
+            let rule = Vdr::new(5, Schedule::constant(0.0), Schedule::constant(0.0), false);
+            let mut ring = Ring::new(u64::from(cells), x, v, rule, 3).expect("a lane");
+            ring.set_length(len).expect("vehicles that fit");
+            if open {
+                ring.set_open(crate::OpenRoad::SHUT).unwrap();
+            }
+            let (mut avx2, mut plain) = (FrontBits::default(), FrontBits::default());
+            avx2.fill(&ring, true);
+            plain.fill(&ring, false);
+            assert_eq!(avx2.words, plain.words, "case {case}");
+            assert_eq!(avx2.below, plain.below, "case {case}");
+            let ones: u32 = plain.words.iter().map(|w| w.count_ones()).sum();
+            assert!(ones as usize >= n, "case {case}");
+        }
+        // Blocks of sixteen in one word, two and three or more.
+        assert!(blocks.iter().all(|&b| b > 100), "{blocks:?}");
     }
 
     /// Whole runs by the dense path (bitmaps) and by the window's path
