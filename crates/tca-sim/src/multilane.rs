@@ -1613,7 +1613,9 @@ mod simd {
         let mut prev = unsafe { _mm256_loadu_si256(words.as_ptr().add(at).cast()) };
         let mut i = 0;
         while i + 16 <= n {
-            let (w0, w15) = (word(x[i]), word(x[i + 15]));
+            // SAFETY: i + 15 < n.
+            let (x0, x15) = unsafe { (*x.get_unchecked(i), *x.get_unchecked(i + 15)) };
+            let (w0, w15) = (word(x0), word(x15));
             if w15 - w0 > 2 {
                 for &p in &x[i..i + 16] {
                     let b = p as usize + PAD;
