@@ -433,11 +433,7 @@ fn t2_has_a_jammed_branch_half_of_one_minus_k_beside_free_flow_q_equals_k() {
         assert_eq!(jam5.means.flow, jam.means.flow, "k = {k}");
         if n <= 500 {
             let free = average(&t2(1, n, (Init::Homogeneous, InitSpeed::Max)), 3000, 1000);
-            assert!(
-                (free.means.flow - k).abs() < 1e-9,
-                "k = {k}: q = {}",
-                free.means.flow
-            );
+            common::assert_near(free.means.flow, k, 1e-9, &format!("k = {k}: q"));
         }
     }
 }
@@ -465,10 +461,11 @@ fn t2_modified_with_certain_hesitation_has_the_jammed_branch_half_of_one_minus_k
             let config = start(Model::T2Modified, (1000, n, vmax), jam, hesitant);
             let a = average(&config, 5000, 1000);
             let expected = (f64::from(vmax) * k).min((1.0 - k) / 2.0);
-            assert!(
-                (a.means.flow - expected).abs() < 1e-9,
-                "vmax = {vmax}, k = {k}: q = {} vs {expected}",
-                a.means.flow
+            common::assert_near(
+                a.means.flow,
+                expected,
+                1e-9,
+                &format!("vmax = {vmax}, k = {k}: q"),
             );
             if vmax == 1 {
                 let t2 = start(Model::T2, (1000, n, 1), jam, ExtraParams::default());
@@ -680,10 +677,11 @@ fn free_flow_speed_is_vmax_minus_p_for_fi_and_emmerich_rank() {
     for model in [Model::Fi, Model::EmmerichRank] {
         for (seed, p) in [(1, 0.25), (2, 0.5)] {
             let a = average(&ring(model, 10_000, 20, p, seed), 100, 10_000);
-            assert!(
-                (a.means.mean_speed - (5.0 - p)).abs() < 6e-3,
-                "{model:?} p = {p}: v_s = {}",
-                a.means.mean_speed
+            common::assert_near(
+                a.means.mean_speed,
+                5.0 - p,
+                6e-3,
+                &format!("{model:?} p = {p}: v_s"),
             );
         }
     }
@@ -701,11 +699,7 @@ fn tasep_flow_matches_its_uniform_stationary_state() {
         };
         let a = average(&config, 1000, 40_000);
         let expected = (n * (100 - n)) as f64 / (100.0 * 99.0);
-        assert!(
-            (a.means.flow - expected).abs() < 3e-3,
-            "N = {n}: q = {} vs {expected}",
-            a.means.flow
-        );
+        common::assert_near(a.means.flow, expected, 3e-3, &format!("N = {n}: q"));
     }
 }
 

@@ -38,11 +38,7 @@ fn stca_free_flow_speed_is_vmax_minus_p() {
     // 4 10^5 samples is sqrt(p (1 - p) / 4e5) = 7e-4.
     for (seed, p) in [(1, 0.25), (2, 0.5), (3, 0.1)] {
         let a = average(ring(Model::Stca, 10_000, 20, (p, p), seed), 100, 20_000);
-        assert!(
-            (a.means.mean_speed - (5.0 - p)).abs() < 5e-3,
-            "p = {p}: v_s = {}",
-            a.means.mean_speed
-        );
+        common::assert_near(a.means.mean_speed, 5.0 - p, 5e-3, &format!("p = {p}: v_s"));
     }
 }
 
@@ -57,10 +53,11 @@ fn limiting_case(n: u64) -> Averages {
 fn assert_limiting_speed(vehicles: &[u64], speed: f64, tolerance: f64) {
     for &n in vehicles {
         let a = limiting_case(n);
-        assert!(
-            (a.means.mean_speed - speed).abs() < tolerance,
-            "N = {n}: v_s = {}",
-            a.means.mean_speed
+        common::assert_near(
+            a.means.mean_speed,
+            speed,
+            tolerance,
+            &format!("N = {n}: v_s"),
         );
     }
 }
@@ -83,11 +80,7 @@ fn limiting_case_transitions_sit_at_one_third_two_fifths_and_two_thirds() {
     for n in [350, 380] {
         let k = n as f64 / 1000.0;
         let a = limiting_case(n);
-        assert!(
-            (a.means.flow - (1.0 - 2.0 * k)).abs() < 1e-3,
-            "N = {n}: q = {}",
-            a.means.flow
-        );
+        common::assert_near(a.means.flow, 1.0 - 2.0 * k, 1e-3, &format!("N = {n}: q"));
         assert!(a.means.mean_speed > 0.5 && a.means.mean_speed < 1.0);
     }
     // Region IV, beyond 2/3: the jammed branch q = 1 - k.
@@ -95,11 +88,7 @@ fn limiting_case_transitions_sit_at_one_third_two_fifths_and_two_thirds() {
         let k = n as f64 / 1000.0;
         let a = limiting_case(n);
         assert!(a.means.mean_speed < 0.5);
-        assert!(
-            (a.means.flow - (1.0 - k)).abs() < 1e-3,
-            "N = {n}: q = {}",
-            a.means.flow
-        );
+        common::assert_near(a.means.flow, 1.0 - k, 1e-3, &format!("N = {n}: q"));
     }
 }
 

@@ -45,11 +45,7 @@ prop_compose! {
 /// `case` names the parameters in a failure.
 pub fn assert_deterministic_flow(a: &Averages, k: f64, case: &str) {
     let expected = (5.0 * k).min(1.0 - k);
-    assert!(
-        (a.means.flow - expected).abs() < 1e-9,
-        "{case}k = {k}: q = {} vs {expected}",
-        a.means.flow
-    );
+    assert_near(a.means.flow, expected, 1e-9, &format!("{case}k = {k}: q"));
     assert!(
         a.means.flow_std < 1e-9,
         "{case}k = {k}: the steady state is stationary"
@@ -63,4 +59,14 @@ pub fn assert_counts_within(seen: &[u32], ranges: &[std::ops::Range<u32>]) {
     for (count, range) in seen.iter().zip(ranges) {
         assert!(range.contains(count), "{seen:?}: {count} not in {range:?}");
     }
+}
+
+/// Checks that `got` lies within `tolerance` of `want`. `what` names the
+/// case and the quantity in a failure, e.g. "N = 30: q".
+#[track_caller]
+pub fn assert_near(got: f64, want: f64, tolerance: f64, what: &str) {
+    assert!(
+        (got - want).abs() < tolerance,
+        "{what} = {got} vs {want} (tolerance {tolerance})"
+    );
 }
