@@ -80,8 +80,7 @@ fn errors_are_one_line_with_a_status() {
 /// A recording of `tca run ARGS` in a fresh folder, and an output folder
 /// beside it (not made): the folder (removed when dropped) and both paths.
 fn recorded(args: &str) -> (tempfile::TempDir, String, String) {
-    let (dir, rec) = common::temp("r.mcap");
-    common::run_into(args, &rec);
+    let (dir, rec, _) = common::run_in("r.mcap", args);
     let out = dir.path().join("o");
     let (rec, out) = (
         rec.to_str().unwrap().to_owned(),

@@ -3,17 +3,16 @@
 
 mod common;
 
-use common::{analysis, args, csv_rows, refused, run_into, summary, sweep, tca};
+use common::{analysis, args, csv_rows, refused, summary, tca};
 
 /// Deterministic NaSch with vehicles of 5 cells: q = min(vmax k, 1 - L k);
 /// the recording checks clean and the analysis sees space gaps of
 /// (K - L N) / N cells, in metres on cells of 7.5 m / L.
 #[test]
 fn long_vehicles_run_record_check_and_analyse() {
-    let (dir, mcap) = common::temp("long.mcap");
-    let s = run_into(
+    let (dir, mcap, s) = common::run_in(
+        "long.mcap",
         "--model stca --p 0 --length 5 --cells 200 --vehicles 25 --warmup 400 --steps 50",
-        &mcap,
     );
     // k = 0.125: vmax k = 0.625, 1 - L k = 0.375.
     assert_eq!(s["flow"].as_f64(), Some(0.375), "{s}");
@@ -56,11 +55,10 @@ fn a_length_that_does_not_fit_is_refused_naming_the_flag() {
 /// A sweep point with `--length` is the same run as `tca run --length`.
 #[test]
 fn a_sweep_carries_the_length_to_every_point() {
-    let (dir, out) = common::temp("sw");
-    let csv = sweep(
-        &out,
-        &args("--models vdr --cells 120 --densities 0.1 --length 3 --warmup 20 --steps 40"),
+    let (dir, csv) = common::sweep_in(
+        "--models vdr --cells 120 --densities 0.1 --length 3 --warmup 20 --steps 40",
     );
+    let out = dir.path();
     let s = summary(&args(
         "--cells 120 --vehicles 12 --length 3 --warmup 20 --steps 40",
     ));

@@ -289,10 +289,9 @@ fn an_open_road_records_checks_and_analyses() {
 /// step and the recording keeps only its last hop.
 #[test]
 fn tasep_speeds_are_the_flux_in_run_and_analysis() {
-    let (dir, mcap) = common::temp("tasep.mcap");
-    let s = run_into(
+    let (dir, mcap, s) = common::run_in(
+        "tasep.mcap",
         "--model tasep --cells 300 --vehicles 90 --vmax 3 --warmup 50 --steps 400",
-        &mcap,
     );
     let an = analysis(&mcap, &dir.path().join("a"), &["--no-plots"]);
     for key in [

@@ -332,11 +332,10 @@ fn a_value_listed_twice_is_one_point() {
 /// and HS with their own noise; and `study.toml` says so.
 #[test]
 fn a_sweep_runs_each_model_with_its_own_defaults() {
-    let (dir, out) = common::temp("own");
-    let csv = sweep(
-        &out,
-        &args("--models brake-light,kkw,hs --cells 200 --densities 0.1 --warmup 30 --steps 60"),
+    let (dir, csv) = common::sweep_in(
+        "--models brake-light,kkw,hs --cells 200 --densities 0.1 --warmup 30 --steps 60",
     );
+    let out = dir.path();
     let rows = csv_rows(&csv);
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();

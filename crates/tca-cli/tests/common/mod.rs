@@ -49,6 +49,15 @@ pub fn run_into(line: &str, out: &Path) -> Value {
     summary(&[&args(line)[..], &["--out", out.to_str().unwrap()]].concat())
 }
 
+/// Runs `tca run LINE` (see [`run_into`]) into the recording NAME of a
+/// fresh temporary folder: the folder (removed when dropped), the
+/// recording's path and the run's JSON summary.
+pub fn run_in(name: &str, line: &str) -> (tempfile::TempDir, PathBuf, Value) {
+    let (dir, recording) = temp(name);
+    let summary = run_into(line, &recording);
+    (dir, recording, summary)
+}
+
 /// Runs `tca analyse EXTRA --out OUT RECORDING`, checks it succeeded and
 /// returns the `summary.json` it wrote.
 pub fn analysis(recording: &Path, out: &Path, extra: &[&str]) -> Value {
