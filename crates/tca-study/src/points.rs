@@ -667,11 +667,10 @@ pub fn verify_recording(
     let json = |c: &tca_schema::run::RunConfig| serde_json::to_string(c).unwrap_or_default();
     let scheme = |s: Option<tca_schema::run::UpdateScheme>| s.map_or("(none)", |s| s.name());
     let checks = [
-        (
+        same(
             key::SCHEMA_VERSION,
-            run.schema_version == tca_schema::SCHEMA_VERSION,
-            run.schema_version.to_string(),
-            tca_schema::SCHEMA_VERSION.to_string(),
+            run.schema_version,
+            tca_schema::SCHEMA_VERSION,
         ),
         (
             key::CONFIG,
@@ -685,47 +684,29 @@ pub fn verify_recording(
             scheme(run.scheme).to_string(),
             scheme(Some(tca_record::model_names(config.model).1)).to_string(),
         ),
-        (
+        same(
             key::RNG_ALGORITHM,
-            run.rng_algorithm == tca_sim::RNG_ALGORITHM,
-            run.rng_algorithm.clone(),
-            tca_sim::RNG_ALGORITHM.to_string(),
+            run.rng_algorithm.as_str(),
+            tca_sim::RNG_ALGORITHM,
         ),
-        (
-            key::WARMUP,
-            run.warmup == warmup,
-            run.warmup.to_string(),
-            warmup.to_string(),
-        ),
-        (
-            key::STEPS,
-            run.steps == steps,
-            run.steps.to_string(),
-            steps.to_string(),
-        ),
+        same(key::WARMUP, run.warmup, warmup),
+        same(key::STEPS, run.steps, steps),
         (
             key::ENCODING,
             run.encoding == tca_record::message_encoding(options.encoding),
             run.encoding.name().to_string(),
             options.encoding.name().to_string(),
         ),
-        (
+        same(
             key::TIME_OFFSET_NS,
-            run.time_offset_ns == options.time_offset_ns,
-            run.time_offset_ns.to_string(),
-            options.time_offset_ns.to_string(),
+            run.time_offset_ns,
+            options.time_offset_ns,
         ),
-        (
-            key::RING_EVERY,
-            run.ring_every == options.ring_every,
-            run.ring_every.to_string(),
-            options.ring_every.to_string(),
-        ),
-        (
+        same(key::RING_EVERY, run.ring_every, options.ring_every),
+        same(
             key::SPACETIME_EVERY,
-            run.spacetime_every == options.spacetime_every,
-            run.spacetime_every.to_string(),
-            options.spacetime_every.to_string(),
+            run.spacetime_every,
+            options.spacetime_every,
         ),
     ];
     for (k, same, have, want) in checks {
@@ -745,6 +726,17 @@ pub fn verify_recording(
         }
     }
     Ok(())
+}
+
+/// One check of [`verify_recording`]'s: `key` with the value a recording
+/// has and the one this sweep wants, compared as values and shown as
+/// they are written.
+fn same<'k, T: PartialEq + std::fmt::Display>(
+    key: &'k str,
+    have: T,
+    want: T,
+) -> (&'k str, bool, String, String) {
+    (key, have == want, have.to_string(), want.to_string())
 }
 
 /// Prepares `--record DIR` for a (resumed) sweep: removes partial files of
