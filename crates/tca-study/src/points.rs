@@ -731,11 +731,11 @@ pub fn verify_recording(
 /// One check of [`verify_recording`]'s: `key` with the value a recording
 /// has and the one this sweep wants, compared as values and shown as
 /// they are written.
-fn same<'k, T: PartialEq + std::fmt::Display>(
-    key: &'k str,
+fn same<T: PartialEq + std::fmt::Display>(
+    key: &str,
     have: T,
     want: T,
-) -> (&'k str, bool, String, String) {
+) -> (&str, bool, String, String) {
     (key, have == want, have.to_string(), want.to_string())
 }
 
