@@ -316,6 +316,7 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
         .out
         .as_deref()
         .ok_or_else(|| usage("--out DIR is required"))?;
+    crate::error::output_dir(out, "--out")?;
     if let Some(inputs) = &args.batch {
         let bopts = BatchOptions {
             run: opts,

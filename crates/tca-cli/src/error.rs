@@ -130,3 +130,17 @@ pub fn input_path(path: &std::path::Path, dirs: bool) -> CliResult {
         Err(usage(format!("{} is not a regular file", path.display())))
     }
 }
+
+/// Refuses, as bad usage, an output folder (`flag`'s value) that names
+/// something other than a folder: the same status (2) as a folder named
+/// where a file is wanted, before any work starts. A folder that does not
+/// exist yet is made later.
+pub fn output_dir(path: &std::path::Path, flag: &str) -> CliResult {
+    match std::fs::metadata(path) {
+        Ok(meta) if !meta.is_dir() => Err(usage(format!(
+            "{flag} {} is not a folder; name a folder to write into (it is made if missing)",
+            path.display()
+        ))),
+        _ => Ok(()),
+    }
+}

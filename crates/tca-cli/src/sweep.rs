@@ -457,6 +457,10 @@ pub fn run(args: &SweepArgs) -> CliResult {
     crate::limits::slurm_values(&args.slurm)?;
     let study = args.study()?;
     let points = study.points(crate::limits::MAX_GRID_POINTS)?;
+    crate::error::output_dir(&args.out, "--out")?;
+    if let Some(dir) = &args.record {
+        crate::error::output_dir(dir, "--record")?;
+    }
     if args.engine == slurm::Engine::Slurm {
         return submit(args, &study, points.len());
     }

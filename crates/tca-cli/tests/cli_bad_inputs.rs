@@ -244,7 +244,7 @@ fn bad_inputs_give_one_line_reasons_and_the_right_status() {
         (
             "sweep into a file",
             sweep(&["--densities", "0.1", "--out", &d("exists.json")]),
-            1,
+            2,
         ),
         // tca bench
         (

@@ -481,9 +481,11 @@ impl OutputSet {
     /// `force`, refuses a folder holding an earlier set, or any of the
     /// `always` files every set has.
     pub fn begin(dir: &Path, force: bool, kind: &str, always: &[&str]) -> Result<Self> {
+        // An output of the wrong kind is bad usage, as a folder named
+        // where a file is wanted is in `Output::create`.
         if fs::metadata(dir).is_ok_and(|m| !m.is_dir()) {
-            return Err(OutputError::Failed(format!(
-                "{} exists and is not a folder",
+            return Err(refused(format!(
+                "{} is not a folder; name a folder to write the outputs into",
                 dir.display()
             )));
         }
