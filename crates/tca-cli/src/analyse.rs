@@ -60,16 +60,16 @@ pub struct AnalyseArgs {
     /// one recording only (a batch analyses no detectors).
     #[arg(long = "detector", value_name = "CELL[:WIDTH]")]
     pub detectors: Vec<DetectorSpec>,
-    /// Detector aggregation period in steps (s).
+    /// With --detector: detector aggregation period in steps (s).
     #[arg(long, default_value_t = 60)]
     pub period: u64,
-    /// Colouring of the space-time diagram.
+    /// Colouring of the space-time diagram (one recording, not --batch).
     #[arg(long, value_enum, default_value_t = ColourArg::Stopped)]
     pub colour: ColourArg,
-    /// Largest space-time image width; more cells are binned.
+    /// Largest space-time image width; more cells are binned (one recording).
     #[arg(long, default_value_t = 1200)]
     pub st_max_width: u32,
-    /// Largest space-time image height; more steps are binned.
+    /// Largest space-time image height; more steps are binned (one recording).
     #[arg(long, default_value_t = 2400)]
     pub st_max_height: u32,
     /// Skip the space-time diagram.
@@ -78,7 +78,7 @@ pub struct AnalyseArgs {
     /// Skip the order parameters.
     #[arg(long)]
     pub no_order: bool,
-    /// Compute the order parameters every N steps.
+    /// Compute the order parameters every N steps (one recording).
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub order_every: u64,
     /// Segment length in cells for the inhomogeneity order parameter.
@@ -90,10 +90,10 @@ pub struct AnalyseArgs {
     /// Class width of the time gap and time headway histograms, in s.
     #[arg(long, default_value_t = 0.5)]
     pub time_class: f64,
-    /// Write CSV and JSON only, no PNG plots.
+    /// Write CSV and JSON only, no PNG plots (one recording; a batch always draws its diagrams).
     #[arg(long)]
     pub no_plots: bool,
-    /// Fewest stopped vehicles bumper to bumper that make a jam (jams.csv).
+    /// Fewest stopped vehicles bumper to bumper that make a jam (jams.csv; one recording).
     #[arg(long, default_value_t = 2)]
     pub jam_min: u32,
     /// Fewest steps a jam must live for its front speeds and outflow to enter summary.json.

@@ -14,6 +14,7 @@ mod analyse_batch;
 mod bench;
 mod check;
 mod error;
+mod idle;
 mod init_from;
 mod limits;
 mod live;
@@ -62,21 +63,23 @@ fn command() -> clap::Command {
 }
 
 fn main() -> ExitCode {
-    let cli = match command()
+    let root = command();
+    let (cli, matches) = match root
+        .clone()
         .try_get_matches()
-        .and_then(|m| Cli::from_arg_matches(&m))
+        .and_then(|m| Ok((Cli::from_arg_matches(&m)?, m)))
     {
-        Ok(cli) => cli,
+        Ok(parsed) => parsed,
         Err(e) => return clap_exit(&e),
     };
-    let result = match &cli.command {
+    let result = idle::refuse(&root, &matches).and_then(|()| match &cli.command {
         Command::Run(args) => run::run(args),
         Command::Analyse(args) => analyse::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Sweep(args) => sweep::run(args),
         Command::Check(args) => check::run(args),
         Command::Recover(args) => recover::run(args),
-    };
+    });
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(error::CliError::ClosedPipe) => ExitCode::from(141),

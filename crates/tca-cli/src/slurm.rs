@@ -25,35 +25,35 @@ pub enum Engine {
     Slurm,
 }
 
-/// Options of `--engine slurm`.
+/// Options of `--engine slurm` (typed without it, each is refused).
 #[derive(Debug, Clone, Args)]
 pub struct SlurmArgs {
-    /// Number of array tasks (shards). Default: one per 8 points (or
+    /// With --engine slurm: number of array tasks (shards). Default: one per 8 points (or
     /// recordings), at most 64.
     #[arg(long, value_name = "N")]
     pub shards: Option<usize>,
-    /// At most this many array tasks run at once (sbatch --array=...%K).
+    /// With --engine slurm: at most this many array tasks run at once (sbatch --array=...%K).
     #[arg(long, value_name = "K", default_value_t = 8)]
     pub array_limit: usize,
-    /// Slurm partition.
+    /// With --engine slurm: the Slurm partition.
     #[arg(long)]
     pub partition: Option<String>,
-    /// Time limit of each task (sbatch --time), e.g. 01:00:00.
+    /// With --engine slurm: time limit of each task (sbatch --time), e.g. 01:00:00.
     #[arg(long)]
     pub time: Option<String>,
-    /// Memory of each task (sbatch --mem), e.g. 2G.
+    /// With --engine slurm: memory of each task (sbatch --mem), e.g. 2G.
     #[arg(long)]
     pub mem: Option<String>,
-    /// Account to charge (sbatch --account).
+    /// With --engine slurm: account to charge (sbatch --account).
     #[arg(long)]
     pub account: Option<String>,
-    /// Extra sbatch argument, repeatable (e.g. --sbatch-arg=--qos=short).
+    /// With --engine slurm: extra sbatch argument, repeatable (e.g. --sbatch-arg=--qos=short).
     #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true)]
     pub sbatch_args: Vec<String>,
-    /// Print the generated scripts and the sbatch commands; submit nothing.
+    /// With --engine slurm: print the generated scripts and the sbatch commands; submit nothing.
     #[arg(long)]
     pub dry_run: bool,
-    /// The tca binary the tasks run (must exist on the compute nodes).
+    /// With --engine slurm: the tca binary the tasks run (must exist on the compute nodes).
     /// Default: this binary's absolute path.
     #[arg(long, value_name = "PATH")]
     pub tca_bin: Option<PathBuf>,

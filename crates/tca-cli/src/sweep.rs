@@ -128,7 +128,8 @@ pub struct SweepArgs {
     /// Output folder for fundamental.csv (phase_diagram.csv for an open-road sweep) and the study.
     #[arg(long, value_name = "DIR", default_value = "sweep")]
     pub out: PathBuf,
-    /// Worker threads (0 = all cores). Results do not depend on it.
+    /// Worker threads (0 = all cores; not with --engine slurm, whose tasks use all theirs).
+    /// Results do not depend on it.
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
     /// Overwrite existing output files.
@@ -137,7 +138,8 @@ pub struct SweepArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
-    /// Also record every point into DIR as one .mcap per point, named from its
+    /// Also record every point into DIR as one .mcap per point (not with --engine slurm or
+    /// --merge), named from its
     /// parameters (multi-lane roads with `_lanes-R-<rules>`; for `tca analyse
     /// --batch`). An existing recording is kept
     /// if it is complete and of the same point, steps, warm-up and options;

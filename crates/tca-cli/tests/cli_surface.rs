@@ -72,3 +72,130 @@ fn a_file_where_an_output_folder_is_wanted_is_bad_usage() {
     left.sort();
     assert_eq!(left, ["a-file", "run.mcap"], "nothing else was written");
 }
+
+/// A flag typed in a mode where it does nothing is refused with status 2
+/// and one line naming it, even when the value typed is its default; in
+/// the mode where it acts, the same flag is taken.
+#[test]
+fn a_flag_typed_where_it_does_nothing_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    let rec = d("run.mcap");
+    common::succeeds(
+        &[
+            &args("run --cells 50 --density 0.2 --warmup 0 --steps 5 --quiet --out")[..],
+            &[s(&rec)],
+        ]
+        .concat(),
+    );
+    let r = s(&rec);
+    let out = d("out");
+    let o = s(&out);
+    let sweep = "sweep --cells 50 --densities 0.1 --warmup 0 --steps 5";
+    let cases: Vec<(String, &str)> = vec![
+        (
+            format!("analyse {r} --out {o} --gap-rows 11"),
+            "--gap-rows is for --batch only",
+        ),
+        (
+            format!("analyse {r} --out {o} --time-max 10"),
+            "--time-max is for --batch only",
+        ),
+        (
+            format!("analyse {r} --out {o} --shards 2"),
+            "--shards is for --engine slurm only",
+        ),
+        (
+            format!("analyse {r} --out {o} --dry-run"),
+            "--dry-run is for --engine slurm only",
+        ),
+        (
+            format!("analyse {r} --out {o} --partition short"),
+            "--partition is for --engine slurm only",
+        ),
+        (
+            format!("analyse --batch {r} --out {o} --partition short"),
+            "--partition is for --engine slurm only",
+        ),
+        (
+            format!("analyse --batch {r} --out {o} --colour stopped"),
+            "--colour is for one recording",
+        ),
+        (
+            format!("analyse --batch {r} --out {o} --no-plots"),
+            "--no-plots is for one recording",
+        ),
+        (
+            format!("analyse --batch {r} --out {o} --segment 30"),
+            "--segment is for one recording",
+        ),
+        (
+            format!("analyse --batch {r} --out {o} --engine slurm --shard 0/2"),
+            "--shard is refused with --engine slurm",
+        ),
+        (
+            format!("analyse {r} --out {o} --period 60"),
+            "--period is for --detector only",
+        ),
+        (
+            format!("analyse {r} --out {o} --repeat 3"),
+            "--repeat is for --bench only",
+        ),
+        (
+            format!("analyse {r} --bench --out {o}"),
+            "--out is refused with --bench",
+        ),
+        (
+            format!("analyse {r} --out {o} --no-order --segment 30"),
+            "--segment is refused with --no-order",
+        ),
+        (
+            format!("analyse {r} --out {o} --no-spacetime --colour speed"),
+            "--colour is refused with --no-spacetime",
+        ),
+        (
+            format!("analyse {r} --out {o} --no-jams --jam-min 3"),
+            "--jam-min is refused with --no-jams",
+        ),
+        (
+            format!("{sweep} --out {o} --shards 2"),
+            "--shards is for --engine slurm only",
+        ),
+        (
+            format!("{sweep} --out {o} --tca-bin tca"),
+            "--tca-bin is for --engine slurm only",
+        ),
+        (
+            format!("{sweep} --out {o} --engine slurm --dry-run --record {o}-runs"),
+            "--record is for --engine local only",
+        ),
+        (
+            format!("{sweep} --out {o} --engine slurm --dry-run --threads 2"),
+            "--threads is for --engine local only",
+        ),
+        (
+            format!("{sweep} --out {o} --engine slurm --dry-run --shard 0/2"),
+            "--shard is for --engine local only",
+        ),
+        (
+            format!("{sweep} --out {o} --merge 1 --record {o}-runs"),
+            "--record is refused with --merge",
+        ),
+    ];
+    for (line, reason) in &cases {
+        refused(&args(line), reason);
+    }
+    assert!(!out.exists(), "a refused command wrote nothing");
+    // The same flags where they act, and the flags left to their defaults.
+    for line in [
+        format!(
+            "analyse {r} --out {o} --force --colour speed --segment 30 --detector 3 --period 60"
+        ),
+        format!("analyse --batch {r} --out {o} --force --gap-rows 11 --time-max 10 --no-order"),
+        format!("analyse {r} --bench --repeat 1"),
+        format!("{sweep} --out {o} --force --quiet --threads 2 --record {o}-runs"),
+        format!("{sweep} --out {o} --force --engine slurm --dry-run --shards 1 --tca-bin tca"),
+    ] {
+        common::succeeds(&args(&line));
+    }
+}
