@@ -199,3 +199,59 @@ fn a_flag_typed_where_it_does_nothing_is_refused() {
         common::succeeds(&args(&line));
     }
 }
+
+/// Starts a sweep into `out` that would take hours and returns it once its
+/// staging folder is there (the set's lock is held from then on).
+fn endless_sweep(out: &Path) -> (std::process::Child, std::path::PathBuf) {
+    let child = std::process::Command::new(assert_cmd::cargo::cargo_bin!("tca"))
+        .args(args(
+            "sweep --cells 20000 --densities 0.5 --warmup 0 --steps 1000000000 --threads 1 --quiet --out",
+        ))
+        .arg(out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let stage = out.join(format!(".tca-sweep.partial-{}", child.id()));
+    while !stage.is_dir() {
+        std::thread::yield_now();
+    }
+    (child, stage)
+}
+
+/// A sweep stopped by SIGTERM leaves its staging folder and its lock file;
+/// neither stands in the way of the next sweep into that folder, which
+/// needs no --force (the folder holds no outputs) and removes them. While
+/// a sweep runs, a second one is refused with the first one's process
+/// named.
+#[test]
+fn a_killed_sweep_leaves_nothing_in_the_way_of_the_next() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o = s(&out);
+    let small = format!("sweep --cells 50 --densities 0.1 --warmup 0 --steps 5 --quiet --out {o}");
+    let (mut running, stage) = endless_sweep(&out);
+    let err = common::fails_with(&args(&small), 1);
+    let holder = format!("process {} holds", running.id());
+    assert!(err.contains(o) && err.contains(&holder), "{err}");
+    std::process::Command::new("kill")
+        .args(["-TERM", &running.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(!running.wait().unwrap().success());
+    let lock = out.join(".tca-sweep.lock");
+    assert!(
+        stage.is_dir() && lock.exists(),
+        "what the killed sweep left"
+    );
+    common::succeeds(&args(&small));
+    assert!(out.join("fundamental.csv").is_file());
+    assert!(
+        !stage.exists(),
+        "the dead sweep's staging folder is removed"
+    );
+    assert!(
+        !lock.exists(),
+        "the lock file goes with the sweep that took it"
+    );
+}

@@ -12,12 +12,14 @@
 //!   a device, pipe or socket (`/dev/null`, `/dev/stdout`) is written in
 //!   place instead, since it cannot be replaced.
 //! - Writers of one name take an exclusive lock on `.NAME.lock` for the
-//!   whole write, so of two writers at once the second fails at start;
+//!   whole write (the file names the holder's PID for the second writer's
+//!   message), so of two writers at once the second fails at start;
 //!   without `--force` the final rename never replaces a file that
 //!   appeared meanwhile (a hard link, which fails if the name exists).
 //! - The files of one analysis (or sweep) in a folder form a set, listed in
 //!   `.tca-KIND.outputs`: a new set is written in a staging folder and moved
 //!   in whole, and files of the old set that the new one lacks are removed.
+//!   A staging folder a killed writer left is removed by the next writer.
 //!   A set may hold folders of files too (listed as `NAME/`): each is moved
 //!   in whole, replaces the old set's folder of that name under `force`, and
 //!   an old set's folder the new one lacks is removed with its files.
@@ -193,14 +195,14 @@ pub struct Lock {
 impl Lock {
     /// Takes the lock of `path`, or fails at once if another process holds it.
     pub fn take(path: &Path) -> Result<Self> {
+        Self::take_shown(path, path)
+    }
+
+    /// Takes the lock of `path`; a busy lock's message names `shown` as
+    /// what is being written (a set's folder rather than its key).
+    fn take_shown(path: &Path, shown: &Path) -> Result<Self> {
         let lock = sibling(path, "lock");
-        let busy = || {
-            OutputError::Failed(format!(
-                "{} is being written by another tca process (it holds {}); try again when it ends",
-                path.display(),
-                lock.display()
-            ))
-        };
+        let busy = || OutputError::Failed(busy_message(shown, &lock));
         // A holder that just finished removes the file: a lock taken on
         // the removed file would guard nothing, so open the name again.
         for _ in 0..16 {
@@ -220,6 +222,13 @@ impl Lock {
                 .metadata()
                 .map_err(|e| io_error("cannot lock", &lock, &e))?;
             if fs::metadata(&lock).is_ok_and(|m| m.dev() == held.dev() && m.ino() == held.ino()) {
+                // Who holds it, for the message a second writer gets; the
+                // lock itself is the system's, so a holder that dies
+                // releases it whatever the file says.
+                let mut file = file;
+                let _ = file
+                    .set_len(0)
+                    .and_then(|()| write!(file, "{}\n", std::process::id()));
                 return Ok(Self {
                     path: lock,
                     _file: file,
@@ -227,6 +236,59 @@ impl Lock {
             }
         }
         Err(busy())
+    }
+}
+
+/// Why a lock is busy: the process that holds it, as its file names it,
+/// and what to do.
+fn busy_message(shown: &Path, lock: &Path) -> String {
+    let holder = fs::read_to_string(lock)
+        .ok()
+        .and_then(|t| t.trim().parse::<u32>().ok());
+    match holder {
+        Some(pid) if pid_alive(pid) => format!(
+            "{} is being written by another tca process (process {pid} holds {}); try again when it ends",
+            shown.display(),
+            lock.display()
+        ),
+        Some(pid) => format!(
+            "{} is being written by another tca process (process {pid}, not running on this machine, holds {}: another machine sharing the folder); try again when it ends",
+            shown.display(),
+            lock.display()
+        ),
+        None => format!(
+            "{} is being written by another tca process (it holds {}); try again when it ends",
+            shown.display(),
+            lock.display()
+        ),
+    }
+}
+
+/// Removes what writers of the set `key` that are gone left beside it:
+/// their staging folders `.tca-KIND.partial-PID`. Called under the set's
+/// lock, which no other writer holds, so none of them is in use (the
+/// process check guards a file system without locks); they hold nothing
+/// worth keeping, as a set is staged only once all its work is done.
+fn remove_dead_stages(dir: &Path, key: &Path) {
+    let Some(name) = key.file_name() else {
+        return;
+    };
+    let prefix = format!(".{}.partial-", name.to_string_lossy());
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let Some(pid) = name
+            .strip_prefix(&prefix)
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        let dead = pid == std::process::id() || !pid_alive(pid);
+        if dead && entry.file_type().is_ok_and(|t| t.is_dir()) {
+            let _ = fs::remove_dir_all(entry.path());
+        }
     }
 }
 
@@ -492,7 +554,10 @@ impl OutputSet {
         let created = fs::symlink_metadata(dir).is_err();
         fs::create_dir_all(dir).map_err(|e| io_error("cannot create folder", dir, &e))?;
         let key = dir.join(format!("tca-{kind}"));
-        let lock = Lock::take(&key)?;
+        let lock = Lock::take_shown(&key, dir)?;
+        // A killed run's staging folder is never its own again (a new
+        // run has a new PID): without this it would stay for good.
+        remove_dead_stages(dir, &key);
         let manifest = sibling(&key, "outputs");
         if !force {
             let mut old: BTreeSet<String> = read_manifest(&manifest);
@@ -511,8 +576,6 @@ impl OutputSet {
             }
         }
         let stage = partial_path(&key, std::process::id());
-        // Under the lock nobody else uses this name: it is a dead run's.
-        let _ = fs::remove_dir_all(&stage);
         fs::create_dir(&stage).map_err(|e| io_error("cannot create folder", &stage, &e))?;
         Ok(Self {
             dir: dir.to_path_buf(),

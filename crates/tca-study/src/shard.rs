@@ -11,7 +11,7 @@
 //! recordings and a window), so partials of another job never mix in, and
 //! a shard whose partial exists is complete and skipped.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
@@ -101,6 +101,7 @@ impl Shards {
             .map_err(|e| tca_output::io_error("cannot create folder", partials, &e))?;
         // Claimed before the work: a second run of this shard fails at once.
         let (target, file) = tca_output::Output::create(&path, true)?;
+        remove_dead_partials(&path);
         let mine: Vec<usize> = (i..self.items).step_by(n).collect();
         let results = work(&mine)?;
         if results.len() != mine.len() {
@@ -289,5 +290,31 @@ mod tests {
             s.check_merge(5),
             Err(crate::StudyError::Usage(m)) if m.contains("more shards than the study's 4 points")
         ));
+    }
+}
+
+/// Removes the unfinished `.NAME.partial-PID` files of a shard's file that
+/// killed runs of it left: called with the name's lock held, so their
+/// writers are gone (the process check guards a file system without
+/// locks). An unfinished shard holds nothing to resume: it is run again.
+fn remove_dead_partials(path: &Path) {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else {
+        return;
+    };
+    let prefix = format!(".{}.partial-", name.to_string_lossy());
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let file = entry.file_name().to_string_lossy().into_owned();
+        let Some(pid) = file
+            .strip_prefix(&prefix)
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid != std::process::id() && !tca_output::pid_alive(pid) {
+            let _ = std::fs::remove_file(entry.path());
+        }
     }
 }
