@@ -73,6 +73,12 @@ const ONE_RECORDING: &[&str] = &[
 /// typed flag names it.
 const RULES: &[Rule] = &[
     Rule {
+        command: "run",
+        idle: |m| typed(m, "init_from"),
+        ids: &["init", "init_speed"],
+        why: "is refused with --init-from, which starts from the recorded configuration (added vehicles at rest)",
+    },
+    Rule {
         command: "analyse",
         idle: |m| typed(m, "batch"),
         ids: ONE_RECORDING,

@@ -532,7 +532,8 @@ pub struct RunArgs {
     /// Start from the configuration (positions and speeds) recorded at STEP of FILE (default:
     /// its last step). With --vehicles/--density different from its N, vehicles are added at
     /// rest in the middle of the largest gaps or removed evenly; without them N is the
-    /// recording's. --cells must match its ring; every other parameter comes from the flags.
+    /// recording's. --cells must match its ring; every other parameter comes from the flags
+    /// (--init and --init-speed are refused).
     /// A recording of several road lanes starts a run of as many (--lanes), each vehicle in
     /// its recorded road lane and keeping its identity, with its N.
     #[arg(long, value_name = "FILE[@STEP]")]

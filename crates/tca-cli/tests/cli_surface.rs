@@ -94,6 +94,14 @@ fn a_flag_typed_where_it_does_nothing_is_refused() {
     let sweep = "sweep --cells 50 --densities 0.1 --warmup 0 --steps 5";
     let cases: Vec<(String, &str)> = vec![
         (
+            format!("run --cells 50 --steps 5 --init-from {r} --init jam"),
+            "--init is refused with --init-from",
+        ),
+        (
+            format!("run --cells 50 --steps 5 --init-from {r} --init-speed random"),
+            "--init-speed is refused with --init-from",
+        ),
+        (
             format!("analyse {r} --out {o} --gap-rows 11"),
             "--gap-rows is for --batch only",
         ),
@@ -188,6 +196,8 @@ fn a_flag_typed_where_it_does_nothing_is_refused() {
     assert!(!out.exists(), "a refused command wrote nothing");
     // The same flags where they act, and the flags left to their defaults.
     for line in [
+        format!("run --cells 50 --steps 5 --init-from {r} --vehicles 12"),
+        "run --cells 50 --steps 5 --init jam --init-speed random".to_string(),
         format!(
             "analyse {r} --out {o} --force --colour speed --segment 30 --detector 3 --period 60"
         ),
