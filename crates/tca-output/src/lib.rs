@@ -228,7 +228,7 @@ impl Lock {
                 let mut file = file;
                 let _ = file
                     .set_len(0)
-                    .and_then(|()| write!(file, "{}\n", std::process::id()));
+                    .and_then(|()| writeln!(file, "{}", std::process::id()));
                 return Ok(Self {
                     path: lock,
                     _file: file,

@@ -226,6 +226,32 @@ impl Shards {
     }
 }
 
+/// Removes the unfinished `.NAME.partial-PID` files of a shard's file that
+/// killed runs of it left: called with the name's lock held, so their
+/// writers are gone (the process check guards a file system without
+/// locks). An unfinished shard holds nothing to resume: it is run again.
+fn remove_dead_partials(path: &Path) {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else {
+        return;
+    };
+    let prefix = format!(".{}.partial-", name.to_string_lossy());
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let file = entry.file_name().to_string_lossy().into_owned();
+        let Some(pid) = file
+            .strip_prefix(&prefix)
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid != std::process::id() && !tca_output::pid_alive(pid) {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -290,31 +316,5 @@ mod tests {
             s.check_merge(5),
             Err(crate::StudyError::Usage(m)) if m.contains("more shards than the study's 4 points")
         ));
-    }
-}
-
-/// Removes the unfinished `.NAME.partial-PID` files of a shard's file that
-/// killed runs of it left: called with the name's lock held, so their
-/// writers are gone (the process check guards a file system without
-/// locks). An unfinished shard holds nothing to resume: it is run again.
-fn remove_dead_partials(path: &Path) {
-    let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else {
-        return;
-    };
-    let prefix = format!(".{}.partial-", name.to_string_lossy());
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
-    };
-    for entry in entries.flatten() {
-        let file = entry.file_name().to_string_lossy().into_owned();
-        let Some(pid) = file
-            .strip_prefix(&prefix)
-            .and_then(|p| p.parse::<u32>().ok())
-        else {
-            continue;
-        };
-        if pid != std::process::id() && !tca_output::pid_alive(pid) {
-            let _ = std::fs::remove_file(entry.path());
-        }
     }
 }
