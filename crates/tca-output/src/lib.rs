@@ -273,23 +273,29 @@ fn remove_dead_stages(dir: &Path, key: &Path) {
     let Some(name) = key.file_name() else {
         return;
     };
-    let prefix = format!(".{}.partial-", name.to_string_lossy());
-    let Ok(entries) = fs::read_dir(dir) else {
-        return;
-    };
-    for entry in entries.flatten() {
-        let name = entry.file_name().to_string_lossy().into_owned();
-        let Some(pid) = name
-            .strip_prefix(&prefix)
-            .and_then(|p| p.parse::<u32>().ok())
-        else {
-            continue;
-        };
+    for (entry, pid) in partials(dir, name) {
         let dead = pid == std::process::id() || !pid_alive(pid);
         if dead && entry.file_type().is_ok_and(|t| t.is_dir()) {
             let _ = fs::remove_dir_all(entry.path());
         }
     }
+}
+
+/// The entries `.NAME.partial-PID` in `dir` that writers of `name` left
+/// (staging folders, unfinished files), with the process id each names.
+pub fn partials(dir: &Path, name: &std::ffi::OsStr) -> Vec<(fs::DirEntry, u32)> {
+    let prefix = format!(".{}.partial-", name.to_string_lossy());
+    let Ok(entries) = fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter_map(|entry| {
+            let file = entry.file_name();
+            let pid = file.to_string_lossy().strip_prefix(&prefix)?.parse().ok()?;
+            Some((entry, pid))
+        })
+        .collect()
 }
 
 impl Drop for Lock {

@@ -234,18 +234,7 @@ fn remove_dead_partials(path: &Path) {
     let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else {
         return;
     };
-    let prefix = format!(".{}.partial-", name.to_string_lossy());
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
-    };
-    for entry in entries.flatten() {
-        let file = entry.file_name().to_string_lossy().into_owned();
-        let Some(pid) = file
-            .strip_prefix(&prefix)
-            .and_then(|p| p.parse::<u32>().ok())
-        else {
-            continue;
-        };
+    for (entry, pid) in tca_output::partials(dir, name) {
         if pid != std::process::id() && !tca_output::pid_alive(pid) {
             let _ = std::fs::remove_file(entry.path());
         }
