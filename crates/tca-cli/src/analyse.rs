@@ -317,6 +317,9 @@ pub fn run(args: &AnalyseArgs) -> CliResult {
         .as_deref()
         .ok_or_else(|| usage("--out DIR is required"))?;
     crate::error::output_dir(out, "--out")?;
+    crate::stop::exit_on_signal(
+        "the analysis was stopped by a signal before its results were written".into(),
+    )?;
     if let Some(inputs) = &args.batch {
         let bopts = BatchOptions {
             run: opts,

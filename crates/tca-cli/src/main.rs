@@ -23,6 +23,7 @@ mod recover;
 mod run;
 mod slurm;
 mod stdout;
+mod stop;
 mod summary;
 mod sweep;
 mod words;

@@ -466,12 +466,27 @@ pub fn run(args: &SweepArgs) -> CliResult {
     if args.engine == slurm::Engine::Slurm {
         return submit(args, &study, points.len());
     }
+    let kept = if args.record.is_some() {
+        " (its recordings are kept; a rerun continues them)"
+    } else {
+        ""
+    };
     if let Some(shard) = args.shard {
+        crate::stop::exit_on_signal(format!(
+            "the sweep's shard {}/{} was stopped by a signal before its partial file was written{kept}",
+            shard.0, shard.1
+        ))?;
         return run_shard(args, &study, &points, shard);
     }
     if let Some(shards) = args.merge {
+        crate::stop::exit_on_signal(
+            "the merge was stopped by a signal before its results were written".into(),
+        )?;
         return merge(args, &study, points, shards);
     }
+    crate::stop::exit_on_signal(format!(
+        "the sweep was stopped by a signal before its results were written{kept}"
+    ))?;
     let csv_path = args.out.join(tca_study::sweep::results_file(&study));
     let set = output::OutputSet::begin(&args.out, args.force, "sweep", &OUTPUTS)?;
     let results = run_points(&points, &study, args)?;

@@ -219,7 +219,7 @@ fn endless_sweep(out: &Path) -> (std::process::Child, std::path::PathBuf) {
         ))
         .arg(out)
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
     let stage = out.join(format!(".tca-sweep.partial-{}", child.id()));
@@ -229,7 +229,8 @@ fn endless_sweep(out: &Path) -> (std::process::Child, std::path::PathBuf) {
     (child, stage)
 }
 
-/// A sweep stopped by SIGTERM leaves its staging folder and its lock file;
+/// A sweep stopped by SIGTERM exits with status 1 and says so in one line.
+/// It leaves its staging folder and its lock file;
 /// neither stands in the way of the next sweep into that folder, which
 /// needs no --force (the folder holds no outputs) and removes them. While
 /// a sweep runs, a second one is refused with the first one's process
@@ -240,7 +241,7 @@ fn a_killed_sweep_leaves_nothing_in_the_way_of_the_next() {
     let out = dir.path().join("out");
     let o = s(&out);
     let small = format!("sweep --cells 50 --densities 0.1 --warmup 0 --steps 5 --quiet --out {o}");
-    let (mut running, stage) = endless_sweep(&out);
+    let (running, stage) = endless_sweep(&out);
     let err = common::fails_with(&args(&small), 1);
     let holder = format!("process {} holds", running.id());
     assert!(err.contains(o) && err.contains(&holder), "{err}");
@@ -248,7 +249,14 @@ fn a_killed_sweep_leaves_nothing_in_the_way_of_the_next() {
         .args(["-TERM", &running.id().to_string()])
         .status()
         .unwrap();
-    assert!(!running.wait().unwrap().success());
+    // Stopped as a run is: status 1 and one line saying so.
+    let stopped = running.wait_with_output().unwrap();
+    let said = String::from_utf8_lossy(&stopped.stderr);
+    assert_eq!(stopped.status.code(), Some(1), "{said}");
+    assert_eq!(
+        said.trim_end(),
+        "error: the sweep was stopped by a signal before its results were written"
+    );
     let lock = out.join(".tca-sweep.lock");
     assert!(
         stage.is_dir() && lock.exists(),
