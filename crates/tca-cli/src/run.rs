@@ -451,6 +451,20 @@ impl SimArgs {
             }
             extra
         } else {
+            // Without lane changes the lane-change parameters would be
+            // without effect.
+            if self.lane_change == Some(LaneChangeArg::None) {
+                let given = [
+                    (self.ell_plus.is_some(), "--ell-plus"),
+                    (self.ell_o_back.is_some(), "--ell-o-back"),
+                    (self.p_change.is_some(), "--p-change"),
+                ];
+                if let Some((_, flag)) = given.iter().find(|(set, _)| *set) {
+                    return Err(usage(format!(
+                        "{flag} does nothing with --lane-change none (no vehicle changes lanes)"
+                    )));
+                }
+            }
             ExtraParams {
                 lane_change: LaneChangeRules {
                     mode: match self.lane_change.unwrap_or(LaneChangeArg::Symmetric) {

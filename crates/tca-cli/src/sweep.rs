@@ -281,6 +281,39 @@ impl SweepArgs {
 }
 
 impl SweepArgs {
+    /// Refuses a model parameter typed for a sweep none of whose models
+    /// takes it, as `tca run` refuses it for its model: it would be without
+    /// effect. (A spec file may name every parameter: a sweep writes them
+    /// all.) After the values themselves are checked, so that a bad value
+    /// is named as such.
+    fn refuse_unused_params(&self, study: &Study) -> CliResult {
+        use tca_sim::Param;
+        for (given, param, flag) in [
+            (self.p0.is_some(), Param::P0, "--p0"),
+            (self.p.is_some(), Param::P, "--p"),
+            (self.ps.is_some(), Param::Ps, "--ps"),
+            (self.pac.is_some(), Param::Pac, "--pac"),
+            (self.pdc.is_some(), Param::Pdc, "--pdc"),
+            (self.h.is_some(), Param::H, "--h"),
+            (self.pb.is_some(), Param::Pb, "--pb"),
+            (self.horizon.is_some(), Param::Horizon, "--horizon"),
+            (
+                self.security_gap.is_some(),
+                Param::SecurityGap,
+                "--security-gap",
+            ),
+        ] {
+            if given && !study.models.iter().any(|m| m.takes(param)) {
+                let names: Vec<&str> = study.models.iter().map(|m| m.name()).collect();
+                return Err(usage(format!(
+                    "{flag} does not apply to any model of the sweep ({})",
+                    names.join(", ")
+                )));
+            }
+        }
+        Ok(())
+    }
+
     /// The recording target of `--record`, if any.
     pub fn record_to(&self) -> Option<RecordTo> {
         self.record.as_ref().map(|dir| RecordTo {
@@ -459,6 +492,7 @@ pub fn run(args: &SweepArgs) -> CliResult {
     crate::limits::slurm_values(&args.slurm)?;
     let study = args.study()?;
     let points = study.points(crate::limits::MAX_GRID_POINTS)?;
+    args.refuse_unused_params(&study)?;
     crate::error::output_dir(&args.out, "--out")?;
     if let Some(dir) = &args.record {
         crate::error::output_dir(dir, "--record")?;

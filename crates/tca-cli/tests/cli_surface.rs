@@ -273,3 +273,53 @@ fn a_killed_sweep_leaves_nothing_in_the_way_of_the_next() {
         "the lock file goes with the sweep that took it"
     );
 }
+
+/// A model parameter typed for a sweep none of whose models takes it, and
+/// a lane-change parameter with `--lane-change none`, would be without
+/// effect: refused (status 2), as `tca run` refuses them. Where one model
+/// or one rule set of the sweep takes it, it is taken.
+#[test]
+fn a_parameter_nothing_takes_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let o = s(&out);
+    let sweep =
+        format!("sweep --cells 50 --densities 0.1 --warmup 0 --steps 5 --quiet --force --out {o}");
+    for (extra, said) in [
+        (
+            "--models vdr --ps 0.3",
+            "--ps does not apply to any model of the sweep (vdr)",
+        ),
+        (
+            "--models stca,fi --p0 0.3",
+            "--p0 does not apply to any model of the sweep (stca, fi)",
+        ),
+        (
+            "--models vdr --horizon 3",
+            "--horizon does not apply to any model of the sweep (vdr)",
+        ),
+        (
+            "--lanes 2 --lane-change none --p-change 0.5",
+            "sweep: p_change does nothing with lane_change none (no vehicle changes lanes)",
+        ),
+    ] {
+        let err = common::fails_with(&args(&format!("{sweep} {extra}")), 2);
+        assert_eq!(err.trim_end(), format!("error: {said}"), "{extra}");
+    }
+    let err = common::fails_with(
+        &args("run --cells 50 --steps 5 --lanes 2 --lane-change none --ell-plus 2"),
+        2,
+    );
+    assert_eq!(
+        err.trim_end(),
+        "error: --ell-plus does nothing with --lane-change none (no vehicle changes lanes)"
+    );
+    for extra in [
+        "--models vdr,bjh --ps 0.3",
+        "--models stca --p 0.3",
+        "--lanes 2 --lane-change none,symmetric --ell-plus 2",
+        "--lanes 2 --lane-change none",
+    ] {
+        common::succeeds(&args(&format!("{sweep} {extra}")));
+    }
+}

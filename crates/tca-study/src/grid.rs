@@ -498,6 +498,18 @@ impl Study {
             }
             return Ok(vec![LaneChangeRules::default()]);
         }
+        if !self.lane_change.is_empty() && self.lane_change.iter().all(|&m| m == LaneChange::None) {
+            let given = [
+                (self.ell_plus.is_some(), "ell_plus"),
+                (self.ell_o_back.is_some(), "ell_o_back"),
+                (self.p_change.is_some(), "p_change"),
+            ];
+            if let Some((_, what)) = given.iter().find(|(set, _)| *set) {
+                return Err(usage(format!(
+                    "sweep: {what} does nothing with lane_change none (no vehicle changes lanes)"
+                )));
+            }
+        }
         let modes = if self.lane_change.is_empty() {
             vec![LaneChange::Symmetric]
         } else {
