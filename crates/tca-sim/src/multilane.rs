@@ -2757,13 +2757,15 @@ mod tests {
                 x.push(c);
                 c += len + draw(spread) as u32;
             }
-            // Sometimes a front at the road's last cell.
-            let end = x.last().map_or(64, |&p| p + 1);
+            // Sometimes a front at the road's last cell; the dense path
+            // takes roads of 2 BIAS cells or more (`Window::new`).
+            let end = x.last().map_or(0, |&p| p + 1);
             let cells = if case % 5 == 0 {
                 end
             } else {
                 end + draw(200) as u32
-            };
+            }
+            .max(2 * BIAS as u32);
             let start = match (n, case / 80) {
                 (0, _) | (_, 0) => 0,
                 (_, 1) => n - 1,
