@@ -433,37 +433,29 @@ impl SimArgs {
             road_lanes: narrow(self.lanes, Param::RoadLanes)?,
             ..own.extra
         };
+        // The lane-change flags typed: without effect on one road lane (the
+        // configuration is then the single-lane one, byte for byte), and
+        // but for the rule itself with `--lane-change none`; refused there,
+        // as a model's unused parameter is.
+        let lane_flags = [
+            (self.lane_change.is_some(), "--lane-change"),
+            (self.ell_plus.is_some(), "--ell-plus"),
+            (self.ell_o_back.is_some(), "--ell-o-back"),
+            (self.p_change.is_some(), "--p-change"),
+        ];
+        let typed = |from: usize| lane_flags[from..].iter().find(|(set, _)| *set).map(|f| f.1);
         let extra = if extra.road_lanes == 1 {
-            // One road lane: nothing changes lanes, and the configuration
-            // is the single-lane one, byte for byte. A lane-change flag
-            // would be silently without effect, so it is refused as a
-            // model's unused parameter is.
-            let given = [
-                (self.lane_change.is_some(), "--lane-change"),
-                (self.ell_plus.is_some(), "--ell-plus"),
-                (self.ell_o_back.is_some(), "--ell-o-back"),
-                (self.p_change.is_some(), "--p-change"),
-            ];
-            if let Some((_, flag)) = given.iter().find(|(set, _)| *set) {
+            if let Some(flag) = typed(0) {
                 return Err(usage(format!(
                     "{flag} needs more than one road lane (--lanes 2 or more)"
                 )));
             }
             extra
         } else {
-            // Without lane changes the lane-change parameters would be
-            // without effect.
-            if self.lane_change == Some(LaneChangeArg::None) {
-                let given = [
-                    (self.ell_plus.is_some(), "--ell-plus"),
-                    (self.ell_o_back.is_some(), "--ell-o-back"),
-                    (self.p_change.is_some(), "--p-change"),
-                ];
-                if let Some((_, flag)) = given.iter().find(|(set, _)| *set) {
-                    return Err(usage(format!(
-                        "{flag} does nothing with --lane-change none (no vehicle changes lanes)"
-                    )));
-                }
+            if let Some(flag) = typed(1).filter(|_| self.lane_change == Some(LaneChangeArg::None)) {
+                return Err(usage(format!(
+                    "{flag} does nothing with --lane-change none (no vehicle changes lanes)"
+                )));
             }
             ExtraParams {
                 lane_change: LaneChangeRules {

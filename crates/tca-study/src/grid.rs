@@ -484,31 +484,28 @@ impl Study {
     /// default rules for a single-lane study, which refuses lane-change
     /// fields as `tca run` refuses their flags).
     fn lane_rules(&self) -> Result<Vec<LaneChangeRules>> {
+        let fields = [
+            (!self.lane_change.is_empty(), "lane_change"),
+            (self.ell_plus.is_some(), "ell_plus"),
+            (self.ell_o_back.is_some(), "ell_o_back"),
+            (self.p_change.is_some(), "p_change"),
+        ];
+        let given = |from: usize| fields[from..].iter().find(|(set, _)| *set).map(|f| f.1);
         if self.lanes <= 1 {
-            let given = [
-                (!self.lane_change.is_empty(), "lane_change"),
-                (self.ell_plus.is_some(), "ell_plus"),
-                (self.ell_o_back.is_some(), "ell_o_back"),
-                (self.p_change.is_some(), "p_change"),
-            ];
-            if let Some((_, what)) = given.iter().find(|(set, _)| *set) {
+            if let Some(what) = given(0) {
                 return Err(usage(format!(
                     "sweep: {what} needs more than one road lane (lanes 2 or more)"
                 )));
             }
             return Ok(vec![LaneChangeRules::default()]);
         }
-        if !self.lane_change.is_empty() && self.lane_change.iter().all(|&m| m == LaneChange::None) {
-            let given = [
-                (self.ell_plus.is_some(), "ell_plus"),
-                (self.ell_o_back.is_some(), "ell_o_back"),
-                (self.p_change.is_some(), "p_change"),
-            ];
-            if let Some((_, what)) = given.iter().find(|(set, _)| *set) {
-                return Err(usage(format!(
-                    "sweep: {what} does nothing with lane_change none (no vehicle changes lanes)"
-                )));
-            }
+        // With no lane changes at all the rules' parameters do nothing.
+        let none =
+            !self.lane_change.is_empty() && self.lane_change.iter().all(|&m| m == LaneChange::None);
+        if let Some(what) = given(1).filter(|_| none) {
+            return Err(usage(format!(
+                "sweep: {what} does nothing with lane_change none (no vehicle changes lanes)"
+            )));
         }
         let modes = if self.lane_change.is_empty() {
             vec![LaneChange::Symmetric]
