@@ -291,14 +291,19 @@ impl JointHistogram {
     /// time headways (`offset` 1) span: the class of the largest finite
     /// value plus one (saturating; 0 if there is none).
     pub fn time_classes_needed(&self, offset: u32, width: f64) -> usize {
-        let mut need = 0usize;
-        for v in 1..self.rows {
-            if let Some(g) = self.row(v).iter().rposition(|&c| c > 0) {
-                let t = (g as f64 + f64::from(offset)) / v as f64;
-                need = need.max(class_of(t, width).saturating_add(1));
-            }
-        }
-        need
+        self.largest_time(offset)
+            .map_or(0, |t| class_of(t, width).saturating_add(1))
+    }
+
+    /// The largest finite time gap (`offset` 0) or time headway (`offset`
+    /// 1), in steps, if there is one.
+    pub fn largest_time(&self, offset: u32) -> Option<f64> {
+        (1..self.rows)
+            .filter_map(|v| {
+                let g = self.row(v).iter().rposition(|&c| c > 0)?;
+                Some((g as f64 + f64::from(offset)) / v as f64)
+            })
+            .reduce(f64::max)
     }
 
     /// Counts of the time gap (`offset` 0) or time headway (`offset` 1) in

@@ -813,8 +813,14 @@ pub(crate) fn write_outputs_of(
     let length = rep.run.length();
     let need = h.time_classes_needed(length, w);
     if need > MAX_TIME_CLASSES {
+        // The saturated count says nothing: name the largest headway and
+        // the narrowest class that fits it, rounded up to two digits.
+        let t = h.largest_time(length).unwrap_or(0.0);
+        let least = t / (MAX_TIME_CLASSES - 1) as f64;
+        let digit = 10f64.powi(least.log10().floor() as i32 - 1);
+        let least = (least / digit * (1.0 + 1e-12)).ceil() * digit;
         return Err(AnalyseError::Usage(format!(
-            "--time-class {w:?}: the time headways of {} need {need} classes, more than the limit of {MAX_TIME_CLASSES}",
+            "--time-class {w:?}: the time headways of {} reach {t} s, more than the limit of {MAX_TIME_CLASSES} classes of that width; use --time-class {least:.1e} or more",
             rep.path.display()
         )));
     }

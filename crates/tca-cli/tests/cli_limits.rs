@@ -478,6 +478,36 @@ fn flags_that_size_memory_or_work_have_limits() {
         2,
         &["--time-class 1e-300", "limit of 1048576"],
     );
+    // The width the refusal suggests is taken; a tenth of it (below the
+    // narrowest that fits, which it exceeds by less than a tenth) is not.
+    let a = out("a");
+    let err = common::fails_with(
+        &["analyse", s(&rec), "--time-class", "1e-300", "--out", &a],
+        2,
+    );
+    let least = err
+        .trim_end()
+        .strip_suffix(" or more")
+        .and_then(|e| e.rsplit_once("use --time-class "))
+        .map(|(_, w)| w.to_string())
+        .unwrap_or_else(|| panic!("no width suggested: {err}"));
+    common::succeeds(&["analyse", s(&rec), "--time-class", &least, "--out", &a]);
+    let narrower = format!("{}", least.parse::<f64>().unwrap() / 10.0);
+    refused(
+        &[
+            "analyse",
+            s(&rec),
+            "--time-class",
+            &narrower,
+            "--out",
+            &out("a3"),
+        ],
+        2,
+        &[
+            "limit of 1048576",
+            &format!("use --time-class {least} or more"),
+        ],
+    );
     refused(
         &[
             "analyse",
