@@ -5,7 +5,7 @@
 //! staging folder the next writer into that folder removes, a lock file
 //! the next writer takes, a sweep's recordings that a rerun continues.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use anyhow::anyhow;
 
@@ -24,18 +24,16 @@ pub fn exit_on_signal(message: String) -> CliResult {
             .and_then(|_| signal_hook::flag::register(sig, &SIGNALLED))
             .map_err(|e| anyhow!("cannot install signal handlers: {e}"))?;
     }
-    // A handler may do next to nothing: a thread that looks at the flag
-    // says what happened and ends the process (50 ms after the signal at
-    // most, a load per 50 ms meanwhile).
+    // A handler may do next to nothing: a thread, woken by the signal,
+    // says what happened and ends the process.
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])
+        .map_err(|e| anyhow!("cannot install signal handlers: {e}"))?;
     std::thread::Builder::new()
         .name("signals".into())
         .spawn(move || {
-            loop {
-                if SIGNALLED.load(Ordering::Relaxed) {
-                    eprintln!("error: {message}");
-                    std::process::exit(1);
-                }
-                std::thread::sleep(std::time::Duration::from_millis(50));
+            if signals.forever().next().is_some() {
+                eprintln!("error: {message}");
+                std::process::exit(1);
             }
         })
         .map_err(|e| anyhow!("cannot start the signal thread: {e}"))?;

@@ -895,8 +895,8 @@ impl FrontBits {
         // last vehicle lies in the word of its first) gets the bits of the
         // later stretch's first run again at the end: stretches of 512
         // vehicles or more write such a word last from the earlier one's
-        // run, a word holding at most 64 vehicles.
-        // AVX2: one stretch, eight fronts at a time.
+        // run, a word holding at most 64 vehicles. AVX2 sets each of the
+        // ring order's two runs in one stretch and needs no such repair.
         let vectors = cfg!(target_arch = "x86_64") && avx2;
         let streams = if n >= 1024 && !vectors {
             BITS_STREAMS
@@ -927,7 +927,7 @@ impl FrontBits {
                 put(words, &mut c0, &mut a0, p);
             }
         }
-        for s in 0..streams {
+        for s in (0..streams).filter(|_| !vectors) {
             let first = x.get(s * per).map(|&p| (p as usize + PAD) >> 6);
             for &p in x[s * per..].iter() {
                 let b = p as usize + PAD;
@@ -1618,8 +1618,7 @@ mod simd {
             let (w0, w15) = (word(x0), word(x15));
             if w15 - w0 > 2 {
                 for &p in &x[i..i + 16] {
-                    let b = p as usize + PAD;
-                    words[b >> 6] |= 1 << (b & 63);
+                    set_front(words, p);
                 }
                 at = w15;
                 // SAFETY: as above.
@@ -1644,9 +1643,14 @@ mod simd {
             i += 16;
         }
         for &p in &x[i..] {
-            let b = p as usize + PAD;
-            words[b >> 6] |= 1 << (b & 63);
+            set_front(words, p);
         }
+    }
+
+    /// Sets the bit of front `p` in `words`, whatever they hold.
+    fn set_front(words: &mut [u64], p: u32) {
+        let b = p as usize + PAD;
+        words[b >> 6] |= 1 << (b & 63);
     }
 
     /// Per distance d of a block's first word from the words last stored,
